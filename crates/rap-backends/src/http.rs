@@ -1,0 +1,228 @@
+//! The one place that does HTTP: sending with a timeout, retrying with backoff on 429, 5xx
+//! and dropped connections (honouring `Retry-After`), and turning failures into one clear
+//! sentence that never contains the key.
+
+use rap_core::ModelError;
+use std::time::Duration;
+
+/// A secret (an API key) that never shows in `Debug` output.
+#[derive(Clone, PartialEq, Eq)]
+pub struct Secret(String);
+
+impl Secret {
+    /// Wraps a key.
+    pub fn new(key: impl Into<String>) -> Self {
+        Secret(key.into())
+    }
+
+    /// The key itself, for a request header.
+    pub fn expose(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Debug for Secret {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Secret(***)")
+    }
+}
+
+/// How often and how long to wait before trying again.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RetryPolicy {
+    /// Tries after the first.
+    pub max_retries: u32,
+    /// Wait before the first retry; doubled each time.
+    pub base_delay: Duration,
+    /// Longest wait, also the cap on `Retry-After`.
+    pub max_delay: Duration,
+}
+
+impl Default for RetryPolicy {
+    fn default() -> Self {
+        RetryPolicy {
+            max_retries: 3,
+            base_delay: Duration::from_millis(500),
+            max_delay: Duration::from_secs(30),
+        }
+    }
+}
+
+impl RetryPolicy {
+    /// The wait before retry number `n` (0-based), unless the server asked for another.
+    pub fn delay(&self, n: u32, retry_after: Option<Duration>) -> Duration {
+        let backoff = self.base_delay.saturating_mul(2u32.saturating_pow(n));
+        retry_after.unwrap_or(backoff).min(self.max_delay)
+    }
+}
+
+/// Reads a `Retry-After` header given in seconds (the HTTP-date form is rare from LLM
+/// servers and is treated as absent).
+pub fn parse_retry_after(value: &str) -> Option<Duration> {
+    let v = value.trim();
+    v.parse::<u64>()
+        .map(Duration::from_secs)
+        .ok()
+        .or_else(|| v.parse::<f64>().ok().filter(|s| s.is_finite() && *s >= 0.0).map(Duration::from_secs_f64))
+}
+
+/// Where a request went, to make error sentences and to keep the key out of them.
+#[derive(Debug, Clone)]
+pub struct Target {
+    /// The provider's name for messages, e.g. `OpenAI-compatible server`.
+    pub what: &'static str,
+    /// The base URL.
+    pub base_url: String,
+    /// The model asked for.
+    pub model: String,
+    /// The environment variable the key comes from.
+    pub key_env: String,
+    /// The key, if one is sent; only used to scrub it from server text.
+    pub key: Option<Secret>,
+}
+
+/// A failed try: the error, and the wait the server asked for.
+#[derive(Debug)]
+pub struct Failure {
+    /// The error if no retry follows.
+    pub error: ModelError,
+    /// The server's `Retry-After`.
+    pub retry_after: Option<Duration>,
+}
+
+impl Target {
+    /// Removes the key from text a server sent back (some echo it in 401 bodies).
+    pub fn scrub(&self, text: &str) -> String {
+        match &self.key {
+            Some(k) if !k.expose().is_empty() => text.replace(k.expose(), "***"),
+            _ => text.to_string(),
+        }
+    }
+
+    /// The error for an HTTP status other than success.
+    pub fn status_error(&self, status: u16, body: &str, retry_after: Option<Duration>) -> Failure {
+        let body = self.scrub(body);
+        let detail = crate::openai::error_message(&body);
+        let base = &self.base_url;
+        let message = match status {
+            401 | 403 => match &self.key {
+                None => format!(
+                    "The {} at {base} refused the request (HTTP {status}) and no key was sent: set ${}.",
+                    self.what, self.key_env
+                ),
+                Some(_) => format!(
+                    "The {} at {base} refused the API key from ${} (HTTP {status}): check that it is right and allowed to use '{}'.",
+                    self.what, self.key_env, self.model
+                ),
+            },
+            404 => format!(
+                "The {} at {base} has no model '{}' or no such endpoint (HTTP 404: {detail}); check --model and --base-url.",
+                self.what, self.model
+            ),
+            429 => format!("The {} at {base} is rate-limiting requests (HTTP 429: {detail}).", self.what),
+            s if s >= 500 => format!("The {} at {base} failed (HTTP {s}: {detail}).", self.what),
+            s => format!("The {} at {base} rejected the request (HTTP {s}: {detail}).", self.what),
+        };
+        Failure {
+            error: ModelError {
+                message,
+                status: Some(status),
+                body: Some(crate::openai::truncate(&body, 2000)),
+                retryable: status == 429 || status >= 500 || status == 408,
+            },
+            retry_after,
+        }
+    }
+
+    /// The error for a request that got no HTTP answer at all.
+    pub fn transport_error(&self, err: &reqwest::Error, timeout: Duration) -> Failure {
+        let base = &self.base_url;
+        let message = if err.is_timeout() {
+            format!("The {} at {base} did not answer within {} s.", self.what, timeout.as_secs())
+        } else if err.is_connect() {
+            format!(
+                "No {} answers at {base}: is it running, and is --base-url right? ({})",
+                self.what,
+                root_cause(err)
+            )
+        } else {
+            format!("The connection to the {} at {base} broke off ({}).", self.what, root_cause(err))
+        };
+        Failure {
+            error: ModelError {
+                message: self.scrub(&message),
+                status: None,
+                body: None,
+                retryable: true,
+            },
+            retry_after: None,
+        }
+    }
+
+    /// The error for a reply that arrived but cannot be read.
+    pub fn garbage(&self, what: &str, retryable: bool) -> Failure {
+        Failure {
+            error: ModelError {
+                message: format!(
+                    "The {} at {} sent a reply that is not a chat completion: {}",
+                    self.what,
+                    self.base_url,
+                    self.scrub(what)
+                ),
+                status: Some(200),
+                body: Some(self.scrub(what)),
+                retryable,
+            },
+            retry_after: None,
+        }
+    }
+}
+
+fn root_cause(err: &(dyn std::error::Error + 'static)) -> String {
+    let mut cur = err;
+    while let Some(next) = cur.source() {
+        cur = next;
+    }
+    cur.to_string()
+}
+
+/// Runs `attempt` until it succeeds, fails for good, or the retries are spent. A final
+/// retryable error says how many tries it took.
+pub async fn with_retries<T, F, Fut>(policy: RetryPolicy, mut attempt: F) -> Result<T, ModelError>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Result<T, Failure>>,
+{
+    let mut n = 0;
+    loop {
+        match attempt().await {
+            Ok(v) => return Ok(v),
+            Err(f) if f.error.retryable && n < policy.max_retries => {
+                tokio::time::sleep(policy.delay(n, f.retry_after)).await;
+                n += 1;
+            }
+            Err(mut f) => {
+                if f.error.retryable && n > 0 {
+                    let msg = f.error.message.trim_end_matches('.').to_string();
+                    f.error.message = format!("{msg}; gave up after {} tries.", n + 1);
+                }
+                return Err(f.error);
+            }
+        }
+    }
+}
+
+/// Builds the shared HTTP client: a connect timeout and a read timeout (time without any
+/// byte, so that long streamed replies are not cut while they still flow).
+pub fn client(timeout: Duration) -> Result<reqwest::Client, ModelError> {
+    reqwest::Client::builder()
+        .connect_timeout(timeout.min(Duration::from_secs(15)))
+        .read_timeout(timeout)
+        .build()
+        .map_err(|e| ModelError {
+            message: format!("The HTTP client could not be set up: {e}."),
+            status: None,
+            body: None,
+            retryable: false,
+        })
+}

@@ -1,0 +1,182 @@
+//! Model backends for rap: thin adapters from [`rap_core::Model`] to LLM servers.
+//! Wire formats are pure functions (`openai`); HTTP and retries live in `http`.
+
+pub mod http;
+pub mod openai;
+
+use http::{Failure, RetryPolicy, Secret, Target, with_retries};
+use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError};
+use std::time::Duration;
+
+/// Settings for an OpenAI-compatible server.
+#[derive(Debug, Clone)]
+pub struct OpenAiConfig {
+    /// The API root, e.g. `https://api.openai.com/v1` or `http://localhost:11434/v1`.
+    pub base_url: String,
+    /// The model name.
+    pub model: String,
+    /// The key, if any (local servers need none).
+    pub api_key: Option<Secret>,
+    /// The environment variable the key came from, for error messages.
+    pub api_key_env: String,
+    /// Whether to stream the reply (server-sent events).
+    pub stream: bool,
+    /// Longest wait for a connection or for the next bytes of a reply.
+    pub timeout: Duration,
+    /// When to try again.
+    pub retry: RetryPolicy,
+}
+
+impl OpenAiConfig {
+    /// Settings for a server at `base_url` with defaults: streaming, 120 s timeout, 3
+    /// retries, no key.
+    pub fn new(base_url: impl Into<String>, model: impl Into<String>) -> Self {
+        OpenAiConfig {
+            base_url: base_url.into(),
+            model: model.into(),
+            api_key: None,
+            api_key_env: "OPENAI_API_KEY".into(),
+            stream: true,
+            timeout: Duration::from_secs(120),
+            retry: RetryPolicy::default(),
+        }
+    }
+}
+
+/// A model behind an OpenAI-compatible `/chat/completions` endpoint.
+#[derive(Debug, Clone)]
+pub struct OpenAiBackend {
+    cfg: OpenAiConfig,
+    client: reqwest::Client,
+    target: Target,
+}
+
+impl OpenAiBackend {
+    /// A backend for these settings.
+    pub fn new(cfg: OpenAiConfig) -> Result<Self, ModelError> {
+        let client = http::client(cfg.timeout)?;
+        let target = Target {
+            what: "OpenAI-compatible server",
+            base_url: cfg.base_url.trim_end_matches('/').to_string(),
+            model: cfg.model.clone(),
+            key_env: cfg.api_key_env.clone(),
+            key: cfg.api_key.clone(),
+        };
+        Ok(OpenAiBackend { cfg, client, target })
+    }
+
+    /// The model name requests use.
+    pub fn model(&self) -> &str {
+        &self.cfg.model
+    }
+
+    /// Sets the model name, e.g. after picking one from [`Self::list_models`].
+    pub fn set_model(&mut self, model: impl Into<String>) {
+        self.cfg.model = model.into();
+        self.target.model = self.cfg.model.clone();
+    }
+
+    fn authorised(&self, req: reqwest::RequestBuilder) -> reqwest::RequestBuilder {
+        match &self.cfg.api_key {
+            Some(k) => req.bearer_auth(k.expose()),
+            None => req,
+        }
+    }
+
+    /// The models the server offers (`GET /models`).
+    pub async fn list_models(&self) -> Result<Vec<String>, ModelError> {
+        let url = format!("{}/models", self.target.base_url);
+        with_retries(self.cfg.retry, || async {
+            let resp = self
+                .authorised(self.client.get(&url))
+                .send()
+                .await
+                .map_err(|e| self.target.transport_error(&e, self.cfg.timeout))?;
+            let status = resp.status().as_u16();
+            let retry_after = retry_after(&resp);
+            let body = resp.text().await.unwrap_or_default();
+            if !(200..300).contains(&status) {
+                return Err(self.target.status_error(status, &body, retry_after));
+            }
+            Ok(openai::parse_model_list(&body))
+        })
+        .await
+    }
+
+    async fn once(&self, body: &serde_json::Value, prompt_text: &str) -> Result<ChatResponse, Failure> {
+        let url = format!("{}/chat/completions", self.target.base_url);
+        let resp = self
+            .authorised(self.client.post(&url))
+            .header(reqwest::header::CONTENT_TYPE, "application/json")
+            .body(body.to_string())
+            .send()
+            .await
+            .map_err(|e| self.target.transport_error(&e, self.cfg.timeout))?;
+        let status = resp.status().as_u16();
+        let retry_after = retry_after(&resp);
+        if !(200..300).contains(&status) {
+            let body = resp.text().await.unwrap_or_default();
+            return Err(self.target.status_error(status, &body, retry_after));
+        }
+        let is_sse = resp
+            .headers()
+            .get(reqwest::header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .is_some_and(|v| v.contains("event-stream"));
+        let mut resp = resp;
+        if is_sse {
+            let mut sse = openai::SseCollector::new();
+            loop {
+                match resp.chunk().await {
+                    Ok(Some(bytes)) => sse.push(&bytes),
+                    Ok(None) => break,
+                    Err(e) => return Err(self.target.transport_error(&e, self.cfg.timeout)),
+                }
+            }
+            let broke_off = !sse.complete();
+            sse.finish(prompt_text).map_err(|m| {
+                if broke_off {
+                    let mut f = self.target.garbage(&m, true);
+                    f.error.message = format!(
+                        "The connection to the {} at {} broke off before the reply was complete.",
+                        self.target.what, self.target.base_url
+                    );
+                    f
+                } else {
+                    self.target.garbage(&m, false)
+                }
+            })
+        } else {
+            let text = resp
+                .text()
+                .await
+                .map_err(|e| self.target.transport_error(&e, self.cfg.timeout))?;
+            openai::parse_completion(&text, prompt_text).map_err(|m| self.target.garbage(&m, false))
+        }
+    }
+}
+
+fn retry_after(resp: &reqwest::Response) -> Option<Duration> {
+    resp.headers()
+        .get(reqwest::header::RETRY_AFTER)
+        .and_then(|v| v.to_str().ok())
+        .and_then(http::parse_retry_after)
+}
+
+impl Model for OpenAiBackend {
+    fn describe(&self) -> String {
+        format!("openai-compatible '{}' at {}", self.cfg.model, self.target.base_url)
+    }
+
+    fn supports_json_schema(&self) -> bool {
+        true
+    }
+
+    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        Box::pin(async move {
+            let body = openai::request_body(request, &self.cfg.model, self.cfg.stream);
+            let prompt_text: String = request.messages.iter().map(|m| m.content.as_str()).collect();
+            with_retries(self.cfg.retry, || self.once(&body, &prompt_text)).await
+        })
+    }
+}

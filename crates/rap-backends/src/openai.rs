@@ -1,0 +1,241 @@
+//! The OpenAI chat-completions wire format: request bodies, replies (whole and streamed)
+//! and error bodies, as pure functions. Types are lenient: servers bend the spec.
+
+use rap_core::{ChatRequest, ChatResponse, ReplyFormat, Usage, model::estimate_tokens};
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+/// The JSON body of a `/chat/completions` request.
+pub fn request_body(req: &ChatRequest, model: &str, stream: bool) -> Value {
+    let mut body = json!({
+        "model": model,
+        "messages": req.messages,
+        "temperature": req.temperature,
+        "stream": stream,
+    });
+    if stream {
+        // Without this the final chunk carries no token counts.
+        body["stream_options"] = json!({"include_usage": true});
+    }
+    if let Some(max) = req.max_tokens {
+        body["max_tokens"] = json!(max);
+    }
+    if let ReplyFormat::JsonSchema { name, schema } = &req.format {
+        body["response_format"] = json!({
+            "type": "json_schema",
+            "json_schema": {"name": name, "schema": schema, "strict": false},
+        });
+    }
+    body
+}
+
+#[derive(Deserialize, Default)]
+#[serde(default)]
+struct WireUsage {
+    prompt_tokens: Option<u64>,
+    completion_tokens: Option<u64>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(default)]
+struct WireMessage {
+    content: Option<Value>,
+    /// Some reasoning servers put the text here when `content` is empty.
+    reasoning_content: Option<String>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(default)]
+struct WireChoice {
+    message: Option<WireMessage>,
+    delta: Option<WireMessage>,
+    text: Option<String>,
+    finish_reason: Option<String>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(default)]
+struct WireCompletion {
+    choices: Vec<WireChoice>,
+    usage: Option<WireUsage>,
+    error: Option<Value>,
+}
+
+/// Content may be a string or a list of `{type: "text", text}` parts.
+fn content_text(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.clone(),
+        Value::Array(parts) => parts
+            .iter()
+            .filter_map(|p| p.get("text").and_then(Value::as_str).or_else(|| p.as_str()))
+            .collect(),
+        _ => String::new(),
+    }
+}
+
+/// The error message in an error body: `{"error": {"message": ...}}`, `{"error": "..."}`,
+/// `{"message": ...}` or `{"detail": ...}`, else the start of the body.
+pub fn error_message(body: &str) -> String {
+    let from_json = serde_json::from_str::<Value>(body).ok().and_then(|v| {
+        let e = v.get("error").unwrap_or(&v);
+        e.get("message")
+            .or_else(|| e.get("detail"))
+            .and_then(Value::as_str)
+            .map(str::to_string)
+            .or_else(|| e.as_str().map(str::to_string))
+    });
+    let text = from_json.unwrap_or_else(|| body.trim().to_string());
+    truncate(&text, 200)
+}
+
+/// The first `n` characters of `s`, with an ellipsis when cut.
+pub fn truncate(s: &str, n: usize) -> String {
+    let s = s.trim();
+    if s.chars().count() > n {
+        format!("{}…", s.chars().take(n).collect::<String>())
+    } else {
+        s.to_string()
+    }
+}
+
+/// Reads a whole (non-streamed) chat completion. `prompt_chars` estimates the prompt's
+/// tokens when the server reports none.
+pub fn parse_completion(body: &str, prompt_text: &str) -> Result<ChatResponse, String> {
+    let wire: WireCompletion = serde_json::from_str(body).map_err(|_| truncate(body, 80))?;
+    if let Some(err) = wire.error {
+        return Err(error_message(&err.to_string()));
+    }
+    let choice = wire.choices.into_iter().next().ok_or_else(|| truncate(body, 80))?;
+    let text = choice
+        .message
+        .map(|m| {
+            let t = m.content.as_ref().map(content_text).unwrap_or_default();
+            if t.is_empty() { m.reasoning_content.unwrap_or_default() } else { t }
+        })
+        .or(choice.text)
+        .unwrap_or_default();
+    Ok(finish(text, wire.usage, choice.finish_reason, prompt_text))
+}
+
+fn finish(text: String, usage: Option<WireUsage>, finish_reason: Option<String>, prompt_text: &str) -> ChatResponse {
+    let counted = usage.as_ref().and_then(|u| Some((u.prompt_tokens?, u.completion_tokens?)));
+    let (usage, usage_estimated) = match counted {
+        Some((p, c)) => (Usage { prompt_tokens: p, completion_tokens: c }, false),
+        None => (
+            Usage {
+                prompt_tokens: estimate_tokens(prompt_text),
+                completion_tokens: estimate_tokens(&text),
+            },
+            true,
+        ),
+    };
+    ChatResponse {
+        text,
+        usage,
+        usage_estimated,
+        finish_reason,
+    }
+}
+
+/// Collects a streamed (server-sent events) chat completion from chunks of bytes.
+#[derive(Default)]
+pub struct SseCollector {
+    pending: Vec<u8>,
+    text: String,
+    usage: Option<WireUsage>,
+    finish_reason: Option<String>,
+    error: Option<String>,
+    done: bool,
+    events: usize,
+}
+
+impl SseCollector {
+    /// A collector with nothing received yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Feeds the next bytes from the wire; lines may be split anywhere.
+    pub fn push(&mut self, bytes: &[u8]) {
+        self.pending.extend_from_slice(bytes);
+        while let Some(nl) = self.pending.iter().position(|&b| b == b'\n') {
+            let line: Vec<u8> = self.pending.drain(..=nl).collect();
+            let line = String::from_utf8_lossy(&line);
+            self.line(line.trim_end_matches(['\r', '\n']));
+        }
+    }
+
+    fn line(&mut self, line: &str) {
+        let Some(data) = line.strip_prefix("data:") else {
+            return; // `event:`, `id:`, comments and blank separators carry nothing we need
+        };
+        let data = data.trim();
+        if data == "[DONE]" {
+            self.done = true;
+            return;
+        }
+        let Ok(chunk) = serde_json::from_str::<WireCompletion>(data) else {
+            self.error.get_or_insert_with(|| format!("a stream event is not JSON: {}", truncate(data, 80)));
+            return;
+        };
+        self.events += 1;
+        if let Some(err) = chunk.error {
+            self.error = Some(error_message(&err.to_string()));
+        }
+        if let Some(u) = chunk.usage {
+            self.usage = Some(u);
+        }
+        for choice in chunk.choices {
+            if let Some(delta) = choice.delta.or(choice.message) {
+                let t = delta.content.as_ref().map(content_text).unwrap_or_default();
+                self.text.push_str(&t);
+            }
+            if let Some(t) = choice.text {
+                self.text.push_str(&t);
+            }
+            if choice.finish_reason.is_some() {
+                self.finish_reason = choice.finish_reason;
+            }
+        }
+    }
+
+    /// Whether the stream said `[DONE]` or gave a finish reason.
+    pub fn complete(&self) -> bool {
+        self.done || self.finish_reason.is_some()
+    }
+
+    /// The reply, once the stream has ended. A stream that broke off before its end, or
+    /// that carried an error, is an error.
+    pub fn finish(mut self, prompt_text: &str) -> Result<ChatResponse, String> {
+        if !self.pending.is_empty() {
+            let rest = String::from_utf8_lossy(&std::mem::take(&mut self.pending)).to_string();
+            self.line(rest.trim_end());
+        }
+        if let Some(e) = self.error {
+            return Err(e);
+        }
+        if self.events == 0 {
+            return Err("the stream held no events".into());
+        }
+        if !self.complete() {
+            return Err("the stream ended before the reply was complete".into());
+        }
+        Ok(finish(self.text, self.usage, self.finish_reason, prompt_text))
+    }
+}
+
+/// The ids in a `/models` listing (`{"data": [{"id": ...}]}`; Ollama's `{"models": [{"name"}]}`).
+pub fn parse_model_list(body: &str) -> Vec<String> {
+    let Ok(v) = serde_json::from_str::<Value>(body) else {
+        return Vec::new();
+    };
+    let list = v.get("data").or_else(|| v.get("models")).and_then(Value::as_array);
+    list.map(|items| {
+        items
+            .iter()
+            .filter_map(|m| m.get("id").or_else(|| m.get("name")).and_then(Value::as_str))
+            .map(str::to_string)
+            .collect()
+    })
+    .unwrap_or_default()
+}

@@ -1,0 +1,104 @@
+//! The session log: one JSON line per event, written and flushed as each event happens so
+//! that a crash or Ctrl-C loses nothing.
+
+use rap_core::Event;
+use serde_json::{Map, Value};
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+/// An open session log.
+#[derive(Debug)]
+pub struct SessionLog {
+    file: File,
+    path: PathBuf,
+    error: Option<String>,
+}
+
+impl SessionLog {
+    /// Creates `<dir>/<id>.jsonl` with a fresh id, making `dir` if needed.
+    pub fn create(dir: &Path) -> Result<Self, String> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("The sessions folder {} cannot be created: {e}.", dir.display()))?;
+        let id = session_id();
+        let path = dir.join(format!("{id}.jsonl"));
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+            .map_err(|e| format!("The session log {} cannot be created: {e}.", path.display()))?;
+        Ok(SessionLog {
+            file,
+            path,
+            error: None,
+        })
+    }
+
+    /// The log's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Appends one event as a line and flushes it. The first failure is kept for
+    /// [`Self::error`]; later events are still tried.
+    pub fn write(&mut self, event: &Event) {
+        let mut line = Map::new();
+        line.insert("ts_ms".into(), Value::from(now_ms()));
+        if let Ok(Value::Object(fields)) = serde_json::to_value(event) {
+            line.extend(fields);
+        }
+        let mut text = Value::Object(line).to_string();
+        text.push('\n');
+        // One write per line: a reader never sees half an event unless the disk is full.
+        if let Err(e) = self.file.write_all(text.as_bytes()).and_then(|_| self.file.flush()) {
+            self.error
+                .get_or_insert_with(|| format!("The session log {} could not be written: {e}.", self.path.display()));
+        }
+    }
+
+    /// The first write failure, if any.
+    pub fn error(&self) -> Option<&str> {
+        self.error.as_deref()
+    }
+}
+
+fn now_ms() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
+}
+
+/// `YYYYMMDD-HHMMSS-xxxx` in UTC, the suffix from the clock's nanoseconds and the process
+/// id, so that two sessions started in the same second get different names.
+fn session_id() -> String {
+    let now = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
+    let secs = now.as_secs();
+    let (y, m, d) = civil_from_days((secs / 86_400) as i64);
+    let t = secs % 86_400;
+    let salt = (now.subsec_nanos() ^ std::process::id().rotate_left(16)) & 0xffff;
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{salt:04x}", t / 3600, t / 60 % 60, t % 60)
+}
+
+/// Days since 1970-01-01 to a calendar date (Howard Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + i64::from(m <= 2), m, d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::civil_from_days;
+
+    #[test]
+    fn civil_dates() {
+        assert_eq!(civil_from_days(0), (1970, 1, 1));
+        assert_eq!(civil_from_days(19_723), (2024, 1, 1));
+        assert_eq!(civil_from_days(20_800), (2026, 12, 13));
+    }
+}

@@ -1,0 +1,5 @@
+//! The `rap` binary.
+
+fn main() {
+    std::process::exit(rap_cli::run());
+}

@@ -1,0 +1,333 @@
+//! `rap plan` and `rap prompt`: settings from flags and environment, the model backend,
+//! the person, the session log, and the result.
+
+use crate::console::ConsolePerson;
+use crate::log::SessionLog;
+use crate::render::outcome_report;
+use clap::Args;
+use rap_backends::http::{RetryPolicy, Secret};
+use rap_backends::{OpenAiBackend, OpenAiConfig};
+use rap_core::{
+    Budget, Event, FinishReason, Model, Outcome, Person, RobotProfile, Scenario, Session, SessionConfig, Strategy,
+    drive,
+};
+use serde_json::{Value, json};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Where the robot and its world come from.
+#[derive(Debug, Clone, Args)]
+pub struct WorldArgs {
+    /// A robot profile (TOML: name, capabilities, initial_state); default: the paper's robot.
+    #[arg(long, value_name = "FILE")]
+    pub profile: Option<PathBuf>,
+    /// What the robot knows is there (objects, places), added to the prerequisites.
+    #[arg(long, value_name = "TEXT")]
+    pub scene: Option<String>,
+    /// How prompts are built.
+    #[arg(long, default_value = "paper", value_parser = ["paper"])]
+    pub strategy: String,
+}
+
+/// Arguments of `rap prompt`.
+#[derive(Debug, Clone, Args)]
+pub struct PromptArgs {
+    /// The robot and its world.
+    #[command(flatten)]
+    pub world: WorldArgs,
+}
+
+/// Arguments of `rap plan`.
+#[derive(Debug, Clone, Args)]
+pub struct PlanArgs {
+    /// The command for the robot, e.g. "Make scrambled egg.".
+    #[arg(value_name = "COMMAND", conflicts_with = "scenario")]
+    pub command: Option<String>,
+    /// Take the command, the scene and a simulated person from a scenario file.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// The robot and its world.
+    #[command(flatten)]
+    pub world: WorldArgs,
+    /// Most plans the model may make.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_rounds: u32,
+    /// Most questions to ask in all.
+    #[arg(long)]
+    pub max_questions: Option<u32>,
+    /// How often to send a reply without a usable plan back to the model.
+    #[arg(long, default_value_t = 2)]
+    pub max_repairs: u32,
+    /// The OpenAI-compatible API root (OpenAI, Ollama, vLLM, llama.cpp server, LM Studio).
+    #[arg(long, env = "RAP_BASE_URL", value_name = "URL")]
+    pub base_url: Option<String>,
+    /// The model name; default: the server's first model.
+    #[arg(long, env = "RAP_MODEL")]
+    pub model: Option<String>,
+    /// The environment variable that holds the API key (no key is fine for local servers).
+    #[arg(long, default_value = "OPENAI_API_KEY", value_name = "VAR")]
+    pub api_key_env: String,
+    /// Sampling temperature.
+    #[arg(long, default_value_t = 0.0)]
+    pub temperature: f32,
+    /// Most tokens per reply.
+    #[arg(long)]
+    pub max_tokens: Option<u32>,
+    /// Ask for whole replies instead of streamed ones.
+    #[arg(long)]
+    pub no_stream: bool,
+    /// Seconds to wait for a connection or for the next bytes of a reply.
+    #[arg(long, default_value_t = 120)]
+    pub timeout: u64,
+    /// Retries on 429, 5xx and dropped connections.
+    #[arg(long, default_value_t = 3)]
+    pub retries: u32,
+    /// Folder for session logs (one `<id>.jsonl` per session).
+    #[arg(long, default_value = "sessions", value_name = "DIR")]
+    pub sessions: PathBuf,
+    /// Print one JSON object with the result on standard output.
+    #[arg(long)]
+    pub json: bool,
+}
+
+const OPENAI_URL: &str = "https://api.openai.com/v1";
+
+/// A failure before or outside the session: one sentence and an exit code.
+struct Fail(i32, String);
+
+fn read_profile(world: &WorldArgs) -> Result<RobotProfile, Fail> {
+    match &world.profile {
+        None => Ok(RobotProfile::paper()),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| Fail(2, format!("The robot profile {} cannot be read: {e}.", p.display())))?;
+            RobotProfile::from_toml(&text).map_err(|e| Fail(2, format!("{}: {e}.", p.display())))
+        }
+    }
+}
+
+fn strategy(world: &WorldArgs) -> Strategy {
+    world.strategy.parse().unwrap_or(Strategy::Paper)
+}
+
+/// `rap prompt`: prints the system prompt for the given world.
+pub fn print_prompt(args: &PromptArgs) -> i32 {
+    match read_profile(&args.world) {
+        Ok(profile) => {
+            let cfg = SessionConfig {
+                profile,
+                scene: args.world.scene.clone(),
+                strategy: strategy(&args.world),
+                ..SessionConfig::new("")
+            };
+            let (_, events) = Session::new(cfg);
+            if let Some(Event::Started { system_prompt, .. }) = events.first() {
+                print!("{system_prompt}");
+            }
+            0
+        }
+        Err(Fail(code, msg)) => {
+            eprintln!("error: {msg}");
+            code
+        }
+    }
+}
+
+/// `rap plan`: runs one session and returns the exit code.
+pub fn plan(args: PlanArgs) -> i32 {
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: the async runtime cannot start: {e}");
+            return 1;
+        }
+    };
+    match runtime.block_on(plan_async(args)) {
+        Ok(code) => code,
+        Err(Fail(code, msg)) => {
+            eprintln!("error: {msg}");
+            code
+        }
+    }
+}
+
+/// The command, scene and person a session starts from.
+struct Task {
+    command: String,
+    scene: Option<String>,
+    person: Box<dyn Person>,
+}
+
+fn task(args: &PlanArgs, width: Option<u16>) -> Result<Task, Fail> {
+    if let Some(path) = &args.scenario {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Fail(2, format!("The scenario {} cannot be read: {e}.", path.display())))?;
+        let s = Scenario::from_toml(&text).map_err(|e| Fail(2, format!("{}: {e}.", path.display())))?;
+        return Ok(Task {
+            command: s.command.clone(),
+            scene: args.world.scene.clone().or(s.scene.clone()),
+            person: Box::new(s.person()),
+        });
+    }
+    let command = args.command.as_deref().map(str::trim).unwrap_or_default();
+    if command.is_empty() {
+        return Err(Fail(
+            2,
+            "The command is empty: say what the robot should do, e.g. rap plan \"Make scrambled egg.\" (or use --scenario FILE).".into(),
+        ));
+    }
+    Ok(Task {
+        command: command.to_string(),
+        scene: args.world.scene.clone(),
+        person: Box::new(ConsolePerson::new(std::io::stdin().is_terminal(), width)),
+    })
+}
+
+async fn backend(args: &PlanArgs) -> Result<OpenAiBackend, Fail> {
+    let key = std::env::var(&args.api_key_env).ok().filter(|k| !k.trim().is_empty());
+    let base_url = match (&args.base_url, &key) {
+        (Some(url), _) if !url.trim().is_empty() => url.trim().to_string(),
+        (_, Some(_)) => OPENAI_URL.to_string(),
+        _ => {
+            return Err(Fail(
+                2,
+                format!(
+                    "No model is configured: point --base-url (or RAP_BASE_URL) at an OpenAI-compatible server, e.g. http://localhost:11434/v1 for Ollama, or set ${} for OpenAI.",
+                    args.api_key_env
+                ),
+            ));
+        }
+    };
+    let mut cfg = OpenAiConfig::new(base_url.clone(), args.model.clone().unwrap_or_default());
+    cfg.api_key = key.map(Secret::new);
+    cfg.api_key_env = args.api_key_env.clone();
+    cfg.stream = !args.no_stream;
+    cfg.timeout = Duration::from_secs(args.timeout.max(1));
+    cfg.retry = RetryPolicy {
+        max_retries: args.retries,
+        ..RetryPolicy::default()
+    };
+    let mut backend = OpenAiBackend::new(cfg).map_err(|e| Fail(1, e.message))?;
+    if backend.model().trim().is_empty() {
+        if base_url == OPENAI_URL {
+            backend.set_model("gpt-4o");
+        } else {
+            let models = backend.list_models().await.map_err(|e| Fail(1, e.message))?;
+            let first = models.first().ok_or_else(|| {
+                Fail(2, format!("The server at {base_url} lists no models: choose one with --model (or RAP_MODEL)."))
+            })?;
+            eprintln!("Using model '{first}', the server's first; choose another with --model.");
+            backend.set_model(first.clone());
+        }
+    }
+    Ok(backend)
+}
+
+fn terminal_width() -> Option<u16> {
+    if !std::io::stderr().is_terminal() {
+        return None;
+    }
+    std::env::var("COLUMNS").ok().and_then(|c| c.parse().ok()).or(Some(120))
+}
+
+/// Prints what happens, briefly, on standard error.
+fn progress(event: &Event) {
+    match event {
+        Event::Request { round, attempt, .. } if *attempt == 0 => {
+            eprintln!("Round {round}: asking the model for a plan...");
+        }
+        Event::Repair { problem, .. } => eprintln!("  the reply had no usable plan ({problem}); asking again"),
+        Event::Plan {
+            round,
+            plan,
+            nothing_missing,
+            ..
+        } => {
+            let note = if *nothing_missing { "; nothing is missing" } else { "" };
+            eprintln!("Round {round}: a plan of {} steps{note}.", plan.steps.len());
+        }
+        Event::Skipped { question, reason, .. } => {
+            eprintln!("  not asked ({}): {question}", serde_json::to_value(reason).unwrap_or_default())
+        }
+        _ => {}
+    }
+}
+
+async fn plan_async(args: PlanArgs) -> Result<i32, Fail> {
+    let width = terminal_width();
+    let profile = read_profile(&args.world)?;
+    let Task {
+        command,
+        scene,
+        mut person,
+    } = task(&args, width)?;
+    let backend = backend(&args).await?;
+    let mut log = SessionLog::create(&args.sessions).map_err(|m| Fail(1, m))?;
+    let log_path = log.path().display().to_string();
+
+    let cfg = SessionConfig {
+        command,
+        strategy: strategy(&args.world),
+        profile,
+        scene,
+        budget: Budget {
+            max_rounds: args.max_rounds,
+            max_questions: args.max_questions,
+            max_repairs: args.max_repairs,
+        },
+        temperature: args.temperature,
+        max_tokens: args.max_tokens,
+    };
+    let (mut session, started) = Session::new(cfg);
+    for e in &started {
+        log.write(e);
+    }
+    eprintln!("Planning with {}.", backend.describe());
+
+    let mut on_event = |e: &Event| {
+        log.write(e);
+        progress(e);
+    };
+    let outcome = tokio::select! {
+        outcome = drive(&mut session, &backend, person.as_mut(), &mut on_event) => Some(outcome),
+        _ = tokio::signal::ctrl_c() => None,
+    };
+    let outcome = match outcome {
+        Some(o) => o,
+        None => {
+            let o = session.snapshot(FinishReason::Failed, Some("interrupted by Ctrl-C".into()));
+            log.write(&Event::Finished {
+                outcome: Box::new(o.clone()),
+            });
+            eprintln!("\nInterrupted; everything so far is in {log_path}.");
+            return Ok(130);
+        }
+    };
+    if let Some(err) = log.error() {
+        eprintln!("warning: {err}");
+    }
+    print_outcome(&outcome, &log_path, &backend, args.json, width);
+    Ok(if outcome.final_plan.is_some() { 0 } else { 1 })
+}
+
+fn print_outcome(outcome: &Outcome, log_path: &str, backend: &OpenAiBackend, json: bool, width: Option<u16>) {
+    if json {
+        println!("{}", result_json(outcome, log_path, &backend.describe()));
+    } else {
+        print!("{}", outcome_report(outcome, log_path, width.or(std::io::stdout().is_terminal().then_some(120))));
+    }
+    if let Some(why) = &outcome.failure {
+        eprintln!("error: {why}");
+    }
+}
+
+/// The `--json` result: the outcome plus the model and the session log's path.
+pub fn result_json(outcome: &Outcome, session_log: &str, model: &str) -> Value {
+    let mut v = serde_json::to_value(outcome).unwrap_or_else(|_| json!({}));
+    if let Value::Object(map) = &mut v {
+        map.insert("model".into(), json!(model));
+        map.insert("session_log".into(), json!(session_log));
+    }
+    v
+}

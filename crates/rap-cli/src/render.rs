@@ -1,0 +1,97 @@
+//! Plans, diffs and results as text for people. Pure: returns strings.
+
+use comfy_table::{ContentArrangement, Table, presets::UTF8_FULL_CONDENSED};
+use rap_core::{Mark, Outcome, Plan, diff_plans};
+
+/// A plan as a table. With `marks`, a first column shows `+` added, `~` changed and `-`
+/// removed steps. `width` fixes the table width (for a terminal); `None` lays it out
+/// without wrapping.
+pub fn plan_table(plan: &Plan, marks: Option<&[Mark]>, width: Option<u16>) -> String {
+    let mut table = Table::new();
+    table.load_preset(UTF8_FULL_CONDENSED);
+    match width {
+        Some(w) => {
+            table.set_content_arrangement(ContentArrangement::Dynamic);
+            table.set_width(w);
+        }
+        None => {
+            table.set_content_arrangement(ContentArrangement::Disabled);
+        }
+    }
+    let cols = plan.columns();
+    let mut header: Vec<String> = Vec::new();
+    if marks.is_some() {
+        header.push(String::new());
+    }
+    header.push("#".into());
+    header.extend(cols.iter().cloned());
+    table.set_header(header);
+    for (i, step) in plan.steps.iter().enumerate() {
+        let mut row: Vec<String> = Vec::new();
+        if let Some(m) = marks {
+            row.push(mark_symbol(m.get(i).copied().unwrap_or(Mark::Same)).into());
+        }
+        row.push((i + 1).to_string());
+        row.extend(cols.iter().map(|c| step.get(c).unwrap_or_else(|| "-".into())));
+        table.add_row(row);
+    }
+    table.to_string()
+}
+
+fn mark_symbol(m: Mark) -> &'static str {
+    match m {
+        Mark::Same => "",
+        Mark::Changed => "~",
+        Mark::Added => "+",
+        Mark::Removed => "-",
+    }
+}
+
+/// The end-of-session report: first plan and final plan with the differences marked,
+/// then the figures and the session log's path.
+pub fn outcome_report(outcome: &Outcome, session_log: &str, width: Option<u16>) -> String {
+    let mut out = String::new();
+    match (&outcome.initial_plan, &outcome.final_plan) {
+        (Some(first), Some(last)) if outcome.rounds > 1 => {
+            let diff = diff_plans(first, last);
+            out.push_str("First plan (from the command alone; - = gone in the final plan)\n");
+            out.push_str(&plan_table(first, Some(&diff.before), width));
+            out.push_str("\n\nFinal plan (+ = added, ~ = changed)\n");
+            out.push_str(&plan_table(last, Some(&diff.after), width));
+            out.push('\n');
+        }
+        (_, Some(last)) => {
+            out.push_str("Final plan\n");
+            out.push_str(&plan_table(last, None, width));
+            out.push('\n');
+        }
+        (Some(first), None) => {
+            out.push_str("Last plan before the failure (not final)\n");
+            out.push_str(&plan_table(first, None, width));
+            out.push('\n');
+        }
+        (None, None) => {}
+    }
+    if !outcome.questions.is_empty() {
+        out.push_str("\nQuestions and answers\n");
+        for q in &outcome.questions {
+            let a = q.answer.as_deref().unwrap_or("(declined)");
+            out.push_str(&format!("  [round {}] {}\n      -> {}\n", q.round, q.text, a));
+        }
+    }
+    let answered = outcome.questions.iter().filter(|q| q.answer.is_some()).count();
+    out.push_str(&format!(
+        "\nFinished: {} after {} round(s), {} question(s) ({} answered), {} prompt + {} completion tokens.\n",
+        outcome.finished.as_str(),
+        outcome.rounds,
+        outcome.questions.len(),
+        answered,
+        outcome.usage.prompt_tokens,
+        outcome.usage.completion_tokens
+    ));
+    if let Some(f) = &outcome.failure {
+        out.push_str(&format!("Failure: {f}\n"));
+    }
+    out.push_str(&format!("Session log: {session_log}\n"));
+    out
+}

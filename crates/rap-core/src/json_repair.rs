@@ -1,0 +1,296 @@
+//! Finding and mending JSON inside model replies: code fences, prose around it, trailing
+//! commas, comments, curly quotes, Python literals and replies cut off mid-value.
+
+use serde_json::Value;
+
+/// One JSON value found in a reply, with how it had to be mended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FoundJson {
+    /// The parsed value.
+    pub value: Value,
+    /// Byte range of the source text in the reply.
+    pub span: std::ops::Range<usize>,
+    /// What was mended to parse it (empty when it parsed as it was).
+    pub repairs: Vec<&'static str>,
+    /// Whether the value came from a fenced code block.
+    pub fenced: bool,
+}
+
+/// All top-level JSON objects and arrays in `text`, in order, mended where needed.
+/// Fenced blocks come first when there are any, since models put the real answer there.
+pub fn find_json(text: &str) -> Vec<FoundJson> {
+    let mut found = Vec::new();
+    for (start, end) in fenced_blocks(text) {
+        let body = &text[start..end];
+        if let Some(rel) = body.find(['[', '{']) {
+            let (end_rel, closed) = scan_value(body, rel);
+            if let Some((value, repairs)) = parse_lenient(&body[rel..end_rel], closed) {
+                found.push(FoundJson {
+                    value,
+                    span: start + rel..start + end_rel,
+                    repairs,
+                    fenced: true,
+                });
+            }
+        }
+    }
+    let mut pos = 0;
+    while let Some(rel) = text[pos..].find(['[', '{']) {
+        let start = pos + rel;
+        let (end, closed) = scan_value(text, start);
+        let inside_found = found.iter().any(|f| f.span.contains(&start));
+        if !inside_found && let Some((value, repairs)) = parse_lenient(&text[start..end], closed) {
+            found.push(FoundJson {
+                value,
+                span: start..end,
+                repairs,
+                fenced: false,
+            });
+            pos = end;
+        } else {
+            pos = start + 1;
+        }
+    }
+    found
+}
+
+/// Byte ranges of the bodies of ``` fenced blocks (an unclosed fence runs to the end).
+fn fenced_blocks(text: &str) -> Vec<(usize, usize)> {
+    let mut blocks = Vec::new();
+    let mut pos = 0;
+    while let Some(rel) = text[pos..].find("```") {
+        let open = pos + rel + 3;
+        // Skip the info string (`json`, `JSON`, ...) up to the end of the line.
+        let body_start = text[open..].find('\n').map_or(text.len(), |n| open + n + 1);
+        let close = text[body_start..].find("```").map_or(text.len(), |n| body_start + n);
+        blocks.push((body_start, close));
+        pos = (close + 3).min(text.len());
+        if close >= text.len() {
+            break;
+        }
+    }
+    blocks
+}
+
+/// From an opening bracket at `start`, the end of its value and whether it closed.
+/// Strings are respected, so brackets inside them do not count.
+fn scan_value(text: &str, start: usize) -> (usize, bool) {
+    let bytes = text.as_bytes();
+    let mut depth = 0usize;
+    let mut in_str = false;
+    let mut escaped = false;
+    for (i, &b) in bytes.iter().enumerate().skip(start) {
+        if in_str {
+            match b {
+                _ if escaped => escaped = false,
+                b'\\' => escaped = true,
+                b'"' => in_str = false,
+                _ => {}
+            }
+            continue;
+        }
+        match b {
+            b'"' => in_str = true,
+            b'[' | b'{' => depth += 1,
+            b']' | b'}' => {
+                depth = depth.saturating_sub(1);
+                if depth == 0 {
+                    return (i + 1, true);
+                }
+            }
+            _ => {}
+        }
+    }
+    (text.len(), false)
+}
+
+/// Parses `src` as JSON, mending what models commonly get wrong. `closed` says whether the
+/// brackets balanced; when not, the value is closed where it was cut off.
+pub fn parse_lenient(src: &str, closed: bool) -> Option<(Value, Vec<&'static str>)> {
+    if let Ok(v) = serde_json::from_str::<Value>(src) {
+        return Some((v, Vec::new()));
+    }
+    let mut repairs = Vec::new();
+    let fixed = normalise(src, &mut repairs);
+    if closed {
+        let mended = strip_trailing_commas(&fixed, &mut repairs);
+        return serde_json::from_str::<Value>(&mended).ok().map(|v| (v, repairs));
+    }
+    // Cut off: keep what is complete. First try ending after the last whole object (so a
+    // half-written step is dropped, not kept with a cut-off value), then close as it is.
+    let mut cut = src.len();
+    for _ in 0..64 {
+        let Some(pos) = src[..cut].rfind('}') else { break };
+        cut = pos;
+        let head = close_truncated(&normalise(&src[..=pos], &mut Vec::new()));
+        let head = strip_trailing_commas(&head, &mut repairs);
+        if let Ok(v) = serde_json::from_str::<Value>(&head) {
+            repairs.push("closed a reply that was cut off, dropping its incomplete last item");
+            return Some((v, repairs));
+        }
+    }
+    let mended = strip_trailing_commas(&close_truncated(&fixed), &mut repairs);
+    repairs.push("closed a reply that was cut off");
+    serde_json::from_str::<Value>(&mended).ok().map(|v| (v, repairs))
+}
+
+/// Curly quotes, comments and Python literals outside strings.
+fn normalise(src: &str, repairs: &mut Vec<&'static str>) -> String {
+    let mut out = String::with_capacity(src.len());
+    let chars: Vec<char> = src.chars().collect();
+    let mut i = 0;
+    let mut in_str = false;
+    let mut escaped = false;
+    let note = |r: &'static str, repairs: &mut Vec<&'static str>| {
+        if !repairs.contains(&r) {
+            repairs.push(r);
+        }
+    };
+    while i < chars.len() {
+        let c = chars[i];
+        if in_str {
+            match c {
+                _ if escaped => escaped = false,
+                '\\' => escaped = true,
+                '"' | '\u{201d}' => {
+                    in_str = false;
+                    if c != '"' {
+                        note("replaced curly quotes", repairs);
+                    }
+                    out.push('"');
+                    i += 1;
+                    continue;
+                }
+                '\n' => {
+                    // A raw newline inside a string is invalid JSON; keep it as an escape.
+                    out.push_str("\\n");
+                    note("escaped line breaks inside strings", repairs);
+                    i += 1;
+                    continue;
+                }
+                _ => {}
+            }
+            out.push(c);
+            i += 1;
+            continue;
+        }
+        match c {
+            '"' | '\u{201c}' | '\u{201d}' => {
+                if c != '"' {
+                    note("replaced curly quotes", repairs);
+                }
+                in_str = true;
+                out.push('"');
+            }
+            '/' if chars.get(i + 1) == Some(&'/') => {
+                while i < chars.len() && chars[i] != '\n' {
+                    i += 1;
+                }
+                note("removed comments", repairs);
+                continue;
+            }
+            '/' if chars.get(i + 1) == Some(&'*') => {
+                i += 2;
+                while i + 1 < chars.len() && !(chars[i] == '*' && chars[i + 1] == '/') {
+                    i += 1;
+                }
+                i += 2;
+                note("removed comments", repairs);
+                continue;
+            }
+            c if c.is_ascii_alphabetic() => {
+                let start = i;
+                while i < chars.len() && chars[i].is_ascii_alphanumeric() {
+                    i += 1;
+                }
+                let word: String = chars[start..i].iter().collect();
+                let mapped = match word.as_str() {
+                    "None" | "NULL" | "Null" => "null",
+                    "True" | "TRUE" => "true",
+                    "False" | "FALSE" => "false",
+                    w => w,
+                };
+                if mapped != word {
+                    note("replaced Python literals", repairs);
+                }
+                out.push_str(mapped);
+                continue;
+            }
+            _ => out.push(c),
+        }
+        i += 1;
+    }
+    out
+}
+
+/// Removes commas that stand right before a closing bracket, outside strings.
+fn strip_trailing_commas(src: &str, repairs: &mut Vec<&'static str>) -> String {
+    let mut out = String::with_capacity(src.len());
+    let mut in_str = false;
+    let mut escaped = false;
+    let chars: Vec<char> = src.chars().collect();
+    for (i, &c) in chars.iter().enumerate() {
+        if in_str {
+            match c {
+                _ if escaped => escaped = false,
+                '\\' => escaped = true,
+                '"' => in_str = false,
+                _ => {}
+            }
+        } else if c == '"' {
+            in_str = true;
+        } else if c == ',' {
+            let next = chars[i + 1..].iter().find(|c| !c.is_whitespace());
+            if matches!(next, Some(']') | Some('}') | None) {
+                if !repairs.contains(&"removed trailing commas") {
+                    repairs.push("removed trailing commas");
+                }
+                continue;
+            }
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// Closes an unterminated string and every open bracket, dropping a dangling key or comma.
+fn close_truncated(src: &str) -> String {
+    let mut stack = Vec::new();
+    let mut in_str = false;
+    let mut escaped = false;
+    for c in src.chars() {
+        if in_str {
+            match c {
+                _ if escaped => escaped = false,
+                '\\' => escaped = true,
+                '"' => in_str = false,
+                _ => {}
+            }
+            continue;
+        }
+        match c {
+            '"' => in_str = true,
+            '[' => stack.push(']'),
+            '{' => stack.push('}'),
+            ']' | '}' => {
+                stack.pop();
+            }
+            _ => {}
+        }
+    }
+    let mut out = src.to_string();
+    if in_str {
+        out.push('"');
+    }
+    // A value cut right after `"key":` or a comma cannot be closed as it is: complete it.
+    let trimmed = out.trim_end();
+    if trimmed.ends_with(':') {
+        out = format!("{trimmed} null");
+    } else if trimmed.ends_with(',') {
+        out = trimmed.trim_end_matches(',').to_string();
+    }
+    while let Some(c) = stack.pop() {
+        out.push(c);
+    }
+    out
+}

@@ -1,0 +1,22 @@
+//! The pure core of rap: the Robot Action Plan, prompts, reply parsing and the
+//! plan-analyse-ask loop. Nothing here does I/O; the model and the person are reached
+//! through the [`Model`] and [`Person`] traits.
+
+pub mod json_repair;
+pub mod model;
+pub mod person;
+pub mod plan;
+pub mod profile;
+pub mod prompt;
+pub mod reply;
+pub mod scenario;
+pub mod session;
+
+pub use model::{BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage};
+pub use person::{Person, Refuser, drive};
+pub use plan::{Mark, Plan, PlanDiff, Step, diff_plans};
+pub use profile::RobotProfile;
+pub use prompt::{QA, Strategy};
+pub use reply::{Importance, ParsedReply, Question, parse_reply};
+pub use scenario::{Scenario, SimulatedPerson};
+pub use session::{Action, Ask, AskedQuestion, Budget, Event, FinishReason, Outcome, Session, SessionConfig};

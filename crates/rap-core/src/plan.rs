@@ -1,0 +1,161 @@
+//! The Robot Action Plan (RAP): an ordered list of steps.
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
+
+/// The names of the five keys every step has, in the order the paper gives them.
+pub const CORE_KEYS: [&str; 5] = ["ACTION", "OBJECT", "ROBOT POSITION", "GRIPPER_L", "GRIPPER_R"];
+
+/// One step of a plan.
+///
+/// `GRIPPER_L`/`GRIPPER_R` are `null` when that hand is empty. Any further keys
+/// (`TIME`, `LOCATION`, `CUT_SIZE`, ...) are ones the model added, in its order.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct Step {
+    /// The motion class, e.g. `MOVE`, `GRASP`, `OPEN`.
+    #[serde(rename = "ACTION")]
+    pub action: String,
+    /// The target of the motion, `null` when the action has none.
+    #[serde(rename = "OBJECT")]
+    #[schemars(required)]
+    pub object: Option<String>,
+    /// Where the robot is while it does this step.
+    #[serde(rename = "ROBOT POSITION")]
+    #[schemars(required)]
+    pub robot_position: Option<String>,
+    /// What the left hand holds after the step, `null` when empty.
+    #[serde(rename = "GRIPPER_L")]
+    #[schemars(required)]
+    pub gripper_l: Option<String>,
+    /// What the right hand holds after the step, `null` when empty.
+    #[serde(rename = "GRIPPER_R")]
+    #[schemars(required)]
+    pub gripper_r: Option<String>,
+    /// Further keys the model added, in its order.
+    #[serde(flatten)]
+    pub extra: Map<String, Value>,
+}
+
+impl Step {
+    /// The value of a key by its RAP name, as display text (`None` for null or absent).
+    pub fn get(&self, key: &str) -> Option<String> {
+        match key {
+            "ACTION" => Some(self.action.clone()),
+            "OBJECT" => self.object.clone(),
+            "ROBOT POSITION" => self.robot_position.clone(),
+            "GRIPPER_L" => self.gripper_l.clone(),
+            "GRIPPER_R" => self.gripper_r.clone(),
+            other => self.extra.get(other).and_then(value_text),
+        }
+    }
+}
+
+/// A whole plan: the steps in order. Serialises as a bare JSON array, as the paper's RAP.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(transparent)]
+pub struct Plan {
+    /// The steps, first to last.
+    pub steps: Vec<Step>,
+}
+
+impl Plan {
+    /// Every key used by any step: the five core keys, then extras in first-seen order.
+    pub fn columns(&self) -> Vec<String> {
+        let mut cols: Vec<String> = CORE_KEYS.iter().map(|k| k.to_string()).collect();
+        for step in &self.steps {
+            for key in step.extra.keys() {
+                if !cols.iter().any(|c| c == key) {
+                    cols.push(key.clone());
+                }
+            }
+        }
+        cols
+    }
+
+    /// The plan as compact JSON text, as a scorer matches it.
+    pub fn to_json_text(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+}
+
+/// A JSON value as display text: strings bare, null as `None`, anything else as JSON.
+pub fn value_text(v: &Value) -> Option<String> {
+    match v {
+        Value::Null => None,
+        Value::String(s) => Some(s.clone()),
+        other => Some(other.to_string()),
+    }
+}
+
+/// The JSON Schema of a plan, as `rap schema` prints it.
+pub fn plan_schema() -> Value {
+    let schema = schemars::schema_for!(Plan);
+    serde_json::to_value(schema).unwrap_or(Value::Null)
+}
+
+/// How a step of one plan relates to the other plan, for showing two plans side by side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mark {
+    /// The same step is in both plans.
+    Same,
+    /// The step is matched in the other plan but some values differ.
+    Changed,
+    /// The step is only in the later plan.
+    Added,
+    /// The step is only in the earlier plan.
+    Removed,
+}
+
+/// The result of comparing two plans step by step.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PlanDiff {
+    /// One mark per step of the earlier plan.
+    pub before: Vec<Mark>,
+    /// One mark per step of the later plan.
+    pub after: Vec<Mark>,
+}
+
+/// Compares two plans: steps are aligned by their `ACTION` and `OBJECT` (longest common
+/// subsequence), then aligned steps whose other values differ are marked changed.
+pub fn diff_plans(before: &Plan, after: &Plan) -> PlanDiff {
+    let key = |s: &Step| (s.action.to_lowercase(), s.object.clone().map(|o| o.to_lowercase()));
+    let a: Vec<_> = before.steps.iter().map(key).collect();
+    let b: Vec<_> = after.steps.iter().map(key).collect();
+    // Classic LCS table; plans are tens of steps, so quadratic is fine.
+    let mut lcs = vec![vec![0usize; b.len() + 1]; a.len() + 1];
+    for i in (0..a.len()).rev() {
+        for j in (0..b.len()).rev() {
+            lcs[i][j] = if a[i] == b[j] {
+                lcs[i + 1][j + 1] + 1
+            } else {
+                lcs[i + 1][j].max(lcs[i][j + 1])
+            };
+        }
+    }
+    let mut marks_a = vec![Mark::Removed; a.len()];
+    let mut marks_b = vec![Mark::Added; b.len()];
+    let (mut i, mut j) = (0, 0);
+    while i < a.len() && j < b.len() {
+        if a[i] == b[j] {
+            let mark = if before.steps[i] == after.steps[j] {
+                Mark::Same
+            } else {
+                Mark::Changed
+            };
+            marks_a[i] = mark;
+            marks_b[j] = mark;
+            i += 1;
+            j += 1;
+        } else if lcs[i + 1][j] >= lcs[i][j + 1] {
+            i += 1;
+        } else {
+            j += 1;
+        }
+    }
+    PlanDiff {
+        before: marks_a,
+        after: marks_b,
+    }
+}

@@ -1,0 +1,73 @@
+//! The robot profile: what the robot can do and where things start, for the prompt's
+//! Prerequisites part.
+
+use serde::{Deserialize, Serialize};
+
+/// A robot and its initial state, read from TOML.
+///
+/// ```toml
+/// name = "two-arm helper"
+/// capabilities = ["The robot has two robotic arms.", "..."]
+/// initial_state = ["The robot is currently in the living room.", "..."]
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotProfile {
+    /// A short name, shown in session logs.
+    pub name: String,
+    /// What the robot is and can do, one sentence each.
+    pub capabilities: Vec<String>,
+    /// Where the robot, the person and things are when the command is given.
+    #[serde(default)]
+    pub initial_state: Vec<String>,
+}
+
+/// A profile file that could not be read as a profile.
+#[derive(Debug, thiserror::Error)]
+#[error("the robot profile is not valid: {0}")]
+pub struct ProfileError(String);
+
+impl RobotProfile {
+    /// The paper's robot: two 7-DoF arms, a camera, a mapped home, in the living room with
+    /// MASTER.
+    pub fn paper() -> Self {
+        let s = |x: &str| x.to_string();
+        RobotProfile {
+            name: s("paper"),
+            capabilities: vec![
+                s("The robot has two arms, a left one and a right one."),
+                s("Each arm has seven degrees of freedom."),
+                s("The robot can grasp and release objects with either hand whenever it needs to."),
+                s("The robot has a camera and can see what objects look like."),
+                s("The robot has a map of the whole home made in advance."),
+            ],
+            initial_state: vec![
+                s("The robot is in the living room."),
+                s("The person who gives the commands, called MASTER, sits on a chair in the living room."),
+            ],
+        }
+    }
+
+    /// Reads a profile from TOML text.
+    pub fn from_toml(text: &str) -> Result<Self, ProfileError> {
+        let profile: RobotProfile = toml::from_str(text).map_err(|e| ProfileError(e.message().to_string()))?;
+        if profile.capabilities.is_empty() {
+            return Err(ProfileError("it lists no capabilities".into()));
+        }
+        Ok(profile)
+    }
+
+    /// The numbered Prerequisites list, with the scene text last when there is one.
+    pub fn prerequisites(&self, scene: Option<&str>) -> String {
+        let mut lines: Vec<String> = self.capabilities.iter().chain(&self.initial_state).cloned().collect();
+        if let Some(scene) = scene.map(str::trim).filter(|s| !s.is_empty()) {
+            lines.push(format!("What the robot knows is there: {scene}"));
+        }
+        lines
+            .iter()
+            .enumerate()
+            .map(|(i, l)| format!("{}. {l}", i + 1))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}

@@ -1,0 +1,217 @@
+//! Prompt building. The `paper` strategy: one system prompt with the paper's five parts
+//! (Role, Prerequisites, Process, Output, Example) and the whole chat each round.
+
+use crate::model::{ChatMessage, Role};
+use crate::profile::RobotProfile;
+use serde::{Deserialize, Serialize};
+
+/// How prompts are built and replies requested.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Strategy {
+    /// Faithful to the paper: five-part system prompt, whole history, free-text reply.
+    Paper,
+}
+
+impl Strategy {
+    /// The name used on the command line and in logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::Paper => "paper",
+        }
+    }
+}
+
+impl std::str::FromStr for Strategy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "paper" => Ok(Strategy::Paper),
+            other => Err(format!("unknown strategy '{other}' (known: paper)")),
+        }
+    }
+}
+
+const ROLE: &str = "\
+You plan the actions of a household robot. MASTER gives the robot a short command. Your job \
+is to turn it into a Robot Action Plan (RAP) precise enough for the robot to carry out \
+without guessing. A short command leaves things out, so you also work out what the robot \
+still does not know and ask MASTER about it, then improve the RAP with the answers.";
+
+const PROCESS: &str = "\
+Every reply has exactly three parts, in this order, each starting with its label on a line \
+of its own:
+
+a) RAP
+Write the full, revised RAP as a JSON list (the format is under Output). Base it on the \
+command and on everything MASTER has answered so far. The first time, you only have the \
+command. Make every step unambiguous for the robot. Do not add tasks MASTER did not ask \
+for.
+
+b) Analysis
+Think step by step about what the robot would still lack to carry out this RAP: where \
+things are, how much, how long, which tool, where the result goes. List the information \
+that should be added. If nothing is missing, write only: none
+
+c) Questions
+Ask MASTER for the information you listed in b), one numbered question per line. Several \
+questions at once are fine; ask only what matters for doing the task. MASTER may answer \
+some, all or none of them; when MASTER declines, decide sensibly yourself and do not ask \
+the same thing again. If you have no questions, write only: none";
+
+const OUTPUT: &str = "\
+The RAP is a JSON list of steps in the order the robot does them. Every step is an object \
+with these keys:
+- \"ACTION\": the kind of motion (for example MOVE, FIND, GRASP, PLACE, OPEN, CLOSE, POUR, \
+CUT, WAIT, GIVE);
+- \"OBJECT\": what the motion acts on (null when nothing);
+- \"ROBOT POSITION\": where the robot is during the step;
+- \"GRIPPER_L\" and \"GRIPPER_R\": what the left and the right hand hold after the step \
+(null when the hand is empty).
+Add further keys to a step when it needs them (for example \"TIME\", \"LOCATION\", \
+\"AMOUNT\"). Write the list inside a ```json code block.";
+
+const EXAMPLE_DRINK: &str = r#"Command: Get me an energy drink from the refrigerator in the kitchen.
+
+a) RAP
+```json
+[
+  {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "OPEN", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "FIND", "OBJECT": "energy drink", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "GRASP", "OBJECT": "energy drink", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "energy drink"},
+  {"ACTION": "CLOSE", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "energy drink"},
+  {"ACTION": "MOVE", "OBJECT": "living room", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "energy drink"},
+  {"ACTION": "GIVE", "OBJECT": "energy drink", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}
+]
+```
+
+b) Analysis
+1. The refrigerator may hold several drinks; the robot needs the brand or the look of the can.
+2. It is not said whether MASTER wants it opened or handed over closed.
+Information to add: the brand of the energy drink; whether to open it.
+
+c) Questions
+1. Which energy drink should I bring (brand or colour of the can)?
+2. Shall I open the can before I give it to you?
+
+MASTER: 1. The blue can from Monster. 2. I don't know, decide yourself.
+
+a) RAP
+```json
+[
+  {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "OPEN", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "FIND", "OBJECT": "blue Monster energy drink can", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "GRASP", "OBJECT": "blue Monster energy drink can", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "energy drink can"},
+  {"ACTION": "CLOSE", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "energy drink can"},
+  {"ACTION": "MOVE", "OBJECT": "living room", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "energy drink can"},
+  {"ACTION": "GIVE", "OBJECT": "energy drink can", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null, "NOTE": "hand it over unopened"}
+]
+```
+
+b) Analysis
+none
+
+c) Questions
+none"#;
+
+const EXAMPLE_MILK: &str = r#"Command: Make banana milk.
+
+a) RAP
+```json
+[
+  {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "FIND", "OBJECT": "banana", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "GRASP", "OBJECT": "banana", "ROBOT POSITION": "kitchen", "GRIPPER_L": "banana", "GRIPPER_R": null},
+  {"ACTION": "PUT_IN", "OBJECT": "blender", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "POUR", "OBJECT": "milk", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "BLEND", "OBJECT": "blender", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}
+]
+```
+
+b) Analysis
+1. Where the banana, the milk and the blender are is unknown.
+2. The amount of milk and the blending time are not given.
+3. How the drink is served is not given.
+Information to add: locations of banana, milk and blender; amount of milk; blending time; serving.
+
+c) Questions
+1. Where are the bananas, the milk and the blender?
+2. How much milk, and how long should I blend?
+3. How should I serve it?
+
+MASTER: 1. Bananas are in the fruit basket on the table, the milk in the refrigerator, the blender on the counter. 2. 200 ml, blend for 30 seconds. 3. (no answer)
+
+a) RAP
+```json
+[
+  {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "FIND", "OBJECT": "banana", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "LOCATION": "fruit basket on the table"},
+  {"ACTION": "GRASP", "OBJECT": "banana", "ROBOT POSITION": "kitchen", "GRIPPER_L": "banana", "GRIPPER_R": null},
+  {"ACTION": "PUT_IN", "OBJECT": "blender", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "OPEN", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "GRASP", "OBJECT": "milk", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "milk"},
+  {"ACTION": "CLOSE", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "milk"},
+  {"ACTION": "POUR", "OBJECT": "blender", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": "milk", "AMOUNT": "200 ml"},
+  {"ACTION": "PLACE", "OBJECT": "milk", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "LOCATION": "refrigerator"},
+  {"ACTION": "BLEND", "OBJECT": "blender", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": null, "TIME": "30 seconds"},
+  {"ACTION": "POUR", "OBJECT": "glass", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": "blender jug"},
+  {"ACTION": "GIVE", "OBJECT": "glass of banana milk", "ROBOT POSITION": "living room", "GRIPPER_L": "glass of banana milk", "GRIPPER_R": null}
+]
+```
+
+b) Analysis
+none
+
+c) Questions
+none"#;
+
+/// The `paper` strategy's system prompt for a robot profile and an optional scene.
+pub fn paper_system_prompt(profile: &RobotProfile, scene: Option<&str>) -> String {
+    format!(
+        "# Role\n{ROLE}\n\n# Prerequisites\n{}\n\n# Process\n{PROCESS}\n\n# Output\n{OUTPUT}\n\n\
+         # Example 1\n{EXAMPLE_DRINK}\n\n# Example 2\n{EXAMPLE_MILK}\n",
+        profile.prerequisites(scene)
+    )
+}
+
+/// The first user message: the command alone.
+pub fn command_message(command: &str) -> ChatMessage {
+    ChatMessage::new(Role::User, format!("Command: {}", command.trim()))
+}
+
+/// One answer of the person to one question, for building the next message.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct QA {
+    /// The question as asked.
+    pub question: String,
+    /// The answer, or `None` when the person declined.
+    pub answer: Option<String>,
+}
+
+/// The text a declined question is passed on with, so the model decides by itself.
+pub const REFUSAL_TEXT: &str = "(no answer: MASTER does not know or leaves it to you; decide sensibly yourself)";
+
+/// The user message that carries the person's answers back to the model.
+pub fn answers_message(answers: &[QA]) -> ChatMessage {
+    let mut text = String::from("MASTER answers:\n");
+    for (i, qa) in answers.iter().enumerate() {
+        let a = qa.answer.as_deref().unwrap_or(REFUSAL_TEXT);
+        text.push_str(&format!("{}. Q: {}\n   A: {}\n", i + 1, qa.question, a));
+    }
+    text.push_str("\nWrite the revised a) RAP, b) Analysis and c) Questions.");
+    ChatMessage::new(Role::User, text)
+}
+
+/// The user message sent when a reply held no usable plan, saying what was wrong.
+pub fn repair_message(problem: &str) -> ChatMessage {
+    ChatMessage::new(
+        Role::User,
+        format!(
+            "Your last reply could not be used: {problem}. Reply again with all three parts: \
+             a) RAP as a JSON list of step objects with the keys ACTION, OBJECT, ROBOT POSITION, \
+             GRIPPER_L and GRIPPER_R inside a ```json code block, b) Analysis, c) Questions."
+        ),
+    )
+}

@@ -1,0 +1,543 @@
+//! Reading model replies: a best-effort plan, analysis and questions plus diagnostics.
+//! Nothing here panics on any input; what could not be read is said in a diagnostic.
+
+use crate::json_repair::{FoundJson, find_json};
+use crate::plan::{Plan, Step};
+use regex::Regex;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
+use std::sync::LazyLock;
+
+/// How much a missing fact matters to the task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Importance {
+    /// The robot cannot do the task right without it.
+    Critical,
+    /// The result is better with it.
+    Useful,
+    /// Nice to know.
+    Optional,
+}
+
+/// A question the model wants to ask the person.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Question {
+    /// The question as the person reads it.
+    pub text: String,
+    /// How much it matters, when the model said.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub importance: Option<Importance>,
+    /// Why it is asked, when the model said.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+/// Something in a reply that had to be mended, guessed or left out.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Diagnostic {
+    /// A stable machine-readable kind.
+    pub code: DiagCode,
+    /// What happened, for people.
+    pub message: String,
+}
+
+/// The kinds of [`Diagnostic`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DiagCode {
+    /// No JSON plan with at least one step was found.
+    NoPlan,
+    /// The JSON had to be mended to parse.
+    RepairedJson,
+    /// A step lacks one of the five core keys.
+    MissingKey,
+    /// A step was not an object and was dropped.
+    BadStep,
+    /// A value was not a string and was turned into text.
+    CoercedValue,
+    /// The reply had no analysis section.
+    NoAnalysis,
+    /// The reply had no questions section; questions were looked for elsewhere.
+    NoQuestionsSection,
+}
+
+/// What one reply said.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ParsedReply {
+    /// The plan, when a usable one was found.
+    pub plan: Option<Plan>,
+    /// The uncertainty analysis text.
+    pub analysis: String,
+    /// Whether the analysis says nothing is missing (`none`).
+    pub nothing_missing: bool,
+    /// What the model says is missing, as a list (structured replies only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub missing: Vec<String>,
+    /// The questions, in the model's order.
+    pub questions: Vec<Question>,
+    /// What had to be mended or guessed.
+    pub diagnostics: Vec<Diagnostic>,
+}
+
+impl ParsedReply {
+    fn diag(&mut self, code: DiagCode, message: impl Into<String>) {
+        self.diagnostics.push(Diagnostic {
+            code,
+            message: message.into(),
+        });
+    }
+}
+
+/// Reads a reply in either shape: the paper's free text with `a)`, `b)`, `c)` sections, or
+/// a structured JSON object `{plan, analysis, missing, questions}`.
+pub fn parse_reply(text: &str) -> ParsedReply {
+    let text = strip_thinking(text);
+    let text = text.as_ref();
+    let found = find_json(text);
+    if let Some(obj) = found.iter().find(|f| is_structured(&f.value)) {
+        return parse_structured(obj);
+    }
+    parse_sections(text, &found)
+}
+
+/// Drops `<think>...</think>` blocks that reasoning models put before the answer (an
+/// unclosed one runs to the end, so nothing of it is read as the plan).
+fn strip_thinking(text: &str) -> std::borrow::Cow<'_, str> {
+    if !text.contains("<think>") {
+        return text.into();
+    }
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(start) = rest.find("<think>") {
+        out.push_str(&rest[..start]);
+        match rest[start..].find("</think>") {
+            Some(end) => rest = &rest[start + end + "</think>".len()..],
+            None => rest = "",
+        }
+    }
+    out.push_str(rest);
+    out.into()
+}
+
+fn is_structured(v: &Value) -> bool {
+    v.as_object().is_some_and(|o| {
+        find_key(o, &["plan", "rap"]).is_some() && find_key(o, &["questions", "analysis"]).is_some()
+    })
+}
+
+/// Looks a key up ignoring case, spaces, `_` and `-`.
+fn find_key<'a>(obj: &'a Map<String, Value>, names: &[&str]) -> Option<&'a Value> {
+    obj.iter().find(|(k, _)| names.contains(&norm_key(k).as_str())).map(|(_, v)| v)
+}
+
+fn norm_key(k: &str) -> String {
+    k.trim()
+        .chars()
+        .filter(|c| !matches!(c, ' ' | '_' | '-'))
+        .flat_map(char::to_lowercase)
+        .collect()
+}
+
+fn parse_structured(found: &FoundJson) -> ParsedReply {
+    let mut out = ParsedReply::default();
+    note_repairs(&mut out, found);
+    let obj = found.value.as_object().cloned().unwrap_or_default();
+    if let Some(plan_value) = find_key(&obj, &["plan", "rap"]) {
+        out.plan = plan_from_value(plan_value, &mut out);
+    }
+    if out.plan.is_none() {
+        out.diag(DiagCode::NoPlan, "the reply's \"plan\" holds no step with an ACTION");
+    }
+    out.analysis = find_key(&obj, &["analysis"]).map(text_of).unwrap_or_default();
+    out.missing = match find_key(&obj, &["missing"]) {
+        Some(Value::Array(items)) => items.iter().map(text_of).filter(|s| !is_none(s)).collect(),
+        Some(Value::String(s)) if !is_none(s) => vec![s.clone()],
+        _ => Vec::new(),
+    };
+    if let Some(Value::Array(items)) = find_key(&obj, &["questions"]) {
+        for item in items {
+            let q = match item {
+                Value::Object(q) => Question {
+                    text: find_key(q, &["question", "text", "q"]).map(text_of).unwrap_or_default(),
+                    importance: find_key(q, &["importance", "priority"])
+                        .and_then(|v| serde_json::from_value(Value::String(text_of(v).to_lowercase())).ok()),
+                    reason: find_key(q, &["reason", "why"]).map(text_of).filter(|s| !s.is_empty()),
+                },
+                other => Question {
+                    text: text_of(other),
+                    importance: None,
+                    reason: None,
+                },
+            };
+            if !q.text.trim().is_empty() && !is_none(&q.text) {
+                out.questions.push(q);
+            }
+        }
+    }
+    out.nothing_missing = out.questions.is_empty() && out.missing.is_empty()
+        || is_none(&out.analysis) && out.questions.is_empty();
+    out
+}
+
+fn text_of(v: &Value) -> String {
+    match v {
+        Value::String(s) => s.trim().to_string(),
+        Value::Null => String::new(),
+        other => other.to_string(),
+    }
+}
+
+fn note_repairs(out: &mut ParsedReply, found: &FoundJson) {
+    if !found.repairs.is_empty() {
+        let what = found.repairs.join(", ");
+        out.diag(DiagCode::RepairedJson, format!("the plan's JSON was mended: {what}"));
+    }
+}
+
+/// A section of a free-text reply.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Section {
+    Plan,
+    Analysis,
+    Questions,
+}
+
+static HEADING: LazyLock<Regex> = LazyLock::new(|| {
+    Regex::new(
+        r"(?im)^[ \t>#*_]*(?:\(?([abc])(?:-\d+)?\s*[\).:]|(robot action plan|make (?:the )?rap|rap|uncertainty analysis|analysis|questions(?: and answers)?|question)\s*(?:\*\*)?\s*:)",
+    )
+    .expect("heading regex")
+});
+
+static TITLE: LazyLock<Regex> = LazyLock::new(|| {
+    Regex::new(
+        r"(?i)^[\s*_]*(?:make\s+(?:the\s+|a\s+)?(?:modified\s+)?rap|robot action plan|rap|uncertainty analysis|analysis|questions?(?:\s+and\s+answers)?)\b[\s*_:.\-]*",
+    )
+    .expect("title regex")
+})
+;
+
+/// Byte ranges of the `a)`, `b)` and `c)` sections (a repeated letter continues its section).
+fn sections(text: &str) -> Vec<(Section, usize, usize)> {
+    let mut heads: Vec<(Section, usize, usize)> = Vec::new();
+    for caps in HEADING.captures_iter(text) {
+        let whole = caps.get(0).expect("match");
+        let sec = if let Some(letter) = caps.get(1) {
+            match letter.as_str().to_ascii_lowercase().as_str() {
+                "a" => Section::Plan,
+                "b" => Section::Analysis,
+                _ => Section::Questions,
+            }
+        } else {
+            let word = caps.get(2).map(|m| m.as_str().to_lowercase()).unwrap_or_default();
+            if word.contains("analysis") {
+                Section::Analysis
+            } else if word.starts_with("question") {
+                Section::Questions
+            } else {
+                Section::Plan
+            }
+        };
+        if heads.last().is_some_and(|h| h.0 == sec) {
+            continue;
+        }
+        heads.push((sec, whole.start(), whole.end()));
+    }
+    let mut out = Vec::new();
+    for (i, &(sec, _, body_start)) in heads.iter().enumerate() {
+        let end = heads.get(i + 1).map_or(text.len(), |h| h.1);
+        out.push((sec, body_start, end));
+    }
+    out
+}
+
+fn section_text<'a>(text: &'a str, secs: &[(Section, usize, usize)], want: Section) -> Option<String> {
+    let parts: Vec<&'a str> = secs
+        .iter()
+        .filter(|s| s.0 == want)
+        .map(|&(_, a, b)| &text[a..b])
+        .collect();
+    if parts.is_empty() {
+        return None;
+    }
+    let joined = parts.join("\n");
+    Some(TITLE.replace(&joined, "").trim().to_string())
+}
+
+fn parse_sections(text: &str, found: &[FoundJson]) -> ParsedReply {
+    let mut out = ParsedReply::default();
+    let secs = sections(text);
+    // The plan: the first JSON value that holds steps, preferring section a).
+    let plan_sec = secs.iter().find(|s| s.0 == Section::Plan).map(|s| s.1..s.2);
+    let mut candidates: Vec<&FoundJson> = found.iter().collect();
+    if let Some(range) = &plan_sec {
+        candidates.sort_by_key(|f| !range.contains(&f.span.start));
+    }
+    for cand in candidates {
+        let mut scratch = ParsedReply::default();
+        if let Some(plan) = plan_from_value(&cand.value, &mut scratch) {
+            note_repairs(&mut out, cand);
+            out.diagnostics.extend(scratch.diagnostics);
+            out.plan = Some(plan);
+            break;
+        }
+    }
+    if out.plan.is_none() {
+        out.diag(DiagCode::NoPlan, "the reply holds no JSON list of steps with an ACTION");
+    }
+    // Text outside JSON, so that brackets in the plan are not read as questions.
+    let mut prose = String::with_capacity(text.len());
+    let mut last = 0;
+    let mut spans: Vec<_> = found.iter().map(|f| f.span.clone()).collect();
+    spans.sort_by_key(|s| s.start);
+    for span in spans {
+        if span.start >= last {
+            prose.push_str(&text[last..span.start]);
+            last = span.end;
+        }
+    }
+    prose.push_str(&text[last.min(text.len())..]);
+    let prose_secs = sections(&prose);
+
+    match section_text(&prose, &prose_secs, Section::Analysis) {
+        Some(a) => {
+            out.nothing_missing = is_none(&a);
+            out.analysis = a;
+        }
+        None => out.diag(DiagCode::NoAnalysis, "the reply has no b) analysis section"),
+    }
+    match section_text(&prose, &prose_secs, Section::Questions) {
+        Some(q) => {
+            if !is_none(&q) {
+                out.questions = split_questions(&q);
+            }
+        }
+        None => {
+            // No c) heading: take lines that end in a question mark, wherever they are.
+            let loose: Vec<Question> = split_questions(&prose)
+                .into_iter()
+                .filter(|q| q.text.ends_with('?'))
+                .collect();
+            if out.analysis.is_empty() || !loose.is_empty() {
+                out.diag(
+                    DiagCode::NoQuestionsSection,
+                    format!("the reply has no c) questions section; {} question(s) found in the text", loose.len()),
+                );
+            }
+            out.questions = loose;
+        }
+    }
+    if out.analysis.is_empty() && out.questions.is_empty() {
+        // A bare plan: nothing is said to be missing, so the plan stands as final.
+        out.nothing_missing = true;
+    }
+    if out.nothing_missing && !out.questions.is_empty() {
+        // "none" with questions after it: the questions win, the analysis was a preamble.
+        out.nothing_missing = false;
+    }
+    out
+}
+
+static ITEM_START: LazyLock<Regex> = LazyLock::new(|| {
+    Regex::new(r"^\s*(?:[-*•]|\(?\d+[\).:]|q\d+[\).:]|question\s*\d+\s*[\).:])\s*").expect("item regex")
+});
+
+/// Splits a questions section into questions: list items, else lines, else sentences.
+fn split_questions(text: &str) -> Vec<Question> {
+    let mut items: Vec<String> = Vec::new();
+    let listed = text.lines().any(|l| ITEM_START.is_match(&l.to_lowercase()));
+    let mut after_blank = false;
+    for line in text.lines() {
+        let lower = line.to_lowercase();
+        if let Some(m) = ITEM_START.find(&lower) {
+            items.push(line[m.end()..].trim().to_string());
+        } else if line.trim().is_empty() {
+            after_blank = true;
+            continue;
+        } else if listed && after_blank {
+            // Prose after a list ("Let me know if ...") is a remark unless it asks.
+            if line.trim_end().ends_with('?') {
+                items.push(line.trim().to_string());
+            }
+        } else if listed && let Some(last) = items.last_mut() {
+            last.push(' ');
+            last.push_str(line.trim());
+        } else {
+            items.push(line.trim().to_string());
+        }
+        after_blank = false;
+    }
+    // One paragraph with several questions in it: split after each question mark.
+    let items: Vec<String> = items
+        .into_iter()
+        .flat_map(|item| {
+            if item.matches('?').count() > 1 && !listed {
+                item.split_inclusive('?').map(|s| s.trim().to_string()).collect()
+            } else {
+                vec![item]
+            }
+        })
+        .collect();
+    items
+        .into_iter()
+        .map(|t| t.replace("**", "").replace("__", "").trim().to_string())
+        .filter(|t| !t.is_empty() && !t.ends_with(':') && !is_none(t))
+        .map(|text| Question {
+            text,
+            importance: None,
+            reason: None,
+        })
+        .collect()
+}
+
+static NONE_TEXT: LazyLock<Regex> = LazyLock::new(|| {
+    Regex::new(
+        r"(?x)^(?:
+            (?:none|n/?a|nil|null)\s*(?:$|[.!,;:\-—–)\n])
+          | nothing(?:\s+(?:is\s+)?(?:missing|else|more|further|to\s+add|to\s+ask|needed))?(?:$|[.!,;:\-—–\n])
+          | no\s+(?:further\s+|more\s+|additional\s+|other\s+)?(?:questions?|information|info|missing\s+information)\b
+          | there\s+(?:is|are)\s+no\s+(?:further\s+|more\s+|additional\s+|other\s+)?(?:questions?|information|missing\s+information)\b
+          | (?:the\s+)?rap\s+is\s+(?:now\s+)?(?:complete|clear|sufficient|unambiguous)\b
+          | all\s+(?:the\s+)?(?:necessary\s+|required\s+|needed\s+)?information\s+(?:is|has\s+been)\s+(?:available|provided|present|given|included)\b
+        )",
+    )
+    .expect("none regex")
+});
+
+/// Whether a section says there is nothing: `none`, `N/A`, `No further questions.`, ...
+pub fn is_none(text: &str) -> bool {
+    let t = text
+        .trim()
+        .trim_start_matches(|c: char| matches!(c, '*' | '_' | '`' | '"' | '\'' | '-' | ':' | '>') || c.is_whitespace())
+        .to_lowercase();
+    let t = t.replace(['*', '`', '"', '\''], "");
+    NONE_TEXT.is_match(t.trim())
+}
+
+/// Turns a JSON value into a plan when it holds steps: a list of step objects, an object
+/// wrapping one (`{"RAP": [...]}`, `{"steps": [...]}`), numbered steps or a single step.
+fn plan_from_value(v: &Value, out: &mut ParsedReply) -> Option<Plan> {
+    let steps_value: Vec<&Value> = match v {
+        Value::Array(items) => items.iter().collect(),
+        Value::Object(obj) => {
+            if let Some(inner) = find_key(obj, &["rap", "plan", "steps", "robotactionplan", "actions", "actionplan"]) {
+                return plan_from_value(inner, out);
+            }
+            if obj.keys().any(|k| canonical_key(k) == Some("ACTION")) {
+                vec![v]
+            } else if !obj.is_empty() && obj.values().all(Value::is_object) {
+                obj.values().collect()
+            } else {
+                return None;
+            }
+        }
+        _ => return None,
+    };
+    let mut steps = Vec::new();
+    for (i, sv) in steps_value.iter().enumerate() {
+        match sv {
+            Value::Object(obj) => steps.push(step_from_object(obj, i + 1, out)),
+            other => out.diag(
+                DiagCode::BadStep,
+                format!("step {} is not an object and was dropped: {}", i + 1, short(&other.to_string())),
+            ),
+        }
+    }
+    if steps.iter().any(|s| !s.action.is_empty()) {
+        Some(Plan { steps })
+    } else {
+        None
+    }
+}
+
+/// The RAP key a model's key stands for, if it is one of the five.
+fn canonical_key(k: &str) -> Option<&'static str> {
+    let n: String = k
+        .trim()
+        .chars()
+        .map(|c| if c == '_' || c == '-' { ' ' } else { c })
+        .flat_map(char::to_uppercase)
+        .collect::<String>()
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ");
+    match n.as_str() {
+        "ACTION" | "ACTION CLASS" | "MOTION" => Some("ACTION"),
+        "OBJECT" | "TARGET" | "TARGET OBJECT" => Some("OBJECT"),
+        "ROBOT POSITION" | "ROBOTPOSITION" | "POSITION" | "ROBOT LOCATION" | "ROBOT POS" => Some("ROBOT POSITION"),
+        "GRIPPER L" | "GRIPPER LEFT" | "LEFT GRIPPER" | "LEFT HAND" | "GRIPPERL" => Some("GRIPPER_L"),
+        "GRIPPER R" | "GRIPPER RIGHT" | "RIGHT GRIPPER" | "RIGHT HAND" | "GRIPPERR" => Some("GRIPPER_R"),
+        "STEP" | "STEP NUMBER" | "NO" | "#" => Some("STEP"),
+        _ => None,
+    }
+}
+
+fn step_from_object(obj: &Map<String, Value>, n: usize, out: &mut ParsedReply) -> Step {
+    let mut step = Step::default();
+    let mut seen = [false; 5];
+    for (k, v) in obj {
+        let Some(canon) = canonical_key(k) else {
+            step.extra.insert(k.clone(), v.clone());
+            continue;
+        };
+        let idx = match canon {
+            "ACTION" => 0,
+            "OBJECT" => 1,
+            "ROBOT POSITION" => 2,
+            "GRIPPER_L" => 3,
+            "GRIPPER_R" => 4,
+            // A step number only repeats the list's order.
+            _ => continue,
+        };
+        seen[idx] = true;
+        let text = scalar_text(v, k, n, out);
+        let empty_hand = idx >= 3;
+        let text = text.filter(|t| !is_empty_value(t, empty_hand));
+        match idx {
+            0 => step.action = text.unwrap_or_default(),
+            1 => step.object = text,
+            2 => step.robot_position = text,
+            3 => step.gripper_l = text,
+            _ => step.gripper_r = text,
+        }
+    }
+    for (i, key) in crate::plan::CORE_KEYS.iter().enumerate() {
+        if !seen[i] {
+            out.diag(DiagCode::MissingKey, format!("step {n} has no {key}; it was left empty"));
+        }
+    }
+    step
+}
+
+fn scalar_text(v: &Value, key: &str, n: usize, out: &mut ParsedReply) -> Option<String> {
+    match v {
+        Value::Null => None,
+        Value::String(s) => Some(s.trim().to_string()),
+        Value::Array(items) => {
+            out.diag(DiagCode::CoercedValue, format!("step {n}: {key} was a list and was joined"));
+            let parts: Vec<String> = items.iter().map(text_of).filter(|s| !s.is_empty()).collect();
+            (!parts.is_empty()).then(|| parts.join(", "))
+        }
+        other => {
+            out.diag(DiagCode::CoercedValue, format!("step {n}: {key} was not text"));
+            Some(other.to_string())
+        }
+    }
+}
+
+/// Words that mean "nothing here" in a value; for a hand also "empty" and "free".
+fn is_empty_value(t: &str, hand: bool) -> bool {
+    let l = t.trim().to_lowercase();
+    matches!(l.as_str(), "" | "none" | "null" | "n/a" | "na" | "-" | "nothing")
+        || hand && matches!(l.as_str(), "empty" | "free" | "open" | "(empty)")
+}
+
+fn short(s: &str) -> String {
+    if s.chars().count() > 60 {
+        format!("{}…", s.chars().take(60).collect::<String>())
+    } else {
+        s.to_string()
+    }
+}

@@ -1,0 +1,148 @@
+//! Evaluation scenarios (`../shared/scenarios/README.md`) and the simulated person who
+//! answers from a scenario's facts.
+
+use crate::model::BoxFuture;
+use crate::person::Person;
+use crate::reply::Importance;
+use crate::session::Ask;
+use regex::{Regex, RegexBuilder};
+use serde::{Deserialize, Serialize};
+
+/// One household task with what the person knows about it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Scenario {
+    /// Unique id, the file name without `.toml`.
+    pub id: String,
+    /// The short, ambiguous command.
+    pub command: String,
+    /// The same task written out in detail (Experiment 2).
+    #[serde(default)]
+    pub elaborated: String,
+    /// Patterns that mark a plan that leapt beyond the task.
+    #[serde(default)]
+    pub out_of_scope: Vec<String>,
+    /// What the robot can see or knows is there.
+    #[serde(default)]
+    pub scene: Option<String>,
+    /// What the person knows and tells when asked.
+    #[serde(default, rename = "fact")]
+    pub facts: Vec<Fact>,
+}
+
+/// One thing the person knows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fact {
+    /// Unique within the scenario.
+    pub id: String,
+    /// How much the task depends on it.
+    pub importance: Importance,
+    /// A question is about this fact when it matches one of these ...
+    pub about: Vec<String>,
+    /// ... and one of these.
+    pub cues: Vec<String>,
+    /// What the person says.
+    pub answer: String,
+    /// Patterns that must all match the final plan for the fact to count as used.
+    #[serde(default)]
+    pub evidence: Vec<String>,
+}
+
+/// A scenario file that could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// Not valid TOML or not the scenario format.
+    #[error("the scenario is not valid: {0}")]
+    Format(String),
+    /// A pattern is not a valid regex.
+    #[error("the scenario's pattern '{pattern}' is not a valid regex: {why}")]
+    Pattern {
+        /// The pattern.
+        pattern: String,
+        /// What is wrong with it.
+        why: String,
+    },
+}
+
+/// Compiles a scenario pattern: case-insensitive, anywhere in the text.
+pub fn pattern(p: &str) -> Result<Regex, ScenarioError> {
+    RegexBuilder::new(p).case_insensitive(true).build().map_err(|e| ScenarioError::Pattern {
+        pattern: p.to_string(),
+        why: e.to_string().lines().last().unwrap_or_default().trim().to_string(),
+    })
+}
+
+impl Scenario {
+    /// Reads a scenario from TOML text and checks that its patterns compile.
+    pub fn from_toml(text: &str) -> Result<Self, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Format(e.message().to_string()))?;
+        if s.command.trim().is_empty() {
+            return Err(ScenarioError::Format("its command is empty".into()));
+        }
+        for p in s.out_of_scope.iter().chain(s.facts.iter().flat_map(|f| f.about.iter().chain(&f.cues).chain(&f.evidence))) {
+            pattern(p)?;
+        }
+        Ok(s)
+    }
+
+    /// The simulated person who knows this scenario's facts.
+    pub fn person(&self) -> SimulatedPerson {
+        let compile = |ps: &[String]| ps.iter().filter_map(|p| pattern(p).ok()).collect::<Vec<_>>();
+        SimulatedPerson {
+            facts: self
+                .facts
+                .iter()
+                .map(|f| CompiledFact {
+                    id: f.id.clone(),
+                    about: compile(&f.about),
+                    cues: compile(&f.cues),
+                    answer: f.answer.clone(),
+                })
+                .collect(),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+struct CompiledFact {
+    id: String,
+    about: Vec<Regex>,
+    cues: Vec<Regex>,
+    answer: String,
+}
+
+/// Answers questions from a scenario's facts and declines the rest.
+#[derive(Debug, Clone)]
+pub struct SimulatedPerson {
+    facts: Vec<CompiledFact>,
+}
+
+impl SimulatedPerson {
+    /// The ids of the facts a question is about, in the file's order.
+    pub fn facts_for(&self, question: &str) -> Vec<&str> {
+        self.facts
+            .iter()
+            .filter(|f| f.about.iter().any(|r| r.is_match(question)) && f.cues.iter().any(|r| r.is_match(question)))
+            .map(|f| f.id.as_str())
+            .collect()
+    }
+
+    /// The answer to one question: the matching facts' answers joined by a space, or
+    /// `None` (a refusal) when no fact covers it.
+    pub fn answer_one(&self, question: &str) -> Option<String> {
+        let ids = self.facts_for(question);
+        let parts: Vec<&str> = self
+            .facts
+            .iter()
+            .filter(|f| ids.contains(&f.id.as_str()))
+            .map(|f| f.answer.as_str())
+            .collect();
+        (!parts.is_empty()).then(|| parts.join(" "))
+    }
+}
+
+impl Person for SimulatedPerson {
+    fn answer<'a>(&'a mut self, ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
+        let answers = ask.questions.iter().map(|q| self.answer_one(&q.text)).collect();
+        Box::pin(async move { answers })
+    }
+}

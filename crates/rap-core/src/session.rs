@@ -1,0 +1,558 @@
+//! The plan-analyse-ask loop as a state machine with no I/O.
+//!
+//! The session says what it needs next ([`Session::next_action`]): a model call, the
+//! person's answers, or nothing because it is done. A front-end does that work and feeds
+//! the result back (`on_model_reply`, `on_model_error`, `on_answers`); every change is
+//! returned as [`Event`]s, which front-ends show and log.
+
+use crate::model::{ChatMessage, ChatRequest, ChatResponse, ModelError, ReplyFormat, Role, Usage};
+use crate::plan::Plan;
+use crate::profile::RobotProfile;
+use crate::prompt::{self, QA, Strategy};
+use crate::reply::{DiagCode, Diagnostic, Importance, Question, parse_reply};
+use serde::{Deserialize, Serialize};
+
+/// Limits on how long a session may go on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Budget {
+    /// Most plans the model may make.
+    pub max_rounds: u32,
+    /// Most questions the person may be asked in all, when limited.
+    pub max_questions: Option<u32>,
+    /// How often a reply without a usable plan is sent back to be fixed before giving up.
+    pub max_repairs: u32,
+}
+
+impl Default for Budget {
+    fn default() -> Self {
+        Budget {
+            max_rounds: 5,
+            max_questions: None,
+            max_repairs: 2,
+        }
+    }
+}
+
+/// Everything a session starts from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionConfig {
+    /// The person's command.
+    pub command: String,
+    /// How prompts are built.
+    pub strategy: Strategy,
+    /// The robot and its initial state.
+    pub profile: RobotProfile,
+    /// What the robot knows is there, if anything.
+    pub scene: Option<String>,
+    /// Limits.
+    pub budget: Budget,
+    /// Sampling temperature.
+    pub temperature: f32,
+    /// Most tokens per reply, when limited.
+    pub max_tokens: Option<u32>,
+}
+
+impl SessionConfig {
+    /// A configuration with the paper's defaults for a command.
+    pub fn new(command: impl Into<String>) -> Self {
+        SessionConfig {
+            command: command.into(),
+            strategy: Strategy::Paper,
+            profile: RobotProfile::paper(),
+            scene: None,
+            budget: Budget::default(),
+            temperature: 0.0,
+            max_tokens: None,
+        }
+    }
+}
+
+/// Why a session ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FinishReason {
+    /// The analysis said nothing is missing.
+    NothingMissing,
+    /// The analysis listed something but the model asked nothing.
+    NoQuestions,
+    /// Every question the model asked had been asked before.
+    NoNewQuestions,
+    /// The model made as many plans as `max_rounds` allows.
+    MaxRounds,
+    /// The question budget was spent.
+    MaxQuestions,
+    /// The session failed; see `failure`.
+    Failed,
+}
+
+impl FinishReason {
+    /// The snake_case name, as in JSON output.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FinishReason::NothingMissing => "nothing_missing",
+            FinishReason::NoQuestions => "no_questions",
+            FinishReason::NoNewQuestions => "no_new_questions",
+            FinishReason::MaxRounds => "max_rounds",
+            FinishReason::MaxQuestions => "max_questions",
+            FinishReason::Failed => "failed",
+        }
+    }
+}
+
+/// A question that was put to the person, with the answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AskedQuestion {
+    /// The round whose plan raised it (1-based).
+    pub round: u32,
+    /// The question.
+    pub text: String,
+    /// How much it matters, when the model said.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub importance: Option<Importance>,
+    /// Why it was asked, when the model said.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    /// The answer, or `None` when the person declined.
+    pub answer: Option<String>,
+}
+
+/// The result of a session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Outcome {
+    /// The command.
+    pub command: String,
+    /// The strategy's name.
+    pub strategy: Strategy,
+    /// Plans the model made.
+    pub rounds: u32,
+    /// Why it ended.
+    pub finished: FinishReason,
+    /// What went wrong, when `finished` is `failed`.
+    pub failure: Option<String>,
+    /// The first plan, from the command alone.
+    pub initial_plan: Option<Plan>,
+    /// The final plan; `None` when the session failed.
+    pub final_plan: Option<Plan>,
+    /// The analysis of the last plan.
+    pub final_analysis: String,
+    /// Every question asked, in order.
+    pub questions: Vec<AskedQuestion>,
+    /// Tokens used by all model calls.
+    pub usage: Usage,
+}
+
+/// A question dropped before it reached the person.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SkipReason {
+    /// The same question was asked before.
+    AlreadyAsked,
+    /// The question budget does not cover it.
+    OverBudget,
+}
+
+/// Everything that happens in a session, in order. Appended to the session log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum Event {
+    /// The session began.
+    Started {
+        /// The command.
+        command: String,
+        /// The strategy.
+        strategy: Strategy,
+        /// The robot profile's name.
+        profile: String,
+        /// The scene text, if any.
+        scene: Option<String>,
+        /// The limits.
+        budget: Budget,
+        /// The system prompt sent each round.
+        system_prompt: String,
+    },
+    /// A request goes to the model.
+    Request {
+        /// The round it is for.
+        round: u32,
+        /// 0 for the first try, then one more for each repair.
+        attempt: u32,
+        /// The message added to the conversation for it.
+        message: ChatMessage,
+    },
+    /// The model replied.
+    Reply {
+        /// The round.
+        round: u32,
+        /// The try.
+        attempt: u32,
+        /// The raw reply.
+        text: String,
+        /// Tokens used.
+        usage: Usage,
+        /// Whether `usage` is estimated.
+        usage_estimated: bool,
+        /// What had to be mended.
+        diagnostics: Vec<Diagnostic>,
+    },
+    /// A reply had no usable plan and is sent back to be fixed.
+    Repair {
+        /// The round.
+        round: u32,
+        /// What was wrong.
+        problem: String,
+    },
+    /// The model made a plan (one round).
+    Plan {
+        /// The round (1-based).
+        round: u32,
+        /// The plan.
+        plan: Plan,
+        /// The analysis.
+        analysis: String,
+        /// Whether the analysis says nothing is missing.
+        nothing_missing: bool,
+    },
+    /// A question was dropped.
+    Skipped {
+        /// The round.
+        round: u32,
+        /// The question.
+        question: String,
+        /// Why.
+        reason: SkipReason,
+    },
+    /// Questions go to the person.
+    Asked {
+        /// The round.
+        round: u32,
+        /// The questions.
+        questions: Vec<Question>,
+    },
+    /// The person answered.
+    Answered {
+        /// The round.
+        round: u32,
+        /// Each question with its answer (`None` = declined).
+        answers: Vec<QA>,
+    },
+    /// The session ended.
+    Finished {
+        /// The result.
+        outcome: Box<Outcome>,
+    },
+}
+
+/// What the session needs next.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    /// Send this request to the model, then call `on_model_reply` or `on_model_error`.
+    CallModel(ChatRequest),
+    /// Ask the person these questions, then call `on_answers`.
+    AskPerson(Ask),
+    /// Nothing more: the session is over.
+    Done(Box<Outcome>),
+}
+
+/// Questions for the person, with the plan they are about.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ask {
+    /// The round.
+    pub round: u32,
+    /// The current plan.
+    pub plan: Plan,
+    /// The analysis that led to the questions.
+    pub analysis: String,
+    /// The questions, in the order to ask them.
+    pub questions: Vec<Question>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum State {
+    NeedModel,
+    NeedAnswers(Ask),
+    Done(Box<Outcome>),
+}
+
+/// One planning session.
+#[derive(Debug, Clone)]
+pub struct Session {
+    cfg: SessionConfig,
+    system_prompt: String,
+    history: Vec<ChatMessage>,
+    state: State,
+    round: u32,
+    attempt: u32,
+    initial_plan: Option<Plan>,
+    last_plan: Option<Plan>,
+    last_analysis: String,
+    questions: Vec<AskedQuestion>,
+    usage: Usage,
+}
+
+impl Session {
+    /// Starts a session; the events say so.
+    pub fn new(cfg: SessionConfig) -> (Session, Vec<Event>) {
+        let system_prompt = match cfg.strategy {
+            Strategy::Paper => prompt::paper_system_prompt(&cfg.profile, cfg.scene.as_deref()),
+        };
+        let first = prompt::command_message(&cfg.command);
+        let started = Event::Started {
+            command: cfg.command.clone(),
+            strategy: cfg.strategy,
+            profile: cfg.profile.name.clone(),
+            scene: cfg.scene.clone(),
+            budget: cfg.budget,
+            system_prompt: system_prompt.clone(),
+        };
+        let session = Session {
+            history: vec![first],
+            system_prompt,
+            cfg,
+            state: State::NeedModel,
+            round: 0,
+            attempt: 0,
+            initial_plan: None,
+            last_plan: None,
+            last_analysis: String::new(),
+            questions: Vec::new(),
+            usage: Usage::default(),
+        };
+        (session, vec![started])
+    }
+
+    /// The round being worked on (1-based; 0 before the first request).
+    pub fn round(&self) -> u32 {
+        self.round + u32::from(self.state == State::NeedModel)
+    }
+
+    /// What to do next. Call again after each `on_*` call.
+    pub fn next_action(&self) -> Action {
+        match &self.state {
+            State::NeedModel => Action::CallModel(self.request()),
+            State::NeedAnswers(ask) => Action::AskPerson(ask.clone()),
+            State::Done(outcome) => Action::Done(outcome.clone()),
+        }
+    }
+
+    /// The event for the request `next_action` returns; front-ends log it before sending.
+    pub fn request_event(&self) -> Event {
+        Event::Request {
+            round: self.round + 1,
+            attempt: self.attempt,
+            message: self.history.last().cloned().unwrap_or_else(|| ChatMessage::new(Role::User, "")),
+        }
+    }
+
+    fn request(&self) -> ChatRequest {
+        let mut messages = Vec::with_capacity(self.history.len() + 1);
+        messages.push(ChatMessage::new(Role::System, self.system_prompt.clone()));
+        messages.extend(self.history.iter().cloned());
+        ChatRequest {
+            messages,
+            temperature: self.cfg.temperature,
+            max_tokens: self.cfg.max_tokens,
+            format: ReplyFormat::Text,
+        }
+    }
+
+    /// Feeds the model's reply to the request from `next_action`.
+    pub fn on_model_reply(&mut self, response: ChatResponse) -> Vec<Event> {
+        if self.state != State::NeedModel {
+            return Vec::new();
+        }
+        let round = self.round + 1;
+        self.usage += response.usage;
+        let parsed = parse_reply(&response.text);
+        let mut events = vec![Event::Reply {
+            round,
+            attempt: self.attempt,
+            text: response.text.clone(),
+            usage: response.usage,
+            usage_estimated: response.usage_estimated,
+            diagnostics: parsed.diagnostics.clone(),
+        }];
+        self.history.push(ChatMessage::new(Role::Assistant, response.text));
+
+        let Some(plan) = parsed.plan else {
+            let mut problem = parsed
+                .diagnostics
+                .iter()
+                .find(|d| d.code == DiagCode::NoPlan)
+                .map_or_else(|| "it holds no plan".to_string(), |d| d.message.clone());
+            if response.finish_reason.as_deref() == Some("length") {
+                problem.push_str(" (the reply was cut off at the token limit)");
+            }
+            if self.attempt >= self.cfg.budget.max_repairs {
+                let tries = self.attempt + 1;
+                events.push(self.finish_failed(format!(
+                    "the model gave no usable plan in {tries} tr{}: {problem}",
+                    if tries == 1 { "y" } else { "ies" }
+                )));
+                return events;
+            }
+            self.attempt += 1;
+            self.history.push(prompt::repair_message(&problem));
+            events.push(Event::Repair { round, problem });
+            return events;
+        };
+
+        self.round = round;
+        self.attempt = 0;
+        if self.initial_plan.is_none() {
+            self.initial_plan = Some(plan.clone());
+        }
+        self.last_plan = Some(plan.clone());
+        self.last_analysis = parsed.analysis.clone();
+        events.push(Event::Plan {
+            round,
+            plan: plan.clone(),
+            analysis: parsed.analysis.clone(),
+            nothing_missing: parsed.nothing_missing,
+        });
+
+        if parsed.nothing_missing {
+            events.push(self.finish(FinishReason::NothingMissing));
+            return events;
+        }
+        if parsed.questions.is_empty() {
+            events.push(self.finish(FinishReason::NoQuestions));
+            return events;
+        }
+        if round >= self.cfg.budget.max_rounds {
+            events.push(self.finish(FinishReason::MaxRounds));
+            return events;
+        }
+
+        // No question twice: against everything asked before and within this reply.
+        let mut seen: Vec<String> = self.questions.iter().map(|q| question_key(&q.text)).collect();
+        let mut fresh = Vec::new();
+        for q in parsed.questions {
+            let key = question_key(&q.text);
+            if seen.contains(&key) {
+                events.push(Event::Skipped {
+                    round,
+                    question: q.text,
+                    reason: SkipReason::AlreadyAsked,
+                });
+            } else {
+                seen.push(key);
+                fresh.push(q);
+            }
+        }
+        if fresh.is_empty() {
+            events.push(self.finish(FinishReason::NoNewQuestions));
+            return events;
+        }
+        // Critical questions first, so that a tight budget spends on them.
+        fresh.sort_by_key(|q| q.importance.unwrap_or(Importance::Useful));
+        if let Some(max) = self.cfg.budget.max_questions {
+            let left = max.saturating_sub(self.questions.len() as u32) as usize;
+            if left == 0 {
+                events.push(self.finish(FinishReason::MaxQuestions));
+                return events;
+            }
+            for q in fresh.drain(left.min(fresh.len())..) {
+                events.push(Event::Skipped {
+                    round,
+                    question: q.text,
+                    reason: SkipReason::OverBudget,
+                });
+            }
+        }
+        let ask = Ask {
+            round,
+            plan,
+            analysis: parsed.analysis,
+            questions: fresh.clone(),
+        };
+        events.push(Event::Asked {
+            round,
+            questions: fresh,
+        });
+        self.state = State::NeedAnswers(ask);
+        events
+    }
+
+    /// Feeds a failed model call; the session ends as failed.
+    pub fn on_model_error(&mut self, error: &ModelError) -> Vec<Event> {
+        if self.state != State::NeedModel {
+            return Vec::new();
+        }
+        vec![self.finish_failed(error.message.clone())]
+    }
+
+    /// Feeds the person's answers, one per question asked (missing, empty or blank =
+    /// declined).
+    pub fn on_answers(&mut self, answers: Vec<Option<String>>) -> Vec<Event> {
+        let State::NeedAnswers(ask) = &self.state else {
+            return Vec::new();
+        };
+        let ask = ask.clone();
+        let mut answers = answers.into_iter();
+        let qas: Vec<QA> = ask
+            .questions
+            .iter()
+            .map(|q| QA {
+                question: q.text.clone(),
+                answer: answers
+                    .next()
+                    .flatten()
+                    .map(|a| a.trim().to_string())
+                    .filter(|a| !a.is_empty()),
+            })
+            .collect();
+        for (q, qa) in ask.questions.iter().zip(&qas) {
+            self.questions.push(AskedQuestion {
+                round: ask.round,
+                text: q.text.clone(),
+                importance: q.importance,
+                reason: q.reason.clone(),
+                answer: qa.answer.clone(),
+            });
+        }
+        self.history.push(prompt::answers_message(&qas));
+        self.state = State::NeedModel;
+        vec![Event::Answered {
+            round: ask.round,
+            answers: qas,
+        }]
+    }
+
+    /// The outcome so far, as if the session stopped now (for an interrupted run).
+    pub fn snapshot(&self, finished: FinishReason, failure: Option<String>) -> Outcome {
+        Outcome {
+            command: self.cfg.command.clone(),
+            strategy: self.cfg.strategy,
+            rounds: self.round,
+            finished,
+            failure: failure.clone(),
+            initial_plan: self.initial_plan.clone(),
+            final_plan: if failure.is_some() { None } else { self.last_plan.clone() },
+            final_analysis: self.last_analysis.clone(),
+            questions: self.questions.clone(),
+            usage: self.usage,
+        }
+    }
+
+    fn finish(&mut self, reason: FinishReason) -> Event {
+        let outcome = Box::new(self.snapshot(reason, None));
+        self.state = State::Done(outcome.clone());
+        Event::Finished { outcome }
+    }
+
+    fn finish_failed(&mut self, why: String) -> Event {
+        let outcome = Box::new(self.snapshot(FinishReason::Failed, Some(why)));
+        self.state = State::Done(outcome.clone());
+        Event::Finished { outcome }
+    }
+}
+
+/// A question reduced to its words, so that rewordings in case and punctuation match.
+fn question_key(text: &str) -> String {
+    text.chars()
+        .map(|c| if c.is_alphanumeric() { c.to_ascii_lowercase() } else { ' ' })
+        .collect::<String>()
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ")
+}
