@@ -151,6 +151,12 @@ impl OpenAiBackend {
                 .text()
                 .await
                 .map_err(|e| self.target.transport_error(&e, self.cfg.timeout))?;
+            // Some servers stream without saying so in the content type.
+            if text.trim_start().starts_with("data:") {
+                let mut sse = openai::SseCollector::new();
+                sse.push(text.as_bytes());
+                return sse.finish(prompt_text).map_err(|m| self.target.garbage(&m, false));
+            }
             openai::parse_completion(&text, prompt_text).map_err(|m| self.target.garbage(&m, false))
         }
     }

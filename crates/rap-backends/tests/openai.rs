@@ -1,0 +1,399 @@
+//! The OpenAI-compatible backend against fake servers on 127.0.0.1: whole and streamed
+//! replies, and faults (429, 500, dropped connections, garbage, auth, a dead port).
+
+use rap_backends::http::{RetryPolicy, Secret, parse_retry_after};
+use rap_backends::openai::{SseCollector, error_message, parse_completion, parse_model_list, request_body};
+use rap_backends::{OpenAiBackend, OpenAiConfig};
+use rap_core::{ChatMessage, ChatRequest, Model, ReplyFormat, Role};
+use serde_json::{Value, json};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpListener;
+use wiremock::matchers::{header, method, path};
+use wiremock::{Mock, MockServer, Request, Respond, ResponseTemplate};
+
+fn request() -> ChatRequest {
+    ChatRequest {
+        messages: vec![ChatMessage::new(Role::System, "You plan."), ChatMessage::new(Role::User, "Command: Make tea.")],
+        temperature: 0.0,
+        max_tokens: Some(512),
+        format: ReplyFormat::Text,
+    }
+}
+
+fn config(base: &str, stream: bool) -> OpenAiConfig {
+    let mut cfg = OpenAiConfig::new(base, "test-model");
+    cfg.stream = stream;
+    cfg.timeout = Duration::from_secs(5);
+    cfg.retry = RetryPolicy {
+        max_retries: 2,
+        base_delay: Duration::from_millis(10),
+        max_delay: Duration::from_millis(50),
+    };
+    cfg
+}
+
+fn completion(text: &str) -> Value {
+    json!({
+        "id": "x", "object": "chat.completion",
+        "choices": [{"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": "stop"}],
+        "usage": {"prompt_tokens": 42, "completion_tokens": 7, "total_tokens": 49}
+    })
+}
+
+fn sse(parts: &[&str], usage: bool) -> String {
+    let mut body = String::new();
+    for p in parts {
+        body.push_str(&format!(
+            "data: {}\n\n",
+            json!({"choices": [{"index": 0, "delta": {"content": p}, "finish_reason": null}]})
+        ));
+    }
+    body.push_str(&format!("data: {}\n\n", json!({"choices": [{"index": 0, "delta": {}, "finish_reason": "stop"}]})));
+    if usage {
+        body.push_str(&format!("data: {}\n\n", json!({"choices": [], "usage": {"prompt_tokens": 30, "completion_tokens": 3}})));
+    }
+    body.push_str("data: [DONE]\n\n");
+    body
+}
+
+#[tokio::test]
+async fn whole_reply_sends_the_request_and_reads_usage() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .and(path("/v1/chat/completions"))
+        .respond_with(ResponseTemplate::new(200).set_body_json(completion("a) RAP ...")))
+        .expect(1)
+        .mount(&server)
+        .await;
+    let backend = OpenAiBackend::new(config(&format!("{}/v1/", server.uri()), false)).unwrap();
+    let reply = backend.chat(&request()).await.unwrap();
+    assert_eq!(reply.text, "a) RAP ...");
+    assert_eq!((reply.usage.prompt_tokens, reply.usage.completion_tokens), (42, 7));
+    assert!(!reply.usage_estimated);
+    let sent: Value = serde_json::from_slice(&server.received_requests().await.unwrap()[0].body).unwrap();
+    assert_eq!(sent["model"], "test-model");
+    assert_eq!(sent["temperature"], 0.0);
+    assert_eq!(sent["stream"], false);
+    assert_eq!(sent["max_tokens"], 512);
+    assert_eq!(sent["messages"][1], json!({"role": "user", "content": "Command: Make tea."}));
+}
+
+#[tokio::test]
+async fn streamed_reply_is_assembled_with_usage() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(
+            ResponseTemplate::new(200)
+                .insert_header("content-type", "text/event-stream")
+                .set_body_string(sse(&["a) RAP", "\n[", "]"], true)),
+        )
+        .mount(&server)
+        .await;
+    let backend = OpenAiBackend::new(config(&server.uri(), true)).unwrap();
+    let reply = backend.chat(&request()).await.unwrap();
+    assert_eq!(reply.text, "a) RAP\n[]");
+    assert_eq!((reply.usage.prompt_tokens, reply.usage.completion_tokens), (30, 3));
+    assert_eq!(reply.finish_reason.as_deref(), Some("stop"));
+    let sent: Value = serde_json::from_slice(&server.received_requests().await.unwrap()[0].body).unwrap();
+    assert_eq!(sent["stream"], true);
+    assert_eq!(sent["stream_options"]["include_usage"], true);
+}
+
+#[tokio::test]
+async fn a_stream_without_usage_is_estimated_and_says_so() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(
+            ResponseTemplate::new(200)
+                .insert_header("content-type", "text/event-stream")
+                .set_body_string(sse(&["twelve chars"], false)),
+        )
+        .mount(&server)
+        .await;
+    let reply = OpenAiBackend::new(config(&server.uri(), true)).unwrap().chat(&request()).await.unwrap();
+    assert!(reply.usage_estimated);
+    assert_eq!(reply.usage.completion_tokens, 3);
+    assert!(reply.usage.prompt_tokens > 0);
+}
+
+/// Answers with the given responses in turn, then repeats the last.
+struct Sequence {
+    n: AtomicUsize,
+    responses: Vec<ResponseTemplate>,
+}
+
+impl Respond for Sequence {
+    fn respond(&self, _: &Request) -> ResponseTemplate {
+        let i = self.n.fetch_add(1, Ordering::SeqCst);
+        self.responses[i.min(self.responses.len() - 1)].clone()
+    }
+}
+
+#[tokio::test]
+async fn rate_limits_and_server_errors_are_retried() {
+    let server = MockServer::start().await;
+    let responder = Sequence {
+        n: AtomicUsize::new(0),
+        responses: vec![
+            ResponseTemplate::new(429).insert_header("retry-after", "0").set_body_string("slow down"),
+            ResponseTemplate::new(503).set_body_json(json!({"error": {"message": "overloaded"}})),
+            ResponseTemplate::new(200).set_body_json(completion("ok")),
+        ],
+    };
+    Mock::given(method("POST")).respond_with(responder).expect(3).mount(&server).await;
+    let reply = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap();
+    assert_eq!(reply.text, "ok");
+}
+
+#[tokio::test]
+async fn a_server_that_keeps_failing_gives_one_clear_error() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(ResponseTemplate::new(500).set_body_json(json!({"error": {"message": "boom"}})))
+        .expect(3)
+        .mount(&server)
+        .await;
+    let err = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap_err();
+    assert_eq!(err.status, Some(500));
+    assert!(err.retryable);
+    assert!(err.message.contains("failed (HTTP 500: boom)"), "{}", err.message);
+    assert!(err.message.ends_with("gave up after 3 tries."), "{}", err.message);
+    assert_eq!(err.message.lines().count(), 1);
+}
+
+#[tokio::test]
+async fn auth_errors_name_the_variable_and_never_the_key() {
+    let server = MockServer::start().await;
+    let key = "sk-test-SECRET-123";
+    Mock::given(method("POST"))
+        .and(header("authorization", format!("Bearer {key}").as_str()))
+        .respond_with(
+            ResponseTemplate::new(401)
+                .set_body_json(json!({"error": {"message": format!("Incorrect API key provided: {key}")}})),
+        )
+        .with_priority(1)
+        .expect(1)
+        .mount(&server)
+        .await;
+    Mock::given(method("POST"))
+        .respond_with(ResponseTemplate::new(401).set_body_json(json!({"error": {"message": "missing key"}})))
+        .with_priority(5)
+        .mount(&server)
+        .await;
+    let mut cfg = config(&server.uri(), false);
+    cfg.api_key = Some(Secret::new(key));
+    cfg.api_key_env = "MY_KEY".into();
+    let backend = OpenAiBackend::new(cfg).unwrap();
+    let err = backend.chat(&request()).await.unwrap_err();
+    assert!(!err.retryable);
+    assert!(err.message.contains("$MY_KEY") && err.message.contains("HTTP 401"), "{}", err.message);
+    assert!(!format!("{err:?}").contains(key), "key leaked: {err:?}");
+    assert!(!format!("{backend:?}").contains(key), "key leaked in Debug");
+
+    // Without a key the message says to set one.
+    let err = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap_err();
+    assert!(err.message.contains("no key was sent: set $OPENAI_API_KEY"), "{}", err.message);
+}
+
+#[tokio::test]
+async fn not_found_points_at_the_model_and_url() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(ResponseTemplate::new(404).set_body_json(json!({"error": "model 'test-model' not found"})))
+        .mount(&server)
+        .await;
+    let err = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap_err();
+    assert!(err.message.contains("no model 'test-model'"), "{}", err.message);
+    assert!(err.message.contains("--model"), "{}", err.message);
+    assert!(err.message.contains("not found"), "{}", err.message);
+}
+
+#[tokio::test]
+async fn garbage_is_an_error_not_a_panic() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(ResponseTemplate::new(200).set_body_string("<html>502 Bad Gateway</html>"))
+        .expect(1)
+        .mount(&server)
+        .await;
+    let err = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap_err();
+    assert!(err.message.contains("not a chat completion: <html>502"), "{}", err.message);
+
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(
+            ResponseTemplate::new(200)
+                .insert_header("content-type", "text/event-stream")
+                .set_body_string("data: {not json\n\n"),
+        )
+        .mount(&server)
+        .await;
+    let err = OpenAiBackend::new(config(&server.uri(), true)).unwrap().chat(&request()).await.unwrap_err();
+    assert!(err.message.contains("not JSON"), "{}", err.message);
+}
+
+#[tokio::test]
+async fn a_dead_port_says_no_server_answers() {
+    let port = {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        l.local_addr().unwrap().port()
+    };
+    let mut cfg = config(&format!("http://127.0.0.1:{port}/v1"), true);
+    cfg.retry.max_retries = 1;
+    let err = OpenAiBackend::new(cfg).unwrap().chat(&request()).await.unwrap_err();
+    assert!(err.message.starts_with(&format!("No OpenAI-compatible server answers at http://127.0.0.1:{port}/v1")), "{}", err.message);
+    assert!(err.message.contains("gave up after 2 tries"), "{}", err.message);
+}
+
+#[tokio::test]
+async fn a_slow_server_times_out() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(ResponseTemplate::new(200).set_body_json(completion("late")).set_delay(Duration::from_secs(3)))
+        .mount(&server)
+        .await;
+    let mut cfg = config(&server.uri(), false);
+    cfg.timeout = Duration::from_secs(1);
+    cfg.retry.max_retries = 0;
+    let err = OpenAiBackend::new(cfg).unwrap().chat(&request()).await.unwrap_err();
+    assert!(err.message.contains("did not answer within 1 s"), "{}", err.message);
+}
+
+/// A raw HTTP server: each connection gets the next script entry; `None` drops it at once.
+async fn raw_server(script: Vec<Option<String>>) -> (String, Arc<AtomicUsize>) {
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let count = Arc::new(AtomicUsize::new(0));
+    let seen = count.clone();
+    tokio::spawn(async move {
+        for entry in script {
+            let Ok((mut sock, _)) = listener.accept().await else { return };
+            seen.fetch_add(1, Ordering::SeqCst);
+            let mut buf = vec![0u8; 65536];
+            let _ = sock.read(&mut buf).await;
+            if let Some(resp) = entry {
+                let _ = sock.write_all(resp.as_bytes()).await;
+            }
+            drop(sock);
+        }
+    });
+    (format!("http://{addr}/v1"), count)
+}
+
+fn http_ok(content_type: &str, body: &str) -> String {
+    format!(
+        "HTTP/1.1 200 OK\r\ncontent-type: {content_type}\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
+        body.len()
+    )
+}
+
+#[tokio::test]
+async fn a_dropped_connection_is_retried() {
+    let body = completion("after the drop").to_string();
+    let (url, count) = raw_server(vec![None, Some(http_ok("application/json", &body))]).await;
+    let reply = OpenAiBackend::new(config(&url, false)).unwrap().chat(&request()).await.unwrap();
+    assert_eq!(reply.text, "after the drop");
+    assert_eq!(count.load(Ordering::SeqCst), 2);
+}
+
+#[tokio::test]
+async fn a_stream_cut_midway_is_retried_then_reported() {
+    // Headers and one event, then the connection closes without the end of the stream.
+    let cut = format!(
+        "HTTP/1.1 200 OK\r\ncontent-type: text/event-stream\r\nconnection: close\r\n\r\ndata: {}\n\n",
+        json!({"choices": [{"delta": {"content": "a) RAP"}}]})
+    );
+    let whole = http_ok("text/event-stream", &sse(&["done"], true));
+    let (url, count) = raw_server(vec![Some(cut.clone()), Some(whole)]).await;
+    let reply = OpenAiBackend::new(config(&url, true)).unwrap().chat(&request()).await.unwrap();
+    assert_eq!(reply.text, "done");
+    assert_eq!(count.load(Ordering::SeqCst), 2);
+
+    let (url, _) = raw_server(vec![Some(cut.clone()), Some(cut.clone()), Some(cut)]).await;
+    let err = OpenAiBackend::new(config(&url, true)).unwrap().chat(&request()).await.unwrap_err();
+    assert!(err.message.contains("broke off before the reply was complete"), "{}", err.message);
+    assert!(err.retryable);
+}
+
+#[tokio::test]
+async fn models_are_listed() {
+    let server = MockServer::start().await;
+    Mock::given(method("GET"))
+        .and(path("/v1/models"))
+        .respond_with(ResponseTemplate::new(200).set_body_json(json!({"data": [{"id": "llama3"}, {"id": "qwen"}]})))
+        .mount(&server)
+        .await;
+    let backend = OpenAiBackend::new(config(&format!("{}/v1", server.uri()), false)).unwrap();
+    assert_eq!(backend.list_models().await.unwrap(), vec!["llama3", "qwen"]);
+}
+
+// ---- the pure wire functions ---------------------------------------------------
+
+#[test]
+fn json_schema_format_becomes_response_format() {
+    let mut req = request();
+    req.format = ReplyFormat::JsonSchema {
+        name: "reply".into(),
+        schema: json!({"type": "object"}),
+    };
+    let body = request_body(&req, "m", false);
+    assert_eq!(body["response_format"]["type"], "json_schema");
+    assert_eq!(body["response_format"]["json_schema"]["schema"], json!({"type": "object"}));
+    assert!(body.get("stream_options").is_none());
+    assert!(request_body(&request(), "m", false).get("response_format").is_none());
+}
+
+#[test]
+fn sse_lines_split_anywhere_are_joined() {
+    let body = sse(&["héllo", " wörld"], true);
+    let mut c = SseCollector::new();
+    // Feed one byte at a time, splitting multi-byte characters too.
+    for b in body.as_bytes() {
+        c.push(std::slice::from_ref(b));
+    }
+    let r = c.finish("prompt").unwrap();
+    assert_eq!(r.text, "héllo wörld");
+    assert_eq!(r.usage.completion_tokens, 3);
+
+    let mut c = SseCollector::new();
+    c.push(b": keep-alive\n\nevent: message\ndata: {\"error\": {\"message\": \"context too long\"}}\n\n");
+    assert_eq!(c.finish("p").unwrap_err(), "context too long");
+    assert_eq!(SseCollector::new().finish("p").unwrap_err(), "the stream held no events");
+}
+
+#[test]
+fn lenient_completions_and_errors() {
+    // Content as a list of parts; no usage.
+    let body = json!({"choices": [{"message": {"content": [{"type": "text", "text": "a"}, {"type": "text", "text": "b"}]}}]});
+    let r = parse_completion(&body.to_string(), "abcdabcd").unwrap();
+    assert_eq!(r.text, "ab");
+    assert!(r.usage_estimated);
+    assert_eq!(r.usage.prompt_tokens, 2);
+    assert!(parse_completion("{}", "").is_err());
+    assert!(parse_completion("[1]", "").is_err());
+    assert_eq!(error_message(r#"{"error":{"message":"bad"}}"#), "bad");
+    assert_eq!(error_message(r#"{"error":"plain"}"#), "plain");
+    assert_eq!(error_message(r#"{"detail":"fastapi style"}"#), "fastapi style");
+    assert_eq!(error_message("  not json  "), "not json");
+    assert_eq!(parse_model_list(r#"{"models":[{"name":"llama3:8b"}]}"#), vec!["llama3:8b"]);
+    assert!(parse_model_list("nope").is_empty());
+}
+
+#[test]
+fn retry_after_and_backoff() {
+    assert_eq!(parse_retry_after("3"), Some(Duration::from_secs(3)));
+    assert_eq!(parse_retry_after("0.5"), Some(Duration::from_millis(500)));
+    assert_eq!(parse_retry_after("Wed, 21 Oct 2015 07:28:00 GMT"), None);
+    let p = RetryPolicy {
+        max_retries: 5,
+        base_delay: Duration::from_millis(100),
+        max_delay: Duration::from_secs(1),
+    };
+    assert_eq!(p.delay(0, None), Duration::from_millis(100));
+    assert_eq!(p.delay(2, None), Duration::from_millis(400));
+    assert_eq!(p.delay(9, None), Duration::from_secs(1));
+    assert_eq!(p.delay(0, Some(Duration::from_secs(60))), Duration::from_secs(1), "Retry-After is capped");
+}
