@@ -60,10 +60,12 @@ impl RetryPolicy {
 /// servers and is treated as absent).
 pub fn parse_retry_after(value: &str) -> Option<Duration> {
     let v = value.trim();
-    v.parse::<u64>()
-        .map(Duration::from_secs)
-        .ok()
-        .or_else(|| v.parse::<f64>().ok().filter(|s| s.is_finite() && *s >= 0.0).map(Duration::from_secs_f64))
+    v.parse::<u64>().map(Duration::from_secs).ok().or_else(|| {
+        v.parse::<f64>()
+            .ok()
+            .filter(|s| s.is_finite() && *s >= 0.0)
+            .map(Duration::from_secs_f64)
+    })
 }
 
 /// Where a request went, to make error sentences and to keep the key out of them.
@@ -119,9 +121,15 @@ impl Target {
                 "The {} at {base} has no model '{}' or no such endpoint (HTTP 404: {detail}); check --model and --base-url.",
                 self.what, self.model
             ),
-            429 => format!("The {} at {base} is rate-limiting requests (HTTP 429: {detail}).", self.what),
+            429 => format!(
+                "The {} at {base} is rate-limiting requests (HTTP 429: {detail}).",
+                self.what
+            ),
             s if s >= 500 => format!("The {} at {base} failed (HTTP {s}: {detail}).", self.what),
-            s => format!("The {} at {base} rejected the request (HTTP {s}: {detail}).", self.what),
+            s => format!(
+                "The {} at {base} rejected the request (HTTP {s}: {detail}).",
+                self.what
+            ),
         };
         Failure {
             error: ModelError {
@@ -138,7 +146,11 @@ impl Target {
     pub fn transport_error(&self, err: &reqwest::Error, timeout: Duration) -> Failure {
         let base = &self.base_url;
         let message = if err.is_timeout() {
-            format!("The {} at {base} did not answer within {} s.", self.what, timeout.as_secs())
+            format!(
+                "The {} at {base} did not answer within {} s.",
+                self.what,
+                timeout.as_secs()
+            )
         } else if err.is_connect() {
             format!(
                 "No {} answers at {base}: is it running, and is --base-url right? ({})",
@@ -146,7 +158,11 @@ impl Target {
                 root_cause(err)
             )
         } else {
-            format!("The connection to the {} at {base} broke off ({}).", self.what, root_cause(err))
+            format!(
+                "The connection to the {} at {base} broke off ({}).",
+                self.what,
+                root_cause(err)
+            )
         };
         Failure {
             error: ModelError {

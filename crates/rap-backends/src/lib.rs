@@ -155,7 +155,9 @@ impl OpenAiBackend {
             if text.trim_start().starts_with("data:") {
                 let mut sse = openai::SseCollector::new();
                 sse.push(text.as_bytes());
-                return sse.finish(prompt_text).map_err(|m| self.target.garbage(&m, false));
+                return sse
+                    .finish(prompt_text)
+                    .map_err(|m| self.target.garbage(&m, false));
             }
             openai::parse_completion(&text, prompt_text).map_err(|m| self.target.garbage(&m, false))
         }
@@ -171,7 +173,10 @@ fn retry_after(resp: &reqwest::Response) -> Option<Duration> {
 
 impl Model for OpenAiBackend {
     fn describe(&self) -> String {
-        format!("openai-compatible '{}' at {}", self.cfg.model, self.target.base_url)
+        format!(
+            "openai-compatible '{}' at {}",
+            self.cfg.model, self.target.base_url
+        )
     }
 
     fn supports_json_schema(&self) -> bool {

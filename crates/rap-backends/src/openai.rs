@@ -105,22 +105,43 @@ pub fn parse_completion(body: &str, prompt_text: &str) -> Result<ChatResponse, S
     if let Some(err) = wire.error {
         return Err(error_message(&err.to_string()));
     }
-    let choice = wire.choices.into_iter().next().ok_or_else(|| truncate(body, 80))?;
+    let choice = wire
+        .choices
+        .into_iter()
+        .next()
+        .ok_or_else(|| truncate(body, 80))?;
     let text = choice
         .message
         .map(|m| {
             let t = m.content.as_ref().map(content_text).unwrap_or_default();
-            if t.is_empty() { m.reasoning_content.unwrap_or_default() } else { t }
+            if t.is_empty() {
+                m.reasoning_content.unwrap_or_default()
+            } else {
+                t
+            }
         })
         .or(choice.text)
         .unwrap_or_default();
     Ok(finish(text, wire.usage, choice.finish_reason, prompt_text))
 }
 
-fn finish(text: String, usage: Option<WireUsage>, finish_reason: Option<String>, prompt_text: &str) -> ChatResponse {
-    let counted = usage.as_ref().and_then(|u| Some((u.prompt_tokens?, u.completion_tokens?)));
+fn finish(
+    text: String,
+    usage: Option<WireUsage>,
+    finish_reason: Option<String>,
+    prompt_text: &str,
+) -> ChatResponse {
+    let counted = usage
+        .as_ref()
+        .and_then(|u| Some((u.prompt_tokens?, u.completion_tokens?)));
     let (usage, usage_estimated) = match counted {
-        Some((p, c)) => (Usage { prompt_tokens: p, completion_tokens: c }, false),
+        Some((p, c)) => (
+            Usage {
+                prompt_tokens: p,
+                completion_tokens: c,
+            },
+            false,
+        ),
         None => (
             Usage {
                 prompt_tokens: estimate_tokens(prompt_text),
@@ -175,7 +196,8 @@ impl SseCollector {
             return;
         }
         let Ok(chunk) = serde_json::from_str::<WireCompletion>(data) else {
-            self.error.get_or_insert_with(|| format!("a stream event is not JSON: {}", truncate(data, 80)));
+            self.error
+                .get_or_insert_with(|| format!("a stream event is not JSON: {}", truncate(data, 80)));
             return;
         };
         self.events += 1;
@@ -229,7 +251,10 @@ pub fn parse_model_list(body: &str) -> Vec<String> {
     let Ok(v) = serde_json::from_str::<Value>(body) else {
         return Vec::new();
     };
-    let list = v.get("data").or_else(|| v.get("models")).and_then(Value::as_array);
+    let list = v
+        .get("data")
+        .or_else(|| v.get("models"))
+        .and_then(Value::as_array);
     list.map(|items| {
         items
             .iter()

@@ -16,7 +16,10 @@ use wiremock::{Mock, MockServer, Request, Respond, ResponseTemplate};
 
 fn request() -> ChatRequest {
     ChatRequest {
-        messages: vec![ChatMessage::new(Role::System, "You plan."), ChatMessage::new(Role::User, "Command: Make tea.")],
+        messages: vec![
+            ChatMessage::new(Role::System, "You plan."),
+            ChatMessage::new(Role::User, "Command: Make tea."),
+        ],
         temperature: 0.0,
         max_tokens: Some(512),
         format: ReplyFormat::Text,
@@ -51,9 +54,15 @@ fn sse(parts: &[&str], usage: bool) -> String {
             json!({"choices": [{"index": 0, "delta": {"content": p}, "finish_reason": null}]})
         ));
     }
-    body.push_str(&format!("data: {}\n\n", json!({"choices": [{"index": 0, "delta": {}, "finish_reason": "stop"}]})));
+    body.push_str(&format!(
+        "data: {}\n\n",
+        json!({"choices": [{"index": 0, "delta": {}, "finish_reason": "stop"}]})
+    ));
     if usage {
-        body.push_str(&format!("data: {}\n\n", json!({"choices": [], "usage": {"prompt_tokens": 30, "completion_tokens": 3}})));
+        body.push_str(&format!(
+            "data: {}\n\n",
+            json!({"choices": [], "usage": {"prompt_tokens": 30, "completion_tokens": 3}})
+        ));
     }
     body.push_str("data: [DONE]\n\n");
     body
@@ -71,14 +80,20 @@ async fn whole_reply_sends_the_request_and_reads_usage() {
     let backend = OpenAiBackend::new(config(&format!("{}/v1/", server.uri()), false)).unwrap();
     let reply = backend.chat(&request()).await.unwrap();
     assert_eq!(reply.text, "a) RAP ...");
-    assert_eq!((reply.usage.prompt_tokens, reply.usage.completion_tokens), (42, 7));
+    assert_eq!(
+        (reply.usage.prompt_tokens, reply.usage.completion_tokens),
+        (42, 7)
+    );
     assert!(!reply.usage_estimated);
     let sent: Value = serde_json::from_slice(&server.received_requests().await.unwrap()[0].body).unwrap();
     assert_eq!(sent["model"], "test-model");
     assert_eq!(sent["temperature"], 0.0);
     assert_eq!(sent["stream"], false);
     assert_eq!(sent["max_tokens"], 512);
-    assert_eq!(sent["messages"][1], json!({"role": "user", "content": "Command: Make tea."}));
+    assert_eq!(
+        sent["messages"][1],
+        json!({"role": "user", "content": "Command: Make tea."})
+    );
 }
 
 #[tokio::test]
@@ -95,7 +110,10 @@ async fn streamed_reply_is_assembled_with_usage() {
     let backend = OpenAiBackend::new(config(&server.uri(), true)).unwrap();
     let reply = backend.chat(&request()).await.unwrap();
     assert_eq!(reply.text, "a) RAP\n[]");
-    assert_eq!((reply.usage.prompt_tokens, reply.usage.completion_tokens), (30, 3));
+    assert_eq!(
+        (reply.usage.prompt_tokens, reply.usage.completion_tokens),
+        (30, 3)
+    );
     assert_eq!(reply.finish_reason.as_deref(), Some("stop"));
     let sent: Value = serde_json::from_slice(&server.received_requests().await.unwrap()[0].body).unwrap();
     assert_eq!(sent["stream"], true);
@@ -113,7 +131,11 @@ async fn a_stream_without_usage_is_estimated_and_says_so() {
         )
         .mount(&server)
         .await;
-    let reply = OpenAiBackend::new(config(&server.uri(), true)).unwrap().chat(&request()).await.unwrap();
+    let reply = OpenAiBackend::new(config(&server.uri(), true))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap();
     assert!(reply.usage_estimated);
     assert_eq!(reply.usage.completion_tokens, 3);
     assert!(reply.usage.prompt_tokens > 0);
@@ -138,13 +160,23 @@ async fn rate_limits_and_server_errors_are_retried() {
     let responder = Sequence {
         n: AtomicUsize::new(0),
         responses: vec![
-            ResponseTemplate::new(429).insert_header("retry-after", "0").set_body_string("slow down"),
+            ResponseTemplate::new(429)
+                .insert_header("retry-after", "0")
+                .set_body_string("slow down"),
             ResponseTemplate::new(503).set_body_json(json!({"error": {"message": "overloaded"}})),
             ResponseTemplate::new(200).set_body_json(completion("ok")),
         ],
     };
-    Mock::given(method("POST")).respond_with(responder).expect(3).mount(&server).await;
-    let reply = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap();
+    Mock::given(method("POST"))
+        .respond_with(responder)
+        .expect(3)
+        .mount(&server)
+        .await;
+    let reply = OpenAiBackend::new(config(&server.uri(), false))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap();
     assert_eq!(reply.text, "ok");
 }
 
@@ -156,7 +188,11 @@ async fn a_server_that_keeps_failing_gives_one_clear_error() {
         .expect(3)
         .mount(&server)
         .await;
-    let err = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap_err();
+    let err = OpenAiBackend::new(config(&server.uri(), false))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap_err();
     assert_eq!(err.status, Some(500));
     assert!(err.retryable);
     assert!(err.message.contains("failed (HTTP 500: boom)"), "{}", err.message);
@@ -189,23 +225,41 @@ async fn auth_errors_name_the_variable_and_never_the_key() {
     let backend = OpenAiBackend::new(cfg).unwrap();
     let err = backend.chat(&request()).await.unwrap_err();
     assert!(!err.retryable);
-    assert!(err.message.contains("$MY_KEY") && err.message.contains("HTTP 401"), "{}", err.message);
+    assert!(
+        err.message.contains("$MY_KEY") && err.message.contains("HTTP 401"),
+        "{}",
+        err.message
+    );
     assert!(!format!("{err:?}").contains(key), "key leaked: {err:?}");
     assert!(!format!("{backend:?}").contains(key), "key leaked in Debug");
 
     // Without a key the message says to set one.
-    let err = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap_err();
-    assert!(err.message.contains("no key was sent: set $OPENAI_API_KEY"), "{}", err.message);
+    let err = OpenAiBackend::new(config(&server.uri(), false))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap_err();
+    assert!(
+        err.message.contains("no key was sent: set $OPENAI_API_KEY"),
+        "{}",
+        err.message
+    );
 }
 
 #[tokio::test]
 async fn not_found_points_at_the_model_and_url() {
     let server = MockServer::start().await;
     Mock::given(method("POST"))
-        .respond_with(ResponseTemplate::new(404).set_body_json(json!({"error": "model 'test-model' not found"})))
+        .respond_with(
+            ResponseTemplate::new(404).set_body_json(json!({"error": "model 'test-model' not found"})),
+        )
         .mount(&server)
         .await;
-    let err = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap_err();
+    let err = OpenAiBackend::new(config(&server.uri(), false))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap_err();
     assert!(err.message.contains("no model 'test-model'"), "{}", err.message);
     assert!(err.message.contains("--model"), "{}", err.message);
     assert!(err.message.contains("not found"), "{}", err.message);
@@ -219,8 +273,16 @@ async fn garbage_is_an_error_not_a_panic() {
         .expect(1)
         .mount(&server)
         .await;
-    let err = OpenAiBackend::new(config(&server.uri(), false)).unwrap().chat(&request()).await.unwrap_err();
-    assert!(err.message.contains("not a chat completion: <html>502"), "{}", err.message);
+    let err = OpenAiBackend::new(config(&server.uri(), false))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap_err();
+    assert!(
+        err.message.contains("not a chat completion: <html>502"),
+        "{}",
+        err.message
+    );
 
     let server = MockServer::start().await;
     Mock::given(method("POST"))
@@ -231,7 +293,11 @@ async fn garbage_is_an_error_not_a_panic() {
         )
         .mount(&server)
         .await;
-    let err = OpenAiBackend::new(config(&server.uri(), true)).unwrap().chat(&request()).await.unwrap_err();
+    let err = OpenAiBackend::new(config(&server.uri(), true))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap_err();
     assert!(err.message.contains("not JSON"), "{}", err.message);
 }
 
@@ -243,8 +309,18 @@ async fn a_dead_port_says_no_server_answers() {
     };
     let mut cfg = config(&format!("http://127.0.0.1:{port}/v1"), true);
     cfg.retry.max_retries = 1;
-    let err = OpenAiBackend::new(cfg).unwrap().chat(&request()).await.unwrap_err();
-    assert!(err.message.starts_with(&format!("No OpenAI-compatible server answers at http://127.0.0.1:{port}/v1")), "{}", err.message);
+    let err = OpenAiBackend::new(cfg)
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap_err();
+    assert!(
+        err.message.starts_with(&format!(
+            "No OpenAI-compatible server answers at http://127.0.0.1:{port}/v1"
+        )),
+        "{}",
+        err.message
+    );
     assert!(err.message.contains("gave up after 2 tries"), "{}", err.message);
 }
 
@@ -252,14 +328,26 @@ async fn a_dead_port_says_no_server_answers() {
 async fn a_slow_server_times_out() {
     let server = MockServer::start().await;
     Mock::given(method("POST"))
-        .respond_with(ResponseTemplate::new(200).set_body_json(completion("late")).set_delay(Duration::from_secs(3)))
+        .respond_with(
+            ResponseTemplate::new(200)
+                .set_body_json(completion("late"))
+                .set_delay(Duration::from_secs(3)),
+        )
         .mount(&server)
         .await;
     let mut cfg = config(&server.uri(), false);
     cfg.timeout = Duration::from_secs(1);
     cfg.retry.max_retries = 0;
-    let err = OpenAiBackend::new(cfg).unwrap().chat(&request()).await.unwrap_err();
-    assert!(err.message.contains("did not answer within 1 s"), "{}", err.message);
+    let err = OpenAiBackend::new(cfg)
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap_err();
+    assert!(
+        err.message.contains("did not answer within 1 s"),
+        "{}",
+        err.message
+    );
 }
 
 /// A raw HTTP server: each connection gets the next script entry; `None` drops it at once.
@@ -270,7 +358,9 @@ async fn raw_server(script: Vec<Option<String>>) -> (String, Arc<AtomicUsize>) {
     let seen = count.clone();
     tokio::spawn(async move {
         for entry in script {
-            let Ok((mut sock, _)) = listener.accept().await else { return };
+            let Ok((mut sock, _)) = listener.accept().await else {
+                return;
+            };
             seen.fetch_add(1, Ordering::SeqCst);
             let mut buf = vec![0u8; 65536];
             let _ = sock.read(&mut buf).await;
@@ -294,7 +384,11 @@ fn http_ok(content_type: &str, body: &str) -> String {
 async fn a_dropped_connection_is_retried() {
     let body = completion("after the drop").to_string();
     let (url, count) = raw_server(vec![None, Some(http_ok("application/json", &body))]).await;
-    let reply = OpenAiBackend::new(config(&url, false)).unwrap().chat(&request()).await.unwrap();
+    let reply = OpenAiBackend::new(config(&url, false))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap();
     assert_eq!(reply.text, "after the drop");
     assert_eq!(count.load(Ordering::SeqCst), 2);
 }
@@ -308,13 +402,25 @@ async fn a_stream_cut_midway_is_retried_then_reported() {
     );
     let whole = http_ok("text/event-stream", &sse(&["done"], true));
     let (url, count) = raw_server(vec![Some(cut.clone()), Some(whole)]).await;
-    let reply = OpenAiBackend::new(config(&url, true)).unwrap().chat(&request()).await.unwrap();
+    let reply = OpenAiBackend::new(config(&url, true))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap();
     assert_eq!(reply.text, "done");
     assert_eq!(count.load(Ordering::SeqCst), 2);
 
     let (url, _) = raw_server(vec![Some(cut.clone()), Some(cut.clone()), Some(cut)]).await;
-    let err = OpenAiBackend::new(config(&url, true)).unwrap().chat(&request()).await.unwrap_err();
-    assert!(err.message.contains("broke off before the reply was complete"), "{}", err.message);
+    let err = OpenAiBackend::new(config(&url, true))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap_err();
+    assert!(
+        err.message.contains("broke off before the reply was complete"),
+        "{}",
+        err.message
+    );
     assert!(err.retryable);
 }
 
@@ -323,7 +429,9 @@ async fn models_are_listed() {
     let server = MockServer::start().await;
     Mock::given(method("GET"))
         .and(path("/v1/models"))
-        .respond_with(ResponseTemplate::new(200).set_body_json(json!({"data": [{"id": "llama3"}, {"id": "qwen"}]})))
+        .respond_with(
+            ResponseTemplate::new(200).set_body_json(json!({"data": [{"id": "llama3"}, {"id": "qwen"}]})),
+        )
         .mount(&server)
         .await;
     let backend = OpenAiBackend::new(config(&format!("{}/v1", server.uri()), false)).unwrap();
@@ -341,9 +449,16 @@ fn json_schema_format_becomes_response_format() {
     };
     let body = request_body(&req, "m", false);
     assert_eq!(body["response_format"]["type"], "json_schema");
-    assert_eq!(body["response_format"]["json_schema"]["schema"], json!({"type": "object"}));
+    assert_eq!(
+        body["response_format"]["json_schema"]["schema"],
+        json!({"type": "object"})
+    );
     assert!(body.get("stream_options").is_none());
-    assert!(request_body(&request(), "m", false).get("response_format").is_none());
+    assert!(
+        request_body(&request(), "m", false)
+            .get("response_format")
+            .is_none()
+    );
 }
 
 #[test]
@@ -361,7 +476,10 @@ fn sse_lines_split_anywhere_are_joined() {
     let mut c = SseCollector::new();
     c.push(b": keep-alive\n\nevent: message\ndata: {\"error\": {\"message\": \"context too long\"}}\n\n");
     assert_eq!(c.finish("p").unwrap_err(), "context too long");
-    assert_eq!(SseCollector::new().finish("p").unwrap_err(), "the stream held no events");
+    assert_eq!(
+        SseCollector::new().finish("p").unwrap_err(),
+        "the stream held no events"
+    );
 }
 
 #[test]
@@ -378,7 +496,10 @@ fn lenient_completions_and_errors() {
     assert_eq!(error_message(r#"{"error":"plain"}"#), "plain");
     assert_eq!(error_message(r#"{"detail":"fastapi style"}"#), "fastapi style");
     assert_eq!(error_message("  not json  "), "not json");
-    assert_eq!(parse_model_list(r#"{"models":[{"name":"llama3:8b"}]}"#), vec!["llama3:8b"]);
+    assert_eq!(
+        parse_model_list(r#"{"models":[{"name":"llama3:8b"}]}"#),
+        vec!["llama3:8b"]
+    );
     assert!(parse_model_list("nope").is_empty());
 }
 
@@ -395,5 +516,9 @@ fn retry_after_and_backoff() {
     assert_eq!(p.delay(0, None), Duration::from_millis(100));
     assert_eq!(p.delay(2, None), Duration::from_millis(400));
     assert_eq!(p.delay(9, None), Duration::from_secs(1));
-    assert_eq!(p.delay(0, Some(Duration::from_secs(60))), Duration::from_secs(1), "Retry-After is capped");
+    assert_eq!(
+        p.delay(0, Some(Duration::from_secs(60))),
+        Duration::from_secs(1),
+        "Retry-After is capped"
+    );
 }

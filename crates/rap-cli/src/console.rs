@@ -44,9 +44,17 @@ impl Person for ConsolePerson {
         Box::pin(async move {
             let mut err = std::io::stderr();
             if self.interactive {
-                let _ = writeln!(err, "\nPlan after round {}:\n{}", ask.round, plan_table(&ask.plan, None, self.width));
+                let _ = writeln!(
+                    err,
+                    "\nPlan after round {}:\n{}",
+                    ask.round,
+                    plan_table(&ask.plan, None, self.width)
+                );
                 let _ = writeln!(err, "\nWhat is still missing:\n{}\n", ask.analysis);
-                let _ = writeln!(err, "Answer each question (press Enter alone to leave it to the robot):");
+                let _ = writeln!(
+                    err,
+                    "Answer each question (press Enter alone to leave it to the robot):"
+                );
             }
             let mut answers = Vec::with_capacity(ask.questions.len());
             for (i, q) in ask.questions.iter().enumerate() {
@@ -57,7 +65,13 @@ impl Person for ConsolePerson {
                     self.eof = true;
                 }
                 if !self.interactive {
-                    let _ = writeln!(err, "{}", line.as_deref().filter(|l| !l.trim().is_empty()).unwrap_or("(declined)"));
+                    let _ = writeln!(
+                        err,
+                        "{}",
+                        line.as_deref()
+                            .filter(|l| !l.trim().is_empty())
+                            .unwrap_or("(declined)")
+                    );
                 }
                 answers.push(line);
             }

@@ -51,9 +51,17 @@ impl SessionLog {
         let mut text = Value::Object(line).to_string();
         text.push('\n');
         // One write per line: a reader never sees half an event unless the disk is full.
-        if let Err(e) = self.file.write_all(text.as_bytes()).and_then(|_| self.file.flush()) {
-            self.error
-                .get_or_insert_with(|| format!("The session log {} could not be written: {e}.", self.path.display()));
+        if let Err(e) = self
+            .file
+            .write_all(text.as_bytes())
+            .and_then(|_| self.file.flush())
+        {
+            self.error.get_or_insert_with(|| {
+                format!(
+                    "The session log {} could not be written: {e}.",
+                    self.path.display()
+                )
+            });
         }
     }
 
@@ -64,7 +72,9 @@ impl SessionLog {
 }
 
 fn now_ms() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
 }
 
 /// `YYYYMMDD-HHMMSS-xxxx` in UTC, the suffix from the clock's nanoseconds and the process
@@ -75,7 +85,12 @@ fn session_id() -> String {
     let (y, m, d) = civil_from_days((secs / 86_400) as i64);
     let t = secs % 86_400;
     let salt = (now.subsec_nanos() ^ std::process::id().rotate_left(16)) & 0xffff;
-    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{salt:04x}", t / 3600, t / 60 % 60, t % 60)
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{salt:04x}",
+        t / 3600,
+        t / 60 % 60,
+        t % 60
+    )
 }
 
 /// Days since 1970-01-01 to a calendar date (Howard Hinnant's algorithm).

@@ -8,8 +8,8 @@ use clap::Args;
 use rap_backends::http::{RetryPolicy, Secret};
 use rap_backends::{OpenAiBackend, OpenAiConfig};
 use rap_core::{
-    Budget, Event, FinishReason, Model, Outcome, Person, RobotProfile, Scenario, Session, SessionConfig, Strategy,
-    drive,
+    Budget, Event, FinishReason, Model, Outcome, Person, RobotProfile, Scenario, Session, SessionConfig,
+    Strategy, drive,
 };
 use serde_json::{Value, json};
 use std::io::IsTerminal;
@@ -100,8 +100,12 @@ fn read_profile(world: &WorldArgs) -> Result<RobotProfile, Fail> {
     match &world.profile {
         None => Ok(RobotProfile::paper()),
         Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| Fail(2, format!("The robot profile {} cannot be read: {e}.", p.display())))?;
+            let text = std::fs::read_to_string(p).map_err(|e| {
+                Fail(
+                    2,
+                    format!("The robot profile {} cannot be read: {e}.", p.display()),
+                )
+            })?;
             RobotProfile::from_toml(&text).map_err(|e| Fail(2, format!("{}: {e}.", p.display())))
         }
     }
@@ -185,7 +189,9 @@ fn task(args: &PlanArgs, width: Option<u16>) -> Result<Task, Fail> {
 }
 
 async fn backend(args: &PlanArgs) -> Result<OpenAiBackend, Fail> {
-    let key = std::env::var(&args.api_key_env).ok().filter(|k| !k.trim().is_empty());
+    let key = std::env::var(&args.api_key_env)
+        .ok()
+        .filter(|k| !k.trim().is_empty());
     let base_url = match (&args.base_url, &key) {
         (Some(url), _) if !url.trim().is_empty() => url.trim().to_string(),
         (_, Some(_)) => OPENAI_URL.to_string(),
@@ -215,7 +221,12 @@ async fn backend(args: &PlanArgs) -> Result<OpenAiBackend, Fail> {
         } else {
             let models = backend.list_models().await.map_err(|e| Fail(1, e.message))?;
             let first = models.first().ok_or_else(|| {
-                Fail(2, format!("The server at {base_url} lists no models: choose one with --model (or RAP_MODEL)."))
+                Fail(
+                    2,
+                    format!(
+                        "The server at {base_url} lists no models: choose one with --model (or RAP_MODEL)."
+                    ),
+                )
             })?;
             eprintln!("Using model '{first}', the server's first; choose another with --model.");
             backend.set_model(first.clone());
@@ -228,7 +239,10 @@ fn terminal_width() -> Option<u16> {
     if !std::io::stderr().is_terminal() {
         return None;
     }
-    std::env::var("COLUMNS").ok().and_then(|c| c.parse().ok()).or(Some(120))
+    std::env::var("COLUMNS")
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .or(Some(120))
 }
 
 /// Prints what happens, briefly, on standard error.
@@ -237,18 +251,27 @@ fn progress(event: &Event) {
         Event::Request { round, attempt, .. } if *attempt == 0 => {
             eprintln!("Round {round}: asking the model for a plan...");
         }
-        Event::Repair { problem, .. } => eprintln!("  the reply had no usable plan ({problem}); asking again"),
+        Event::Repair { problem, .. } => {
+            eprintln!("  the reply had no usable plan ({problem}); asking again")
+        }
         Event::Plan {
             round,
             plan,
             nothing_missing,
             ..
         } => {
-            let note = if *nothing_missing { "; nothing is missing" } else { "" };
+            let note = if *nothing_missing {
+                "; nothing is missing"
+            } else {
+                ""
+            };
             eprintln!("Round {round}: a plan of {} steps{note}.", plan.steps.len());
         }
         Event::Skipped { question, reason, .. } => {
-            eprintln!("  not asked ({}): {question}", serde_json::to_value(reason).unwrap_or_default())
+            eprintln!(
+                "  not asked ({}): {question}",
+                serde_json::to_value(reason).unwrap_or_default()
+            )
         }
         _ => {}
     }
@@ -296,7 +319,7 @@ async fn plan_async(args: PlanArgs) -> Result<i32, Fail> {
     let outcome = match outcome {
         Some(o) => o,
         None => {
-            let o = session.snapshot(FinishReason::Failed, Some("interrupted by Ctrl-C".into()));
+            let o = session.snapshot(FinishReason::Interrupted, Some("interrupted by Ctrl-C".into()));
             log.write(&Event::Finished {
                 outcome: Box::new(o.clone()),
             });
@@ -315,7 +338,14 @@ fn print_outcome(outcome: &Outcome, log_path: &str, backend: &OpenAiBackend, jso
     if json {
         println!("{}", result_json(outcome, log_path, &backend.describe()));
     } else {
-        print!("{}", outcome_report(outcome, log_path, width.or(std::io::stdout().is_terminal().then_some(120))));
+        print!(
+            "{}",
+            outcome_report(
+                outcome,
+                log_path,
+                width.or(std::io::stdout().is_terminal().then_some(120))
+            )
+        );
     }
     if let Some(why) = &outcome.failure {
         eprintln!("error: {why}");

@@ -32,7 +32,7 @@ pub fn plan_table(plan: &Plan, marks: Option<&[Mark]>, width: Option<u16>) -> St
             row.push(mark_symbol(m.get(i).copied().unwrap_or(Mark::Same)).into());
         }
         row.push((i + 1).to_string());
-        row.extend(cols.iter().map(|c| step.get(c).unwrap_or_else(|| "-".into())));
+        row.extend(cols.iter().map(|c| step.get(c).unwrap_or_else(|| "—".into())));
         table.add_row(row);
     }
     table.to_string()
@@ -54,7 +54,7 @@ pub fn outcome_report(outcome: &Outcome, session_log: &str, width: Option<u16>) 
     match (&outcome.initial_plan, &outcome.final_plan) {
         (Some(first), Some(last)) if outcome.rounds > 1 => {
             let diff = diff_plans(first, last);
-            out.push_str("First plan (from the command alone; - = gone in the final plan)\n");
+            out.push_str("First plan (from the command alone; - = gone, ~ = changed in the final plan)\n");
             out.push_str(&plan_table(first, Some(&diff.before), width));
             out.push_str("\n\nFinal plan (+ = added, ~ = changed)\n");
             out.push_str(&plan_table(last, Some(&diff.after), width));

@@ -62,7 +62,9 @@ fn fenced_blocks(text: &str) -> Vec<(usize, usize)> {
         let open = pos + rel + 3;
         // Skip the info string (`json`, `JSON`, ...) up to the end of the line.
         let body_start = text[open..].find('\n').map_or(text.len(), |n| open + n + 1);
-        let close = text[body_start..].find("```").map_or(text.len(), |n| body_start + n);
+        let close = text[body_start..]
+            .find("```")
+            .map_or(text.len(), |n| body_start + n);
         blocks.push((body_start, close));
         pos = (close + 3).min(text.len());
         if close >= text.len() {

@@ -12,7 +12,9 @@ pub mod reply;
 pub mod scenario;
 pub mod session;
 
-pub use model::{BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage};
+pub use model::{
+    BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage,
+};
 pub use person::{Person, Refuser, drive};
 pub use plan::{Mark, Plan, PlanDiff, Step, diff_plans};
 pub use profile::RobotProfile;

@@ -120,7 +120,12 @@ pub struct PlanDiff {
 /// Compares two plans: steps are aligned by their `ACTION` and `OBJECT` (longest common
 /// subsequence), then aligned steps whose other values differ are marked changed.
 pub fn diff_plans(before: &Plan, after: &Plan) -> PlanDiff {
-    let key = |s: &Step| (s.action.to_lowercase(), s.object.clone().map(|o| o.to_lowercase()));
+    let key = |s: &Step| {
+        (
+            s.action.to_lowercase(),
+            s.object.clone().map(|o| o.to_lowercase()),
+        )
+    };
     let a: Vec<_> = before.steps.iter().map(key).collect();
     let b: Vec<_> = after.steps.iter().map(key).collect();
     // Classic LCS table; plans are tens of steps, so quadratic is fine.

@@ -50,7 +50,8 @@ impl RobotProfile {
 
     /// Reads a profile from TOML text.
     pub fn from_toml(text: &str) -> Result<Self, ProfileError> {
-        let profile: RobotProfile = toml::from_str(text).map_err(|e| ProfileError(e.message().to_string()))?;
+        let profile: RobotProfile =
+            toml::from_str(text).map_err(|e| ProfileError(e.message().to_string()))?;
         if profile.capabilities.is_empty() {
             return Err(ProfileError("it lists no capabilities".into()));
         }
@@ -59,7 +60,12 @@ impl RobotProfile {
 
     /// The numbered Prerequisites list, with the scene text last when there is one.
     pub fn prerequisites(&self, scene: Option<&str>) -> String {
-        let mut lines: Vec<String> = self.capabilities.iter().chain(&self.initial_state).cloned().collect();
+        let mut lines: Vec<String> = self
+            .capabilities
+            .iter()
+            .chain(&self.initial_state)
+            .cloned()
+            .collect();
         if let Some(scene) = scene.map(str::trim).filter(|s| !s.is_empty()) {
             lines.push(format!("What the robot knows is there: {scene}"));
         }

@@ -191,7 +191,8 @@ pub struct QA {
 }
 
 /// The text a declined question is passed on with, so the model decides by itself.
-pub const REFUSAL_TEXT: &str = "(no answer: MASTER does not know or leaves it to you; decide sensibly yourself)";
+pub const REFUSAL_TEXT: &str =
+    "(no answer: MASTER does not know or leaves it to you; decide sensibly yourself)";
 
 /// The user message that carries the person's answers back to the model.
 pub fn answers_message(answers: &[QA]) -> ChatMessage {

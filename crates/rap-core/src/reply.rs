@@ -129,7 +129,9 @@ fn is_structured(v: &Value) -> bool {
 
 /// Looks a key up ignoring case, spaces, `_` and `-`.
 fn find_key<'a>(obj: &'a Map<String, Value>, names: &[&str]) -> Option<&'a Value> {
-    obj.iter().find(|(k, _)| names.contains(&norm_key(k).as_str())).map(|(_, v)| v)
+    obj.iter()
+        .find(|(k, _)| names.contains(&norm_key(k).as_str()))
+        .map(|(_, v)| v)
 }
 
 fn norm_key(k: &str) -> String {
@@ -148,7 +150,10 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
         out.plan = plan_from_value(plan_value, &mut out);
     }
     if out.plan.is_none() {
-        out.diag(DiagCode::NoPlan, "the reply's \"plan\" holds no step with an ACTION");
+        out.diag(
+            DiagCode::NoPlan,
+            "the reply's \"plan\" holds no step with an ACTION",
+        );
     }
     out.analysis = find_key(&obj, &["analysis"]).map(text_of).unwrap_or_default();
     out.missing = match find_key(&obj, &["missing"]) {
@@ -160,10 +165,14 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
         for item in items {
             let q = match item {
                 Value::Object(q) => Question {
-                    text: find_key(q, &["question", "text", "q"]).map(text_of).unwrap_or_default(),
+                    text: find_key(q, &["question", "text", "q"])
+                        .map(text_of)
+                        .unwrap_or_default(),
                     importance: find_key(q, &["importance", "priority"])
                         .and_then(|v| serde_json::from_value(Value::String(text_of(v).to_lowercase())).ok()),
-                    reason: find_key(q, &["reason", "why"]).map(text_of).filter(|s| !s.is_empty()),
+                    reason: find_key(q, &["reason", "why"])
+                        .map(text_of)
+                        .filter(|s| !s.is_empty()),
                 },
                 other => Question {
                     text: text_of(other),
@@ -192,7 +201,10 @@ fn text_of(v: &Value) -> String {
 fn note_repairs(out: &mut ParsedReply, found: &FoundJson) {
     if !found.repairs.is_empty() {
         let what = found.repairs.join(", ");
-        out.diag(DiagCode::RepairedJson, format!("the plan's JSON was mended: {what}"));
+        out.diag(
+            DiagCode::RepairedJson,
+            format!("the plan's JSON was mended: {what}"),
+        );
     }
 }
 
@@ -216,8 +228,7 @@ static TITLE: LazyLock<Regex> = LazyLock::new(|| {
         r"(?i)^[\s*_]*(?:make\s+(?:the\s+|a\s+)?(?:modified\s+)?rap|robot action plan|rap|uncertainty analysis|analysis|questions?(?:\s+and\s+answers)?)\b[\s*_:.\-]*",
     )
     .expect("title regex")
-})
-;
+});
 
 /// Byte ranges of the `a)`, `b)` and `c)` sections (a repeated letter continues its section).
 fn sections(text: &str) -> Vec<(Section, usize, usize)> {
@@ -285,7 +296,10 @@ fn parse_sections(text: &str, found: &[FoundJson]) -> ParsedReply {
         }
     }
     if out.plan.is_none() {
-        out.diag(DiagCode::NoPlan, "the reply holds no JSON list of steps with an ACTION");
+        out.diag(
+            DiagCode::NoPlan,
+            "the reply holds no JSON list of steps with an ACTION",
+        );
     }
     // Text outside JSON, so that brackets in the plan are not read as questions.
     let mut prose = String::with_capacity(text.len());
@@ -323,7 +337,10 @@ fn parse_sections(text: &str, found: &[FoundJson]) -> ParsedReply {
             if out.analysis.is_empty() || !loose.is_empty() {
                 out.diag(
                     DiagCode::NoQuestionsSection,
-                    format!("the reply has no c) questions section; {} question(s) found in the text", loose.len()),
+                    format!(
+                        "the reply has no c) questions section; {} question(s) found in the text",
+                        loose.len()
+                    ),
                 );
             }
             out.questions = loose;
@@ -410,7 +427,9 @@ static NONE_TEXT: LazyLock<Regex> = LazyLock::new(|| {
 pub fn is_none(text: &str) -> bool {
     let t = text
         .trim()
-        .trim_start_matches(|c: char| matches!(c, '*' | '_' | '`' | '"' | '\'' | '-' | ':' | '>') || c.is_whitespace())
+        .trim_start_matches(|c: char| {
+            matches!(c, '*' | '_' | '`' | '"' | '\'' | '-' | ':' | '>') || c.is_whitespace()
+        })
         .to_lowercase();
     let t = t.replace(['*', '`', '"', '\''], "");
     NONE_TEXT.is_match(t.trim())
@@ -422,7 +441,10 @@ fn plan_from_value(v: &Value, out: &mut ParsedReply) -> Option<Plan> {
     let steps_value: Vec<&Value> = match v {
         Value::Array(items) => items.iter().collect(),
         Value::Object(obj) => {
-            if let Some(inner) = find_key(obj, &["rap", "plan", "steps", "robotactionplan", "actions", "actionplan"]) {
+            if let Some(inner) = find_key(
+                obj,
+                &["rap", "plan", "steps", "robotactionplan", "actions", "actionplan"],
+            ) {
                 return plan_from_value(inner, out);
             }
             if obj.keys().any(|k| canonical_key(k) == Some("ACTION")) {
@@ -441,7 +463,11 @@ fn plan_from_value(v: &Value, out: &mut ParsedReply) -> Option<Plan> {
             Value::Object(obj) => steps.push(step_from_object(obj, i + 1, out)),
             other => out.diag(
                 DiagCode::BadStep,
-                format!("step {} is not an object and was dropped: {}", i + 1, short(&other.to_string())),
+                format!(
+                    "step {} is not an object and was dropped: {}",
+                    i + 1,
+                    short(&other.to_string())
+                ),
             ),
         }
     }
@@ -466,7 +492,9 @@ fn canonical_key(k: &str) -> Option<&'static str> {
     match n.as_str() {
         "ACTION" | "ACTION CLASS" | "MOTION" => Some("ACTION"),
         "OBJECT" | "TARGET" | "TARGET OBJECT" => Some("OBJECT"),
-        "ROBOT POSITION" | "ROBOTPOSITION" | "POSITION" | "ROBOT LOCATION" | "ROBOT POS" => Some("ROBOT POSITION"),
+        "ROBOT POSITION" | "ROBOTPOSITION" | "POSITION" | "ROBOT LOCATION" | "ROBOT POS" => {
+            Some("ROBOT POSITION")
+        }
         "GRIPPER L" | "GRIPPER LEFT" | "LEFT GRIPPER" | "LEFT HAND" | "GRIPPERL" => Some("GRIPPER_L"),
         "GRIPPER R" | "GRIPPER RIGHT" | "RIGHT GRIPPER" | "RIGHT HAND" | "GRIPPERR" => Some("GRIPPER_R"),
         "STEP" | "STEP NUMBER" | "NO" | "#" => Some("STEP"),
@@ -505,7 +533,10 @@ fn step_from_object(obj: &Map<String, Value>, n: usize, out: &mut ParsedReply) -
     }
     for (i, key) in crate::plan::CORE_KEYS.iter().enumerate() {
         if !seen[i] {
-            out.diag(DiagCode::MissingKey, format!("step {n} has no {key}; it was left empty"));
+            out.diag(
+                DiagCode::MissingKey,
+                format!("step {n} has no {key}; it was left empty"),
+            );
         }
     }
     step
@@ -516,7 +547,10 @@ fn scalar_text(v: &Value, key: &str, n: usize, out: &mut ParsedReply) -> Option<
         Value::Null => None,
         Value::String(s) => Some(s.trim().to_string()),
         Value::Array(items) => {
-            out.diag(DiagCode::CoercedValue, format!("step {n}: {key} was a list and was joined"));
+            out.diag(
+                DiagCode::CoercedValue,
+                format!("step {n}: {key} was a list and was joined"),
+            );
             let parts: Vec<String> = items.iter().map(text_of).filter(|s| !s.is_empty()).collect();
             (!parts.is_empty()).then(|| parts.join(", "))
         }

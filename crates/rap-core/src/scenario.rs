@@ -65,10 +65,19 @@ pub enum ScenarioError {
 
 /// Compiles a scenario pattern: case-insensitive, anywhere in the text.
 pub fn pattern(p: &str) -> Result<Regex, ScenarioError> {
-    RegexBuilder::new(p).case_insensitive(true).build().map_err(|e| ScenarioError::Pattern {
-        pattern: p.to_string(),
-        why: e.to_string().lines().last().unwrap_or_default().trim().to_string(),
-    })
+    RegexBuilder::new(p)
+        .case_insensitive(true)
+        .build()
+        .map_err(|e| ScenarioError::Pattern {
+            pattern: p.to_string(),
+            why: e
+                .to_string()
+                .lines()
+                .last()
+                .unwrap_or_default()
+                .trim()
+                .to_string(),
+        })
 }
 
 impl Scenario {
@@ -78,7 +87,11 @@ impl Scenario {
         if s.command.trim().is_empty() {
             return Err(ScenarioError::Format("its command is empty".into()));
         }
-        for p in s.out_of_scope.iter().chain(s.facts.iter().flat_map(|f| f.about.iter().chain(&f.cues).chain(&f.evidence))) {
+        for p in s.out_of_scope.iter().chain(
+            s.facts
+                .iter()
+                .flat_map(|f| f.about.iter().chain(&f.cues).chain(&f.evidence)),
+        ) {
             pattern(p)?;
         }
         Ok(s)
@@ -121,7 +134,9 @@ impl SimulatedPerson {
     pub fn facts_for(&self, question: &str) -> Vec<&str> {
         self.facts
             .iter()
-            .filter(|f| f.about.iter().any(|r| r.is_match(question)) && f.cues.iter().any(|r| r.is_match(question)))
+            .filter(|f| {
+                f.about.iter().any(|r| r.is_match(question)) && f.cues.iter().any(|r| r.is_match(question))
+            })
             .map(|f| f.id.as_str())
             .collect()
     }

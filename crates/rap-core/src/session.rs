@@ -83,6 +83,8 @@ pub enum FinishReason {
     MaxQuestions,
     /// The session failed; see `failure`.
     Failed,
+    /// The person stopped the session (Ctrl-C) before it ended.
+    Interrupted,
 }
 
 impl FinishReason {
@@ -95,6 +97,7 @@ impl FinishReason {
             FinishReason::MaxRounds => "max_rounds",
             FinishReason::MaxQuestions => "max_questions",
             FinishReason::Failed => "failed",
+            FinishReason::Interrupted => "interrupted",
         }
     }
 }
@@ -339,7 +342,11 @@ impl Session {
         Event::Request {
             round: self.round + 1,
             attempt: self.attempt,
-            message: self.history.last().cloned().unwrap_or_else(|| ChatMessage::new(Role::User, "")),
+            message: self
+                .history
+                .last()
+                .cloned()
+                .unwrap_or_else(|| ChatMessage::new(Role::User, "")),
         }
     }
 
@@ -371,7 +378,8 @@ impl Session {
             usage_estimated: response.usage_estimated,
             diagnostics: parsed.diagnostics.clone(),
         }];
-        self.history.push(ChatMessage::new(Role::Assistant, response.text));
+        self.history
+            .push(ChatMessage::new(Role::Assistant, response.text));
 
         let Some(plan) = parsed.plan else {
             let mut problem = parsed
@@ -518,7 +526,8 @@ impl Session {
         }]
     }
 
-    /// The outcome so far, as if the session stopped now (for an interrupted run).
+    /// The outcome so far, as if the session stopped now (for an interrupted run). With
+    /// a `failure` there is no final plan.
     pub fn snapshot(&self, finished: FinishReason, failure: Option<String>) -> Outcome {
         Outcome {
             command: self.cfg.command.clone(),
@@ -527,7 +536,11 @@ impl Session {
             finished,
             failure: failure.clone(),
             initial_plan: self.initial_plan.clone(),
-            final_plan: if failure.is_some() { None } else { self.last_plan.clone() },
+            final_plan: if failure.is_some() {
+                None
+            } else {
+                self.last_plan.clone()
+            },
             final_analysis: self.last_analysis.clone(),
             questions: self.questions.clone(),
             usage: self.usage,
@@ -550,7 +563,13 @@ impl Session {
 /// A question reduced to its words, so that rewordings in case and punctuation match.
 fn question_key(text: &str) -> String {
     text.chars()
-        .map(|c| if c.is_alphanumeric() { c.to_ascii_lowercase() } else { ' ' })
+        .map(|c| {
+            if c.is_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                ' '
+            }
+        })
         .collect::<String>()
         .split_whitespace()
         .collect::<Vec<_>>()

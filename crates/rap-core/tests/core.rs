@@ -9,12 +9,16 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 fn corpus(name: &str) -> String {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/corpus").join(name);
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/corpus")
+        .join(name);
     std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 fn shared(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared").join(rel)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared")
+        .join(rel)
 }
 
 /// What a corpus reply must parse to.
@@ -27,25 +31,139 @@ struct Expect {
 }
 
 const CORPUS: &[Expect] = &[
-    Expect { file: "paper_round1.txt", steps: Some(5), nothing_missing: false, questions: 3, diags: &[] },
-    Expect { file: "paper_final.txt", steps: Some(5), nothing_missing: true, questions: 0, diags: &[] },
-    Expect { file: "prose_markdown.txt", steps: Some(3), nothing_missing: false, questions: 2, diags: &[] },
-    Expect { file: "trailing_commas.txt", steps: Some(2), nothing_missing: false, questions: 1, diags: &[DiagCode::RepairedJson] },
-    Expect { file: "missing_key.txt", steps: Some(2), nothing_missing: true, questions: 0, diags: &[DiagCode::MissingKey] },
-    Expect { file: "wrapped_object.txt", steps: Some(2), nothing_missing: false, questions: 1, diags: &[] },
-    Expect { file: "numbered_steps.txt", steps: Some(2), nothing_missing: true, questions: 0, diags: &[] },
-    Expect { file: "truncated.txt", steps: Some(2), nothing_missing: true, questions: 0, diags: &[DiagCode::RepairedJson, DiagCode::NoAnalysis] },
-    Expect { file: "refusal.txt", steps: None, nothing_missing: false, questions: 1, diags: &[DiagCode::NoPlan] },
-    Expect { file: "python_literals.txt", steps: Some(2), nothing_missing: true, questions: 0, diags: &[DiagCode::RepairedJson] },
-    Expect { file: "structured.json", steps: Some(2), nothing_missing: false, questions: 2, diags: &[] },
-    Expect { file: "markdown_headings.txt", steps: Some(2), nothing_missing: false, questions: 2, diags: &[] },
-    Expect { file: "inline_questions.txt", steps: Some(1), nothing_missing: false, questions: 3, diags: &[] },
-    Expect { file: "comments.txt", steps: Some(2), nothing_missing: true, questions: 0, diags: &[DiagCode::RepairedJson] },
-    Expect { file: "bare_plan.txt", steps: Some(2), nothing_missing: true, questions: 0, diags: &[DiagCode::NoAnalysis] },
-    Expect { file: "thinking.txt", steps: Some(1), nothing_missing: false, questions: 1, diags: &[] },
-    Expect { file: "smart_quotes.txt", steps: Some(1), nothing_missing: true, questions: 0, diags: &[DiagCode::RepairedJson] },
-    Expect { file: "no_sections_questions.txt", steps: Some(1), nothing_missing: false, questions: 2, diags: &[DiagCode::NoQuestionsSection] },
-    Expect { file: "list_values.txt", steps: Some(1), nothing_missing: true, questions: 0, diags: &[DiagCode::CoercedValue] },
+    Expect {
+        file: "paper_round1.txt",
+        steps: Some(5),
+        nothing_missing: false,
+        questions: 3,
+        diags: &[],
+    },
+    Expect {
+        file: "paper_final.txt",
+        steps: Some(5),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[],
+    },
+    Expect {
+        file: "prose_markdown.txt",
+        steps: Some(3),
+        nothing_missing: false,
+        questions: 2,
+        diags: &[],
+    },
+    Expect {
+        file: "trailing_commas.txt",
+        steps: Some(2),
+        nothing_missing: false,
+        questions: 1,
+        diags: &[DiagCode::RepairedJson],
+    },
+    Expect {
+        file: "missing_key.txt",
+        steps: Some(2),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[DiagCode::MissingKey],
+    },
+    Expect {
+        file: "wrapped_object.txt",
+        steps: Some(2),
+        nothing_missing: false,
+        questions: 1,
+        diags: &[],
+    },
+    Expect {
+        file: "numbered_steps.txt",
+        steps: Some(2),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[],
+    },
+    Expect {
+        file: "truncated.txt",
+        steps: Some(2),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[DiagCode::RepairedJson, DiagCode::NoAnalysis],
+    },
+    Expect {
+        file: "refusal.txt",
+        steps: None,
+        nothing_missing: false,
+        questions: 1,
+        diags: &[DiagCode::NoPlan],
+    },
+    Expect {
+        file: "python_literals.txt",
+        steps: Some(2),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[DiagCode::RepairedJson],
+    },
+    Expect {
+        file: "structured.json",
+        steps: Some(2),
+        nothing_missing: false,
+        questions: 2,
+        diags: &[],
+    },
+    Expect {
+        file: "markdown_headings.txt",
+        steps: Some(2),
+        nothing_missing: false,
+        questions: 2,
+        diags: &[],
+    },
+    Expect {
+        file: "inline_questions.txt",
+        steps: Some(1),
+        nothing_missing: false,
+        questions: 3,
+        diags: &[],
+    },
+    Expect {
+        file: "comments.txt",
+        steps: Some(2),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[DiagCode::RepairedJson],
+    },
+    Expect {
+        file: "bare_plan.txt",
+        steps: Some(2),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[DiagCode::NoAnalysis],
+    },
+    Expect {
+        file: "thinking.txt",
+        steps: Some(1),
+        nothing_missing: false,
+        questions: 1,
+        diags: &[],
+    },
+    Expect {
+        file: "smart_quotes.txt",
+        steps: Some(1),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[DiagCode::RepairedJson],
+    },
+    Expect {
+        file: "no_sections_questions.txt",
+        steps: Some(1),
+        nothing_missing: false,
+        questions: 2,
+        diags: &[DiagCode::NoQuestionsSection],
+    },
+    Expect {
+        file: "list_values.txt",
+        steps: Some(1),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[DiagCode::CoercedValue],
+    },
 ];
 
 #[test]
@@ -56,14 +174,38 @@ fn corpus_replies_parse_as_expected() {
     for e in CORPUS {
         let r = parse_reply(&corpus(e.file));
         let steps = r.plan.as_ref().map(|p| p.steps.len());
-        assert_eq!(steps, e.steps, "{}: steps; diagnostics {:?}", e.file, r.diagnostics);
-        assert_eq!(r.nothing_missing, e.nothing_missing, "{}: nothing_missing ({r:?})", e.file);
-        assert_eq!(r.questions.len(), e.questions, "{}: questions {:?}", e.file, r.questions);
+        assert_eq!(
+            steps, e.steps,
+            "{}: steps; diagnostics {:?}",
+            e.file, r.diagnostics
+        );
+        assert_eq!(
+            r.nothing_missing, e.nothing_missing,
+            "{}: nothing_missing ({r:?})",
+            e.file
+        );
+        assert_eq!(
+            r.questions.len(),
+            e.questions,
+            "{}: questions {:?}",
+            e.file,
+            r.questions
+        );
         for d in e.diags {
-            assert!(r.diagnostics.iter().any(|x| x.code == *d), "{}: expected {d:?} in {:?}", e.file, r.diagnostics);
+            assert!(
+                r.diagnostics.iter().any(|x| x.code == *d),
+                "{}: expected {d:?} in {:?}",
+                e.file,
+                r.diagnostics
+            );
         }
         if e.diags.is_empty() {
-            assert!(r.diagnostics.is_empty(), "{}: unexpected diagnostics {:?}", e.file, r.diagnostics);
+            assert!(
+                r.diagnostics.is_empty(),
+                "{}: unexpected diagnostics {:?}",
+                e.file,
+                r.diagnostics
+            );
         }
     }
 }
@@ -75,7 +217,11 @@ fn corpus_values_are_read_faithfully() {
     assert_eq!(plan.steps[2].gripper_r.as_deref(), Some("egg"));
     assert_eq!(plan.steps[0].gripper_l, None);
     assert_eq!(r.questions[0].text, "Where are the eggs stored?");
-    assert!(r.analysis.starts_with("1. The robot does not know"), "{}", r.analysis);
+    assert!(
+        r.analysis.starts_with("1. The robot does not know"),
+        "{}",
+        r.analysis
+    );
 
     // Extra keys survive in the model's order; alternative key names map to the five.
     let p = parse_reply(&corpus("prose_markdown.txt")).plan.unwrap();
@@ -93,14 +239,24 @@ fn corpus_values_are_read_faithfully() {
     let s = parse_reply(&corpus("structured.json"));
     assert_eq!(s.questions[0].importance, Some(Importance::Critical));
     assert_eq!(s.questions[1].importance, Some(Importance::Useful));
-    assert_eq!(s.questions[0].reason.as_deref(), Some("The robot must find a cup."));
+    assert_eq!(
+        s.questions[0].reason.as_deref(),
+        Some("The robot must find a cup.")
+    );
     assert_eq!(s.missing, vec!["tea type", "cup location"]);
 
     let m = parse_reply(&corpus("markdown_headings.txt"));
-    assert_eq!(m.questions[1].text, "Plates: Where are the plates kept, and which ones should I use?");
+    assert_eq!(
+        m.questions[1].text,
+        "Plates: Where are the plates kept, and which ones should I use?"
+    );
 
     let t = parse_reply(&corpus("thinking.txt")).plan.unwrap();
-    assert_eq!(t.steps[0].object.as_deref(), Some("coffee machine"), "the plan is not read from <think>");
+    assert_eq!(
+        t.steps[0].object.as_deref(),
+        Some("coffee machine"),
+        "the plan is not read from <think>"
+    );
 
     let l = parse_reply(&corpus("list_values.txt")).plan.unwrap();
     assert_eq!(l.steps[0].object.as_deref(), Some("knife, carrot"));
@@ -109,8 +265,14 @@ fn corpus_values_are_read_faithfully() {
 
     let missing = parse_reply(&corpus("missing_key.txt"));
     let msgs: Vec<_> = missing.diagnostics.iter().map(|d| d.message.as_str()).collect();
-    assert!(msgs.contains(&"step 1 has no GRIPPER_R; it was left empty"), "{msgs:?}");
-    assert!(msgs.contains(&"step 2 has no ROBOT POSITION; it was left empty"), "{msgs:?}");
+    assert!(
+        msgs.contains(&"step 1 has no GRIPPER_R; it was left empty"),
+        "{msgs:?}"
+    );
+    assert!(
+        msgs.contains(&"step 2 has no ROBOT POSITION; it was left empty"),
+        "{msgs:?}"
+    );
 }
 
 #[test]
@@ -149,8 +311,24 @@ fn none_is_recognised_in_its_many_forms() {
 #[test]
 fn parsing_never_panics_on_odd_input() {
     let samples = [
-        "", "[", "{", "]]]", "```", "```json\n[", "a)", "a) b) c)", "\u{0}\u{ffff}", "[{\"ACTION\":", "{\"plan\":",
-        "\"unterminated", "[{\"ACTION\": \"MOVE\"}", "c)\n1.\n2.", "[1,2,3]", "{\"RAP\": 5}", "<think>", "“",
+        "",
+        "[",
+        "{",
+        "]]]",
+        "```",
+        "```json\n[",
+        "a)",
+        "a) b) c)",
+        "\u{0}\u{ffff}",
+        "[{\"ACTION\":",
+        "{\"plan\":",
+        "\"unterminated",
+        "[{\"ACTION\": \"MOVE\"}",
+        "c)\n1.\n2.",
+        "[1,2,3]",
+        "{\"RAP\": 5}",
+        "<think>",
+        "“",
     ];
     for s in samples {
         let _ = parse_reply(s);
@@ -167,10 +345,23 @@ fn plan_json_keeps_the_rap_key_names_and_order() {
     let plan = parse_reply(&corpus("paper_final.txt")).plan.unwrap();
     let text = plan.to_json_text();
     assert!(text.starts_with(r#"[{"ACTION":"MOVE","OBJECT":"kitchen","ROBOT POSITION":"living room","GRIPPER_L":null,"GRIPPER_R":null}"#), "{text}");
-    assert!(text.contains(r#""GRIPPER_R":"spatula","TIME":"3 minutes"}"#), "{text}");
+    assert!(
+        text.contains(r#""GRIPPER_R":"spatula","TIME":"3 minutes"}"#),
+        "{text}"
+    );
     let back: Plan = serde_json::from_str(&text).unwrap();
     assert_eq!(back, plan);
-    assert_eq!(plan.columns(), vec!["ACTION", "OBJECT", "ROBOT POSITION", "GRIPPER_L", "GRIPPER_R", "TIME"]);
+    assert_eq!(
+        plan.columns(),
+        vec![
+            "ACTION",
+            "OBJECT",
+            "ROBOT POSITION",
+            "GRIPPER_L",
+            "GRIPPER_R",
+            "TIME"
+        ]
+    );
 }
 
 #[test]
@@ -184,8 +375,20 @@ fn diff_marks_added_changed_and_removed_steps() {
     let first = parse_reply(&corpus("paper_round1.txt")).plan.unwrap();
     let last = parse_reply(&corpus("paper_final.txt")).plan.unwrap();
     let d = diff_plans(&first, &last);
-    assert_eq!(d.before, vec![Mark::Same, Mark::Removed, Mark::Same, Mark::Removed, Mark::Removed]);
-    assert_eq!(d.after, vec![Mark::Same, Mark::Added, Mark::Same, Mark::Added, Mark::Added]);
+    assert_eq!(
+        d.before,
+        vec![
+            Mark::Same,
+            Mark::Removed,
+            Mark::Same,
+            Mark::Removed,
+            Mark::Removed
+        ]
+    );
+    assert_eq!(
+        d.after,
+        vec![Mark::Same, Mark::Added, Mark::Same, Mark::Added, Mark::Added]
+    );
 
     let mut changed = first.clone();
     changed.steps[4].extra.insert("TIME".into(), "3 minutes".into());
@@ -200,7 +403,10 @@ fn profile_reads_toml_and_lists_prerequisites() {
         "name = \"arm\"\ncapabilities = [\"The robot has one arm.\"]\ninitial_state = [\"It is in the kitchen.\"]\n",
     )
     .unwrap();
-    assert_eq!(p.prerequisites(Some("a cup, a kettle")), "1. The robot has one arm.\n2. It is in the kitchen.\n3. What the robot knows is there: a cup, a kettle");
+    assert_eq!(
+        p.prerequisites(Some("a cup, a kettle")),
+        "1. The robot has one arm.\n2. It is in the kitchen.\n3. What the robot knows is there: a cup, a kettle"
+    );
     let err = RobotProfile::from_toml("name = \"x\"\ncapabilities = []\n").unwrap_err();
     assert!(err.to_string().contains("no capabilities"), "{err}");
     let err = RobotProfile::from_toml("name = \"x\"\ncapabilitys = [\"a\"]\n").unwrap_err();
@@ -213,8 +419,17 @@ fn profile_reads_toml_and_lists_prerequisites() {
 #[test]
 fn paper_prompt_has_the_five_parts_and_the_examples() {
     let (_, events) = Session::new(SessionConfig::new("Make scrambled egg."));
-    let Event::Started { system_prompt, .. } = &events[0] else { panic!("{events:?}") };
-    for part in ["# Role", "# Prerequisites", "# Process", "# Output", "# Example 1", "# Example 2"] {
+    let Event::Started { system_prompt, .. } = &events[0] else {
+        panic!("{events:?}")
+    };
+    for part in [
+        "# Role",
+        "# Prerequisites",
+        "# Process",
+        "# Output",
+        "# Example 1",
+        "# Example 2",
+    ] {
         assert!(system_prompt.contains(part), "missing {part}");
     }
     assert!(system_prompt.contains("energy drink") && system_prompt.contains("banana milk"));
@@ -231,7 +446,10 @@ fn paper_prompt_has_the_five_parts_and_the_examples() {
 fn reply(text: &str) -> ChatResponse {
     ChatResponse {
         text: text.to_string(),
-        usage: Usage { prompt_tokens: 100, completion_tokens: 20 },
+        usage: Usage {
+            prompt_tokens: 100,
+            completion_tokens: 20,
+        },
         usage_estimated: false,
         finish_reason: Some("stop".into()),
     }
@@ -272,17 +490,26 @@ fn loop_plans_asks_and_finishes_when_nothing_is_missing() {
     assert_eq!(req.temperature, 0.0);
 
     let ev = s.on_model_reply(reply(ROUND_Q));
-    assert!(matches!(ev.last(), Some(Event::Asked { round: 1, questions }) if questions.len() == 2), "{ev:?}");
+    assert!(
+        matches!(ev.last(), Some(Event::Asked { round: 1, questions }) if questions.len() == 2),
+        "{ev:?}"
+    );
     let ask = expect_ask(&s);
     assert_eq!(ask.questions[0].text, "Where are the eggs?");
 
     // One answer, one refusal (blank): the refusal is passed on as such.
     let ev = s.on_answers(vec![Some("In the fridge.".into()), Some("  ".into())]);
-    let Event::Answered { answers, .. } = &ev[0] else { panic!("{ev:?}") };
+    let Event::Answered { answers, .. } = &ev[0] else {
+        panic!("{ev:?}")
+    };
     assert_eq!(answers[1].answer, None);
 
     let req = expect_call(&s);
-    assert_eq!(req.messages.len(), 4, "system, command, reply, answers: the whole chat");
+    assert_eq!(
+        req.messages.len(),
+        4,
+        "system, command, reply, answers: the whole chat"
+    );
     let last = &req.messages[3].content;
     assert!(last.contains("A: In the fridge."), "{last}");
     assert!(last.contains(rap_core::prompt::REFUSAL_TEXT), "{last}");
@@ -293,7 +520,13 @@ fn loop_plans_asks_and_finishes_when_nothing_is_missing() {
     assert_eq!(out.rounds, 2);
     assert_eq!(out.questions.len(), 2);
     assert_eq!(out.questions[0].round, 1);
-    assert_eq!(out.usage, Usage { prompt_tokens: 200, completion_tokens: 40 });
+    assert_eq!(
+        out.usage,
+        Usage {
+            prompt_tokens: 200,
+            completion_tokens: 40
+        }
+    );
     assert_eq!(out.initial_plan.unwrap().steps[0].action, "MOVE");
     assert_eq!(out.final_plan.unwrap().steps[0].action, "OPEN");
 }
@@ -304,10 +537,24 @@ fn a_question_is_never_asked_twice() {
     s.on_model_reply(reply(ROUND_Q));
     s.on_answers(vec![None, None]);
     // The model asks one old question (reworded in case and punctuation) and one new one.
-    let again = ROUND_Q.replace("2. How long should I cook them?", "2. WHERE are the eggs\n3. Which pan should I use?");
+    let again = ROUND_Q.replace(
+        "2. How long should I cook them?",
+        "2. WHERE are the eggs\n3. Which pan should I use?",
+    );
     let again = again.replace("1. Where are the eggs?", "1. where are the eggs ?");
     let ev = s.on_model_reply(reply(&again));
-    let skipped: Vec<_> = ev.iter().filter(|e| matches!(e, Event::Skipped { reason: SkipReason::AlreadyAsked, .. })).collect();
+    let skipped: Vec<_> = ev
+        .iter()
+        .filter(|e| {
+            matches!(
+                e,
+                Event::Skipped {
+                    reason: SkipReason::AlreadyAsked,
+                    ..
+                }
+            )
+        })
+        .collect();
     assert_eq!(skipped.len(), 2, "{ev:?}");
     let ask = expect_ask(&s);
     assert_eq!(ask.questions.len(), 1);
@@ -335,7 +582,13 @@ fn budgets_end_the_session() {
     cfg.budget.max_questions = Some(1);
     let (mut s, _) = Session::new(cfg);
     let ev = s.on_model_reply(reply(ROUND_Q));
-    assert!(ev.iter().any(|e| matches!(e, Event::Skipped { reason: SkipReason::OverBudget, .. })));
+    assert!(ev.iter().any(|e| matches!(
+        e,
+        Event::Skipped {
+            reason: SkipReason::OverBudget,
+            ..
+        }
+    )));
     assert_eq!(expect_ask(&s).questions.len(), 1);
     s.on_answers(vec![Some("fridge".into())]);
     s.on_model_reply(reply(&ROUND_Q.replace("eggs", "pans")));
@@ -347,7 +600,9 @@ fn critical_questions_are_asked_first_under_a_budget() {
     let mut cfg = SessionConfig::new("Make tea.");
     cfg.budget.max_questions = Some(1);
     let (mut s, _) = Session::new(cfg);
-    let structured = corpus("structured.json").replace("\"critical\"", "\"optional\"").replace("\"Useful\"", "\"critical\"");
+    let structured = corpus("structured.json")
+        .replace("\"critical\"", "\"optional\"")
+        .replace("\"Useful\"", "\"critical\"");
     s.on_model_reply(reply(&structured));
     let ask = expect_ask(&s);
     assert_eq!(ask.questions.len(), 1);
@@ -358,10 +613,16 @@ fn critical_questions_are_asked_first_under_a_budget() {
 fn unusable_replies_are_sent_back_then_fail_clearly() {
     let (mut s, _) = Session::new(SessionConfig::new("Make scrambled egg."));
     let ev = s.on_model_reply(reply("I cannot help with that."));
-    assert!(matches!(ev.last(), Some(Event::Repair { round: 1, .. })), "{ev:?}");
+    assert!(
+        matches!(ev.last(), Some(Event::Repair { round: 1, .. })),
+        "{ev:?}"
+    );
     let req = expect_call(&s);
     let fix = &req.messages.last().unwrap().content;
-    assert!(fix.contains("could not be used") && fix.contains("ACTION"), "{fix}");
+    assert!(
+        fix.contains("could not be used") && fix.contains("ACTION"),
+        "{fix}"
+    );
     // A good reply after a repair is round 1.
     s.on_model_reply(reply(ROUND_DONE));
     let out = expect_done(&s);
@@ -375,7 +636,10 @@ fn unusable_replies_are_sent_back_then_fail_clearly() {
     assert_eq!(out.finished, FinishReason::Failed);
     assert!(out.final_plan.is_none());
     let why = out.failure.unwrap();
-    assert!(why.starts_with("the model gave no usable plan in 3 tries"), "{why}");
+    assert!(
+        why.starts_with("the model gave no usable plan in 3 tries"),
+        "{why}"
+    );
 }
 
 #[test]
@@ -383,7 +647,12 @@ fn a_model_error_fails_the_session_and_keeps_what_was_done() {
     let (mut s, _) = Session::new(SessionConfig::new("Make scrambled egg."));
     s.on_model_reply(reply(ROUND_Q));
     s.on_answers(vec![Some("fridge".into())]);
-    let err = ModelError { message: "No server answers.".into(), status: None, body: None, retryable: true };
+    let err = ModelError {
+        message: "No server answers.".into(),
+        status: None,
+        body: None,
+        retryable: true,
+    };
     s.on_model_error(&err);
     let out = expect_done(&s);
     assert_eq!(out.failure.as_deref(), Some("No server answers."));
@@ -452,10 +721,14 @@ fn load_scenario(name: &str) -> Scenario {
 fn scenario_person_answers_from_facts_and_refuses_the_rest() {
     let s = load_scenario("scrambled-egg");
     let p = s.person();
-    assert_eq!(p.answer_one("Where are the eggs kept?").as_deref(), Some("The eggs are in the refrigerator in the kitchen."));
+    assert_eq!(
+        p.answer_one("Where are the eggs kept?").as_deref(),
+        Some("The eggs are in the refrigerator in the kitchen.")
+    );
     // A question about two facts gets both answers in the file's order.
     assert_eq!(
-        p.answer_one("Where are the eggs, and how many should I use?").as_deref(),
+        p.answer_one("Where are the eggs, and how many should I use?")
+            .as_deref(),
         Some("The eggs are in the refrigerator in the kitchen. Use two eggs.")
     );
     assert_eq!(p.facts_for("What type of egg should I use?"), vec!["egg-type"]);
@@ -482,7 +755,9 @@ fn driver_runs_a_whole_scenario_session() {
     let mut person = scenario.person();
     let (mut session, _) = Session::new(SessionConfig::new(scenario.command.clone()));
     let mut events = Vec::new();
-    let out = block_on(drive(&mut session, &model, &mut person, &mut |e: &Event| events.push(e.clone())));
+    let out = block_on(drive(&mut session, &model, &mut person, &mut |e: &Event| {
+        events.push(e.clone())
+    }));
     assert_eq!(out.finished, FinishReason::NothingMissing);
     assert_eq!(out.rounds, 2);
     let answers: Vec<_> = out.questions.iter().map(|q| q.answer.is_some()).collect();
@@ -502,11 +777,18 @@ fn driver_runs_a_whole_scenario_session() {
         .collect();
     assert_eq!(
         kinds,
-        ["request", "reply", "plan", "asked", "answered", "request", "reply", "repair", "request", "reply", "plan", "finished"]
+        [
+            "request", "reply", "plan", "asked", "answered", "request", "reply", "repair", "request",
+            "reply", "plan", "finished"
+        ]
     );
     let seen = model.seen.lock().unwrap();
     assert_eq!(seen.len(), 3);
-    assert!(seen[1].messages[3].content.contains("refrigerator in the kitchen"));
+    assert!(
+        seen[1].messages[3]
+            .content
+            .contains("refrigerator in the kitchen")
+    );
 }
 
 #[test]
