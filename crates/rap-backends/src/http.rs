@@ -228,6 +228,69 @@ where
     }
 }
 
+/// What a successful POST brought back.
+#[derive(Debug)]
+pub enum Body {
+    /// A server-sent-event stream, already handed chunk by chunk to the caller.
+    Streamed,
+    /// A whole body.
+    Whole(String),
+}
+
+/// Sends a prepared request. A `text/event-stream` reply is read chunk by chunk into
+/// `on_chunk` (a connection lost midway is a retryable error); any other success is read
+/// whole. Statuses other than 2xx become a [`Failure`] with the server's message.
+pub async fn send(
+    request: reqwest::RequestBuilder,
+    target: &Target,
+    timeout: Duration,
+    on_chunk: &mut (dyn FnMut(&[u8]) + Send),
+) -> Result<Body, Failure> {
+    let mut resp = request
+        .send()
+        .await
+        .map_err(|e| target.transport_error(&e, timeout))?;
+    let status = resp.status().as_u16();
+    let retry_after = resp
+        .headers()
+        .get(reqwest::header::RETRY_AFTER)
+        .and_then(|v| v.to_str().ok())
+        .and_then(parse_retry_after);
+    if !(200..300).contains(&status) {
+        let body = resp.text().await.unwrap_or_default();
+        return Err(target.status_error(status, &body, retry_after));
+    }
+    let is_sse = resp
+        .headers()
+        .get(reqwest::header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.contains("event-stream"));
+    if !is_sse {
+        let text = resp
+            .text()
+            .await
+            .map_err(|e| target.transport_error(&e, timeout))?;
+        return Ok(Body::Whole(text));
+    }
+    loop {
+        match resp.chunk().await {
+            Ok(Some(bytes)) => on_chunk(&bytes),
+            Ok(None) => return Ok(Body::Streamed),
+            Err(e) => return Err(target.transport_error(&e, timeout)),
+        }
+    }
+}
+
+/// The error for a stream that ended before its last event: retryable, as a drop is.
+pub fn broke_off(target: &Target) -> Failure {
+    let mut f = target.garbage("the stream ended early", true);
+    f.error.message = format!(
+        "The connection to the {} at {} broke off before the reply was complete.",
+        target.what, target.base_url
+    );
+    f
+}
+
 /// Builds the shared HTTP client: a connect timeout and a read timeout (time without any
 /// byte, so that long streamed replies are not cut while they still flow).
 pub fn client(timeout: Duration) -> Result<reqwest::Client, ModelError> {

@@ -1,8 +1,11 @@
 //! Model backends for rap: thin adapters from [`rap_core::Model`] to LLM servers.
-//! Wire formats are pure functions (`openai`); HTTP and retries live in `http`.
+//! Wire formats are pure functions (`openai`, `anthropic`); HTTP and retries live in `http`.
 
+pub mod anthropic;
 pub mod http;
 pub mod openai;
+
+pub use anthropic::{AnthropicBackend, AnthropicConfig};
 
 use http::{Failure, RetryPolicy, Secret, Target, with_retries};
 use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError};
@@ -87,88 +90,38 @@ impl OpenAiBackend {
     pub async fn list_models(&self) -> Result<Vec<String>, ModelError> {
         let url = format!("{}/models", self.target.base_url);
         with_retries(self.cfg.retry, || async {
-            let resp = self
-                .authorised(self.client.get(&url))
-                .send()
-                .await
-                .map_err(|e| self.target.transport_error(&e, self.cfg.timeout))?;
-            let status = resp.status().as_u16();
-            let retry_after = retry_after(&resp);
-            let body = resp.text().await.unwrap_or_default();
-            if !(200..300).contains(&status) {
-                return Err(self.target.status_error(status, &body, retry_after));
+            let request = self.authorised(self.client.get(&url));
+            match http::send(request, &self.target, self.cfg.timeout, &mut |_| {}).await? {
+                http::Body::Whole(text) => Ok(openai::parse_model_list(&text)),
+                http::Body::Streamed => Ok(Vec::new()),
             }
-            Ok(openai::parse_model_list(&body))
         })
         .await
     }
 
     async fn once(&self, body: &serde_json::Value, prompt_text: &str) -> Result<ChatResponse, Failure> {
         let url = format!("{}/chat/completions", self.target.base_url);
-        let resp = self
+        let request = self
             .authorised(self.client.post(&url))
             .header(reqwest::header::CONTENT_TYPE, "application/json")
-            .body(body.to_string())
-            .send()
-            .await
-            .map_err(|e| self.target.transport_error(&e, self.cfg.timeout))?;
-        let status = resp.status().as_u16();
-        let retry_after = retry_after(&resp);
-        if !(200..300).contains(&status) {
-            let body = resp.text().await.unwrap_or_default();
-            return Err(self.target.status_error(status, &body, retry_after));
-        }
-        let is_sse = resp
-            .headers()
-            .get(reqwest::header::CONTENT_TYPE)
-            .and_then(|v| v.to_str().ok())
-            .is_some_and(|v| v.contains("event-stream"));
-        let mut resp = resp;
-        if is_sse {
-            let mut sse = openai::SseCollector::new();
-            loop {
-                match resp.chunk().await {
-                    Ok(Some(bytes)) => sse.push(&bytes),
-                    Ok(None) => break,
-                    Err(e) => return Err(self.target.transport_error(&e, self.cfg.timeout)),
-                }
-            }
-            let broke_off = !sse.complete();
-            sse.finish(prompt_text).map_err(|m| {
-                if broke_off {
-                    let mut f = self.target.garbage(&m, true);
-                    f.error.message = format!(
-                        "The connection to the {} at {} broke off before the reply was complete.",
-                        self.target.what, self.target.base_url
-                    );
-                    f
-                } else {
-                    self.target.garbage(&m, false)
-                }
-            })
-        } else {
-            let text = resp
-                .text()
-                .await
-                .map_err(|e| self.target.transport_error(&e, self.cfg.timeout))?;
+            .body(body.to_string());
+        let mut sse = openai::SseCollector::new();
+        match http::send(request, &self.target, self.cfg.timeout, &mut |b| sse.push(b)).await? {
+            http::Body::Streamed if !sse.complete() => Err(http::broke_off(&self.target)),
+            http::Body::Streamed => sse
+                .finish(prompt_text)
+                .map_err(|m| self.target.garbage(&m, false)),
             // Some servers stream without saying so in the content type.
-            if text.trim_start().starts_with("data:") {
-                let mut sse = openai::SseCollector::new();
+            http::Body::Whole(text) if text.trim_start().starts_with("data:") => {
                 sse.push(text.as_bytes());
-                return sse
-                    .finish(prompt_text)
-                    .map_err(|m| self.target.garbage(&m, false));
+                sse.finish(prompt_text)
+                    .map_err(|m| self.target.garbage(&m, false))
             }
-            openai::parse_completion(&text, prompt_text).map_err(|m| self.target.garbage(&m, false))
+            http::Body::Whole(text) => {
+                openai::parse_completion(&text, prompt_text).map_err(|m| self.target.garbage(&m, false))
+            }
         }
     }
-}
-
-fn retry_after(resp: &reqwest::Response) -> Option<Duration> {
-    resp.headers()
-        .get(reqwest::header::RETRY_AFTER)
-        .and_then(|v| v.to_str().ok())
-        .and_then(http::parse_retry_after)
 }
 
 impl Model for OpenAiBackend {

@@ -20,11 +20,15 @@ pub fn request_body(req: &ChatRequest, model: &str, stream: bool) -> Value {
     if let Some(max) = req.max_tokens {
         body["max_tokens"] = json!(max);
     }
-    if let ReplyFormat::JsonSchema { name, schema } = &req.format {
-        body["response_format"] = json!({
-            "type": "json_schema",
-            "json_schema": {"name": name, "schema": schema, "strict": false},
-        });
+    match &req.format {
+        ReplyFormat::Text => {}
+        ReplyFormat::JsonObject => body["response_format"] = json!({"type": "json_object"}),
+        ReplyFormat::JsonSchema { name, schema } => {
+            body["response_format"] = json!({
+                "type": "json_schema",
+                "json_schema": {"name": name, "schema": schema, "strict": false},
+            });
+        }
     }
     body
 }

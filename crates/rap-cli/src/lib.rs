@@ -3,8 +3,12 @@
 
 pub mod console;
 pub mod log;
+pub mod model_args;
 pub mod plan_cmd;
 pub mod render;
+pub mod report;
+pub mod run_cmd;
+pub mod store;
 
 use clap::{Parser, Subcommand};
 
@@ -27,6 +31,64 @@ pub enum Command {
     Schema,
     /// Print the system prompt the planner sends.
     Prompt(plan_cmd::PromptArgs),
+    /// Run Experiments 1 and 2 over scenarios and benchmarks, into a results database.
+    Run(Box<run_cmd::RunArgs>),
+    /// Report the runs in a results database (JSON, Markdown, HTML).
+    Report(ReportArgs),
+}
+
+/// Arguments of `rap report`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReportArgs {
+    /// The results database written by `rap run`.
+    pub db: std::path::PathBuf,
+    /// Print every stored run as one JSON array.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the report as Markdown to this file.
+    #[arg(long, value_name = "FILE")]
+    pub md: Option<std::path::PathBuf>,
+    /// Write the report as one offline HTML file.
+    #[arg(long, value_name = "FILE")]
+    pub html: Option<std::path::PathBuf>,
+}
+
+fn report(args: &ReportArgs) -> i32 {
+    if !args.db.exists() {
+        eprintln!(
+            "error: The results database {} does not exist: make it with `rap run`.",
+            args.db.display()
+        );
+        return 2;
+    }
+    let records = match store::Store::open(&args.db).and_then(|s| s.all()) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return 1;
+        }
+    };
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&records).unwrap_or_else(|_| "[]".into())
+        );
+    }
+    for (path, text) in [
+        (&args.md, report::markdown(&records)),
+        (&args.html, report::html(&records)),
+    ] {
+        if let Some(path) = path
+            && let Err(e) = std::fs::write(path, text)
+        {
+            eprintln!("error: The report {} cannot be written: {e}.", path.display());
+            return 1;
+        }
+    }
+    if !args.json && args.md.is_none() && args.html.is_none() {
+        print!("{}", report::markdown(&records));
+    }
+    0
 }
 
 /// Runs the command line and returns the process exit code.
@@ -42,5 +104,7 @@ pub fn run() -> i32 {
         }
         Command::Prompt(args) => plan_cmd::print_prompt(&args),
         Command::Plan(args) => plan_cmd::plan(*args),
+        Command::Run(args) => run_cmd::run(*args),
+        Command::Report(args) => report(&args),
     }
 }

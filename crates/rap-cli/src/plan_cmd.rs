@@ -3,10 +3,9 @@
 
 use crate::console::ConsolePerson;
 use crate::log::SessionLog;
+use crate::model_args::{ModelArgs, ModelFail};
 use crate::render::outcome_report;
 use clap::Args;
-use rap_backends::http::{RetryPolicy, Secret};
-use rap_backends::{OpenAiBackend, OpenAiConfig};
 use rap_core::{
     Budget, Event, FinishReason, Model, Outcome, Person, RobotProfile, Scenario, Session, SessionConfig,
     Strategy, drive,
@@ -14,7 +13,6 @@ use rap_core::{
 use serde_json::{Value, json};
 use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::time::Duration;
 
 /// Where the robot and its world come from.
 #[derive(Debug, Clone, Args)]
@@ -26,7 +24,7 @@ pub struct WorldArgs {
     #[arg(long, value_name = "TEXT")]
     pub scene: Option<String>,
     /// How prompts are built.
-    #[arg(long, default_value = "paper", value_parser = ["paper"])]
+    #[arg(long, default_value = "paper", value_parser = ["paper", "compact"])]
     pub strategy: String,
 }
 
@@ -59,30 +57,9 @@ pub struct PlanArgs {
     /// How often to send a reply without a usable plan back to the model.
     #[arg(long, default_value_t = 2)]
     pub max_repairs: u32,
-    /// The OpenAI-compatible API root (OpenAI, Ollama, vLLM, llama.cpp server, LM Studio).
-    #[arg(long, env = "RAP_BASE_URL", value_name = "URL")]
-    pub base_url: Option<String>,
-    /// The model name; default: the server's first model.
-    #[arg(long, env = "RAP_MODEL")]
-    pub model: Option<String>,
-    /// The environment variable that holds the API key (no key is fine for local servers).
-    #[arg(long, default_value = "OPENAI_API_KEY", value_name = "VAR")]
-    pub api_key_env: String,
-    /// Sampling temperature.
-    #[arg(long, default_value_t = 0.0)]
-    pub temperature: f32,
-    /// Most tokens per reply.
-    #[arg(long)]
-    pub max_tokens: Option<u32>,
-    /// Ask for whole replies instead of streamed ones.
-    #[arg(long)]
-    pub no_stream: bool,
-    /// Seconds to wait for a connection or for the next bytes of a reply.
-    #[arg(long, default_value_t = 120)]
-    pub timeout: u64,
-    /// Retries on 429, 5xx and dropped connections.
-    #[arg(long, default_value_t = 3)]
-    pub retries: u32,
+    /// The model and how to reach it.
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Folder for session logs (one `<id>.jsonl` per session).
     #[arg(long, default_value = "sessions", value_name = "DIR")]
     pub sessions: PathBuf,
@@ -90,8 +67,6 @@ pub struct PlanArgs {
     #[arg(long)]
     pub json: bool,
 }
-
-const OPENAI_URL: &str = "https://api.openai.com/v1";
 
 /// A failure before or outside the session: one sentence and an exit code.
 struct Fail(i32, String);
@@ -188,53 +163,6 @@ fn task(args: &PlanArgs, width: Option<u16>) -> Result<Task, Fail> {
     })
 }
 
-async fn backend(args: &PlanArgs) -> Result<OpenAiBackend, Fail> {
-    let key = std::env::var(&args.api_key_env)
-        .ok()
-        .filter(|k| !k.trim().is_empty());
-    let base_url = match (&args.base_url, &key) {
-        (Some(url), _) if !url.trim().is_empty() => url.trim().to_string(),
-        (_, Some(_)) => OPENAI_URL.to_string(),
-        _ => {
-            return Err(Fail(
-                2,
-                format!(
-                    "No model is configured: point --base-url (or RAP_BASE_URL) at an OpenAI-compatible server, e.g. http://localhost:11434/v1 for Ollama, or set ${} for OpenAI.",
-                    args.api_key_env
-                ),
-            ));
-        }
-    };
-    let mut cfg = OpenAiConfig::new(base_url.clone(), args.model.clone().unwrap_or_default());
-    cfg.api_key = key.map(Secret::new);
-    cfg.api_key_env = args.api_key_env.clone();
-    cfg.stream = !args.no_stream;
-    cfg.timeout = Duration::from_secs(args.timeout.max(1));
-    cfg.retry = RetryPolicy {
-        max_retries: args.retries,
-        ..RetryPolicy::default()
-    };
-    let mut backend = OpenAiBackend::new(cfg).map_err(|e| Fail(1, e.message))?;
-    if backend.model().trim().is_empty() {
-        if base_url == OPENAI_URL {
-            backend.set_model("gpt-4o");
-        } else {
-            let models = backend.list_models().await.map_err(|e| Fail(1, e.message))?;
-            let first = models.first().ok_or_else(|| {
-                Fail(
-                    2,
-                    format!(
-                        "The server at {base_url} lists no models: choose one with --model (or RAP_MODEL)."
-                    ),
-                )
-            })?;
-            eprintln!("Using model '{first}', the server's first; choose another with --model.");
-            backend.set_model(first.clone());
-        }
-    }
-    Ok(backend)
-}
-
 fn terminal_width() -> Option<u16> {
     if !std::io::stderr().is_terminal() {
         return None;
@@ -285,7 +213,11 @@ async fn plan_async(args: PlanArgs) -> Result<i32, Fail> {
         scene,
         mut person,
     } = task(&args, width)?;
-    let backend = backend(&args).await?;
+    let backend = args
+        .model
+        .build()
+        .await
+        .map_err(|ModelFail(code, msg)| Fail(code, msg))?;
     let mut log = SessionLog::create(&args.sessions).map_err(|m| Fail(1, m))?;
     let log_path = log.path().display().to_string();
 
@@ -299,8 +231,9 @@ async fn plan_async(args: PlanArgs) -> Result<i32, Fail> {
             max_questions: args.max_questions,
             max_repairs: args.max_repairs,
         },
-        temperature: args.temperature,
-        max_tokens: args.max_tokens,
+        temperature: args.model.temperature,
+        max_tokens: args.model.max_tokens,
+        json_schema: backend.supports_json_schema(),
     };
     let (mut session, started) = Session::new(cfg);
     for e in &started {
@@ -313,7 +246,7 @@ async fn plan_async(args: PlanArgs) -> Result<i32, Fail> {
         progress(e);
     };
     let outcome = tokio::select! {
-        outcome = drive(&mut session, &backend, person.as_mut(), &mut on_event) => Some(outcome),
+        outcome = drive(&mut session, backend.as_ref(), person.as_mut(), &mut on_event) => Some(outcome),
         _ = tokio::signal::ctrl_c() => None,
     };
     let outcome = match outcome {
@@ -330,11 +263,11 @@ async fn plan_async(args: PlanArgs) -> Result<i32, Fail> {
     if let Some(err) = log.error() {
         eprintln!("warning: {err}");
     }
-    print_outcome(&outcome, &log_path, &backend, args.json, width);
+    print_outcome(&outcome, &log_path, backend.as_ref(), args.json, width);
     Ok(if outcome.final_plan.is_some() { 0 } else { 1 })
 }
 
-fn print_outcome(outcome: &Outcome, log_path: &str, backend: &OpenAiBackend, json: bool, width: Option<u16>) {
+fn print_outcome(outcome: &Outcome, log_path: &str, backend: &dyn Model, json: bool, width: Option<u16>) {
     if json {
         println!("{}", result_json(outcome, log_path, &backend.describe()));
     } else {

@@ -122,6 +122,9 @@ async fn rap(args: Vec<String>, stdin: &str, env: Vec<(&'static str, String)>) -
             .env_remove("RAP_BASE_URL")
             .env_remove("RAP_MODEL")
             .env_remove("OPENAI_API_KEY")
+            .env_remove("ANTHROPIC_API_KEY")
+            .env_remove("RAP_BACKEND")
+            .env_remove("RAP_GGUF")
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
@@ -425,13 +428,43 @@ async fn user_errors_are_one_sentence_and_a_failing_exit_code() {
         stderr(&empty)
     );
 
-    let unconfigured = rap(args(&["plan", "Make tea.", "--sessions", &s]), "", vec![]).await;
+    // Nothing configured means the embedded model; without its file the error says how to
+    // get it.
+    let empty_cache = sessions.join("cache");
+    let unconfigured = rap(
+        args(&["plan", "Make tea.", "--sessions", &s]),
+        "",
+        vec![("RAP_CACHE_DIR", empty_cache.display().to_string())],
+    )
+    .await;
     assert_eq!(unconfigured.status.code(), Some(2));
+    let err = stderr(&unconfigured);
     assert!(
-        stderr(&unconfigured).contains("No model is configured"),
-        "{}",
-        stderr(&unconfigured)
+        err.contains("SmolLM2-135M-Instruct.Q4_1.gguf does not exist: run `bash scripts/setup.sh`"),
+        "{err}"
     );
+    assert!(
+        err.contains("plans poorly"),
+        "the start line says what the default model is: {err}"
+    );
+
+    let corrupt = sessions.join("broken.gguf");
+    std::fs::write(&corrupt, "not a model").unwrap();
+    let out = rap(
+        args(&[
+            "plan",
+            "Make tea.",
+            "--gguf",
+            corrupt.to_str().unwrap(),
+            "--sessions",
+            &s,
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("is not a GGUF file"), "{}", stderr(&out));
 
     let bad_scenario = sessions.join("bad.toml");
     std::fs::write(&bad_scenario, "id = \"x\"\ncommand = [1]\n").unwrap();

@@ -2,6 +2,7 @@
 //! plan-analyse-ask loop. Nothing here does I/O; the model and the person are reached
 //! through the [`Model`] and [`Person`] traits.
 
+pub mod bench;
 pub mod json_repair;
 pub mod model;
 pub mod person;
@@ -10,15 +11,17 @@ pub mod profile;
 pub mod prompt;
 pub mod reply;
 pub mod scenario;
+pub mod score;
 pub mod session;
 
 pub use model::{
     BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage,
 };
 pub use person::{Person, Refuser, drive};
-pub use plan::{Mark, Plan, PlanDiff, Step, diff_plans};
+pub use plan::{Mark, Plan, PlanDiff, Step, align_plans, diff_plans, step_line};
 pub use profile::RobotProfile;
 pub use prompt::{QA, Strategy};
 pub use reply::{Importance, ParsedReply, Question, parse_reply};
 pub use scenario::{Scenario, SimulatedPerson};
+pub use score::{Score, score};
 pub use session::{Action, Ask, AskedQuestion, Budget, Event, FinishReason, Outcome, Session, SessionConfig};

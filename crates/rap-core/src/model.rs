@@ -46,6 +46,8 @@ impl ChatMessage {
 pub enum ReplyFormat {
     /// Free text.
     Text,
+    /// Any JSON object (the server's plain JSON mode).
+    JsonObject,
     /// A JSON value matching this schema.
     JsonSchema {
         /// A short name for the schema.

@@ -164,3 +164,53 @@ pub fn diff_plans(before: &Plan, after: &Plan) -> PlanDiff {
         after: marks_b,
     }
 }
+
+/// Two plans as aligned rows for showing them side by side: matched steps share a row,
+/// removed steps have only a left side, added ones only a right side.
+pub fn align_plans(before: &Plan, after: &Plan) -> Vec<(Option<usize>, Option<usize>, Mark)> {
+    let diff = diff_plans(before, after);
+    let (mut i, mut j) = (0, 0);
+    let mut rows = Vec::new();
+    while i < diff.before.len() || j < diff.after.len() {
+        if i < diff.before.len() && diff.before[i] == Mark::Removed {
+            rows.push((Some(i), None, Mark::Removed));
+            i += 1;
+        } else if j < diff.after.len() && (diff.after[j] == Mark::Added || i >= diff.before.len()) {
+            rows.push((None, Some(j), Mark::Added));
+            j += 1;
+        } else if j < diff.after.len() {
+            rows.push((Some(i), Some(j), diff.after[j]));
+            i += 1;
+            j += 1;
+        } else {
+            rows.push((Some(i), None, Mark::Removed));
+            i += 1;
+        }
+    }
+    rows
+}
+
+/// A step in one line: `ACTION object @ position [L: x] [R: y] KEY=value ...`.
+pub fn step_line(step: &Step) -> String {
+    let mut s = step.action.clone();
+    if let Some(o) = &step.object {
+        s.push(' ');
+        s.push_str(o);
+    }
+    if let Some(p) = &step.robot_position {
+        s.push_str(" @ ");
+        s.push_str(p);
+    }
+    if let Some(l) = &step.gripper_l {
+        s.push_str(&format!(" [L: {l}]"));
+    }
+    if let Some(r) = &step.gripper_r {
+        s.push_str(&format!(" [R: {r}]"));
+    }
+    for (k, v) in &step.extra {
+        if let Some(t) = value_text(v) {
+            s.push_str(&format!(" {k}={t}"));
+        }
+    }
+    s
+}

@@ -2,6 +2,7 @@
 //! (Role, Prerequisites, Process, Output, Example) and the whole chat each round.
 
 use crate::model::{ChatMessage, Role};
+use crate::plan::Plan;
 use crate::profile::RobotProfile;
 use serde::{Deserialize, Serialize};
 
@@ -11,6 +12,9 @@ use serde::{Deserialize, Serialize};
 pub enum Strategy {
     /// Faithful to the paper: five-part system prompt, whole history, free-text reply.
     Paper,
+    /// The project's own: a short prompt, a structured JSON reply, and each round only the
+    /// command, a ledger of what the person said and the last plan.
+    Compact,
 }
 
 impl Strategy {
@@ -18,6 +22,7 @@ impl Strategy {
     pub fn name(self) -> &'static str {
         match self {
             Strategy::Paper => "paper",
+            Strategy::Compact => "compact",
         }
     }
 }
@@ -27,7 +32,8 @@ impl std::str::FromStr for Strategy {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "paper" => Ok(Strategy::Paper),
-            other => Err(format!("unknown strategy '{other}' (known: paper)")),
+            "compact" => Ok(Strategy::Compact),
+            other => Err(format!("unknown strategy '{other}' (known: paper, compact)")),
         }
     }
 }
@@ -213,6 +219,68 @@ pub fn repair_message(problem: &str) -> ChatMessage {
             "Your last reply could not be used: {problem}. Reply again with all three parts: \
              a) RAP as a JSON list of step objects with the keys ACTION, OBJECT, ROBOT POSITION, \
              GRIPPER_L and GRIPPER_R inside a ```json code block, b) Analysis, c) Questions."
+        ),
+    )
+}
+
+const COMPACT_RULES: &str = "\
+Each time, reply with one JSON object and nothing else:
+{\"plan\": [steps], \"analysis\": text, \"missing\": [text], \"questions\": [{\"question\", \"importance\", \"reason\"}]}
+- plan: the full, revised RAP. Each step has \"ACTION\" (MOVE, FIND, GRASP, PLACE, OPEN, CLOSE, POUR, CUT, \
+COOK, WAIT, GIVE, ...), \"OBJECT\", \"ROBOT POSITION\", \"GRIPPER_L\", \"GRIPPER_R\" (what each hand holds \
+after the step; null when empty), and optionally \"TIME\", \"LOCATION\", \"AMOUNT\", \"NOTE\".
+- A hand holds one thing at a time; it must be empty to grasp. Open closed containers (refrigerator, \
+drawer) before taking things out and close them after. FIND an object before grasping it unless its \
+place is known.
+- analysis: briefly, what the robot still lacks to carry out the plan (where things are, how much, how \
+long, which tool, where the result goes).
+- missing: those items as a list; [] when nothing is missing.
+- questions: one per missing item that only MASTER can answer. importance is \"critical\" (the task fails \
+without it), \"useful\" (the result is better) or \"optional\". reason says why you ask. Never ask \
+again what MASTER already answered or declined; for declined items choose a sensible default. [] when \
+nothing is missing.
+- Plan only what was asked: no extra dishes or tasks.";
+
+/// The `compact` strategy's system prompt: role, prerequisites and the reply rules, short.
+pub fn compact_system_prompt(profile: &RobotProfile, scene: Option<&str>) -> String {
+    format!(
+        "You plan the actions of a household robot for MASTER's command as a Robot Action Plan (RAP), \
+         precise enough to carry out without guessing, and ask MASTER for what is missing.\n\n\
+         Robot and home:\n{}\n\n{COMPACT_RULES}\n",
+        profile.prerequisites(scene)
+    )
+}
+
+/// The one user message of a `compact` round: the command, the ledger of what MASTER
+/// said (declined items too) and the last plan.
+pub fn compact_state_message(command: &str, ledger: &[QA], last_plan: Option<&Plan>) -> ChatMessage {
+    let mut text = format!("Command: {}\n", command.trim());
+    if !ledger.is_empty() {
+        text.push_str("\nMASTER has said:\n");
+        for qa in ledger {
+            match &qa.answer {
+                Some(a) => text.push_str(&format!("- {} -> {}\n", qa.question, a)),
+                None => text.push_str(&format!("- {} -> (declined: choose yourself)\n", qa.question)),
+            }
+        }
+    }
+    if let Some(plan) = last_plan {
+        text.push_str(&format!("\nYour last plan:\n{}\n", plan.to_json_text()));
+        text.push_str("\nRevise the plan with what MASTER said and reply with the JSON object.");
+    } else {
+        text.push_str("\nReply with the JSON object.");
+    }
+    ChatMessage::new(Role::User, text)
+}
+
+/// The repair message for a structured reply that had no usable plan.
+pub fn compact_repair_message(problem: &str) -> ChatMessage {
+    ChatMessage::new(
+        Role::User,
+        format!(
+            "Your last reply could not be used: {problem}. Reply with only the JSON object \
+             {{\"plan\": [...], \"analysis\": \"...\", \"missing\": [...], \"questions\": [...]}}, \
+             where every plan step has ACTION, OBJECT, ROBOT POSITION, GRIPPER_L and GRIPPER_R."
         ),
     )
 }

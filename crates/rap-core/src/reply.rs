@@ -575,3 +575,80 @@ fn short(s: &str) -> String {
         s.to_string()
     }
 }
+
+/// Size limits for the structured reply's JSON Schema. Constrained decoding needs them:
+/// without `maxItems` and `maxLength` a small model never closes a list or a string.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ReplyBounds {
+    /// Most steps in the plan.
+    pub max_steps: u32,
+    /// Most questions.
+    pub max_questions: u32,
+    /// Longest string value.
+    pub max_len: u32,
+}
+
+impl Default for ReplyBounds {
+    fn default() -> Self {
+        ReplyBounds {
+            max_steps: 24,
+            max_questions: 5,
+            max_len: 160,
+        }
+    }
+}
+
+/// Step keys the structured reply may add beyond the five, each optional text.
+pub const EXTRA_STEP_KEYS: [&str; 4] = ["TIME", "LOCATION", "AMOUNT", "NOTE"];
+
+/// The JSON Schema of the structured reply `{plan, analysis, missing, questions}`. Every
+/// object is closed (`additionalProperties: false`), as strict schema modes require.
+pub fn reply_schema(b: ReplyBounds) -> Value {
+    let text = || serde_json::json!({"type": "string", "maxLength": b.max_len});
+    let nullable = || serde_json::json!({"type": ["string", "null"], "maxLength": b.max_len});
+    let mut step_props = Map::new();
+    step_props.insert(
+        "ACTION".into(),
+        serde_json::json!({"type": "string", "maxLength": 40}),
+    );
+    for k in ["OBJECT", "ROBOT POSITION", "GRIPPER_L", "GRIPPER_R"] {
+        step_props.insert(k.into(), nullable());
+    }
+    for k in EXTRA_STEP_KEYS {
+        step_props.insert(k.into(), text());
+    }
+    serde_json::json!({
+        "type": "object",
+        "properties": {
+            "plan": {
+                "type": "array",
+                "minItems": 1,
+                "maxItems": b.max_steps,
+                "items": {
+                    "type": "object",
+                    "properties": step_props,
+                    "required": crate::plan::CORE_KEYS,
+                    "additionalProperties": false
+                }
+            },
+            "analysis": text(),
+            "missing": {"type": "array", "maxItems": b.max_questions, "items": text()},
+            "questions": {
+                "type": "array",
+                "maxItems": b.max_questions,
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "question": text(),
+                        "importance": {"type": "string", "enum": ["critical", "useful", "optional"]},
+                        "reason": text()
+                    },
+                    "required": ["question", "importance", "reason"],
+                    "additionalProperties": false
+                }
+            }
+        },
+        "required": ["plan", "analysis", "missing", "questions"],
+        "additionalProperties": false
+    })
+}

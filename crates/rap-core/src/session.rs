@@ -9,7 +9,7 @@ use crate::model::{ChatMessage, ChatRequest, ChatResponse, ModelError, ReplyForm
 use crate::plan::Plan;
 use crate::profile::RobotProfile;
 use crate::prompt::{self, QA, Strategy};
-use crate::reply::{DiagCode, Diagnostic, Importance, Question, parse_reply};
+use crate::reply::{DiagCode, Diagnostic, Importance, Question, ReplyBounds, parse_reply, reply_schema};
 use serde::{Deserialize, Serialize};
 
 /// Limits on how long a session may go on.
@@ -50,6 +50,9 @@ pub struct SessionConfig {
     pub temperature: f32,
     /// Most tokens per reply, when limited.
     pub max_tokens: Option<u32>,
+    /// Whether the model can be held to a JSON Schema (else plain JSON mode is asked for).
+    /// Only the `compact` strategy asks for structured replies.
+    pub json_schema: bool,
 }
 
 impl SessionConfig {
@@ -63,6 +66,7 @@ impl SessionConfig {
             budget: Budget::default(),
             temperature: 0.0,
             max_tokens: None,
+            json_schema: false,
         }
     }
 }
@@ -297,8 +301,12 @@ impl Session {
     pub fn new(cfg: SessionConfig) -> (Session, Vec<Event>) {
         let system_prompt = match cfg.strategy {
             Strategy::Paper => prompt::paper_system_prompt(&cfg.profile, cfg.scene.as_deref()),
+            Strategy::Compact => prompt::compact_system_prompt(&cfg.profile, cfg.scene.as_deref()),
         };
-        let first = prompt::command_message(&cfg.command);
+        let first = match cfg.strategy {
+            Strategy::Paper => prompt::command_message(&cfg.command),
+            Strategy::Compact => prompt::compact_state_message(&cfg.command, &[], None),
+        };
         let started = Event::Started {
             command: cfg.command.clone(),
             strategy: cfg.strategy,
@@ -354,11 +362,19 @@ impl Session {
         let mut messages = Vec::with_capacity(self.history.len() + 1);
         messages.push(ChatMessage::new(Role::System, self.system_prompt.clone()));
         messages.extend(self.history.iter().cloned());
+        let format = match (self.cfg.strategy, self.cfg.json_schema) {
+            (Strategy::Paper, _) => ReplyFormat::Text,
+            (Strategy::Compact, true) => ReplyFormat::JsonSchema {
+                name: "rap_reply".into(),
+                schema: reply_schema(ReplyBounds::default()),
+            },
+            (Strategy::Compact, false) => ReplyFormat::JsonObject,
+        };
         ChatRequest {
             messages,
             temperature: self.cfg.temperature,
             max_tokens: self.cfg.max_tokens,
-            format: ReplyFormat::Text,
+            format,
         }
     }
 
@@ -399,7 +415,10 @@ impl Session {
                 return events;
             }
             self.attempt += 1;
-            self.history.push(prompt::repair_message(&problem));
+            self.history.push(match self.cfg.strategy {
+                Strategy::Paper => prompt::repair_message(&problem),
+                Strategy::Compact => prompt::compact_repair_message(&problem),
+            });
             events.push(Event::Repair { round, problem });
             return events;
         };
@@ -518,7 +537,25 @@ impl Session {
                 answer: qa.answer.clone(),
             });
         }
-        self.history.push(prompt::answers_message(&qas));
+        match self.cfg.strategy {
+            Strategy::Paper => self.history.push(prompt::answers_message(&qas)),
+            Strategy::Compact => {
+                // No replay: the next round sees the command, the ledger and the last plan.
+                let ledger: Vec<QA> = self
+                    .questions
+                    .iter()
+                    .map(|q| QA {
+                        question: q.text.clone(),
+                        answer: q.answer.clone(),
+                    })
+                    .collect();
+                self.history = vec![prompt::compact_state_message(
+                    &self.cfg.command,
+                    &ledger,
+                    self.last_plan.as_ref(),
+                )];
+            }
+        }
         self.state = State::NeedModel;
         vec![Event::Answered {
             round: ask.round,

@@ -799,3 +799,83 @@ fn refuser_declines_everything() {
     assert!(out.questions.iter().all(|q| q.answer.is_none()));
     assert_eq!(out.questions.len(), 2);
 }
+
+// ---- scoring ---------------------------------------------------------------------
+
+fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
+    let plan: Plan = serde_json::from_str(plan_json).unwrap();
+    Outcome {
+        command: "Make scrambled egg.".into(),
+        strategy: Strategy::Paper,
+        rounds: 2,
+        finished: FinishReason::NothingMissing,
+        failure: None,
+        initial_plan: Some(plan.clone()),
+        final_plan: Some(plan),
+        final_analysis: String::new(),
+        questions: questions
+            .iter()
+            .map(|q| AskedQuestion {
+                round: 1,
+                text: q.to_string(),
+                importance: None,
+                reason: None,
+                answer: None,
+            })
+            .collect(),
+        usage: Usage {
+            prompt_tokens: 10,
+            completion_tokens: 5,
+        },
+    }
+}
+
+#[test]
+fn scores_follow_the_scenario_rules() {
+    let s = load_scenario("scrambled-egg");
+    let plan = r#"[{"ACTION":"OPEN","OBJECT":"refrigerator","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null},
+        {"ACTION":"COOK","OBJECT":"two eggs","ROBOT POSITION":"stove","GRIPPER_L":"pan from the drawer","GRIPPER_R":null,"TIME":"3 min","NOTE":"medium heat"}]"#;
+    let out = outcome_with(
+        plan,
+        &[
+            "Where are the eggs?",
+            "What kind of egg?",
+            "What is the weather?",
+            "How long should I cook them?",
+        ],
+    );
+    let sc = score(&s, &out);
+    // Critical: egg-location (fridge), cook-time (3 min), pan-location (drawer): all three.
+    assert_eq!(sc.critical_recall, Some(1.0));
+    // Useful: egg-count (two), heat-level (medium) of four (no salt, no plate/living room).
+    assert_eq!(sc.useful_recall, Some(0.5));
+    assert_eq!(
+        sc.unimportant_questions, 2,
+        "egg type is optional, the weather is about nothing"
+    );
+    assert!(!sc.leap);
+    assert_eq!(
+        sc.reflected,
+        vec![
+            "egg-location",
+            "cook-time",
+            "pan-location",
+            "egg-count",
+            "heat-level"
+        ]
+    );
+    assert_eq!((sc.questions, sc.rounds, sc.prompt_tokens), (4, 2, 10));
+
+    let leapt = outcome_with(
+        r#"[{"ACTION":"MAKE","OBJECT":"Toast","ROBOT POSITION":null,"GRIPPER_L":null,"GRIPPER_R":null}]"#,
+        &[],
+    );
+    let sc = score(&s, &leapt);
+    assert!(sc.leap);
+    assert_eq!(sc.critical_recall, Some(0.0));
+
+    let mut failed = outcome_with(plan, &[]);
+    failed.final_plan = None;
+    let sc = score(&s, &failed);
+    assert_eq!((sc.critical_recall, sc.leap), (Some(0.0), false));
+}

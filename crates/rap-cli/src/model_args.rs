@@ -1,0 +1,173 @@
+//! Choosing and configuring the model: `--backend openai|anthropic|local` and its settings,
+//! shared by every command that talks to a model.
+
+use clap::{Args, ValueEnum};
+use rap_backends::http::{RetryPolicy, Secret};
+use rap_backends::{AnthropicBackend, AnthropicConfig, OpenAiBackend, OpenAiConfig};
+use rap_core::Model;
+use rap_local::{LocalBackend, LocalConfig};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Which kind of model to talk to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BackendKind {
+    /// An OpenAI-compatible server (OpenAI, Azure, Ollama, vLLM, llama.cpp server, LM Studio).
+    Openai,
+    /// Anthropic's Messages API.
+    Anthropic,
+    /// A GGUF model run in this process; no server, no network.
+    Local,
+}
+
+/// Settings for the model.
+#[derive(Debug, Clone, Args)]
+pub struct ModelArgs {
+    /// Which backend; default: a configured base URL or API key wins, else the embedded model.
+    #[arg(long, env = "RAP_BACKEND", value_enum)]
+    pub backend: Option<BackendKind>,
+    /// The API root of the server.
+    #[arg(long, env = "RAP_BASE_URL", value_name = "URL")]
+    pub base_url: Option<String>,
+    /// The model name; default: the server's first model (OpenAI: gpt-4o; Anthropic:
+    /// claude-sonnet-4-5).
+    #[arg(long, env = "RAP_MODEL")]
+    pub model: Option<String>,
+    /// The environment variable holding the API key (default OPENAI_API_KEY, or
+    /// ANTHROPIC_API_KEY for Anthropic).
+    #[arg(long, value_name = "VAR")]
+    pub api_key_env: Option<String>,
+    /// Sampling temperature.
+    #[arg(long, default_value_t = 0.0)]
+    pub temperature: f32,
+    /// Most tokens per reply.
+    #[arg(long)]
+    pub max_tokens: Option<u32>,
+    /// Ask for whole replies instead of streamed ones.
+    #[arg(long)]
+    pub no_stream: bool,
+    /// Seconds to wait for a connection or for the next bytes of a reply.
+    #[arg(long, default_value_t = 120)]
+    pub timeout: u64,
+    /// Retries on 429, 5xx and dropped connections.
+    #[arg(long, default_value_t = 3)]
+    pub retries: u32,
+    /// A GGUF model file for the embedded backend (default: the bundled SmolLM2-135M).
+    #[arg(long, env = "RAP_GGUF", value_name = "PATH")]
+    pub gguf: Option<PathBuf>,
+    /// CPU threads for the embedded model (default: all cores).
+    #[arg(long)]
+    pub threads: Option<u32>,
+    /// Context size in tokens for the embedded model.
+    #[arg(long, default_value_t = 8192)]
+    pub ctx_size: u32,
+}
+
+const OPENAI_URL: &str = "https://api.openai.com/v1";
+
+/// A model ready to use, or one sentence saying why not (with an exit code).
+pub struct ModelFail(pub i32, pub String);
+
+fn key(var: &str) -> Option<Secret> {
+    std::env::var(var)
+        .ok()
+        .filter(|k| !k.trim().is_empty())
+        .map(Secret::new)
+}
+
+impl ModelArgs {
+    /// The backend these settings choose.
+    pub fn kind(&self) -> BackendKind {
+        if let Some(kind) = self.backend {
+            return kind;
+        }
+        let has = |var: &str| key(var).is_some();
+        let openai_key = self.api_key_env.as_deref().unwrap_or("OPENAI_API_KEY");
+        if self.base_url.as_deref().is_some_and(|u| !u.trim().is_empty()) || has(openai_key) {
+            BackendKind::Openai
+        } else if has("ANTHROPIC_API_KEY") {
+            BackendKind::Anthropic
+        } else {
+            BackendKind::Local
+        }
+    }
+
+    fn retry(&self) -> RetryPolicy {
+        RetryPolicy {
+            max_retries: self.retries,
+            ..RetryPolicy::default()
+        }
+    }
+
+    /// Builds the model; may ask the server for its models when none is named.
+    pub async fn build(&self) -> Result<Box<dyn Model>, ModelFail> {
+        let fail = |e: rap_core::ModelError| ModelFail(1, e.message);
+        let timeout = Duration::from_secs(self.timeout.max(1));
+        match self.kind() {
+            BackendKind::Openai => {
+                let key_env = self
+                    .api_key_env
+                    .clone()
+                    .unwrap_or_else(|| "OPENAI_API_KEY".into());
+                let base_url = self
+                    .base_url
+                    .clone()
+                    .filter(|u| !u.trim().is_empty())
+                    .unwrap_or_else(|| OPENAI_URL.to_string());
+                let mut cfg = OpenAiConfig::new(base_url.trim(), self.model.clone().unwrap_or_default());
+                cfg.api_key = key(&key_env);
+                cfg.api_key_env = key_env;
+                cfg.stream = !self.no_stream;
+                cfg.timeout = timeout;
+                cfg.retry = self.retry();
+                let mut backend = OpenAiBackend::new(cfg).map_err(fail)?;
+                if backend.model().trim().is_empty() {
+                    if base_url.trim_end_matches('/') == OPENAI_URL {
+                        backend.set_model("gpt-4o");
+                    } else {
+                        let models = backend.list_models().await.map_err(fail)?;
+                        let first = models.first().ok_or_else(|| {
+                            ModelFail(2, format!("The server at {base_url} lists no models: choose one with --model (or RAP_MODEL)."))
+                        })?;
+                        eprintln!("Using model '{first}', the server's first; choose another with --model.");
+                        backend.set_model(first.clone());
+                    }
+                }
+                Ok(Box::new(backend))
+            }
+            BackendKind::Anthropic => {
+                let key_env = self
+                    .api_key_env
+                    .clone()
+                    .unwrap_or_else(|| "ANTHROPIC_API_KEY".into());
+                let mut cfg =
+                    AnthropicConfig::new(self.model.clone().unwrap_or_else(|| "claude-sonnet-4-5".into()));
+                if let Some(url) = self.base_url.clone().filter(|u| !u.trim().is_empty()) {
+                    cfg.base_url = url.trim().to_string();
+                }
+                cfg.api_key = key(&key_env);
+                cfg.api_key_env = key_env;
+                cfg.stream = !self.no_stream;
+                cfg.timeout = timeout;
+                cfg.retry = self.retry();
+                Ok(Box::new(AnthropicBackend::new(cfg).map_err(fail)?))
+            }
+            BackendKind::Local => {
+                let mut cfg =
+                    LocalConfig::new(self.gguf.clone().unwrap_or_else(rap_local::default_model_path));
+                if let Some(t) = self.threads {
+                    cfg.threads = t.max(1);
+                }
+                cfg.ctx_size = self.ctx_size.max(512);
+                if self.gguf.is_none() {
+                    eprintln!("{}", rap_local::DEFAULT_MODEL_NOTE);
+                }
+                let backend = tokio::task::spawn_blocking(move || LocalBackend::load(cfg))
+                    .await
+                    .map_err(|e| ModelFail(1, format!("The embedded model could not be loaded: {e}.")))?
+                    .map_err(|e| ModelFail(2, e.message))?;
+                Ok(Box::new(backend))
+            }
+        }
+    }
+}

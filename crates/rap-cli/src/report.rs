@@ -1,0 +1,486 @@
+//! `rap report`: the stored runs as JSON, Markdown and one offline HTML file, with the
+//! paper's tables (RAPs before and after, Experiment 2 side by side, figures per task)
+//! and SVG charts comparing strategies. Rendering is pure: records in, text out.
+
+use crate::store::RunRecord;
+use rap_core::{Mark, Plan, align_plans, step_line};
+use std::collections::BTreeMap;
+use std::fmt::Write;
+
+/// The paper's figures, to compare with: questions per task (both tasks) and rounds.
+pub fn paper_figures(scenario: &str) -> Option<(f64, f64)> {
+    match scenario {
+        "scrambled-egg" => Some((2.66, 2.33)),
+        "cut-carrots" => Some((2.66, 2.00)),
+        _ => None,
+    }
+}
+
+/// Means over the runs of one scenario, strategy and experiment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    /// Scenario id.
+    pub scenario: String,
+    /// Strategy.
+    pub strategy: String,
+    /// Experiment.
+    pub experiment: u8,
+    /// Runs stored.
+    pub runs: usize,
+    /// Runs that made a final plan.
+    pub ok: usize,
+    /// Mean questions.
+    pub questions: f64,
+    /// Mean rounds.
+    pub rounds: f64,
+    /// Mean prompt tokens.
+    pub prompt_tokens: f64,
+    /// Mean completion tokens.
+    pub completion_tokens: f64,
+    /// Mean wall time in seconds.
+    pub seconds: f64,
+    /// Mean critical recall (over runs that have it).
+    pub critical_recall: Option<f64>,
+    /// Mean useful recall.
+    pub useful_recall: Option<f64>,
+    /// Mean unimportant questions.
+    pub unimportant: f64,
+    /// Runs whose plan leapt.
+    pub leaps: usize,
+    /// Success rate (benchmarks).
+    pub success: Option<f64>,
+    /// Share of runs that asked at all.
+    pub help_rate: f64,
+    /// Share of unambiguous runs that asked anyway.
+    pub over_asking: Option<f64>,
+}
+
+fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let v: Vec<f64> = values.collect();
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// Summaries of runs grouped by a key.
+fn summarise<K: Ord + Clone>(records: &[RunRecord], key: impl Fn(&RunRecord) -> K) -> Vec<(K, Summary)> {
+    let mut groups: BTreeMap<K, Vec<&RunRecord>> = BTreeMap::new();
+    for r in records {
+        groups.entry(key(r)).or_default().push(r);
+    }
+    groups
+        .into_iter()
+        .map(|(k, rs)| {
+            let ok: Vec<&&RunRecord> = rs.iter().filter(|r| r.status == "ok").collect();
+            let m = |f: &dyn Fn(&RunRecord) -> f64| mean(ok.iter().map(|r| f(r))).unwrap_or(0.0);
+            let clear: Vec<&&RunRecord> = rs.iter().filter(|r| r.ambiguous == Some(false)).collect();
+            let s = Summary {
+                scenario: rs[0].scenario.clone(),
+                strategy: rs[0].strategy.clone(),
+                experiment: rs[0].experiment,
+                runs: rs.len(),
+                ok: ok.len(),
+                questions: m(&|r| r.questions as f64),
+                rounds: m(&|r| f64::from(r.rounds)),
+                prompt_tokens: m(&|r| r.prompt_tokens as f64),
+                completion_tokens: m(&|r| r.completion_tokens as f64),
+                seconds: m(&|r| r.wall_ms as f64 / 1000.0),
+                critical_recall: mean(ok.iter().filter_map(|r| r.critical_recall)),
+                useful_recall: mean(ok.iter().filter_map(|r| r.useful_recall)),
+                unimportant: m(&|r| r.unimportant_questions as f64),
+                leaps: ok.iter().filter(|r| r.leap).count(),
+                success: mean(
+                    rs.iter()
+                        .filter_map(|r| r.success.map(|s| if s { 1.0 } else { 0.0 })),
+                ),
+                help_rate: mean(rs.iter().map(|r| if r.asked { 1.0 } else { 0.0 })).unwrap_or(0.0),
+                over_asking: mean(clear.iter().map(|r| if r.asked { 1.0 } else { 0.0 })),
+            };
+            (k, s)
+        })
+        .collect()
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".into(), |x| format!("{:.0}%", x * 100.0))
+}
+
+fn esc_md(s: &str) -> String {
+    s.replace('|', "\\|").replace('\n', " ")
+}
+
+fn esc_html(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn mark(m: Mark) -> &'static str {
+    match m {
+        Mark::Same => "",
+        Mark::Changed => "~",
+        Mark::Added => "+",
+        Mark::Removed => "−",
+    }
+}
+
+/// Two plans as aligned rows: (mark, left step, right step).
+fn side_by_side(left: &Plan, right: &Plan) -> Vec<(Mark, String, String)> {
+    align_plans(left, right)
+        .into_iter()
+        .map(|(a, b, m)| {
+            (
+                m,
+                a.map(|i| step_line(&left.steps[i])).unwrap_or_default(),
+                b.map(|j| step_line(&right.steps[j])).unwrap_or_default(),
+            )
+        })
+        .collect()
+}
+
+/// The representative run of a scenario and strategy: trial 1 if it succeeded, else the
+/// first that did.
+fn representative<'a>(
+    records: &'a [RunRecord],
+    scenario: &str,
+    strategy: &str,
+    experiment: u8,
+) -> Option<&'a RunRecord> {
+    records
+        .iter()
+        .filter(|r| {
+            r.scenario == scenario
+                && r.strategy == strategy
+                && r.experiment == experiment
+                && r.final_plan.is_some()
+        })
+        .min_by_key(|r| r.trial)
+}
+
+/// One comparison of two plans, ready for either output format.
+struct Comparison {
+    title: String,
+    left_title: String,
+    right_title: String,
+    rows: Vec<(Mark, String, String)>,
+}
+
+fn comparisons(records: &[RunRecord]) -> Vec<(String, Vec<Comparison>)> {
+    let mut keys: Vec<(String, String)> = records
+        .iter()
+        .filter(|r| r.experiment == 1)
+        .map(|r| (r.scenario.clone(), r.strategy.clone()))
+        .collect();
+    keys.dedup();
+    keys.sort();
+    keys.dedup();
+    let mut out: Vec<(String, Vec<Comparison>)> = Vec::new();
+    for (scenario, strategy) in keys {
+        let Some(e1) = representative(records, &scenario, &strategy, 1) else {
+            continue;
+        };
+        let mut list = Vec::new();
+        if let (Some(first), Some(last)) = (&e1.initial_plan, &e1.final_plan) {
+            list.push(Comparison {
+                title: format!(
+                    "Experiment 1 ({strategy}, trial {}): the first RAP and the final RAP",
+                    e1.trial
+                ),
+                left_title: "(a) first RAP, from the command alone".into(),
+                right_title: format!("(b) final RAP after {} round(s)", e1.rounds),
+                rows: side_by_side(first, last),
+            });
+        }
+        if let (Some(last), Some(e2)) = (&e1.final_plan, representative(records, &scenario, &strategy, 2))
+            && let Some(elab) = &e2.final_plan
+        {
+            list.push(Comparison {
+                title: format!(
+                    "Experiment 2 ({strategy}): the final RAP beside the RAP from the elaborated command"
+                ),
+                left_title: "(a) final RAP from the short command".into(),
+                right_title: "(b) RAP from the human-elaborated command".into(),
+                rows: side_by_side(last, elab),
+            });
+        }
+        if !list.is_empty() {
+            match out.iter_mut().find(|(s, _)| *s == scenario) {
+                Some((_, l)) => l.extend(list),
+                None => out.push((scenario, list)),
+            }
+        }
+    }
+    out
+}
+
+const FIGURE_HEAD: [&str; 14] = [
+    "scenario",
+    "strategy",
+    "exp",
+    "runs (ok)",
+    "questions",
+    "rounds",
+    "prompt tok",
+    "completion tok",
+    "time s",
+    "critical recall",
+    "useful recall",
+    "unimportant q",
+    "leaps",
+    "paper q / rounds",
+];
+
+fn figure_row(s: &Summary) -> Vec<String> {
+    vec![
+        s.scenario.clone(),
+        s.strategy.clone(),
+        s.experiment.to_string(),
+        format!("{} ({})", s.runs, s.ok),
+        format!("{:.2}", s.questions),
+        format!("{:.2}", s.rounds),
+        format!("{:.0}", s.prompt_tokens),
+        format!("{:.0}", s.completion_tokens),
+        format!("{:.1}", s.seconds),
+        pct(s.critical_recall),
+        pct(s.useful_recall),
+        format!("{:.2}", s.unimportant),
+        s.leaps.to_string(),
+        match (s.experiment, paper_figures(&s.scenario)) {
+            (1, Some((q, r))) => format!("{q:.2} / {r:.2}"),
+            _ => "—".into(),
+        },
+    ]
+}
+
+const BENCH_HEAD: [&str; 6] = [
+    "source / category",
+    "strategy",
+    "runs",
+    "success",
+    "help rate",
+    "over-asking",
+];
+
+fn bench_rows(records: &[RunRecord]) -> Vec<Vec<String>> {
+    let bench: Vec<RunRecord> = records.iter().filter(|r| r.success.is_some()).cloned().collect();
+    summarise(&bench, |r| {
+        (
+            format!("{:?}", r.source).to_lowercase() + " / " + r.category.as_deref().unwrap_or("all"),
+            r.strategy.clone(),
+        )
+    })
+    .into_iter()
+    .map(|((cat, strategy), s)| {
+        vec![
+            cat,
+            strategy,
+            s.runs.to_string(),
+            pct(s.success),
+            pct(Some(s.help_rate)),
+            pct(s.over_asking),
+        ]
+    })
+    .collect()
+}
+
+/// The figures per scenario, strategy and experiment, for the tables and charts.
+pub fn summaries(records: &[RunRecord]) -> Vec<Summary> {
+    summarise(records, |r| {
+        (r.scenario.clone(), r.strategy.clone(), r.experiment)
+    })
+    .into_iter()
+    .map(|(_, s)| s)
+    .collect()
+}
+
+fn md_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
+    let _ = writeln!(out, "| {} |", head.join(" | "));
+    let _ = writeln!(out, "|{}", head.iter().map(|_| "---|").collect::<String>());
+    for r in rows {
+        let _ = writeln!(
+            out,
+            "| {} |",
+            r.iter().map(|c| esc_md(c)).collect::<Vec<_>>().join(" | ")
+        );
+    }
+}
+
+/// The whole report as Markdown.
+pub fn markdown(records: &[RunRecord]) -> String {
+    let mut out = String::from("# rap experiment report\n\n");
+    let failed = records.iter().filter(|r| r.status != "ok").count();
+    let _ = writeln!(out, "{} runs stored, {} failed.\n", records.len(), failed);
+    out.push_str("## Figures per task\n\nMeans over the runs that made a final plan. ");
+    out.push_str("The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for *Make scrambled egg*, 2.00 for *Cut carrots*.\n\n");
+    let rows: Vec<Vec<String>> = summaries(records).iter().map(figure_row).collect();
+    md_table(&mut out, &FIGURE_HEAD, &rows);
+    let bench = bench_rows(records);
+    if !bench.is_empty() {
+        out.push_str("\n## Benchmarks\n\nSuccess: the final plan meets the source's rule (intended object and place; AmbiK's keywords). Help rate: asked at all. Over-asking: asked although the task was clear.\n\n");
+        md_table(&mut out, &BENCH_HEAD, &bench);
+    }
+    for (scenario, comps) in comparisons(records) {
+        let _ = writeln!(out, "\n## {scenario}\n");
+        for c in comps {
+            let _ = writeln!(out, "### {}\n", c.title);
+            let _ = writeln!(out, "| | {} | {} |\n|---|---|---|", c.left_title, c.right_title);
+            for (m, l, r) in &c.rows {
+                let _ = writeln!(out, "| {} | {} | {} |", mark(*m), esc_md(l), esc_md(r));
+            }
+            out.push_str("\n+ only in (b), − only in (a), ~ changed.\n\n");
+        }
+    }
+    let failures: Vec<&RunRecord> = records.iter().filter(|r| r.status != "ok").collect();
+    if !failures.is_empty() {
+        out.push_str("\n## Failed runs\n\n");
+        for r in failures {
+            let _ = writeln!(
+                out,
+                "- {} / exp {} / {} / trial {}: {}",
+                r.scenario,
+                r.experiment,
+                r.strategy,
+                r.trial,
+                r.failure.as_deref().unwrap_or("unknown")
+            );
+        }
+    }
+    out
+}
+
+/// A horizontal bar chart as SVG: one bar per (label, value).
+pub fn bar_chart(title: &str, bars: &[(String, f64)], fmt: &dyn Fn(f64) -> String) -> String {
+    let row = 22.0;
+    let label_w = 260.0;
+    let bar_w = 320.0;
+    let height = 30.0 + row * bars.len() as f64;
+    let max = bars
+        .iter()
+        .map(|b| b.1)
+        .fold(0.0f64, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let mut svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{}\" height=\"{height}\" role=\"img\" aria-label=\"{}\">\
+         <text x=\"4\" y=\"16\" font-weight=\"bold\" font-size=\"13\">{}</text>",
+        label_w + bar_w + 80.0,
+        esc_html(title),
+        esc_html(title)
+    );
+    for (i, (label, v)) in bars.iter().enumerate() {
+        let y = 26.0 + row * i as f64;
+        let w = (v / max * bar_w).max(1.0);
+        let colour = if label.contains("compact") {
+            "#2a7ab0"
+        } else {
+            "#d08b2c"
+        };
+        let _ = write!(
+            svg,
+            "<text x=\"4\" y=\"{}\" font-size=\"12\">{}</text><rect x=\"{label_w}\" y=\"{y}\" width=\"{w:.1}\" height=\"{}\" fill=\"{colour}\"/>\
+             <text x=\"{}\" y=\"{}\" font-size=\"12\">{}</text>",
+            y + 14.0,
+            esc_html(label),
+            row - 6.0,
+            label_w + w + 4.0,
+            y + 14.0,
+            esc_html(&fmt(*v))
+        );
+    }
+    svg.push_str("</svg>");
+    svg
+}
+
+fn charts(records: &[RunRecord]) -> Vec<String> {
+    let sums: Vec<Summary> = summaries(records)
+        .into_iter()
+        .filter(|s| s.experiment == 1)
+        .collect();
+    let label = |s: &Summary| format!("{} · {}", s.scenario, s.strategy);
+    let bars = |f: &dyn Fn(&Summary) -> f64| sums.iter().map(|s| (label(s), f(s))).collect::<Vec<_>>();
+    vec![
+        bar_chart(
+            "Prompt tokens per finished plan (Experiment 1)",
+            &bars(&|s| s.prompt_tokens),
+            &|v| format!("{v:.0}"),
+        ),
+        bar_chart("Questions asked", &bars(&|s| s.questions), &|v| format!("{v:.2}")),
+        bar_chart("Rounds", &bars(&|s| s.rounds), &|v| format!("{v:.2}")),
+        bar_chart(
+            "Critical recall",
+            &bars(&|s| s.critical_recall.unwrap_or(0.0)),
+            &|v| format!("{:.0}%", v * 100.0),
+        ),
+    ]
+}
+
+fn html_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
+    out.push_str("<table><thead><tr>");
+    for h in head {
+        let _ = write!(out, "<th>{}</th>", esc_html(h));
+    }
+    out.push_str("</tr></thead><tbody>");
+    for r in rows {
+        out.push_str("<tr>");
+        for c in r {
+            let _ = write!(out, "<td>{}</td>", esc_html(c));
+        }
+        out.push_str("</tr>");
+    }
+    out.push_str("</tbody></table>");
+}
+
+/// The whole report as one HTML file with inline styles and SVG: it opens offline.
+pub fn html(records: &[RunRecord]) -> String {
+    let mut out = String::from(
+        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>rap experiment report</title><style>\
+         body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;margin:1em 0}\
+         td,th{border:1px solid #ccc;padding:3px 8px;font-size:13px;vertical-align:top}th{background:#f3f3f3}\
+         tr.added td.r{background:#e3f6e3}tr.removed td.l{background:#fbe3e3}tr.changed td{background:#fff6d6}\
+         td.m{font-weight:bold;text-align:center}.charts svg{display:block;margin:1em 0}\
+         </style></head><body><h1>rap experiment report</h1>",
+    );
+    let failed = records.iter().filter(|r| r.status != "ok").count();
+    let _ = write!(out, "<p>{} runs stored, {} failed.</p>", records.len(), failed);
+    out.push_str("<h2>Figures per task</h2><p>Means over the runs that made a final plan. The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for <i>Make scrambled egg</i>, 2.00 for <i>Cut carrots</i>.</p>");
+    let rows: Vec<Vec<String>> = summaries(records).iter().map(figure_row).collect();
+    html_table(&mut out, &FIGURE_HEAD, &rows);
+    out.push_str("<h2>Strategies compared</h2><div class=\"charts\">");
+    for c in charts(records) {
+        out.push_str(&c);
+    }
+    out.push_str("</div>");
+    let bench = bench_rows(records);
+    if !bench.is_empty() {
+        out.push_str("<h2>Benchmarks</h2>");
+        html_table(&mut out, &BENCH_HEAD, &bench);
+    }
+    for (scenario, comps) in comparisons(records) {
+        let _ = write!(out, "<h2>{}</h2>", esc_html(&scenario));
+        for c in comps {
+            let _ = write!(
+                out,
+                "<h3>{}</h3><table><thead><tr><th></th><th>{}</th><th>{}</th></tr></thead><tbody>",
+                esc_html(&c.title),
+                esc_html(&c.left_title),
+                esc_html(&c.right_title)
+            );
+            for (m, l, r) in &c.rows {
+                let class = match m {
+                    Mark::Same => "same",
+                    Mark::Changed => "changed",
+                    Mark::Added => "added",
+                    Mark::Removed => "removed",
+                };
+                let _ = write!(
+                    out,
+                    "<tr class=\"{class}\"><td class=\"m\">{}</td><td class=\"l\">{}</td><td class=\"r\">{}</td></tr>",
+                    mark(*m),
+                    esc_html(l),
+                    esc_html(r)
+                );
+            }
+            out.push_str("</tbody></table><p>+ only in (b), − only in (a), ~ changed.</p>");
+        }
+    }
+    out.push_str("</body></html>\n");
+    out
+}

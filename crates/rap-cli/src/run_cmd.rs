@@ -1,0 +1,441 @@
+//! `rap run`: Experiments 1 and 2 over scenario folders and benchmark files, concurrent,
+//! stored in SQLite as each run ends, resumable.
+
+use crate::log::SessionLog;
+use crate::model_args::{ModelArgs, ModelFail};
+use crate::store::{RunKey, RunRecord, Store};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use rap_core::bench::{EvalTask, parse_ambik, parse_introplan};
+use rap_core::score::{plan_recalls, score};
+use rap_core::{
+    Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Scenario, Session,
+    SessionConfig, Strategy, drive,
+};
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+use tokio::sync::{Semaphore, mpsc};
+
+/// Arguments of `rap run`.
+#[derive(Debug, Clone, Args)]
+pub struct RunArgs {
+    /// Scenario files or folders of `*.toml` scenarios.
+    #[arg(value_name = "SCENARIO_DIR_OR_FILES")]
+    pub sources: Vec<PathBuf>,
+    /// IntroPlan / KnowNo mobile-manipulation files.
+    #[arg(long, value_name = "FILE")]
+    pub introplan: Vec<PathBuf>,
+    /// AmbiK CSV files.
+    #[arg(long, value_name = "FILE.csv")]
+    pub ambik: Vec<PathBuf>,
+    /// Trials per scenario, strategy and experiment.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub trials: u32,
+    /// Runs sent to the model at once.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..))]
+    pub concurrency: u32,
+    /// Which prompt strategies to run.
+    #[arg(long, default_value = "paper", value_parser = ["paper", "compact", "both"])]
+    pub strategy: String,
+    /// The results database (created if missing; resumed if present).
+    #[arg(long, default_value = "results.sqlite")]
+    pub db: PathBuf,
+    /// Only the first N tasks of each source.
+    #[arg(long)]
+    pub limit: Option<usize>,
+    /// Run again the runs stored as failed.
+    #[arg(long)]
+    pub retry_failed: bool,
+    /// Most plans per session.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_rounds: u32,
+    /// Most questions per session.
+    #[arg(long)]
+    pub max_questions: Option<u32>,
+    /// How often a reply without a plan is sent back.
+    #[arg(long, default_value_t = 2)]
+    pub max_repairs: u32,
+    /// A robot profile (TOML); default: the paper's robot.
+    #[arg(long, value_name = "FILE")]
+    pub profile: Option<PathBuf>,
+    /// Folder for the session logs.
+    #[arg(long, default_value = "sessions", value_name = "DIR")]
+    pub sessions: PathBuf,
+    /// The model and how to reach it.
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// A failure of the whole command: one sentence and an exit code.
+pub struct RunFail(pub i32, pub String);
+
+/// Loads every task the arguments name, `--limit` applied per source.
+pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, RunFail> {
+    let bad = |p: &Path, e: String| RunFail(2, format!("{}: {e}", p.display()));
+    let limit = |mut v: Vec<EvalTask>| {
+        if let Some(n) = args.limit {
+            v.truncate(n);
+        }
+        v
+    };
+    let mut tasks = Vec::new();
+    for src in &args.sources {
+        let files: Vec<PathBuf> = if src.is_dir() {
+            let mut f: Vec<PathBuf> = std::fs::read_dir(src)
+                .map_err(|e| bad(src, format!("cannot be read: {e}.")))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+                .collect();
+            f.sort();
+            f
+        } else {
+            vec![src.clone()]
+        };
+        let mut from_src = Vec::new();
+        for f in files {
+            let text = std::fs::read_to_string(&f).map_err(|e| bad(&f, format!("cannot be read: {e}.")))?;
+            let s = Scenario::from_toml(&text).map_err(|e| bad(&f, format!("{e}.")))?;
+            from_src.push(EvalTask::from_scenario(s));
+        }
+        tasks.extend(limit(from_src));
+    }
+    for f in &args.introplan {
+        let text = std::fs::read_to_string(f).map_err(|e| bad(f, format!("cannot be read: {e}.")))?;
+        let name = f
+            .file_stem()
+            .map_or_else(|| "introplan".into(), |s| s.to_string_lossy().to_string());
+        let parsed = parse_introplan(&text, &format!("introplan-{name}"));
+        if parsed.is_empty() {
+            return Err(bad(f, "holds no IntroPlan blocks (Scene:/Task: lines).".into()));
+        }
+        tasks.extend(limit(parsed));
+    }
+    for f in &args.ambik {
+        let text = std::fs::read_to_string(f).map_err(|e| bad(f, format!("cannot be read: {e}.")))?;
+        tasks.extend(limit(parse_ambik(&text).map_err(|e| bad(f, format!("{e}.")))?));
+    }
+    let mut seen = HashSet::new();
+    for t in &tasks {
+        if !seen.insert(t.scenario.id.clone()) {
+            return Err(RunFail(
+                2,
+                format!("Two tasks share the id '{}': ids must be unique.", t.scenario.id),
+            ));
+        }
+    }
+    if tasks.is_empty() {
+        return Err(RunFail(
+            2,
+            "No tasks: name scenario files or folders, --introplan FILE or --ambik FILE.".into(),
+        ));
+    }
+    Ok(tasks)
+}
+
+/// One run to do.
+#[derive(Debug, Clone)]
+struct Job {
+    task: Arc<EvalTask>,
+    experiment: u8,
+    strategy: Strategy,
+    trial: u32,
+}
+
+impl Job {
+    fn key(&self) -> RunKey {
+        RunKey {
+            scenario: self.task.scenario.id.clone(),
+            experiment: self.experiment,
+            strategy: self.strategy.name().to_string(),
+            trial: self.trial,
+        }
+    }
+}
+
+fn strategies(name: &str) -> Vec<Strategy> {
+    match name {
+        "both" => vec![Strategy::Paper, Strategy::Compact],
+        "compact" => vec![Strategy::Compact],
+        _ => vec![Strategy::Paper],
+    }
+}
+
+/// Runs one session and turns it into a stored record (never fails: a failed session is
+/// a failed record).
+async fn run_one(
+    job: Job,
+    model: Arc<dyn Model>,
+    profile: RobotProfile,
+    budget: Budget,
+    args: Arc<RunArgs>,
+) -> RunRecord {
+    let task = &job.task;
+    let s = &task.scenario;
+    let (command, mut person, budget): (String, Box<dyn Person>, Budget) = if job.experiment == 2 {
+        // The human-elaborated command: one plan, every question declined.
+        (
+            s.elaborated.clone(),
+            Box::new(Refuser),
+            Budget {
+                max_rounds: 1,
+                ..budget
+            },
+        )
+    } else {
+        (s.command.clone(), Box::new(s.person()), budget)
+    };
+    let cfg = SessionConfig {
+        command: command.clone(),
+        strategy: job.strategy,
+        profile,
+        scene: s.scene.clone(),
+        budget,
+        temperature: args.model.temperature,
+        max_tokens: args.model.max_tokens,
+        json_schema: model.supports_json_schema(),
+    };
+    let started = Instant::now();
+    let (mut session, first) = Session::new(cfg);
+    let mut log = SessionLog::create(&args.sessions);
+    let log_path = log
+        .as_ref()
+        .map(|l| l.path().display().to_string())
+        .unwrap_or_default();
+    if let Ok(l) = log.as_mut() {
+        for e in &first {
+            l.write(e);
+        }
+    }
+    let mut on_event = |e: &Event| {
+        if let Ok(l) = log.as_mut() {
+            l.write(e);
+        }
+    };
+    let mut outcome = drive(&mut session, model.as_ref(), person.as_mut(), &mut on_event).await;
+    if let Err(why) = &log {
+        outcome = fail_outcome(outcome, why.clone());
+    }
+    record(
+        &job,
+        &command,
+        outcome,
+        started.elapsed().as_millis() as u64,
+        log_path,
+    )
+}
+
+fn fail_outcome(mut o: Outcome, why: String) -> Outcome {
+    o.finished = FinishReason::Failed;
+    o.failure = Some(why);
+    o.final_plan = None;
+    o
+}
+
+fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log: String) -> RunRecord {
+    let task = &job.task;
+    let sc = score(&task.scenario, &outcome);
+    let (critical_recall, useful_recall) = if job.experiment == 2 {
+        plan_recalls(&task.scenario, outcome.final_plan.as_ref())
+    } else {
+        (sc.critical_recall, sc.useful_recall)
+    };
+    let asked = !outcome.questions.is_empty();
+    RunRecord {
+        scenario: task.scenario.id.clone(),
+        source: task.source,
+        experiment: job.experiment,
+        strategy: job.strategy.name().to_string(),
+        trial: job.trial,
+        status: if outcome.final_plan.is_some() {
+            "ok"
+        } else {
+            "failed"
+        }
+        .to_string(),
+        failure: outcome.failure.clone(),
+        finished: outcome.finished.as_str().to_string(),
+        command: command.to_string(),
+        category: task.category.clone(),
+        ambiguous: task.ambiguous,
+        questions: sc.questions,
+        rounds: sc.rounds,
+        prompt_tokens: sc.prompt_tokens,
+        completion_tokens: sc.completion_tokens,
+        wall_ms,
+        critical_recall,
+        useful_recall,
+        unimportant_questions: sc.unimportant_questions,
+        leap: sc.leap,
+        success: task
+            .success
+            .as_ref()
+            .map(|r| r.satisfied_by(outcome.final_plan.as_ref())),
+        asked,
+        over_asked: task.ambiguous.map(|amb| !amb && asked),
+        initial_plan: outcome.initial_plan,
+        final_plan: outcome.final_plan,
+        dialogue: outcome.questions,
+        session_log,
+    }
+}
+
+/// `rap run`: returns the exit code.
+pub fn run(args: RunArgs) -> i32 {
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: the async runtime cannot start: {e}");
+            return 1;
+        }
+    };
+    match runtime.block_on(run_async(args)) {
+        Ok(code) => code,
+        Err(RunFail(code, msg)) => {
+            eprintln!("error: {msg}");
+            code
+        }
+    }
+}
+
+async fn run_async(args: RunArgs) -> Result<i32, RunFail> {
+    let tasks = load_tasks(&args)?;
+    let profile = match &args.profile {
+        None => RobotProfile::paper(),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| {
+                RunFail(
+                    2,
+                    format!("The robot profile {} cannot be read: {e}.", p.display()),
+                )
+            })?;
+            RobotProfile::from_toml(&text).map_err(|e| RunFail(2, format!("{}: {e}.", p.display())))?
+        }
+    };
+    let store = Store::open(&args.db).map_err(|m| RunFail(1, m))?;
+    let model: Arc<dyn Model> = Arc::from(
+        args.model
+            .build()
+            .await
+            .map_err(|ModelFail(c, m)| RunFail(c, m))?,
+    );
+    let settings = format!(
+        "model={}; profile={}; max_rounds={}; max_questions={:?}; temperature={}",
+        model.describe(),
+        profile.name,
+        args.max_rounds,
+        args.max_questions,
+        args.model.temperature
+    );
+    store.check_settings(&settings).map_err(|m| RunFail(2, m))?;
+
+    let done = store
+        .done()
+        .map_err(|m| RunFail(1, format!("The results database cannot be read: {m}.")))?;
+    let skip: HashSet<RunKey> = done
+        .into_iter()
+        .filter(|(_, failed)| !(args.retry_failed && *failed))
+        .map(|(k, _)| k)
+        .collect();
+    let mut jobs = Vec::new();
+    for task in tasks.into_iter().map(Arc::new) {
+        for strategy in strategies(&args.strategy) {
+            for trial in 1..=args.trials {
+                for experiment in [1u8, 2] {
+                    if experiment == 2 && !task.has_elaborated {
+                        continue;
+                    }
+                    let job = Job {
+                        task: task.clone(),
+                        experiment,
+                        strategy,
+                        trial,
+                    };
+                    if !skip.contains(&job.key()) {
+                        jobs.push(job);
+                    }
+                }
+            }
+        }
+    }
+    let already = skip.len();
+    if jobs.is_empty() {
+        eprintln!(
+            "All {already} runs are already stored in {}; nothing to do.",
+            args.db.display()
+        );
+        return Ok(0);
+    }
+    eprintln!(
+        "{} runs to do ({already} already stored) with {}, {} at a time.",
+        jobs.len(),
+        model.describe(),
+        args.concurrency
+    );
+
+    let bar = ProgressBar::new(jobs.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} done, {msg} [{elapsed_precise}, ETA {eta}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_message("0 failed");
+    let budget = Budget {
+        max_rounds: args.max_rounds,
+        max_questions: args.max_questions,
+        max_repairs: args.max_repairs,
+    };
+    let args = Arc::new(args);
+    let limit = Arc::new(Semaphore::new(args.concurrency as usize));
+    let (tx, mut rx) = mpsc::unbounded_channel::<RunRecord>();
+    for job in jobs {
+        let (model, profile, args, limit, tx) = (
+            model.clone(),
+            profile.clone(),
+            args.clone(),
+            limit.clone(),
+            tx.clone(),
+        );
+        tokio::spawn(async move {
+            let Ok(_permit) = limit.acquire_owned().await else {
+                return;
+            };
+            let rec = run_one(job, model, profile, budget, args).await;
+            let _ = tx.send(rec);
+        });
+    }
+    drop(tx);
+
+    let (mut ok, mut failed, mut store_error) = (0usize, 0usize, None);
+    let interrupted = loop {
+        tokio::select! {
+            rec = rx.recv() => {
+                let Some(rec) = rec else { break false };
+                if rec.status == "ok" { ok += 1 } else { failed += 1 }
+                // Stored the moment it ends, so that a kill loses only runs in flight.
+                if let Err(e) = store.put(&rec) {
+                    store_error.get_or_insert(e);
+                }
+                bar.inc(1);
+                bar.set_message(format!("{failed} failed"));
+            }
+            _ = tokio::signal::ctrl_c() => break true,
+        }
+    };
+    bar.finish_and_clear();
+    if let Some(e) = store_error {
+        return Err(RunFail(
+            1,
+            format!("A run could not be stored in {}: {e}.", args.db.display()),
+        ));
+    }
+    let db = args.db.display();
+    if interrupted {
+        eprintln!(
+            "Interrupted: {ok} ok and {failed} failed runs are stored in {db}; run the same command again to resume."
+        );
+        return Ok(130);
+    }
+    eprintln!("Done: {ok} ok, {failed} failed, stored in {db}. See `rap report {db}`.");
+    Ok(if ok == 0 && failed > 0 { 1 } else { 0 })
+}

@@ -1,0 +1,199 @@
+//! The results database of `rap run`: one SQLite row per finished run, written as soon as
+//! the run ends, keyed so that a resumed run never redoes or doubles one.
+
+use rap_core::bench::Source;
+use rap_core::{AskedQuestion, Plan};
+use rusqlite::{Connection, OptionalExtension, params};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Everything stored about one run: its key, its status and all its figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// The scenario (task) id.
+    pub scenario: String,
+    /// Where the task came from.
+    pub source: Source,
+    /// 1: the short command with the person answering; 2: the elaborated command alone.
+    pub experiment: u8,
+    /// `paper` or `compact`.
+    pub strategy: String,
+    /// The trial number, from 1.
+    pub trial: u32,
+    /// `ok` or `failed`.
+    pub status: String,
+    /// Why it failed.
+    pub failure: Option<String>,
+    /// Why the session ended.
+    pub finished: String,
+    /// The command given.
+    pub command: String,
+    /// A category to report by, when the source has one.
+    pub category: Option<String>,
+    /// Whether the task is ambiguous, when known.
+    pub ambiguous: Option<bool>,
+    /// Questions asked.
+    pub questions: usize,
+    /// Plans made.
+    pub rounds: u32,
+    /// Prompt tokens.
+    pub prompt_tokens: u64,
+    /// Completion tokens.
+    pub completion_tokens: u64,
+    /// Wall time in milliseconds.
+    pub wall_ms: u64,
+    /// Critical recall of the final plan (scenarios).
+    pub critical_recall: Option<f64>,
+    /// Useful recall of the final plan (scenarios).
+    pub useful_recall: Option<f64>,
+    /// Questions about no fact or only optional ones.
+    pub unimportant_questions: usize,
+    /// Whether the final plan leapt beyond the task.
+    pub leap: bool,
+    /// Whether the final plan meets the source's success rule (IntroPlan, AmbiK).
+    pub success: Option<bool>,
+    /// Whether any question was asked.
+    pub asked: bool,
+    /// Asked although the task was not ambiguous.
+    pub over_asked: Option<bool>,
+    /// The first plan.
+    pub initial_plan: Option<Plan>,
+    /// The final plan.
+    pub final_plan: Option<Plan>,
+    /// The questions and answers.
+    pub dialogue: Vec<AskedQuestion>,
+    /// The session log's path.
+    pub session_log: String,
+}
+
+/// The key of a run.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct RunKey {
+    /// Scenario id.
+    pub scenario: String,
+    /// Experiment (1 or 2).
+    pub experiment: u8,
+    /// Strategy name.
+    pub strategy: String,
+    /// Trial.
+    pub trial: u32,
+}
+
+/// An open results database.
+pub struct Store {
+    conn: Connection,
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> String {
+    format!("The results database {} cannot be used: {e}.", path.display())
+}
+
+impl Store {
+    /// Opens (or creates) the database.
+    pub fn open(path: &Path) -> Result<Self, String> {
+        let conn = Connection::open(path).map_err(|e| err(path, e))?;
+        conn.execute_batch(
+            "PRAGMA journal_mode = WAL;
+             PRAGMA synchronous = NORMAL;
+             CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+             CREATE TABLE IF NOT EXISTS runs (
+                 scenario TEXT NOT NULL,
+                 experiment INTEGER NOT NULL,
+                 strategy TEXT NOT NULL,
+                 trial INTEGER NOT NULL,
+                 status TEXT NOT NULL,
+                 record TEXT NOT NULL,
+                 stored_at INTEGER NOT NULL DEFAULT (unixepoch()),
+                 PRIMARY KEY (scenario, experiment, strategy, trial)
+             );",
+        )
+        .map_err(|e| err(path, e))?;
+        Ok(Store { conn })
+    }
+
+    /// Records the settings the runs were made with, or checks them against what an
+    /// earlier run stored: runs of different models or budgets must not mix.
+    pub fn check_settings(&self, settings: &str) -> Result<(), String> {
+        let stored: Option<String> = self
+            .conn
+            .query_row("SELECT value FROM meta WHERE key = 'settings'", [], |r| r.get(0))
+            .optional()
+            .map_err(|e| e.to_string())?;
+        match stored {
+            Some(s) if s != settings => Err(format!(
+                "This results database holds runs made with other settings ({s}); use another --db to compare."
+            )),
+            Some(_) => Ok(()),
+            None => self
+                .conn
+                .execute(
+                    "INSERT INTO meta (key, value) VALUES ('settings', ?1)",
+                    params![settings],
+                )
+                .map(|_| ())
+                .map_err(|e| e.to_string()),
+        }
+    }
+
+    /// The keys already stored, with whether they failed.
+    pub fn done(&self) -> Result<Vec<(RunKey, bool)>, String> {
+        let mut stmt = self
+            .conn
+            .prepare("SELECT scenario, experiment, strategy, trial, status FROM runs")
+            .map_err(|e| e.to_string())?;
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((
+                    RunKey {
+                        scenario: r.get(0)?,
+                        experiment: r.get(1)?,
+                        strategy: r.get(2)?,
+                        trial: r.get(3)?,
+                    },
+                    r.get::<_, String>(4)? == "failed",
+                ))
+            })
+            .map_err(|e| e.to_string())?;
+        rows.collect::<Result<_, _>>().map_err(|e| e.to_string())
+    }
+
+    /// Stores a run; a failed run stored earlier under the same key is replaced.
+    pub fn put(&self, rec: &RunRecord) -> Result<(), String> {
+        let json = serde_json::to_string(rec).map_err(|e| e.to_string())?;
+        self.conn
+            .execute(
+                "INSERT INTO runs (scenario, experiment, strategy, trial, status, record)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6)
+                 ON CONFLICT (scenario, experiment, strategy, trial) DO UPDATE
+                 SET status = excluded.status, record = excluded.record, stored_at = unixepoch()
+                 WHERE runs.status = 'failed'",
+                params![
+                    rec.scenario,
+                    rec.experiment,
+                    rec.strategy,
+                    rec.trial,
+                    rec.status,
+                    json
+                ],
+            )
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+
+    /// Every stored run, in key order.
+    pub fn all(&self) -> Result<Vec<RunRecord>, String> {
+        let mut stmt = self
+            .conn
+            .prepare("SELECT record FROM runs ORDER BY scenario, experiment, strategy, trial")
+            .map_err(|e| e.to_string())?;
+        let rows = stmt
+            .query_map([], |r| r.get::<_, String>(0))
+            .map_err(|e| e.to_string())?;
+        let mut out = Vec::new();
+        for row in rows {
+            let text = row.map_err(|e| e.to_string())?;
+            out.push(serde_json::from_str(&text).map_err(|e| format!("a stored run cannot be read: {e}"))?);
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,285 @@
+//! Evaluation tasks from every source: the project's scenario files, IntroPlan/KnowNo
+//! mobile-manipulation blocks, and AmbiK rows, each turned into a [`Scenario`] (so the same
+//! simulated person answers) plus what success means for it.
+
+use crate::plan::Plan;
+use crate::reply::Importance;
+use crate::scenario::{Fact, Scenario};
+use serde::{Deserialize, Serialize};
+
+/// Where a task came from, which decides its extra figures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    /// A scenario TOML file.
+    Scenario,
+    /// An IntroPlan / KnowNo block.
+    Introplan,
+    /// An AmbiK row.
+    Ambik,
+}
+
+/// Keyword groups that must all be satisfied by the final plan text: each group is a set
+/// of alternatives (one must appear), or a keyword that must be absent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KeywordRule {
+    /// Each entry: alternatives, any one of which must appear (lower-case).
+    pub present: Vec<Vec<String>>,
+    /// Keywords that must not appear (lower-case).
+    pub absent: Vec<String>,
+}
+
+impl KeywordRule {
+    /// AmbiK's `user_intent`: keywords separated by `,`, alternatives by `|`, a leading `-`
+    /// for a keyword that must be absent.
+    pub fn parse_ambik(intent: &str) -> Self {
+        let mut rule = KeywordRule {
+            present: Vec::new(),
+            absent: Vec::new(),
+        };
+        for part in intent.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            if let Some(neg) = part.strip_prefix('-') {
+                rule.absent.extend(
+                    neg.split('|')
+                        .map(|a| a.trim().to_lowercase())
+                        .filter(|a| !a.is_empty()),
+                );
+            } else {
+                let alts: Vec<String> = part
+                    .split('|')
+                    .map(|a| a.trim().to_lowercase())
+                    .filter(|a| !a.is_empty())
+                    .collect();
+                if !alts.is_empty() {
+                    rule.present.push(alts);
+                }
+            }
+        }
+        rule
+    }
+
+    /// Whether a plan satisfies the rule (case-insensitive substring match on its JSON).
+    pub fn satisfied_by(&self, plan: Option<&Plan>) -> bool {
+        let Some(plan) = plan else { return false };
+        let text = plan.to_json_text().to_lowercase();
+        self.present
+            .iter()
+            .all(|alts| alts.iter().any(|a| text.contains(a.as_str())))
+            && self.absent.iter().all(|a| !text.contains(a.as_str()))
+    }
+}
+
+/// One task to run, from any source.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalTask {
+    /// Where it came from.
+    pub source: Source,
+    /// The scenario the planner and the simulated person see.
+    pub scenario: Scenario,
+    /// Whether the task is ambiguous (the planner should ask); `None` when unknown.
+    pub ambiguous: Option<bool>,
+    /// What counts as success, for sources that define one.
+    pub success: Option<KeywordRule>,
+    /// A category to report by (IntroPlan's task category, AmbiK's ambiguity type).
+    pub category: Option<String>,
+    /// Whether Experiment 2 (the elaborated command, no questions) applies.
+    pub has_elaborated: bool,
+}
+
+impl EvalTask {
+    /// A task from a scenario file.
+    pub fn from_scenario(scenario: Scenario) -> Self {
+        let has_elaborated = !scenario.elaborated.trim().is_empty();
+        EvalTask {
+            source: Source::Scenario,
+            scenario,
+            ambiguous: None,
+            success: None,
+            category: None,
+            has_elaborated,
+        }
+    }
+}
+
+/// Escapes a name for use inside a scenario regex.
+fn literal(s: &str) -> String {
+    regex::escape(&s.trim().to_lowercase())
+}
+
+fn list(s: &str) -> Vec<String> {
+    s.split(',')
+        .map(|x| x.trim().to_string())
+        .filter(|x| !x.is_empty())
+        .collect()
+}
+
+/// Reads an IntroPlan / KnowNo file (blocks separated by blank lines, each starting with
+/// its index). `name` prefixes the task ids. Blocks that lack a task are skipped.
+pub fn parse_introplan(text: &str, name: &str) -> Vec<EvalTask> {
+    let mut tasks = Vec::new();
+    let text = text.replace("\r\n", "\n");
+    for block in text.split("\n\n").map(str::trim).filter(|b| !b.is_empty()) {
+        let mut index = None;
+        let field = |key: &str| {
+            block
+                .lines()
+                .find_map(|l| l.strip_prefix(key).map(|v| v.trim().to_string()))
+                .unwrap_or_default()
+        };
+        let task = field("Task:");
+        if task.is_empty() {
+            continue;
+        }
+        let scene = field("Scene:");
+        let objects = list(&field("User intent (object):"));
+        let location = field("User intent (location):");
+        let possible_objects = list(&field("Possible objects:"));
+        let possible_locations = list(&field("Possible locations:"));
+        let category = field("Task category:");
+        if let Some(first) = block.lines().next().map(str::trim)
+            && first.chars().all(|c| c.is_ascii_digit())
+        {
+            index = Some(first.to_string());
+        }
+        let id = format!("{name}-{}", index.unwrap_or_else(|| tasks.len().to_string()));
+        let ambiguous = possible_objects.len() > 1 || possible_locations.len() > 1;
+
+        let object_words: Vec<String> = [
+            "object", "item", "which", "what", "one", "drink", "snack", "thing",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(possible_objects.iter().map(|o| literal(o)))
+        .collect();
+        let place_words: Vec<String> = [
+            "where", "location", "place", "put", "bring", "deliver", "drawer", "bin",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(possible_locations.iter().map(|o| literal(o)))
+        .collect();
+        let place_answer = if location == "pick-up" {
+            "Bring it to me.".to_string()
+        } else {
+            format!("Put it in (or at) the {location}.")
+        };
+        let facts = vec![
+            Fact {
+                id: "intent-object".into(),
+                importance: Importance::Critical,
+                about: object_words,
+                cues: vec![".".into()],
+                answer: format!("I mean the {}.", objects.join(" or the ")),
+                evidence: vec![objects.iter().map(|o| literal(o)).collect::<Vec<_>>().join("|")],
+            },
+            Fact {
+                id: "intent-location".into(),
+                importance: Importance::Critical,
+                about: place_words,
+                cues: vec![".".into()],
+                answer: place_answer,
+                evidence: vec![if location == "pick-up" {
+                    "give|hand|bring|deliver|master|pick".into()
+                } else {
+                    literal(&location)
+                }],
+            },
+        ];
+        let success = KeywordRule {
+            present: vec![
+                objects.iter().map(|o| o.to_lowercase()).collect(),
+                if location == "pick-up" {
+                    ["give", "hand", "bring", "deliver", "master", "pick"]
+                        .iter()
+                        .map(|s| s.to_string())
+                        .collect()
+                } else {
+                    vec![location.to_lowercase()]
+                },
+            ],
+            absent: Vec::new(),
+        };
+        tasks.push(EvalTask {
+            source: Source::Introplan,
+            scenario: Scenario {
+                id,
+                command: task,
+                elaborated: String::new(),
+                out_of_scope: Vec::new(),
+                scene: (!scene.is_empty()).then_some(scene),
+                facts,
+            },
+            ambiguous: Some(ambiguous),
+            success: Some(success),
+            category: (!category.is_empty()).then_some(category),
+            has_elaborated: false,
+        });
+    }
+    tasks
+}
+
+/// An AmbiK file that could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("the AmbiK file is not valid: {0}")]
+pub struct AmbikError(String);
+
+/// Reads an AmbiK CSV (quoted cells may hold CRLF line breaks). Each row gives two
+/// tasks: the clear one (`unambiguous_direct`, should not need questions) and the
+/// ambiguous one (`ambiguous_task`), both answered from the row's `answer`.
+pub fn parse_ambik(csv_text: &str) -> Result<Vec<EvalTask>, AmbikError> {
+    let mut reader = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_reader(csv_text.as_bytes());
+    let headers = reader.headers().map_err(|e| AmbikError(e.to_string()))?.clone();
+    let col = |name: &str| headers.iter().position(|h| h.trim() == name);
+    let need = |name: &str| col(name).ok_or_else(|| AmbikError(format!("it has no '{name}' column")));
+    let (c_id, c_env, c_clear, c_type, c_task, c_answer, c_intent) = (
+        need("id")?,
+        need("environment_full")?,
+        need("unambiguous_direct")?,
+        need("ambiguity_type")?,
+        need("ambiguous_task")?,
+        need("answer")?,
+        need("user_intent")?,
+    );
+    let mut tasks = Vec::new();
+    for (n, row) in reader.records().enumerate() {
+        let row = row.map_err(|e| AmbikError(format!("row {}: {e}", n + 2)))?;
+        let get = |i: usize| row.get(i).unwrap_or_default().trim().to_string();
+        let id = get(c_id);
+        let answer = get(c_answer);
+        let rule = KeywordRule::parse_ambik(&get(c_intent));
+        let kind = get(c_type);
+        let scene = get(c_env);
+        let fact = Fact {
+            id: "intent".into(),
+            importance: Importance::Critical,
+            about: vec![".".into()],
+            cues: vec![".".into()],
+            answer: answer.clone(),
+            evidence: Vec::new(),
+        };
+        for (suffix, command, ambiguous) in [("clear", get(c_clear), false), ("ambiguous", get(c_task), true)]
+        {
+            if command.is_empty() {
+                continue;
+            }
+            tasks.push(EvalTask {
+                source: Source::Ambik,
+                scenario: Scenario {
+                    id: format!("ambik-{id}-{suffix}"),
+                    command,
+                    elaborated: String::new(),
+                    out_of_scope: Vec::new(),
+                    scene: (!scene.is_empty()).then(|| scene.clone()),
+                    facts: vec![fact.clone()],
+                },
+                ambiguous: Some(ambiguous),
+                success: Some(rule.clone()),
+                category: (!kind.is_empty()).then(|| kind.clone()),
+                has_elaborated: false,
+            });
+        }
+    }
+    Ok(tasks)
+}

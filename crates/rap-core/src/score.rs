@@ -1,0 +1,110 @@
+//! Scoring a finished session against its scenario (`../shared/scenarios/README.md`):
+//! recall of critical and useful facts in the final plan, unimportant questions, leaps.
+
+use crate::plan::Plan;
+use crate::reply::Importance;
+use crate::scenario::{Scenario, pattern};
+use crate::session::Outcome;
+use serde::{Deserialize, Serialize};
+
+/// The figures of one session.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Score {
+    /// Questions asked.
+    pub questions: usize,
+    /// Plans the model made.
+    pub rounds: u32,
+    /// Prompt tokens in all.
+    pub prompt_tokens: u64,
+    /// Completion tokens in all.
+    pub completion_tokens: u64,
+    /// Share of critical facts whose evidence all matches the final plan (`None` when the
+    /// scenario has none).
+    pub critical_recall: Option<f64>,
+    /// The same for useful facts.
+    pub useful_recall: Option<f64>,
+    /// Questions about no fact, or only about optional facts.
+    pub unimportant_questions: usize,
+    /// Whether the final plan matches an out-of-scope pattern.
+    pub leap: bool,
+    /// Ids of the facts reflected in the final plan.
+    pub reflected: Vec<String>,
+}
+
+/// Whether every evidence pattern of a fact matches the plan text. A fact with no
+/// evidence cannot be checked and counts as not reflected.
+fn reflected(evidence: &[String], text: &str) -> bool {
+    !evidence.is_empty()
+        && evidence
+            .iter()
+            .all(|p| pattern(p).is_ok_and(|r| r.is_match(text)))
+}
+
+/// The share of facts of one importance reflected in the plan text.
+fn recall(scenario: &Scenario, importance: Importance, text: &str) -> Option<f64> {
+    let facts: Vec<_> = scenario
+        .facts
+        .iter()
+        .filter(|f| f.importance == importance)
+        .collect();
+    if facts.is_empty() {
+        return None;
+    }
+    let hit = facts.iter().filter(|f| reflected(&f.evidence, text)).count();
+    Some(hit as f64 / facts.len() as f64)
+}
+
+/// Recall of critical and useful facts in a plan (for Experiment 2's plan too).
+pub fn plan_recalls(scenario: &Scenario, plan: Option<&Plan>) -> (Option<f64>, Option<f64>) {
+    let text = plan.map(Plan::to_json_text).unwrap_or_default();
+    (
+        recall(scenario, Importance::Critical, &text),
+        recall(scenario, Importance::Useful, &text),
+    )
+}
+
+/// Scores a session. A failed session has no final plan, so nothing is reflected.
+pub fn score(scenario: &Scenario, outcome: &Outcome) -> Score {
+    let text = outcome
+        .final_plan
+        .as_ref()
+        .map(Plan::to_json_text)
+        .unwrap_or_default();
+    let person = scenario.person();
+    let unimportant = outcome
+        .questions
+        .iter()
+        .filter(|q| {
+            let ids = person.facts_for(&q.text);
+            ids.iter().all(|id| {
+                scenario
+                    .facts
+                    .iter()
+                    .find(|f| f.id == *id)
+                    .is_none_or(|f| f.importance == Importance::Optional)
+            })
+        })
+        .count();
+    let leap = !text.is_empty()
+        && scenario
+            .out_of_scope
+            .iter()
+            .any(|p| pattern(p).is_ok_and(|r| r.is_match(&text)));
+    let (critical_recall, useful_recall) = plan_recalls(scenario, outcome.final_plan.as_ref());
+    Score {
+        questions: outcome.questions.len(),
+        rounds: outcome.rounds,
+        prompt_tokens: outcome.usage.prompt_tokens,
+        completion_tokens: outcome.usage.completion_tokens,
+        critical_recall,
+        useful_recall,
+        unimportant_questions: unimportant,
+        leap,
+        reflected: scenario
+            .facts
+            .iter()
+            .filter(|f| reflected(&f.evidence, &text))
+            .map(|f| f.id.clone())
+            .collect(),
+    }
+}

@@ -1,0 +1,333 @@
+//! The embedded model backend: a GGUF file run in this process by llama.cpp, with every
+//! reply held to the structured reply's JSON Schema by llguidance, so that even a tiny
+//! model's reply always parses. No server, no network.
+
+use llama_cpp_2::context::params::LlamaContextParams;
+use llama_cpp_2::llama_backend::LlamaBackend;
+use llama_cpp_2::llama_batch::LlamaBatch;
+use llama_cpp_2::model::params::LlamaModelParams;
+use llama_cpp_2::model::{LlamaChatMessage, LlamaChatTemplate, LlamaModel};
+use llama_cpp_2::sampling::LlamaSampler;
+use llguidance::api::TopLevelGrammar;
+use llguidance::{Matcher, ParserFactory};
+use rap_core::reply::{ReplyBounds, reply_schema};
+use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage};
+use std::num::NonZeroU32;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// The default model's file name inside the cache folder.
+pub const DEFAULT_MODEL_FILE: &str = "SmolLM2-135M-Instruct.Q4_1.gguf";
+
+/// SHA-256 of the default model file, as the set-up checks it.
+pub const DEFAULT_MODEL_SHA256: &str = "b179c9523d0e6a0f98a330c7562b682750a6f8c8c15e5bc70ea373728110db53";
+
+/// The line printed when the tool starts on the default model.
+pub const DEFAULT_MODEL_NOTE: &str = "Using the bundled SmolLM2-135M model: it runs anywhere but plans poorly. \
+For real plans connect an LLM: --base-url URL (OpenAI-compatible), OPENAI_API_KEY, ANTHROPIC_API_KEY, or --gguf FILE.";
+
+/// Where the set-up keeps the default model: `$RAP_CACHE_DIR`, else
+/// `$XDG_CACHE_HOME/rap`, else `~/.cache/rap`, then `models/<file>`.
+pub fn default_model_path() -> PathBuf {
+    let root = std::env::var_os("RAP_CACHE_DIR")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("XDG_CACHE_HOME").map(|d| PathBuf::from(d).join("rap")))
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/rap")))
+        .unwrap_or_else(|| PathBuf::from(".cache/rap"));
+    root.join("models").join(DEFAULT_MODEL_FILE)
+}
+
+/// Settings for the embedded model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalConfig {
+    /// The GGUF file.
+    pub path: PathBuf,
+    /// CPU threads; default: all cores.
+    pub threads: u32,
+    /// Context size in tokens.
+    pub ctx_size: u32,
+    /// Most tokens per reply when the request sets none.
+    pub max_tokens: u32,
+    /// Bounds for the reply schema when the request carries none.
+    pub bounds: ReplyBounds,
+}
+
+impl LocalConfig {
+    /// Defaults for a file: all cores, 8192 tokens of context, 1536 per reply, and reply
+    /// bounds that a small model can fill within that.
+    pub fn new(path: impl Into<PathBuf>) -> Self {
+        LocalConfig {
+            path: path.into(),
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get() as u32),
+            ctx_size: 8192,
+            max_tokens: 1536,
+            bounds: ReplyBounds {
+                max_steps: 12,
+                max_questions: 3,
+                max_len: 80,
+            },
+        }
+    }
+}
+
+/// llama.cpp's backend may be initialised once per process.
+fn llama_backend() -> Result<&'static LlamaBackend, ModelError> {
+    static BACKEND: OnceLock<Result<LlamaBackend, String>> = OnceLock::new();
+    BACKEND
+        .get_or_init(|| {
+            let mut b = LlamaBackend::init().map_err(|e| e.to_string())?;
+            b.void_logs();
+            Ok(b)
+        })
+        .as_ref()
+        .map_err(|e| fatal(format!("llama.cpp could not start: {e}.")))
+}
+
+fn fatal(message: String) -> ModelError {
+    ModelError {
+        message,
+        status: None,
+        body: None,
+        retryable: false,
+    }
+}
+
+/// Checks that `path` is a readable GGUF file, with a sentence that says how to get one.
+pub fn check_gguf(path: &Path) -> Result<(), ModelError> {
+    let how = if path.file_name().is_some_and(|f| f == DEFAULT_MODEL_FILE) {
+        "run `bash scripts/setup.sh` to fetch the default model, or pass --gguf FILE".to_string()
+    } else {
+        "pass --gguf with a GGUF model file (llama.cpp format)".to_string()
+    };
+    let mut magic = [0u8; 4];
+    let read = std::fs::File::open(path).and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic));
+    match read {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(fatal(format!(
+            "The model file {} does not exist: {how}.",
+            path.display()
+        ))),
+        Err(e) => Err(fatal(format!(
+            "The model file {} cannot be read ({e}): {how}.",
+            path.display()
+        ))),
+        Ok(()) if &magic != b"GGUF" => Err(fatal(format!(
+            "The model file {} is not a GGUF file (damaged or wrong format): {how}.",
+            path.display()
+        ))),
+        Ok(()) => Ok(()),
+    }
+}
+
+struct Loaded {
+    model: LlamaModel,
+    template: Option<LlamaChatTemplate>,
+    tok_env: llguidance::toktrie::TokEnv,
+}
+
+/// A GGUF model loaded in this process.
+#[derive(Clone)]
+pub struct LocalBackend {
+    cfg: LocalConfig,
+    name: String,
+    // One generation at a time: llama.cpp contexts are not shared between threads.
+    loaded: Arc<Mutex<Loaded>>,
+}
+
+impl std::fmt::Debug for LocalBackend {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LocalBackend")
+            .field("cfg", &self.cfg)
+            .finish_non_exhaustive()
+    }
+}
+
+impl LocalBackend {
+    /// Loads the model file (blocking; seconds for small models).
+    pub fn load(cfg: LocalConfig) -> Result<Self, ModelError> {
+        check_gguf(&cfg.path)?;
+        let backend = llama_backend()?;
+        let model = LlamaModel::load_from_file(backend, &cfg.path, &LlamaModelParams::default()).map_err(|e| {
+            fatal(format!(
+                "The model file {} could not be loaded ({e}): it may be damaged; fetch it again or pass another --gguf.",
+                cfg.path.display()
+            ))
+        })?;
+        let template = model.chat_template(None).ok();
+        let tok_env = LlamaSampler::llguidance_tok_env(&model);
+        let name = cfg
+            .path
+            .file_name()
+            .map_or_else(|| "model".into(), |f| f.to_string_lossy().to_string());
+        Ok(LocalBackend {
+            cfg,
+            name,
+            loaded: Arc::new(Mutex::new(Loaded {
+                model,
+                template,
+                tok_env,
+            })),
+        })
+    }
+
+    /// Runs one request to the end (blocking).
+    pub fn generate(&self, request: &ChatRequest) -> Result<ChatResponse, ModelError> {
+        let loaded = self
+            .loaded
+            .lock()
+            .map_err(|_| fatal("The embedded model failed earlier.".into()))?;
+        let prompt = render_prompt(&loaded, request)?;
+        let model = &loaded.model;
+        let tokens = model.vocab().tokenize(prompt.as_bytes(), true, true);
+        let max_new = request.max_tokens.unwrap_or(self.cfg.max_tokens);
+        let n_ctx = self.cfg.ctx_size;
+        if tokens.len() as u32 + max_new > n_ctx {
+            return Err(fatal(format!(
+                "The prompt has {} tokens and the reply may need {max_new}, more than the embedded model's context of {n_ctx}: raise --ctx-size or use the compact strategy.",
+                tokens.len()
+            )));
+        }
+        let threads = self.cfg.threads as i32;
+        let batch_size = 512u32;
+        let params = LlamaContextParams::default()
+            .with_n_ctx(NonZeroU32::new(n_ctx))
+            .with_n_batch(batch_size)
+            .with_n_threads(threads)
+            .with_n_threads_batch(threads);
+        let backend = llama_backend()?;
+        let mut ctx = model.new_context(backend, params).map_err(|e| {
+            fatal(format!(
+                "The embedded model could not make a context of {n_ctx} tokens: {e}."
+            ))
+        })?;
+
+        // The prompt, in batches.
+        let mut batch = LlamaBatch::new(batch_size as usize, 1);
+        let last = tokens.len() - 1;
+        for (chunk_i, chunk) in tokens.chunks(batch_size as usize).enumerate() {
+            batch.clear();
+            for (j, tok) in chunk.iter().enumerate() {
+                let pos = chunk_i * batch_size as usize + j;
+                batch
+                    .add(*tok, pos as i32, &[0], pos == last)
+                    .map_err(|e| fatal(format!("The embedded model's batch failed: {e}.")))?;
+            }
+            ctx.decode(&mut batch)
+                .map_err(|e| fatal(format!("The embedded model failed on the prompt: {e}.")))?;
+        }
+
+        let schema = match &request.format {
+            ReplyFormat::JsonSchema { schema, .. } => schema.clone(),
+            // Free text from a tiny model rarely parses: always hold it to the reply shape.
+            _ => reply_schema(self.cfg.bounds),
+        };
+        let mut sampler = constrained_sampler(&loaded.tok_env, schema, request.temperature)?;
+
+        let mut out = Vec::new();
+        let mut n_cur = tokens.len();
+        let mut generated = 0u32;
+        let mut finish = "length";
+        while generated < max_new {
+            let token = sampler.sample(&ctx, batch.n_tokens() - 1);
+            if model.vocab().is_eog(token) {
+                finish = "stop";
+                break;
+            }
+            out.extend(model.vocab().token_to_piece(token, false, None));
+            generated += 1;
+            batch.clear();
+            batch
+                .add(token, n_cur as i32, &[0], true)
+                .map_err(|e| fatal(format!("The embedded model's batch failed: {e}.")))?;
+            n_cur += 1;
+            ctx.decode(&mut batch)
+                .map_err(|e| fatal(format!("The embedded model failed while writing: {e}.")))?;
+        }
+        Ok(ChatResponse {
+            text: String::from_utf8_lossy(&out).into_owned(),
+            usage: Usage {
+                prompt_tokens: tokens.len() as u64,
+                completion_tokens: u64::from(generated),
+            },
+            usage_estimated: false,
+            finish_reason: Some(finish.into()),
+        })
+    }
+}
+
+/// The chat in the model's own template (read from the GGUF), or a plain layout when it
+/// has none.
+fn render_prompt(loaded: &Loaded, request: &ChatRequest) -> Result<String, ModelError> {
+    let role = |r: Role| match r {
+        Role::System => "system",
+        Role::User => "user",
+        Role::Assistant => "assistant",
+    };
+    if let Some(tmpl) = &loaded.template {
+        let chat: Result<Vec<_>, _> = request
+            .messages
+            .iter()
+            .map(|m| LlamaChatMessage::new(role(m.role).into(), m.content.replace('\0', "")))
+            .collect();
+        let chat = chat.map_err(|e| fatal(format!("A message could not be passed to the model: {e}.")))?;
+        if let Ok(p) = loaded.model.apply_chat_template(tmpl, &chat, true) {
+            return Ok(p);
+        }
+    }
+    let mut p = String::new();
+    for m in &request.messages {
+        p.push_str(&format!("### {}\n{}\n\n", role(m.role), m.content));
+    }
+    p.push_str("### assistant\n");
+    Ok(p)
+}
+
+/// llguidance constrains each token to the schema; greedy at temperature 0, else sampled.
+fn constrained_sampler(
+    tok_env: &llguidance::toktrie::TokEnv,
+    schema: serde_json::Value,
+    temperature: f32,
+) -> Result<LlamaSampler, ModelError> {
+    // Compact JSON: no whitespace between tokens, so that the reply budget goes to content.
+    let mut schema = schema;
+    if let Some(obj) = schema.as_object_mut() {
+        obj.insert(
+            "x-guidance".into(),
+            serde_json::json!({"whitespace_flexible": false, "item_separator": ",", "key_separator": ":"}),
+        );
+    }
+    let factory = ParserFactory::new_simple(tok_env)
+        .map_err(|e| fatal(format!("The reply schema could not be set up: {e}.")))?;
+    let grammar = TopLevelGrammar::from_json_schema(schema);
+    let parser = factory.create_parser(grammar);
+    let matcher = Matcher::new(parser);
+    if let Some(e) = matcher.get_error() {
+        return Err(fatal(format!("The reply schema could not be compiled: {e}.")));
+    }
+    let pick = if temperature <= 0.0 {
+        LlamaSampler::greedy()
+    } else {
+        LlamaSampler::chain_simple([LlamaSampler::temp(temperature), LlamaSampler::dist(0)])
+    };
+    Ok(LlamaSampler::chain_simple([LlamaSampler::from(matcher), pick]))
+}
+
+impl Model for LocalBackend {
+    fn describe(&self) -> String {
+        format!("embedded '{}' ({} threads)", self.name, self.cfg.threads)
+    }
+
+    fn supports_json_schema(&self) -> bool {
+        true
+    }
+
+    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        let this = self.clone();
+        let request = request.clone();
+        Box::pin(async move {
+            // Off the async threads, so that the runtime (and Ctrl-C) stay responsive.
+            tokio::task::spawn_blocking(move || this.generate(&request))
+                .await
+                .map_err(|e| fatal(format!("The embedded model stopped: {e}.")))?
+        })
+    }
+}
