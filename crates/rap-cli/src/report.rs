@@ -230,6 +230,17 @@ const FIGURE_HEAD: [&str; 14] = [
 ];
 
 fn figure_row(s: &Summary) -> Vec<String> {
+    if s.ok == 0 {
+        // No final plan to measure: means over nothing would read as zeros.
+        let mut row = vec![
+            s.scenario.clone(),
+            s.strategy.clone(),
+            s.experiment.to_string(),
+            format!("{} (0)", s.runs),
+        ];
+        row.resize(FIGURE_HEAD.len(), "—".into());
+        return row;
+    }
     vec![
         s.scenario.clone(),
         s.strategy.clone(),

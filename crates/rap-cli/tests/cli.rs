@@ -567,3 +567,536 @@ async fn schema_and_prompt_commands() {
         "{prompt}"
     );
 }
+
+// ---- rap run and rap report ------------------------------------------------------
+
+const STRUCTURED_ASK: &str = r#"{"plan": [{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}], "analysis": "Where the things are is unknown.", "missing": ["location"], "questions": [{"question": "Where are the eggs kept?", "importance": "critical", "reason": "to find them"}, {"question": "What type of egg?", "importance": "optional", "reason": "taste"}]}"#;
+const STRUCTURED_DONE: &str = r#"{"plan": [{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}, {"ACTION": "OPEN", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}], "analysis": "none", "missing": [], "questions": []}"#;
+
+/// Answers by what the request holds, so that concurrent runs get the right reply: a
+/// command with FAIL gets a 500, answered chats get the final plan.
+struct ByContent {
+    delay: std::time::Duration,
+}
+
+impl Respond for ByContent {
+    fn respond(&self, req: &Request) -> ResponseTemplate {
+        let body: Value = serde_json::from_slice(&req.body).unwrap_or(Value::Null);
+        let all = body["messages"].to_string();
+        let compact = body.get("response_format").is_some();
+        if all.contains("FAIL") {
+            return ResponseTemplate::new(500).set_body_string("injected failure");
+        }
+        let answered = all.contains("MASTER answers") || all.contains("MASTER has said");
+        let text = match (compact, answered) {
+            (true, true) => STRUCTURED_DONE,
+            (true, false) => STRUCTURED_ASK,
+            (false, true) => ROUND2,
+            (false, false) => ROUND1,
+        };
+        ResponseTemplate::new(200)
+            .set_delay(self.delay)
+            .set_body_json(json!({
+                "choices": [{"message": {"content": text}, "finish_reason": "stop"}],
+                "usage": {"prompt_tokens": if compact { 300 } else { 1000 }, "completion_tokens": 50}
+            }))
+    }
+}
+
+async fn content_server(delay_ms: u64) -> MockServer {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(ByContent {
+            delay: std::time::Duration::from_millis(delay_ms),
+        })
+        .mount(&server)
+        .await;
+    server
+}
+
+fn shared_scenarios() -> String {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/scenarios")
+        .display()
+        .to_string()
+}
+
+fn report_json(db: &Path) -> Vec<Value> {
+    let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .args(["report", db.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice::<Vec<Value>>(&out.stdout).unwrap()
+}
+
+#[tokio::test]
+async fn experiments_run_concurrently_store_failures_and_resume() {
+    let server = content_server(0).await;
+    let dir = temp_dir("run");
+    let failing = dir.join("broken-task.toml");
+    std::fs::write(
+        &failing,
+        "id = \"broken-task\"\ncommand = \"FAIL on purpose.\"\nelaborated = \"FAIL on purpose, in detail.\"\n[[fact]]\nid = \"x\"\nimportance = \"critical\"\nabout = [\"x\"]\ncues = [\"x\"]\nanswer = \"x\"\nevidence = [\"x\"]\n",
+    )
+    .unwrap();
+    let db = dir.join("results.sqlite");
+    let base = format!("{}/v1", server.uri());
+    let run_args = |extra: &[&str]| {
+        let mut a = vec![
+            "run".to_string(),
+            shared_scenarios(),
+            failing.display().to_string(),
+            "--limit".into(),
+            "2".into(),
+            "--trials".into(),
+            "2".into(),
+            "--concurrency".into(),
+            "3".into(),
+            "--strategy".into(),
+            "both".into(),
+            "--db".into(),
+            db.display().to_string(),
+            "--sessions".into(),
+            dir.join("sessions").display().to_string(),
+            "--base-url".into(),
+            base.clone(),
+            "--model".into(),
+            "m".into(),
+            "--retries".into(),
+            "0".into(),
+        ];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let out = rap(run_args(&[]), "", vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("24 runs to do (0 already stored)"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(stderr(&out).contains("Done: 16 ok, 8 failed"), "{}", stderr(&out));
+
+    let runs = report_json(&db);
+    assert_eq!(
+        runs.len(),
+        24,
+        "3 tasks x 2 strategies x 2 trials x 2 experiments"
+    );
+    let mut keys: Vec<String> = runs
+        .iter()
+        .map(|r| {
+            format!(
+                "{}/{}/{}/{}",
+                r["scenario"], r["experiment"], r["strategy"], r["trial"]
+            )
+        })
+        .collect();
+    keys.dedup();
+    assert_eq!(keys.len(), 24, "no run stored twice");
+    let failed: Vec<&Value> = runs.iter().filter(|r| r["status"] == "failed").collect();
+    assert_eq!(failed.len(), 8);
+    assert!(failed.iter().all(|r| r["scenario"] == "broken-task"));
+    assert!(
+        failed[0]["failure"].as_str().unwrap().contains("HTTP 500"),
+        "{}",
+        failed[0]
+    );
+    // The shared scenarios sort as clean-table, cut-carrots: --limit 2 keeps those.
+    let egg1 = runs
+        .iter()
+        .find(|r| r["scenario"] == "cut-carrots" && r["experiment"] == 1 && r["strategy"] == "paper")
+        .unwrap();
+    for field in [
+        "questions",
+        "rounds",
+        "prompt_tokens",
+        "completion_tokens",
+        "wall_ms",
+        "critical_recall",
+        "useful_recall",
+        "unimportant_questions",
+        "leap",
+    ] {
+        assert!(egg1.get(field).is_some(), "{field} in {egg1}");
+    }
+    assert_eq!(egg1["rounds"], 2);
+    assert_eq!(egg1["status"], "ok");
+    let exp2 = runs
+        .iter()
+        .find(|r| r["scenario"] == "cut-carrots" && r["experiment"] == 2 && r["strategy"] == "compact")
+        .unwrap();
+    assert_eq!(exp2["rounds"], 1, "Experiment 2 is one plan");
+    assert_eq!(exp2["finished"], "max_rounds");
+    assert!(
+        exp2["dialogue"].as_array().unwrap().is_empty(),
+        "Experiment 2 asks nothing"
+    );
+
+    // The same command again does nothing and asks the model nothing.
+    let before = server.received_requests().await.unwrap().len();
+    let again = rap(run_args(&[]), "", vec![]).await;
+    assert!(again.status.success());
+    assert!(
+        stderr(&again).contains("All 24 runs are already stored"),
+        "{}",
+        stderr(&again)
+    );
+    assert_eq!(server.received_requests().await.unwrap().len(), before);
+
+    // --retry-failed redoes exactly the failed ones.
+    let retry = rap(run_args(&["--retry-failed"]), "", vec![]).await;
+    assert!(
+        stderr(&retry).contains("8 runs to do (16 already stored)"),
+        "{}",
+        stderr(&retry)
+    );
+    assert_eq!(report_json(&db).len(), 24);
+
+    // Other settings into the same database are refused.
+    let other = rap(run_args(&["--max-rounds", "3"]), "", vec![]).await;
+    assert_eq!(other.status.code(), Some(2));
+    assert!(stderr(&other).contains("other settings"), "{}", stderr(&other));
+
+    // The report: Markdown and one offline HTML file.
+    let md = dir.join("report.md");
+    let html = dir.join("report.html");
+    let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .args([
+            "report",
+            db.to_str().unwrap(),
+            "--md",
+            md.to_str().unwrap(),
+            "--html",
+            html.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let md = std::fs::read_to_string(md).unwrap();
+    assert!(
+        md.contains("## cut-carrots") && md.contains("Experiment 2 (paper)"),
+        "{md}"
+    );
+    assert!(md.contains("| + |  | OPEN refrigerator @ kitchen |"), "{md}");
+    let html = std::fs::read_to_string(html).unwrap();
+    assert!(
+        html.contains("<svg") && !html.contains("http://")
+            || html.contains("xmlns=\"http://www.w3.org/2000/svg\"")
+    );
+    assert!(
+        !html.contains("<script") && !html.contains("<link"),
+        "one file that opens offline"
+    );
+
+    // A snapshot of the report with the timings and paths taken out.
+    let mut records: Vec<rap_cli::store::RunRecord> = report_json(&db)
+        .into_iter()
+        .map(|v| serde_json::from_value(v).unwrap())
+        .collect();
+    for r in &mut records {
+        r.wall_ms = 0;
+        r.session_log.clear();
+        r.failure = r
+            .failure
+            .take()
+            .map(|f| f.replace(&server.uri(), "http://<fake>"));
+    }
+    insta::assert_snapshot!("run_report", rap_cli::report::markdown(&records));
+}
+
+#[tokio::test]
+async fn a_killed_run_resumes_without_losing_or_doubling() {
+    let server = content_server(150).await;
+    let dir = temp_dir("resume");
+    let db = dir.join("r.sqlite");
+    let args = |db: &Path| {
+        vec![
+            "run".to_string(),
+            shared_scenarios(),
+            "--trials".into(),
+            "2".into(),
+            "--concurrency".into(),
+            "2".into(),
+            "--db".into(),
+            db.display().to_string(),
+            "--sessions".into(),
+            dir.join("s").display().to_string(),
+            "--base-url".into(),
+            format!("{}/v1", server.uri()),
+            "--model".into(),
+            "m".into(),
+        ]
+    };
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .args(args(&db))
+        .env_remove("RAP_BASE_URL")
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until some runs are stored, then kill it hard.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    loop {
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        let stored = rusqlite::Connection::open(&db)
+            .and_then(|c| c.query_row("SELECT count(*) FROM runs", [], |r| r.get::<_, i64>(0)))
+            .unwrap_or(0);
+        if stored >= 3 || std::time::Instant::now() > deadline {
+            break;
+        }
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let partial = report_json(&db).len();
+    assert!((3..24).contains(&partial), "killed midway: {partial} stored");
+
+    let out = rap(args(&db), "", vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains(&format!("{} runs to do ({partial} already stored)", 24 - partial)),
+        "{}",
+        stderr(&out)
+    );
+    let runs = report_json(&db);
+    assert_eq!(
+        runs.len(),
+        24,
+        "6 scenarios x 2 trials x 2 experiments, none lost, none doubled"
+    );
+}
+
+#[tokio::test]
+async fn run_and_report_errors_are_clear() {
+    let dir = temp_dir("runerr");
+    let out = rap(
+        args(&[
+            "run",
+            "--db",
+            dir.join("x.sqlite").to_str().unwrap(),
+            "--base-url",
+            "http://127.0.0.1:9/v1",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("No tasks"), "{}", stderr(&out));
+    let out = rap(
+        args(&["report", dir.join("none.sqlite").to_str().unwrap()]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("does not exist: make it with `rap run`"),
+        "{}",
+        stderr(&out)
+    );
+    let csv = dir.join("bad.csv");
+    std::fs::write(&csv, "id,answer\n1,x\n").unwrap();
+    let out = rap(
+        args(&[
+            "run",
+            "--ambik",
+            csv.to_str().unwrap(),
+            "--base-url",
+            "http://127.0.0.1:9/v1",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("bad.csv: the AmbiK file is not valid"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[tokio::test]
+async fn benchmarks_report_success_help_and_over_asking() {
+    let server = content_server(0).await;
+    let dir = temp_dir("bench");
+    let intro = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/introplan/mobile_manipulation.txt");
+    let db = dir.join("b.sqlite");
+    let out = rap(
+        args(&[
+            "run",
+            "--introplan",
+            intro.to_str().unwrap(),
+            "--limit",
+            "5",
+            "--db",
+            db.to_str().unwrap(),
+            "--sessions",
+            dir.join("s").to_str().unwrap(),
+            "--base-url",
+            &format!("{}/v1", server.uri()),
+            "--model",
+            "m",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let runs = report_json(&db);
+    assert_eq!(runs.len(), 5, "IntroPlan has no Experiment 2");
+    assert!(
+        runs.iter()
+            .all(|r| r["success"].is_boolean() && r["asked"] == true)
+    );
+    // Blocks 2, 4 and 5... of the first five, those with one object and one place are clear.
+    let over: Vec<bool> = runs.iter().filter_map(|r| r["over_asked"].as_bool()).collect();
+    assert_eq!(over.len(), 5);
+    assert!(over.iter().any(|o| *o) && over.iter().any(|o| !*o), "{over:?}");
+    let md = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .args(["report", db.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let md = String::from_utf8_lossy(&md.stdout);
+    assert!(
+        md.contains("## Benchmarks") && md.contains("introplan / winograd_task"),
+        "{md}"
+    );
+}
+
+#[tokio::test]
+async fn ambik_rows_run_clear_and_ambiguous() {
+    let server = content_server(0).await;
+    let dir = temp_dir("ambik");
+    let csv = dir.join("ambik.csv");
+    std::fs::write(
+        &csv,
+        "id,environment_full,unambiguous_direct,ambiguity_type,amb_shortlist,ambiguous_task,question,answer,user_intent\r\n\
+         1,\"a kitchen:\r\neggs in the fridge\",Make an omelet with two eggs.,preferences,\"x, y\",Make breakfast.,Which?,An omelet.,\"refrigerator|fridge,-toast\"\r\n",
+    )
+    .unwrap();
+    let db = dir.join("a.sqlite");
+    let out = rap(
+        args(&[
+            "run",
+            "--ambik",
+            csv.to_str().unwrap(),
+            "--db",
+            db.to_str().unwrap(),
+            "--sessions",
+            dir.join("s").to_str().unwrap(),
+            "--base-url",
+            &format!("{}/v1", server.uri()),
+            "--model",
+            "m",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let runs = report_json(&db);
+    let ids: Vec<&str> = runs.iter().map(|r| r["scenario"].as_str().unwrap()).collect();
+    assert_eq!(ids, ["ambik-1-ambiguous", "ambik-1-clear"]);
+    // The fake model's final plan opens the refrigerator and has no toast: success.
+    assert!(runs.iter().all(|r| r["success"] == true), "{runs:?}");
+    assert_eq!(runs[1]["over_asked"], true, "it asked on the clear task");
+    let md = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .args(["report", db.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&md.stdout)
+            .contains("| ambik / preferences | paper | 2 | 100% | 100% | 100% |")
+    );
+}
+
+#[tokio::test]
+async fn anthropic_backend_from_the_command_line() {
+    let server = MockServer::start().await;
+    let events = |text: &str| {
+        format!(
+            "event: message_start\ndata: {}\n\nevent: content_block_delta\ndata: {}\n\nevent: message_delta\ndata: {}\n\nevent: message_stop\ndata: {{\"type\":\"message_stop\"}}\n\n",
+            json!({"type": "message_start", "message": {"usage": {"input_tokens": 500, "output_tokens": 1}}}),
+            json!({"type": "content_block_delta", "index": 0, "delta": {"type": "text_delta", "text": text}}),
+            json!({"type": "message_delta", "delta": {"stop_reason": "end_turn"}, "usage": {"output_tokens": 40}})
+        )
+    };
+    Mock::given(method("POST"))
+        .and(path("/v1/messages"))
+        .respond_with(ResponseTemplate::new(200).set_body_raw(events(ROUND2), "text/event-stream"))
+        .mount(&server)
+        .await;
+    let dir = temp_dir("anthropic");
+    let out = rap(
+        args(&[
+            "plan",
+            "Make tea.",
+            "--json",
+            "--backend",
+            "anthropic",
+            "--base-url",
+            &server.uri(),
+            "--sessions",
+            dir.to_str().unwrap(),
+        ]),
+        "",
+        vec![("ANTHROPIC_API_KEY", "sk-ant-x".to_string())],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["usage"], json!({"prompt_tokens": 500, "completion_tokens": 40}));
+    assert!(
+        v["model"]
+            .as_str()
+            .unwrap()
+            .starts_with("anthropic 'claude-sonnet-4-5'"),
+        "{v}"
+    );
+    let sent: Value = serde_json::from_slice(&server.received_requests().await.unwrap()[0].body).unwrap();
+    assert!(sent["system"].as_str().unwrap().contains("# Role"));
+}
+
+#[tokio::test]
+async fn embedded_model_runs_a_whole_scenario_session() {
+    // The real default model (fetched by scripts/setup.sh); no server, no key.
+    let dir = temp_dir("embedded");
+    let scenario = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenarios/make-tea.toml");
+    let out = rap(
+        args(&[
+            "plan",
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--strategy",
+            "compact",
+            "--max-rounds",
+            "2",
+            "--json",
+            "--sessions",
+            dir.to_str().unwrap(),
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    let err = stderr(&out);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("Using the bundled SmolLM2-135M model: it runs anywhere but plans poorly"),
+        "{err}"
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        v["model"]
+            .as_str()
+            .unwrap()
+            .starts_with("embedded 'SmolLM2-135M-Instruct.Q4_1.gguf'"),
+        "{v}"
+    );
+    assert_ne!(v["finished"], "failed", "{v}");
+    assert!(!v["final_plan"].as_array().unwrap().is_empty());
+    assert!(v["usage"]["prompt_tokens"].as_u64().unwrap() > 0);
+}

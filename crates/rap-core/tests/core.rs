@@ -1,6 +1,7 @@
 //! The core's tests: the reply corpus, the plan model, the loop driven step by step by a
 //! fake model, and the scenario person on the shared scenarios.
 
+use rap_core::model::ReplyFormat;
 use rap_core::reply::{DiagCode, is_none};
 use rap_core::session::SkipReason;
 use rap_core::*;
@@ -878,4 +879,173 @@ fn scores_follow_the_scenario_rules() {
     failed.final_plan = None;
     let sc = score(&s, &failed);
     assert_eq!((sc.critical_recall, sc.leap), (Some(0.0), false));
+}
+
+// ---- the compact strategy ----------------------------------------------------------
+
+#[test]
+fn compact_sends_a_ledger_not_the_history() {
+    let mut cfg = SessionConfig::new("Make tea.");
+    cfg.strategy = Strategy::Compact;
+    cfg.json_schema = true;
+    let (mut s, started) = Session::new(cfg);
+    let Event::Started { system_prompt, .. } = &started[0] else {
+        panic!()
+    };
+    let paper_len = rap_core::prompt::paper_system_prompt(&RobotProfile::paper(), None).len();
+    assert!(
+        system_prompt.len() * 2 < paper_len,
+        "compact prompt is short: {} vs {paper_len}",
+        system_prompt.len()
+    );
+    let req = expect_call(&s);
+    assert!(matches!(req.format, ReplyFormat::JsonSchema { .. }));
+    assert_eq!(req.messages.len(), 2);
+    s.on_model_reply(reply(&corpus("structured.json")));
+    s.on_answers(vec![Some("In the cupboard.".into()), None]);
+    let req = expect_call(&s);
+    assert_eq!(req.messages.len(), 2, "no replay: system and one state message");
+    let state = &req.messages[1].content;
+    assert!(
+        state.contains("Where are the cups kept? -> In the cupboard."),
+        "{state}"
+    );
+    assert!(
+        state.contains("Which tea do you want? -> (declined: choose yourself)"),
+        "{state}"
+    );
+    assert!(
+        state.contains(r#""ACTION":"BOIL""#),
+        "the last plan is sent: {state}"
+    );
+    // A broken reply gets a repair appended to this round only.
+    s.on_model_reply(reply("not json"));
+    let req = expect_call(&s);
+    assert_eq!(req.messages.len(), 4);
+    assert!(req.messages[3].content.contains("only the JSON object"));
+
+    let mut cfg = SessionConfig::new("Make tea.");
+    cfg.strategy = Strategy::Compact;
+    let (s, _) = Session::new(cfg);
+    assert_eq!(
+        expect_call(&s).format,
+        ReplyFormat::JsonObject,
+        "plain JSON mode without schema support"
+    );
+}
+
+#[test]
+fn reply_schema_is_bounded_and_closed() {
+    let schema = rap_core::reply::reply_schema(rap_core::reply::ReplyBounds {
+        max_steps: 7,
+        max_questions: 2,
+        max_len: 50,
+    });
+    assert_eq!(schema["properties"]["plan"]["maxItems"], 7);
+    assert_eq!(schema["properties"]["questions"]["maxItems"], 2);
+    assert_eq!(schema["properties"]["analysis"]["maxLength"], 50);
+    assert_eq!(schema["additionalProperties"], false);
+    assert_eq!(
+        schema["properties"]["plan"]["items"]["additionalProperties"],
+        false
+    );
+    // A structured reply that fits the schema parses into the same questions.
+    let r = parse_reply(&corpus("structured.json"));
+    assert_eq!(r.questions.len(), 2);
+}
+
+// ---- benchmark sources ---------------------------------------------------------------
+
+#[test]
+fn introplan_blocks_become_tasks() {
+    let text = std::fs::read_to_string(shared("data/introplan/mobile_manipulation.txt")).unwrap();
+    let tasks = rap_core::bench::parse_introplan(&text, "mm");
+    assert_eq!(tasks.len(), 600);
+    let t0 = &tasks[0];
+    assert_eq!(t0.scenario.id, "mm-0");
+    assert_eq!(t0.scenario.command, "Bring me a flavored drink.");
+    assert_eq!(
+        t0.scenario.scene.as_deref(),
+        Some("a Coke, a bottled unsweetened tea, and a Sprite")
+    );
+    assert_eq!(t0.ambiguous, Some(true));
+    assert_eq!(t0.category.as_deref(), Some("creative_multilabel_task"));
+    let t4 = &tasks[4];
+    assert_eq!(
+        t4.ambiguous,
+        Some(false),
+        "one object, one place: {:?}",
+        t4.scenario.command
+    );
+    // The person answers with the intent when asked about the object or the place.
+    let p = tasks[1].scenario.person();
+    assert_eq!(
+        p.answer_one("Which drink do you mean?").as_deref(),
+        Some("I mean the RedBull.")
+    );
+    let p8 = tasks[8].scenario.person();
+    assert_eq!(
+        p8.answer_one("Which drawer should I put it in?").as_deref(),
+        Some("I mean the Coke. Put it in (or at) the top drawer.")
+    );
+    assert_eq!(
+        p8.answer_one("Where should I put it?").as_deref(),
+        Some("Put it in (or at) the top drawer.")
+    );
+    // Success: the intended object and place in the plan.
+    let plan: Plan = serde_json::from_str(r#"[{"ACTION":"PLACE","OBJECT":"Coke","ROBOT POSITION":"top drawer","GRIPPER_L":null,"GRIPPER_R":null}]"#).unwrap();
+    assert!(tasks[8].success.as_ref().unwrap().satisfied_by(Some(&plan)));
+    let wrong: Plan = serde_json::from_str(r#"[{"ACTION":"PLACE","OBJECT":"Pepsi","ROBOT POSITION":"top drawer","GRIPPER_L":null,"GRIPPER_R":null}]"#).unwrap();
+    assert!(!tasks[8].success.as_ref().unwrap().satisfied_by(Some(&wrong)));
+}
+
+const AMBIK_CSV: &str = "id,environment_short,environment_full,unambiguous_direct,unambiguous_indirect,ambiguity_type,amb_shortlist,ambiguous_task,question,answer,user_intent,plan\r\n\
+7,kitchen,\"a kitchen with a mug,\r\na kettle and two teas: green tea, black tea\",Make me a cup of green tea.,x,preferences,\"green tea, black tea\",Make me a cup of tea.,Which tea?,Green tea please.,\"green tea,mug|cup,-black tea\",\"1. boil\r\n2. pour\"\r\n\
+8,kitchen,a kitchen with a knife,Cut the bread with the knife.,x,safety,,Cut the bread.,,,knife|blade,\r\n";
+
+#[test]
+fn ambik_rows_become_a_clear_and_an_ambiguous_task() {
+    let tasks = rap_core::bench::parse_ambik(AMBIK_CSV).unwrap();
+    assert_eq!(tasks.len(), 4);
+    assert_eq!(tasks[0].scenario.id, "ambik-7-clear");
+    assert_eq!(tasks[0].ambiguous, Some(false));
+    assert_eq!(tasks[1].scenario.command, "Make me a cup of tea.");
+    assert_eq!(tasks[1].ambiguous, Some(true));
+    assert_eq!(tasks[1].category.as_deref(), Some("preferences"));
+    assert!(
+        tasks[1]
+            .scenario
+            .scene
+            .as_deref()
+            .unwrap()
+            .contains("a kettle and two teas"),
+        "CRLF inside a quoted cell"
+    );
+    assert_eq!(
+        tasks[1]
+            .scenario
+            .person()
+            .answer_one("Which tea would you like?")
+            .as_deref(),
+        Some("Green tea please.")
+    );
+    let rule = tasks[1].success.as_ref().unwrap();
+    let plan = |o: &str| -> Plan {
+        serde_json::from_str(&format!(r#"[{{"ACTION":"POUR","OBJECT":"{o}","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null}}]"#)).unwrap()
+    };
+    assert!(rule.satisfied_by(Some(&plan("green tea into the cup"))));
+    assert!(
+        !rule.satisfied_by(Some(&plan("green tea into the bowl"))),
+        "mug|cup must appear"
+    );
+    assert!(
+        !rule.satisfied_by(Some(&plan("green tea and black tea into the mug"))),
+        "-black tea must be absent"
+    );
+    assert!(!rule.satisfied_by(None));
+    let missing = rap_core::bench::parse_ambik("id,answer\n1,x\n").unwrap_err();
+    assert!(
+        missing.to_string().contains("no 'environment_full' column"),
+        "{missing}"
+    );
 }
