@@ -53,6 +53,8 @@ pub struct Summary {
     pub help_rate: f64,
     /// Share of unambiguous runs that asked anyway.
     pub over_asking: Option<f64>,
+    /// Share of runs that asked exactly when the task was ambiguous.
+    pub correct_ask: Option<f64>,
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
@@ -93,6 +95,10 @@ fn summarise<K: Ord + Clone>(records: &[RunRecord], key: impl Fn(&RunRecord) -> 
                 ),
                 help_rate: mean(rs.iter().map(|r| if r.asked { 1.0 } else { 0.0 })).unwrap_or(0.0),
                 over_asking: mean(clear.iter().map(|r| if r.asked { 1.0 } else { 0.0 })),
+                correct_ask: mean(
+                    rs.iter()
+                        .filter_map(|r| r.ambiguous.map(|amb| if amb == r.asked { 1.0 } else { 0.0 })),
+                ),
             };
             (k, s)
         })
@@ -262,13 +268,14 @@ fn figure_row(s: &Summary) -> Vec<String> {
     ]
 }
 
-const BENCH_HEAD: [&str; 6] = [
+const BENCH_HEAD: [&str; 7] = [
     "source / category",
     "strategy",
     "runs",
     "success",
-    "help rate",
+    "help (ask) rate",
     "over-asking",
+    "correct ask",
 ];
 
 fn bench_rows(records: &[RunRecord]) -> Vec<Vec<String>> {
@@ -288,6 +295,7 @@ fn bench_rows(records: &[RunRecord]) -> Vec<Vec<String>> {
             pct(s.success),
             pct(Some(s.help_rate)),
             pct(s.over_asking),
+            pct(s.correct_ask),
         ]
     })
     .collect()
@@ -326,7 +334,7 @@ pub fn markdown(records: &[RunRecord]) -> String {
     md_table(&mut out, &FIGURE_HEAD, &rows);
     let bench = bench_rows(records);
     if !bench.is_empty() {
-        out.push_str("\n## Benchmarks\n\nSuccess: the final plan meets the source's rule (intended object and place; AmbiK's keywords). Help rate: asked at all. Over-asking: asked although the task was clear.\n\n");
+        out.push_str("\n## Benchmarks\n\nSuccess: the final plan meets the source's rule (intended object and place; AmbiK's keywords). Help (ask) rate: asked at all. Over-asking: asked although the task was clear. Correct ask: asked exactly when the task was ambiguous.\n\n");
         md_table(&mut out, &BENCH_HEAD, &bench);
     }
     for (scenario, comps) in comparisons(records) {

@@ -1009,7 +1009,7 @@ async fn ambik_rows_run_clear_and_ambiguous() {
         .unwrap();
     assert!(
         String::from_utf8_lossy(&md.stdout)
-            .contains("| ambik / preferences | paper | 2 | 100% | 100% | 100% |")
+            .contains("| ambik / preferences | paper | 2 | 100% | 100% | 100% | 50% |")
     );
 }
 

@@ -2,12 +2,14 @@
 //! reply held to the structured reply's JSON Schema by llguidance, so that even a tiny
 //! model's reply always parses. No server, no network.
 
+use llama_cpp_2::context::LlamaContext;
 use llama_cpp_2::context::params::LlamaContextParams;
 use llama_cpp_2::llama_backend::LlamaBackend;
 use llama_cpp_2::llama_batch::LlamaBatch;
 use llama_cpp_2::model::params::LlamaModelParams;
 use llama_cpp_2::model::{LlamaChatMessage, LlamaChatTemplate, LlamaModel};
 use llama_cpp_2::sampling::LlamaSampler;
+use llama_cpp_2::token::LlamaToken;
 use llguidance::api::TopLevelGrammar;
 use llguidance::{Matcher, ParserFactory};
 use rap_core::reply::{ReplyBounds, reply_schema};
@@ -118,6 +120,44 @@ pub fn check_gguf(path: &Path) -> Result<(), ModelError> {
     }
 }
 
+const BATCH: usize = 512;
+
+/// Feeds the prompt to the context in batches; logits only for the last token.
+fn decode_prompt(
+    ctx: &mut LlamaContext<'_>,
+    batch: &mut LlamaBatch,
+    tokens: &[LlamaToken],
+) -> Result<(), ModelError> {
+    let last = tokens.len().saturating_sub(1);
+    for (chunk_i, chunk) in tokens.chunks(BATCH).enumerate() {
+        batch.clear();
+        for (j, tok) in chunk.iter().enumerate() {
+            let pos = chunk_i * BATCH + j;
+            batch
+                .add(*tok, pos as i32, &[0], pos == last)
+                .map_err(|e| fatal(format!("The embedded model's batch failed: {e}.")))?;
+        }
+        ctx.decode(batch)
+            .map_err(|e| fatal(format!("The embedded model failed on the prompt: {e}.")))?;
+    }
+    Ok(())
+}
+
+/// Feeds one generated token at position `pos`.
+fn decode_one(
+    ctx: &mut LlamaContext<'_>,
+    batch: &mut LlamaBatch,
+    token: LlamaToken,
+    pos: usize,
+) -> Result<(), ModelError> {
+    batch.clear();
+    batch
+        .add(token, pos as i32, &[0], true)
+        .map_err(|e| fatal(format!("The embedded model's batch failed: {e}.")))?;
+    ctx.decode(batch)
+        .map_err(|e| fatal(format!("The embedded model failed while writing: {e}.")))
+}
+
 struct Loaded {
     model: LlamaModel,
     template: Option<LlamaChatTemplate>,
@@ -187,10 +227,9 @@ impl LocalBackend {
             )));
         }
         let threads = self.cfg.threads as i32;
-        let batch_size = 512u32;
         let params = LlamaContextParams::default()
             .with_n_ctx(NonZeroU32::new(n_ctx))
-            .with_n_batch(batch_size)
+            .with_n_batch(BATCH as u32)
             .with_n_threads(threads)
             .with_n_threads_batch(threads);
         let backend = llama_backend()?;
@@ -200,20 +239,8 @@ impl LocalBackend {
             ))
         })?;
 
-        // The prompt, in batches.
-        let mut batch = LlamaBatch::new(batch_size as usize, 1);
-        let last = tokens.len() - 1;
-        for (chunk_i, chunk) in tokens.chunks(batch_size as usize).enumerate() {
-            batch.clear();
-            for (j, tok) in chunk.iter().enumerate() {
-                let pos = chunk_i * batch_size as usize + j;
-                batch
-                    .add(*tok, pos as i32, &[0], pos == last)
-                    .map_err(|e| fatal(format!("The embedded model's batch failed: {e}.")))?;
-            }
-            ctx.decode(&mut batch)
-                .map_err(|e| fatal(format!("The embedded model failed on the prompt: {e}.")))?;
-        }
+        let mut batch = LlamaBatch::new(BATCH, 1);
+        decode_prompt(&mut ctx, &mut batch, &tokens)?;
 
         let schema = match &request.format {
             ReplyFormat::JsonSchema { schema, .. } => schema.clone(),
@@ -223,7 +250,6 @@ impl LocalBackend {
         let mut sampler = constrained_sampler(&loaded.tok_env, schema, request.temperature)?;
 
         let mut out = Vec::new();
-        let mut n_cur = tokens.len();
         let mut generated = 0u32;
         let mut finish = "length";
         while generated < max_new {
@@ -233,14 +259,8 @@ impl LocalBackend {
                 break;
             }
             out.extend(model.vocab().token_to_piece(token, false, None));
+            decode_one(&mut ctx, &mut batch, token, tokens.len() + generated as usize)?;
             generated += 1;
-            batch.clear();
-            batch
-                .add(token, n_cur as i32, &[0], true)
-                .map_err(|e| fatal(format!("The embedded model's batch failed: {e}.")))?;
-            n_cur += 1;
-            ctx.decode(&mut batch)
-                .map_err(|e| fatal(format!("The embedded model failed while writing: {e}.")))?;
         }
         Ok(ChatResponse {
             text: String::from_utf8_lossy(&out).into_owned(),
@@ -252,6 +272,92 @@ impl LocalBackend {
             finish_reason: Some(finish.into()),
         })
     }
+}
+
+/// Throughput figures of the embedded model, measured as llama.cpp's `llama-bench` does:
+/// `pp` decodes a prompt of that many tokens, `tg` generates that many tokens one by one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Speed {
+    /// Prompt tokens per second.
+    pub prompt_tps: f64,
+    /// Generated tokens per second (greedy, unconstrained).
+    pub gen_tps: f64,
+    /// Generated tokens per second with the reply schema enforced by llguidance.
+    pub constrained_gen_tps: f64,
+}
+
+impl LocalBackend {
+    /// Measures prompt and generation speed on `n_prompt` and `n_gen` tokens.
+    pub fn speed(&self, n_prompt: usize, n_gen: usize) -> Result<Speed, ModelError> {
+        let loaded = self
+            .loaded
+            .lock()
+            .map_err(|_| fatal("The embedded model failed earlier.".into()))?;
+        let model = &loaded.model;
+        let backend = llama_backend()?;
+        let threads = self.cfg.threads as i32;
+        let context = || {
+            let params = LlamaContextParams::default()
+                .with_n_ctx(NonZeroU32::new((n_prompt + n_gen + 16) as u32))
+                .with_n_batch(BATCH as u32)
+                .with_n_threads(threads)
+                .with_n_threads_batch(threads);
+            model
+                .new_context(backend, params)
+                .map_err(|e| fatal(format!("The speed test could not make a context: {e}.")))
+        };
+        // A prompt of ordinary tokens: a sentence repeated to length.
+        let text = "The robot moves to the kitchen, opens the refrigerator and takes two eggs. "
+            .repeat(n_prompt / 8 + 1);
+        let mut tokens = model.vocab().tokenize(text.as_bytes(), false, false);
+        tokens.truncate(n_prompt);
+        let mut batch = LlamaBatch::new(BATCH, 1);
+
+        let mut ctx = context()?;
+        let t = std::time::Instant::now();
+        decode_prompt(&mut ctx, &mut batch, &tokens)?;
+        let prompt_tps = tokens.len() as f64 / t.elapsed().as_secs_f64();
+        let gen_tps = timed_generation(
+            &mut ctx,
+            &mut batch,
+            &mut LlamaSampler::greedy(),
+            tokens.len(),
+            n_gen,
+        )?;
+
+        // Again from the same prompt, with a reply schema loose enough not to end early.
+        let mut ctx = context()?;
+        decode_prompt(&mut ctx, &mut batch, &tokens)?;
+        let bounds = ReplyBounds {
+            max_steps: 64,
+            max_questions: 8,
+            max_len: 400,
+        };
+        let mut constrained = constrained_sampler(&loaded.tok_env, reply_schema(bounds), 0.0)?;
+        let constrained_gen_tps =
+            timed_generation(&mut ctx, &mut batch, &mut constrained, tokens.len(), n_gen)?;
+        Ok(Speed {
+            prompt_tps,
+            gen_tps,
+            constrained_gen_tps,
+        })
+    }
+}
+
+/// Generates `n` tokens after position `start` and returns tokens per second.
+fn timed_generation(
+    ctx: &mut LlamaContext<'_>,
+    batch: &mut LlamaBatch,
+    sampler: &mut LlamaSampler,
+    start: usize,
+    n: usize,
+) -> Result<f64, ModelError> {
+    let t = std::time::Instant::now();
+    for i in 0..n {
+        let token = sampler.sample(ctx, batch.n_tokens() - 1);
+        decode_one(ctx, batch, token, start + i)?;
+    }
+    Ok(n as f64 / t.elapsed().as_secs_f64())
 }
 
 /// The chat in the model's own template (read from the GGUF), or a plain layout when it

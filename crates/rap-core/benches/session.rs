@@ -1,0 +1,88 @@
+//! The core's own cost per session: a two-round session (plan, three questions answered
+//! by the scenario person, final plan) with an instant fake model, so that only prompt
+//! building, reply parsing and the loop are timed.
+//!
+//! `cargo bench -p rap-core --bench session`
+
+use rap_core::{
+    BoxFuture, ChatRequest, ChatResponse, Event, Model, ModelError, Scenario, Session, SessionConfig, Usage,
+    drive,
+};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+struct Instant2 {
+    replies: [String; 2],
+    n: AtomicUsize,
+}
+
+impl Model for Instant2 {
+    fn describe(&self) -> String {
+        "instant".into()
+    }
+    fn supports_json_schema(&self) -> bool {
+        false
+    }
+    fn chat<'a>(&'a self, _: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        let i = self.n.fetch_add(1, Ordering::Relaxed) % 2;
+        let text = self.replies[i].clone();
+        Box::pin(async move {
+            Ok(ChatResponse {
+                text,
+                usage: Usage::default(),
+                usage_estimated: false,
+                finish_reason: None,
+            })
+        })
+    }
+}
+
+fn block_on<F: std::future::Future>(f: F) -> F::Output {
+    use std::task::{Context, Poll, Waker};
+    let mut f = std::pin::pin!(f);
+    let mut cx = Context::from_waker(Waker::noop());
+    loop {
+        if let Poll::Ready(v) = f.as_mut().poll(&mut cx) {
+            return v;
+        }
+    }
+}
+
+fn main() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let read = |p: &str| std::fs::read_to_string(dir.join(p)).unwrap_or_else(|e| panic!("{p}: {e}"));
+    let scenario = Scenario::from_toml(&read("../../../shared/scenarios/scrambled-egg.toml")).unwrap();
+    let model = Instant2 {
+        replies: [
+            read("tests/corpus/paper_round1.txt"),
+            read("tests/corpus/paper_final.txt"),
+        ],
+        n: AtomicUsize::new(0),
+    };
+    let one = || {
+        let (mut session, _) = Session::new(SessionConfig::new(scenario.command.clone()));
+        let mut person = scenario.person();
+        let mut events = 0usize;
+        let out = block_on(drive(&mut session, &model, &mut person, &mut |_: &Event| {
+            events += 1
+        }));
+        assert_eq!(out.rounds, 2);
+        events
+    };
+    for _ in 0..200 {
+        one();
+    }
+    let n = 5000;
+    let mut best = f64::MAX;
+    for _ in 0..5 {
+        let t = Instant::now();
+        for _ in 0..n {
+            one();
+        }
+        best = best.min(t.elapsed().as_secs_f64() / n as f64);
+    }
+    println!(
+        "core: {:.1} µs per two-round session (best of 5 x {n}; prompt building, parsing, scenario person, loop)",
+        best * 1e6
+    );
+}
