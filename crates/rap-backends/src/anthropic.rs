@@ -1,6 +1,6 @@
 //! Anthropic's Messages API: the wire format as pure functions, and the backend.
 
-use crate::http::{self, Failure, RetryPolicy, Secret, Target, with_retries};
+use crate::http::{self, Failure, LineBuffer, RetryPolicy, Secret, Target, with_retries};
 use crate::openai::{error_message, truncate};
 use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage};
 use serde::Deserialize;
@@ -135,7 +135,7 @@ pub fn parse_message(body: &str) -> Result<ChatResponse, String> {
 /// from `message_start`, output tokens and stop reason from `message_delta`.
 #[derive(Default)]
 pub struct EventCollector {
-    pending: Vec<u8>,
+    lines: LineBuffer,
     text: String,
     input_tokens: Option<u64>,
     output_tokens: Option<u64>,
@@ -153,12 +153,9 @@ impl EventCollector {
 
     /// Feeds the next bytes from the wire; lines may be split anywhere.
     pub fn push(&mut self, bytes: &[u8]) {
-        self.pending.extend_from_slice(bytes);
-        while let Some(nl) = self.pending.iter().position(|&b| b == b'\n') {
-            let line: Vec<u8> = self.pending.drain(..=nl).collect();
-            let line = String::from_utf8_lossy(&line).trim_end().to_string();
-            self.line(&line);
-        }
+        let mut lines = std::mem::take(&mut self.lines);
+        lines.push(bytes, |l| self.line(l));
+        self.lines = lines;
     }
 
     fn line(&mut self, line: &str) {
@@ -205,10 +202,7 @@ impl EventCollector {
 
     /// The reply once the stream has ended; an error event or no events is an error.
     pub fn finish(mut self) -> Result<ChatResponse, String> {
-        if !self.pending.is_empty() {
-            let rest = String::from_utf8_lossy(&std::mem::take(&mut self.pending))
-                .trim_end()
-                .to_string();
+        if let Some(rest) = self.lines.rest() {
             self.line(&rest);
         }
         if let Some(e) = self.error {

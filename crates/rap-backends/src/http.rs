@@ -228,6 +228,30 @@ where
     }
 }
 
+/// Splits a byte stream into lines for server-sent events, whatever the chunking: a
+/// line (or a UTF-8 character) may be split across chunks.
+#[derive(Debug, Default)]
+pub struct LineBuffer {
+    pending: Vec<u8>,
+}
+
+impl LineBuffer {
+    /// Adds bytes and hands each completed line (without its line break) to `on_line`.
+    pub fn push(&mut self, bytes: &[u8], mut on_line: impl FnMut(&str)) {
+        self.pending.extend_from_slice(bytes);
+        while let Some(nl) = self.pending.iter().position(|&b| b == b'\n') {
+            let line: Vec<u8> = self.pending.drain(..=nl).collect();
+            on_line(String::from_utf8_lossy(&line).trim_end_matches(['\r', '\n']));
+        }
+    }
+
+    /// What is left after the last line break, when the stream ends without one.
+    pub fn rest(&mut self) -> Option<String> {
+        let rest = std::mem::take(&mut self.pending);
+        (!rest.is_empty()).then(|| String::from_utf8_lossy(&rest).trim_end().to_string())
+    }
+}
+
 /// What a successful POST brought back.
 #[derive(Debug)]
 pub enum Body {

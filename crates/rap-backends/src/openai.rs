@@ -1,6 +1,7 @@
 //! The OpenAI chat-completions wire format: request bodies, replies (whole and streamed)
 //! and error bodies, as pure functions. Types are lenient: servers bend the spec.
 
+use crate::http::LineBuffer;
 use rap_core::{ChatRequest, ChatResponse, ReplyFormat, Usage, model::estimate_tokens};
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -165,7 +166,7 @@ fn finish(
 /// Collects a streamed (server-sent events) chat completion from chunks of bytes.
 #[derive(Default)]
 pub struct SseCollector {
-    pending: Vec<u8>,
+    lines: LineBuffer,
     text: String,
     usage: Option<WireUsage>,
     finish_reason: Option<String>,
@@ -182,12 +183,9 @@ impl SseCollector {
 
     /// Feeds the next bytes from the wire; lines may be split anywhere.
     pub fn push(&mut self, bytes: &[u8]) {
-        self.pending.extend_from_slice(bytes);
-        while let Some(nl) = self.pending.iter().position(|&b| b == b'\n') {
-            let line: Vec<u8> = self.pending.drain(..=nl).collect();
-            let line = String::from_utf8_lossy(&line);
-            self.line(line.trim_end_matches(['\r', '\n']));
-        }
+        let mut lines = std::mem::take(&mut self.lines);
+        lines.push(bytes, |l| self.line(l));
+        self.lines = lines;
     }
 
     fn line(&mut self, line: &str) {
@@ -233,9 +231,8 @@ impl SseCollector {
     /// The reply, once the stream has ended. A stream that broke off before its end, or
     /// that carried an error, is an error.
     pub fn finish(mut self, prompt_text: &str) -> Result<ChatResponse, String> {
-        if !self.pending.is_empty() {
-            let rest = String::from_utf8_lossy(&std::mem::take(&mut self.pending)).to_string();
-            self.line(rest.trim_end());
+        if let Some(rest) = self.lines.rest() {
+            self.line(&rest);
         }
         if let Some(e) = self.error {
             return Err(e);

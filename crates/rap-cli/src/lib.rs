@@ -91,6 +91,41 @@ fn report(args: &ReportArgs) -> i32 {
     0
 }
 
+/// A command that could not do its job: the exit code and one sentence for the user.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Fail(pub i32, pub String);
+
+/// Runs an async command on a fresh runtime and turns its result into an exit code,
+/// printing a failure as `error: ...`.
+pub fn block_on(command: impl std::future::Future<Output = Result<i32, Fail>>) -> i32 {
+    let result = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| Fail(1, format!("the async runtime cannot start: {e}")))
+        .and_then(|rt| rt.block_on(command));
+    match result {
+        Ok(code) => code,
+        Err(Fail(code, msg)) => {
+            eprintln!("error: {msg}");
+            code
+        }
+    }
+}
+
+/// Reads a robot profile file, or gives the paper's robot when there is none.
+pub fn read_profile(path: Option<&std::path::Path>) -> Result<rap_core::RobotProfile, Fail> {
+    let Some(p) = path else {
+        return Ok(rap_core::RobotProfile::paper());
+    };
+    let text = std::fs::read_to_string(p).map_err(|e| {
+        Fail(
+            2,
+            format!("The robot profile {} cannot be read: {e}.", p.display()),
+        )
+    })?;
+    rap_core::RobotProfile::from_toml(&text).map_err(|e| Fail(2, format!("{}: {e}.", p.display())))
+}
+
 /// Runs the command line and returns the process exit code.
 pub fn run() -> i32 {
     let cli = Cli::parse();
@@ -103,8 +138,8 @@ pub fn run() -> i32 {
             0
         }
         Command::Prompt(args) => plan_cmd::print_prompt(&args),
-        Command::Plan(args) => plan_cmd::plan(*args),
-        Command::Run(args) => run_cmd::run(*args),
+        Command::Plan(args) => block_on(plan_cmd::plan(*args)),
+        Command::Run(args) => block_on(run_cmd::run(*args)),
         Command::Report(args) => report(&args),
     }
 }

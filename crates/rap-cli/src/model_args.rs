@@ -1,6 +1,7 @@
 //! Choosing and configuring the model: `--backend openai|anthropic|local` and its settings,
 //! shared by every command that talks to a model.
 
+use crate::Fail;
 use clap::{Args, ValueEnum};
 use rap_backends::http::{RetryPolicy, Secret};
 use rap_backends::{AnthropicBackend, AnthropicConfig, OpenAiBackend, OpenAiConfig};
@@ -65,9 +66,6 @@ pub struct ModelArgs {
 
 const OPENAI_URL: &str = "https://api.openai.com/v1";
 
-/// A model ready to use, or one sentence saying why not (with an exit code).
-pub struct ModelFail(pub i32, pub String);
-
 fn key(var: &str) -> Option<Secret> {
     std::env::var(var)
         .ok()
@@ -100,8 +98,8 @@ impl ModelArgs {
     }
 
     /// Builds the model; may ask the server for its models when none is named.
-    pub async fn build(&self) -> Result<Box<dyn Model>, ModelFail> {
-        let fail = |e: rap_core::ModelError| ModelFail(1, e.message);
+    pub async fn build(&self) -> Result<Box<dyn Model>, Fail> {
+        let fail = |e: rap_core::ModelError| Fail(1, e.message);
         let timeout = Duration::from_secs(self.timeout.max(1));
         match self.kind() {
             BackendKind::Openai => {
@@ -127,7 +125,7 @@ impl ModelArgs {
                     } else {
                         let models = backend.list_models().await.map_err(fail)?;
                         let first = models.first().ok_or_else(|| {
-                            ModelFail(2, format!("The server at {base_url} lists no models: choose one with --model (or RAP_MODEL)."))
+                            Fail(2, format!("The server at {base_url} lists no models: choose one with --model (or RAP_MODEL)."))
                         })?;
                         eprintln!("Using model '{first}', the server's first; choose another with --model.");
                         backend.set_model(first.clone());
@@ -164,8 +162,8 @@ impl ModelArgs {
                 }
                 let backend = tokio::task::spawn_blocking(move || LocalBackend::load(cfg))
                     .await
-                    .map_err(|e| ModelFail(1, format!("The embedded model could not be loaded: {e}.")))?
-                    .map_err(|e| ModelFail(2, e.message))?;
+                    .map_err(|e| Fail(1, format!("The embedded model could not be loaded: {e}.")))?
+                    .map_err(|e| Fail(2, e.message))?;
                 Ok(Box::new(backend))
             }
         }

@@ -3,12 +3,12 @@
 
 use crate::console::ConsolePerson;
 use crate::log::SessionLog;
-use crate::model_args::{ModelArgs, ModelFail};
+use crate::model_args::ModelArgs;
 use crate::render::outcome_report;
+use crate::{Fail, read_profile};
 use clap::Args;
 use rap_core::{
-    Budget, Event, FinishReason, Model, Outcome, Person, RobotProfile, Scenario, Session, SessionConfig,
-    Strategy, drive,
+    Budget, Event, FinishReason, Model, Outcome, Person, Scenario, Session, SessionConfig, Strategy, drive,
 };
 use serde_json::{Value, json};
 use std::io::IsTerminal;
@@ -68,31 +68,13 @@ pub struct PlanArgs {
     pub json: bool,
 }
 
-/// A failure before or outside the session: one sentence and an exit code.
-struct Fail(i32, String);
-
-fn read_profile(world: &WorldArgs) -> Result<RobotProfile, Fail> {
-    match &world.profile {
-        None => Ok(RobotProfile::paper()),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| {
-                Fail(
-                    2,
-                    format!("The robot profile {} cannot be read: {e}.", p.display()),
-                )
-            })?;
-            RobotProfile::from_toml(&text).map_err(|e| Fail(2, format!("{}: {e}.", p.display())))
-        }
-    }
-}
-
 fn strategy(world: &WorldArgs) -> Strategy {
     world.strategy.parse().unwrap_or(Strategy::Paper)
 }
 
 /// `rap prompt`: prints the system prompt for the given world.
 pub fn print_prompt(args: &PromptArgs) -> i32 {
-    match read_profile(&args.world) {
+    match read_profile(args.world.profile.as_deref()) {
         Ok(profile) => {
             let cfg = SessionConfig {
                 profile,
@@ -106,24 +88,6 @@ pub fn print_prompt(args: &PromptArgs) -> i32 {
             }
             0
         }
-        Err(Fail(code, msg)) => {
-            eprintln!("error: {msg}");
-            code
-        }
-    }
-}
-
-/// `rap plan`: runs one session and returns the exit code.
-pub fn plan(args: PlanArgs) -> i32 {
-    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: the async runtime cannot start: {e}");
-            return 1;
-        }
-    };
-    match runtime.block_on(plan_async(args)) {
-        Ok(code) => code,
         Err(Fail(code, msg)) => {
             eprintln!("error: {msg}");
             code
@@ -205,19 +169,16 @@ fn progress(event: &Event) {
     }
 }
 
-async fn plan_async(args: PlanArgs) -> Result<i32, Fail> {
+/// `rap plan`: runs one session; the exit code says whether a final plan was made.
+pub async fn plan(args: PlanArgs) -> Result<i32, Fail> {
     let width = terminal_width();
-    let profile = read_profile(&args.world)?;
+    let profile = read_profile(args.world.profile.as_deref())?;
     let Task {
         command,
         scene,
         mut person,
     } = task(&args, width)?;
-    let backend = args
-        .model
-        .build()
-        .await
-        .map_err(|ModelFail(code, msg)| Fail(code, msg))?;
+    let backend = args.model.build().await?;
     let mut log = SessionLog::create(&args.sessions).map_err(|m| Fail(1, m))?;
     let log_path = log.path().display().to_string();
 

@@ -2,8 +2,9 @@
 //! stored in SQLite as each run ends, resumable.
 
 use crate::log::SessionLog;
-use crate::model_args::{ModelArgs, ModelFail};
+use crate::model_args::ModelArgs;
 use crate::store::{RunKey, RunRecord, Store};
+use crate::{Fail, read_profile};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use rap_core::bench::{EvalTask, parse_ambik, parse_introplan};
@@ -68,12 +69,9 @@ pub struct RunArgs {
     pub model: ModelArgs,
 }
 
-/// A failure of the whole command: one sentence and an exit code.
-pub struct RunFail(pub i32, pub String);
-
 /// Loads every task the arguments name, `--limit` applied per source.
-pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, RunFail> {
-    let bad = |p: &Path, e: String| RunFail(2, format!("{}: {e}", p.display()));
+pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, Fail> {
+    let bad = |p: &Path, e: String| Fail(2, format!("{}: {e}", p.display()));
     let limit = |mut v: Vec<EvalTask>| {
         if let Some(n) = args.limit {
             v.truncate(n);
@@ -119,14 +117,14 @@ pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, RunFail> {
     let mut seen = HashSet::new();
     for t in &tasks {
         if !seen.insert(t.scenario.id.clone()) {
-            return Err(RunFail(
+            return Err(Fail(
                 2,
                 format!("Two tasks share the id '{}': ids must be unique.", t.scenario.id),
             ));
         }
     }
     if tasks.is_empty() {
-        return Err(RunFail(
+        return Err(Fail(
             2,
             "No tasks: name scenario files or folders, --introplan FILE or --ambik FILE.".into(),
         ));
@@ -281,45 +279,13 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
     }
 }
 
-/// `rap run`: returns the exit code.
-pub fn run(args: RunArgs) -> i32 {
-    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: the async runtime cannot start: {e}");
-            return 1;
-        }
-    };
-    match runtime.block_on(run_async(args)) {
-        Ok(code) => code,
-        Err(RunFail(code, msg)) => {
-            eprintln!("error: {msg}");
-            code
-        }
-    }
-}
-
-async fn run_async(args: RunArgs) -> Result<i32, RunFail> {
+/// `rap run`: every job not yet stored, then a summary; the exit code is 1 only when
+/// every run failed.
+pub async fn run(args: RunArgs) -> Result<i32, Fail> {
     let tasks = load_tasks(&args)?;
-    let profile = match &args.profile {
-        None => RobotProfile::paper(),
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| {
-                RunFail(
-                    2,
-                    format!("The robot profile {} cannot be read: {e}.", p.display()),
-                )
-            })?;
-            RobotProfile::from_toml(&text).map_err(|e| RunFail(2, format!("{}: {e}.", p.display())))?
-        }
-    };
-    let store = Store::open(&args.db).map_err(|m| RunFail(1, m))?;
-    let model: Arc<dyn Model> = Arc::from(
-        args.model
-            .build()
-            .await
-            .map_err(|ModelFail(c, m)| RunFail(c, m))?,
-    );
+    let profile = read_profile(args.profile.as_deref())?;
+    let store = Store::open(&args.db).map_err(|m| Fail(1, m))?;
+    let model: Arc<dyn Model> = Arc::from(args.model.build().await?);
     let settings = format!(
         "model={}; profile={}; max_rounds={}; max_questions={:?}; temperature={}",
         model.describe(),
@@ -328,11 +294,11 @@ async fn run_async(args: RunArgs) -> Result<i32, RunFail> {
         args.max_questions,
         args.model.temperature
     );
-    store.check_settings(&settings).map_err(|m| RunFail(2, m))?;
+    store.check_settings(&settings).map_err(|m| Fail(2, m))?;
 
     let done = store
         .done()
-        .map_err(|m| RunFail(1, format!("The results database cannot be read: {m}.")))?;
+        .map_err(|m| Fail(1, format!("The results database cannot be read: {m}.")))?;
     let skip: HashSet<RunKey> = done
         .into_iter()
         .filter(|(_, failed)| !(args.retry_failed && *failed))
@@ -424,7 +390,7 @@ async fn run_async(args: RunArgs) -> Result<i32, RunFail> {
     };
     bar.finish_and_clear();
     if let Some(e) = store_error {
-        return Err(RunFail(
+        return Err(Fail(
             1,
             format!("A run could not be stored in {}: {e}.", args.db.display()),
         ));
