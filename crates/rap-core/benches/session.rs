@@ -59,9 +59,12 @@ fn main() {
         ],
         n: AtomicUsize::new(0),
     };
-    let one = || {
+    // `fresh`: the simulated person is built (its patterns compiled) per session, as
+    // `rap run` does; otherwise it is built once and cloned.
+    let built = scenario.person();
+    let one = |fresh: bool| {
         let (mut session, _) = Session::new(SessionConfig::new(scenario.command.clone()));
-        let mut person = scenario.person();
+        let mut person = if fresh { scenario.person() } else { built.clone() };
         let mut events = 0usize;
         let out = block_on(drive(&mut session, &model, &mut person, &mut |_: &Event| {
             events += 1
@@ -69,20 +72,27 @@ fn main() {
         assert_eq!(out.rounds, 2);
         events
     };
-    for _ in 0..200 {
-        one();
-    }
-    let n = 5000;
-    let mut best = f64::MAX;
-    for _ in 0..5 {
-        let t = Instant::now();
-        for _ in 0..n {
-            one();
+    for fresh in [false, true] {
+        for _ in 0..200 {
+            one(fresh);
         }
-        best = best.min(t.elapsed().as_secs_f64() / n as f64);
+        let n = 2000;
+        let mut best = f64::MAX;
+        for _ in 0..5 {
+            let t = Instant::now();
+            for _ in 0..n {
+                one(fresh);
+            }
+            best = best.min(t.elapsed().as_secs_f64() / n as f64);
+        }
+        let what = if fresh {
+            "person built per session"
+        } else {
+            "person built once"
+        };
+        println!(
+            "core: {:.1} µs per two-round session, {what} (best of 5 x {n})",
+            best * 1e6
+        );
     }
-    println!(
-        "core: {:.1} µs per two-round session (best of 5 x {n}; prompt building, parsing, scenario person, loop)",
-        best * 1e6
-    );
 }
