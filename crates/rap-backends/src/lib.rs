@@ -1,6 +1,8 @@
 //! Model backends for rap: thin adapters from [`rap_core::Model`] to LLM servers.
 //! Wire formats are pure functions (`openai`, `anthropic`); HTTP and retries live in `http`.
 
+#![warn(missing_docs)]
+
 pub mod anthropic;
 pub mod http;
 pub mod openai;

@@ -1,6 +1,8 @@
 //! The `rap` command: its arguments, front-ends (console, scenario person), session log
 //! and output. `main.rs` only calls [`run`].
 
+#![warn(missing_docs)]
+
 pub mod console;
 pub mod log;
 pub mod model_args;

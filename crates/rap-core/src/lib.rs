@@ -2,6 +2,8 @@
 //! plan-analyse-ask loop. Nothing here does I/O; the model and the person are reached
 //! through the [`Model`] and [`Person`] traits.
 
+#![warn(missing_docs)]
+
 pub mod bench;
 pub mod json_repair;
 pub mod model;

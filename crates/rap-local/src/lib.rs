@@ -2,6 +2,8 @@
 //! reply held to the structured reply's JSON Schema by llguidance, so that even a tiny
 //! model's reply always parses. No server, no network.
 
+#![warn(missing_docs)]
+
 use llama_cpp_2::context::LlamaContext;
 use llama_cpp_2::context::params::LlamaContextParams;
 use llama_cpp_2::llama_backend::LlamaBackend;
