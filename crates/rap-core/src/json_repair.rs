@@ -12,8 +12,6 @@ pub struct FoundJson {
     pub span: std::ops::Range<usize>,
     /// What was mended to parse it (empty when it parsed as it was).
     pub repairs: Vec<&'static str>,
-    /// Whether the value came from a fenced code block.
-    pub fenced: bool,
 }
 
 /// All top-level JSON objects and arrays in `text`, in order, mended where needed.
@@ -29,7 +27,6 @@ pub fn find_json(text: &str) -> Vec<FoundJson> {
                     value,
                     span: start + rel..start + end_rel,
                     repairs,
-                    fenced: true,
                 });
             }
         }
@@ -44,7 +41,6 @@ pub fn find_json(text: &str) -> Vec<FoundJson> {
                 value,
                 span: start..end,
                 repairs,
-                fenced: false,
             });
             pos = end;
         } else {

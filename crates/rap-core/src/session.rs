@@ -331,11 +331,6 @@ impl Session {
         (session, vec![started])
     }
 
-    /// The round being worked on (1-based; 0 before the first request).
-    pub fn round(&self) -> u32 {
-        self.round + u32::from(self.state == State::NeedModel)
-    }
-
     /// What to do next. Call again after each `on_*` call.
     pub fn next_action(&self) -> Action {
         match &self.state {

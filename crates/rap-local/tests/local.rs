@@ -102,3 +102,14 @@ fn bad_files_get_one_clear_sentence() {
         e.message
     );
 }
+
+#[test]
+fn the_setup_script_checks_the_same_hash() {
+    let script =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/setup.sh")).unwrap();
+    assert!(
+        script.contains(rap_local::DEFAULT_MODEL_SHA256),
+        "scripts/setup.sh and DEFAULT_MODEL_SHA256 disagree"
+    );
+    assert!(script.contains(rap_local::DEFAULT_MODEL_FILE));
+}
