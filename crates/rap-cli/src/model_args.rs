@@ -64,6 +64,31 @@ pub struct ModelArgs {
     pub ctx_size: u32,
 }
 
+/// The limits of a session, shared by `rap plan` and `rap run`.
+#[derive(Debug, Clone, Args)]
+pub struct BudgetArgs {
+    /// Most plans the model may make per session.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_rounds: u32,
+    /// Most questions to ask in all per session.
+    #[arg(long)]
+    pub max_questions: Option<u32>,
+    /// How often to send a reply without a usable plan back to the model.
+    #[arg(long, default_value_t = 2)]
+    pub max_repairs: u32,
+}
+
+impl BudgetArgs {
+    /// The core's budget.
+    pub fn budget(&self) -> rap_core::Budget {
+        rap_core::Budget {
+            max_rounds: self.max_rounds,
+            max_questions: self.max_questions,
+            max_repairs: self.max_repairs,
+        }
+    }
+}
+
 const OPENAI_URL: &str = "https://api.openai.com/v1";
 
 fn key(var: &str) -> Option<Secret> {

@@ -3,12 +3,12 @@
 
 use crate::console::ConsolePerson;
 use crate::log::SessionLog;
-use crate::model_args::ModelArgs;
+use crate::model_args::{BudgetArgs, ModelArgs};
 use crate::render::outcome_report;
 use crate::{Fail, read_profile};
 use clap::Args;
 use rap_core::{
-    Budget, Event, FinishReason, Model, Outcome, Person, Scenario, Session, SessionConfig, Strategy, drive,
+    Event, FinishReason, Model, Outcome, Person, Scenario, Session, SessionConfig, Strategy, drive,
 };
 use serde_json::{Value, json};
 use std::io::IsTerminal;
@@ -48,15 +48,9 @@ pub struct PlanArgs {
     /// The robot and its world.
     #[command(flatten)]
     pub world: WorldArgs,
-    /// Most plans the model may make.
-    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
-    pub max_rounds: u32,
-    /// Most questions to ask in all.
-    #[arg(long)]
-    pub max_questions: Option<u32>,
-    /// How often to send a reply without a usable plan back to the model.
-    #[arg(long, default_value_t = 2)]
-    pub max_repairs: u32,
+    /// Limits.
+    #[command(flatten)]
+    pub budget: BudgetArgs,
     /// The model and how to reach it.
     #[command(flatten)]
     pub model: ModelArgs,
@@ -187,11 +181,7 @@ pub async fn plan(args: PlanArgs) -> Result<i32, Fail> {
         strategy: strategy(&args.world),
         profile,
         scene,
-        budget: Budget {
-            max_rounds: args.max_rounds,
-            max_questions: args.max_questions,
-            max_repairs: args.max_repairs,
-        },
+        budget: args.budget.budget(),
         temperature: args.model.temperature,
         max_tokens: args.model.max_tokens,
         json_schema: backend.supports_json_schema(),

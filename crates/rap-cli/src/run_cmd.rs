@@ -2,7 +2,7 @@
 //! stored in SQLite as each run ends, resumable.
 
 use crate::log::SessionLog;
-use crate::model_args::ModelArgs;
+use crate::model_args::{BudgetArgs, ModelArgs};
 use crate::store::{RunKey, RunRecord, Store};
 use crate::{Fail, read_profile};
 use clap::Args;
@@ -49,15 +49,9 @@ pub struct RunArgs {
     /// Run again the runs stored as failed.
     #[arg(long)]
     pub retry_failed: bool,
-    /// Most plans per session.
-    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
-    pub max_rounds: u32,
-    /// Most questions per session.
-    #[arg(long)]
-    pub max_questions: Option<u32>,
-    /// How often a reply without a plan is sent back.
-    #[arg(long, default_value_t = 2)]
-    pub max_repairs: u32,
+    /// Limits.
+    #[command(flatten)]
+    pub budget: BudgetArgs,
     /// A robot profile (TOML); default: the paper's robot.
     #[arg(long, value_name = "FILE")]
     pub profile: Option<PathBuf>,
@@ -290,8 +284,8 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
         "model={}; profile={}; max_rounds={}; max_questions={:?}; temperature={}",
         model.describe(),
         profile.name,
-        args.max_rounds,
-        args.max_questions,
+        args.budget.max_rounds,
+        args.budget.max_questions,
         args.model.temperature
     );
     store.check_settings(&settings).map_err(|m| Fail(2, m))?;
@@ -346,11 +340,7 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message("0 failed");
-    let budget = Budget {
-        max_rounds: args.max_rounds,
-        max_questions: args.max_questions,
-        max_repairs: args.max_repairs,
-    };
+    let budget = args.budget.budget();
     let args = Arc::new(args);
     let limit = Arc::new(Semaphore::new(args.concurrency as usize));
     let (tx, mut rx) = mpsc::unbounded_channel::<RunRecord>();
