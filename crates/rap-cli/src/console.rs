@@ -2,8 +2,13 @@
 //! At a terminal each question gets a prompt; piped, one line answers one question.
 
 use crate::render::plan_table;
-use rap_core::{Ask, BoxFuture, Person};
+use rap_core::{Ask, BoxFuture, Person, QA};
 use std::io::Write;
+use std::sync::{Arc, Mutex};
+
+/// The answers typed so far in the current round, readable from outside, so that an
+/// interrupted round's answers still reach the session log.
+pub type Typed = Arc<Mutex<Vec<QA>>>;
 
 /// Reads answers from standard input.
 #[derive(Debug)]
@@ -11,15 +16,17 @@ pub struct ConsolePerson {
     interactive: bool,
     width: Option<u16>,
     eof: bool,
+    typed: Typed,
 }
 
 impl ConsolePerson {
     /// `interactive` when standard input is a terminal; `width` for the plan table.
-    pub fn new(interactive: bool, width: Option<u16>) -> Self {
+    pub fn new(interactive: bool, width: Option<u16>, typed: Typed) -> Self {
         ConsolePerson {
             interactive,
             width,
             eof: false,
+            typed,
         }
     }
 }
@@ -56,6 +63,9 @@ impl Person for ConsolePerson {
                     "Answer each question (press Enter alone to leave it to the robot):"
                 );
             }
+            if let Ok(mut t) = self.typed.lock() {
+                t.clear();
+            }
             let mut answers = Vec::with_capacity(ask.questions.len());
             for (i, q) in ask.questions.iter().enumerate() {
                 let _ = write!(err, "Q{}: {}\n> ", i + 1, q.text);
@@ -72,6 +82,12 @@ impl Person for ConsolePerson {
                             .filter(|l| !l.trim().is_empty())
                             .unwrap_or("(declined)")
                     );
+                }
+                if let Ok(mut t) = self.typed.lock() {
+                    t.push(QA {
+                        question: q.text.clone(),
+                        answer: line.clone().filter(|l| !l.trim().is_empty()),
+                    });
                 }
                 answers.push(line);
             }

@@ -104,7 +104,13 @@ pub fn block_on(command: impl std::future::Future<Output = Result<i32, Fail>>) -
         .enable_all()
         .build()
         .map_err(|e| Fail(1, format!("the async runtime cannot start: {e}")))
-        .and_then(|rt| rt.block_on(command));
+        .and_then(|rt| {
+            let result = rt.block_on(command);
+            // A thread may still wait for a line of standard input (after Ctrl-C):
+            // dropping the runtime would wait for it forever.
+            rt.shutdown_background();
+            result
+        });
     match result {
         Ok(code) => code,
         Err(Fail(code, msg)) => {

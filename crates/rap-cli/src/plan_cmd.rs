@@ -1,14 +1,14 @@
 //! `rap plan` and `rap prompt`: settings from flags and environment, the model backend,
 //! the person, the session log, and the result.
 
-use crate::console::ConsolePerson;
+use crate::console::{ConsolePerson, Typed};
 use crate::log::SessionLog;
 use crate::model_args::{BudgetArgs, ModelArgs};
 use crate::render::outcome_report;
 use crate::{Fail, read_profile};
 use clap::Args;
 use rap_core::{
-    Event, FinishReason, Model, Outcome, Person, Scenario, Session, SessionConfig, Strategy, drive,
+    Action, Event, FinishReason, Model, Outcome, Person, Scenario, Session, SessionConfig, Strategy, drive,
 };
 use serde_json::{Value, json};
 use std::io::IsTerminal;
@@ -91,6 +91,8 @@ pub fn print_prompt(args: &PromptArgs) -> i32 {
 
 /// The command, scene and person a session starts from.
 struct Task {
+    /// What the console person has typed in the current round, when the person is one.
+    typed: Option<Typed>,
     command: String,
     scene: Option<String>,
     person: Box<dyn Person>,
@@ -105,6 +107,7 @@ fn task(args: &PlanArgs, width: Option<u16>) -> Result<Task, Fail> {
             command: s.command.clone(),
             scene: args.world.scene.clone().or(s.scene.clone()),
             person: Box::new(s.person()),
+            typed: None,
         });
     }
     let command = args.command.as_deref().map(str::trim).unwrap_or_default();
@@ -114,10 +117,16 @@ fn task(args: &PlanArgs, width: Option<u16>) -> Result<Task, Fail> {
             "The command is empty: say what the robot should do, e.g. rap plan \"Make scrambled egg.\" (or use --scenario FILE).".into(),
         ));
     }
+    let typed = Typed::default();
     Ok(Task {
         command: command.to_string(),
         scene: args.world.scene.clone(),
-        person: Box::new(ConsolePerson::new(std::io::stdin().is_terminal(), width)),
+        person: Box::new(ConsolePerson::new(
+            std::io::stdin().is_terminal(),
+            width,
+            typed.clone(),
+        )),
+        typed: Some(typed),
     })
 }
 
@@ -171,6 +180,7 @@ pub async fn plan(args: PlanArgs) -> Result<i32, Fail> {
         command,
         scene,
         mut person,
+        typed,
     } = task(&args, width)?;
     let backend = args.model.build().await?;
     let mut log = SessionLog::create(&args.sessions).map_err(|m| Fail(1, m))?;
@@ -203,6 +213,16 @@ pub async fn plan(args: PlanArgs) -> Result<i32, Fail> {
     let outcome = match outcome {
         Some(o) => o,
         None => {
+            // Answers typed in the interrupted round are logged too: nothing typed is lost.
+            if let (Some(typed), Action::AskPerson(ask)) = (&typed, session.next_action()) {
+                let answers = typed.lock().map(|t| t.clone()).unwrap_or_default();
+                if !answers.is_empty() {
+                    log.write(&Event::Answered {
+                        round: ask.round,
+                        answers,
+                    });
+                }
+            }
             let o = session.snapshot(FinishReason::Interrupted, Some("interrupted by Ctrl-C".into()));
             log.write(&Event::Finished {
                 outcome: Box::new(o.clone()),

@@ -1100,3 +1100,72 @@ async fn embedded_model_runs_a_whole_scenario_session() {
     assert!(!v["final_plan"].as_array().unwrap().is_empty());
     assert!(v["usage"]["prompt_tokens"].as_u64().unwrap() > 0);
 }
+
+#[tokio::test]
+async fn ctrl_c_mid_round_keeps_the_typed_answers() {
+    use std::io::{BufRead, BufReader, Read};
+    let (server, _) = fake_server(&[ROUND1, ROUND2], false).await;
+    let sessions = temp_dir("ctrlc");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .args([
+            "plan",
+            "Make scrambled egg.",
+            "--model",
+            "m",
+            "--base-url",
+            &format!("{}/v1", server.uri()),
+        ])
+        .args(["--sessions", sessions.to_str().unwrap()])
+        .env_remove("RAP_BASE_URL")
+        .env_remove("OPENAI_API_KEY")
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let mut stdin = child.stdin.take().unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let status = tokio::task::spawn_blocking(move || {
+        // Answer the first question, then interrupt while the second waits for input.
+        let mut lines = BufReader::new(stderr);
+        let mut seen = String::new();
+        let mut buf = Vec::new();
+        while !seen.contains("Q2:") {
+            buf.clear();
+            if lines.read_until(b'>', &mut buf).unwrap() == 0 {
+                break;
+            }
+            seen.push_str(&String::from_utf8_lossy(&buf));
+            if seen.contains("Q1:") && !seen.contains("fridge sent") {
+                stdin.write_all(b"In the fridge.\n").unwrap();
+                stdin.flush().unwrap();
+                seen.push_str("fridge sent");
+            }
+        }
+        assert!(
+            Command::new("kill")
+                .args(["-INT", &pid.to_string()])
+                .status()
+                .unwrap()
+                .success()
+        );
+        let _ = lines.read_to_end(&mut buf);
+        child.wait().unwrap()
+    })
+    .await
+    .unwrap();
+    assert_eq!(status.code(), Some(130));
+    let lines = log_lines(&sessions);
+    let answered = lines
+        .iter()
+        .find(|l| l["type"] == "answered")
+        .expect("the typed answer is logged");
+    assert_eq!(
+        answered["answers"],
+        json!([{"question": "Where are the eggs kept?", "answer": "In the fridge."}])
+    );
+    let last = lines.last().unwrap();
+    assert_eq!(last["type"], "finished");
+    assert_eq!(last["outcome"]["finished"], "interrupted");
+}
