@@ -176,7 +176,6 @@ fn comparisons(records: &[RunRecord]) -> Vec<(String, Vec<Comparison>)> {
         .filter(|r| r.experiment == 1)
         .map(|r| (r.scenario.clone(), r.strategy.clone()))
         .collect();
-    keys.dedup();
     keys.sort();
     keys.dedup();
     let mut out: Vec<(String, Vec<Comparison>)> = Vec::new();

@@ -8,7 +8,7 @@ use crate::{Fail, read_profile};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use rap_core::bench::{EvalTask, parse_ambik, parse_introplan};
-use rap_core::score::{plan_recalls, score};
+use rap_core::score::score;
 use rap_core::{
     Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Scenario, Session,
     SessionConfig, Strategy, drive,
@@ -228,11 +228,6 @@ fn fail_outcome(mut o: Outcome, why: String) -> Outcome {
 fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log: String) -> RunRecord {
     let task = &job.task;
     let sc = score(&task.scenario, &outcome);
-    let (critical_recall, useful_recall) = if job.experiment == 2 {
-        plan_recalls(&task.scenario, outcome.final_plan.as_ref())
-    } else {
-        (sc.critical_recall, sc.useful_recall)
-    };
     let asked = !outcome.questions.is_empty();
     RunRecord {
         scenario: task.scenario.id.clone(),
@@ -256,8 +251,8 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
         prompt_tokens: sc.prompt_tokens,
         completion_tokens: sc.completion_tokens,
         wall_ms,
-        critical_recall,
-        useful_recall,
+        critical_recall: sc.critical_recall,
+        useful_recall: sc.useful_recall,
         unimportant_questions: sc.unimportant_questions,
         leap: sc.leap,
         success: task

@@ -621,6 +621,32 @@ fn shared_scenarios() -> String {
         .to_string()
 }
 
+/// `rap run` arguments against a fake server, storing into `db` and `dir/s`.
+fn run_against(server: &MockServer, dir: &Path, db: &Path, sources: &[&str]) -> Vec<String> {
+    let mut a = args(&["run"]);
+    a.extend(sources.iter().map(|s| s.to_string()));
+    a.extend(args(&[
+        "--db",
+        db.to_str().unwrap(),
+        "--sessions",
+        dir.join("s").to_str().unwrap(),
+        "--model",
+        "m",
+    ]));
+    a.extend(["--base-url".to_string(), format!("{}/v1", server.uri())]);
+    a
+}
+
+/// `rap report DB` as Markdown.
+fn report_md(db: &Path) -> String {
+    let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .args(["report", db.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
 fn report_json(db: &Path) -> Vec<Value> {
     let out = Command::new(env!("CARGO_BIN_EXE_rap"))
         .args(["report", db.to_str().unwrap(), "--json"])
@@ -925,21 +951,12 @@ async fn benchmarks_report_success_help_and_over_asking() {
         .join("../../../shared/data/introplan/mobile_manipulation.txt");
     let db = dir.join("b.sqlite");
     let out = rap(
-        args(&[
-            "run",
-            "--introplan",
-            intro.to_str().unwrap(),
-            "--limit",
-            "5",
-            "--db",
-            db.to_str().unwrap(),
-            "--sessions",
-            dir.join("s").to_str().unwrap(),
-            "--base-url",
-            &format!("{}/v1", server.uri()),
-            "--model",
-            "m",
-        ]),
+        run_against(
+            &server,
+            &dir,
+            &db,
+            &["--introplan", intro.to_str().unwrap(), "--limit", "5"],
+        ),
         "",
         vec![],
     )
@@ -955,11 +972,7 @@ async fn benchmarks_report_success_help_and_over_asking() {
     let over: Vec<bool> = runs.iter().filter_map(|r| r["over_asked"].as_bool()).collect();
     assert_eq!(over.len(), 5);
     assert!(over.iter().any(|o| *o) && over.iter().any(|o| !*o), "{over:?}");
-    let md = Command::new(env!("CARGO_BIN_EXE_rap"))
-        .args(["report", db.to_str().unwrap()])
-        .output()
-        .unwrap();
-    let md = String::from_utf8_lossy(&md.stdout);
+    let md = report_md(&db);
     assert!(
         md.contains("## Benchmarks") && md.contains("introplan / winograd_task"),
         "{md}"
@@ -979,19 +992,7 @@ async fn ambik_rows_run_clear_and_ambiguous() {
     .unwrap();
     let db = dir.join("a.sqlite");
     let out = rap(
-        args(&[
-            "run",
-            "--ambik",
-            csv.to_str().unwrap(),
-            "--db",
-            db.to_str().unwrap(),
-            "--sessions",
-            dir.join("s").to_str().unwrap(),
-            "--base-url",
-            &format!("{}/v1", server.uri()),
-            "--model",
-            "m",
-        ]),
+        run_against(&server, &dir, &db, &["--ambik", csv.to_str().unwrap()]),
         "",
         vec![],
     )
@@ -1003,14 +1004,7 @@ async fn ambik_rows_run_clear_and_ambiguous() {
     // The fake model's final plan opens the refrigerator and has no toast: success.
     assert!(runs.iter().all(|r| r["success"] == true), "{runs:?}");
     assert_eq!(runs[1]["over_asked"], true, "it asked on the clear task");
-    let md = Command::new(env!("CARGO_BIN_EXE_rap"))
-        .args(["report", db.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        String::from_utf8_lossy(&md.stdout)
-            .contains("| ambik / preferences | paper | 2 | 100% | 100% | 100% | 50% |")
-    );
+    assert!(report_md(&db).contains("| ambik / preferences | paper | 2 | 100% | 100% | 100% | 50% |"));
 }
 
 #[tokio::test]

@@ -119,7 +119,6 @@ pub fn parse_introplan(text: &str, name: &str) -> Vec<EvalTask> {
     let mut tasks = Vec::new();
     let text = text.replace("\r\n", "\n");
     for block in text.split("\n\n").map(str::trim).filter(|b| !b.is_empty()) {
-        let mut index = None;
         let field = |key: &str| {
             block
                 .lines()
@@ -136,12 +135,14 @@ pub fn parse_introplan(text: &str, name: &str) -> Vec<EvalTask> {
         let possible_objects = list(&field("Possible objects:"));
         let possible_locations = list(&field("Possible locations:"));
         let category = field("Task category:");
-        if let Some(first) = block.lines().next().map(str::trim)
-            && first.chars().all(|c| c.is_ascii_digit())
-        {
-            index = Some(first.to_string());
-        }
-        let id = format!("{name}-{}", index.unwrap_or_else(|| tasks.len().to_string()));
+        // A block starts with its index; where it does not, its position stands in.
+        let index = block
+            .lines()
+            .next()
+            .map(str::trim)
+            .filter(|first| !first.is_empty() && first.chars().all(|c| c.is_ascii_digit()))
+            .map_or_else(|| tasks.len().to_string(), str::to_string);
+        let id = format!("{name}-{index}");
         let ambiguous = possible_objects.len() > 1 || possible_locations.len() > 1;
 
         let object_words: Vec<String> = [

@@ -40,8 +40,9 @@ fn reflected(evidence: &[String], text: &str) -> bool {
             .all(|p| pattern(p).is_ok_and(|r| r.is_match(text)))
 }
 
-/// The share of facts of one importance reflected in the plan text.
-fn recall(scenario: &Scenario, importance: Importance, text: &str) -> Option<f64> {
+/// The share of facts of one importance among the reflected ones (`None` when the
+/// scenario has no fact of that importance).
+fn recall(scenario: &Scenario, importance: Importance, reflected: &[String]) -> Option<f64> {
     let facts: Vec<_> = scenario
         .facts
         .iter()
@@ -50,17 +51,8 @@ fn recall(scenario: &Scenario, importance: Importance, text: &str) -> Option<f64
     if facts.is_empty() {
         return None;
     }
-    let hit = facts.iter().filter(|f| reflected(&f.evidence, text)).count();
+    let hit = facts.iter().filter(|f| reflected.contains(&f.id)).count();
     Some(hit as f64 / facts.len() as f64)
-}
-
-/// Recall of critical and useful facts in a plan (for Experiment 2's plan too).
-pub fn plan_recalls(scenario: &Scenario, plan: Option<&Plan>) -> (Option<f64>, Option<f64>) {
-    let text = plan.map(Plan::to_json_text).unwrap_or_default();
-    (
-        recall(scenario, Importance::Critical, &text),
-        recall(scenario, Importance::Useful, &text),
-    )
 }
 
 /// Scores a session. A failed session has no final plan, so nothing is reflected.
@@ -90,21 +82,22 @@ pub fn score(scenario: &Scenario, outcome: &Outcome) -> Score {
             .out_of_scope
             .iter()
             .any(|p| pattern(p).is_ok_and(|r| r.is_match(&text)));
-    let (critical_recall, useful_recall) = plan_recalls(scenario, outcome.final_plan.as_ref());
+    // Each fact's evidence is matched once; the recalls are shares of this list.
+    let reflected: Vec<String> = scenario
+        .facts
+        .iter()
+        .filter(|f| reflected(&f.evidence, &text))
+        .map(|f| f.id.clone())
+        .collect();
     Score {
         questions: outcome.questions.len(),
         rounds: outcome.rounds,
         prompt_tokens: outcome.usage.prompt_tokens,
         completion_tokens: outcome.usage.completion_tokens,
-        critical_recall,
-        useful_recall,
+        critical_recall: recall(scenario, Importance::Critical, &reflected),
+        useful_recall: recall(scenario, Importance::Useful, &reflected),
         unimportant_questions: unimportant,
         leap,
-        reflected: scenario
-            .facts
-            .iter()
-            .filter(|f| reflected(&f.evidence, &text))
-            .map(|f| f.id.clone())
-            .collect(),
+        reflected,
     }
 }
