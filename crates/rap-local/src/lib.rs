@@ -15,6 +15,7 @@ use llama_cpp_2::token::LlamaToken;
 use llguidance::api::TopLevelGrammar;
 use llguidance::{Matcher, ParserFactory};
 use rap_core::reply::{ReplyBounds, reply_schema};
+use rap_core::session::REPLY_SCHEMA_NAME;
 use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage};
 use std::num::NonZeroU32;
 use std::path::{Path, PathBuf};
@@ -213,22 +214,20 @@ impl LocalBackend {
 
     /// Runs one request to the end (blocking).
     pub fn generate(&self, request: &ChatRequest) -> Result<ChatResponse, ModelError> {
-        let loaded = self
-            .loaded
-            .lock()
-            .map_err(|_| fatal("The embedded model failed earlier.".into()))?;
+        let loaded = lock(&self.loaded);
         let prompt = render_prompt(&loaded, request)?;
         let model = &loaded.model;
         let tokens = model.vocab().tokenize(prompt.as_bytes(), true, true);
         let max_new = request.max_tokens.unwrap_or(self.cfg.max_tokens);
         let n_ctx = self.cfg.ctx_size;
-        if tokens.len() as u32 + max_new > n_ctx {
+        // In u64: a token limit near u32::MAX must not overflow.
+        if tokens.len() as u64 + u64::from(max_new) > u64::from(n_ctx) {
             return Err(fatal(format!(
                 "The prompt has {} tokens and the reply may need {max_new}, more than the embedded model's context of {n_ctx}: raise --ctx-size or use the compact strategy.",
                 tokens.len()
             )));
         }
-        let threads = self.cfg.threads as i32;
+        let threads = thread_count(self.cfg.threads);
         let params = LlamaContextParams::default()
             .with_n_ctx(NonZeroU32::new(n_ctx))
             .with_n_batch(BATCH as u32)
@@ -245,6 +244,11 @@ impl LocalBackend {
         decode_prompt(&mut ctx, &mut batch, &tokens)?;
 
         let schema = match &request.format {
+            // The reply schema with this model's bounds, sized so that a reply fits in
+            // `max_tokens`: a reply cut off at the limit is never taken as final.
+            ReplyFormat::JsonSchema { name, .. } if name == REPLY_SCHEMA_NAME => {
+                reply_schema(self.cfg.bounds)
+            }
             ReplyFormat::JsonSchema { schema, .. } => schema.clone(),
             // Free text from a tiny model rarely parses: always hold it to the reply shape.
             _ => reply_schema(self.cfg.bounds),
@@ -276,6 +280,18 @@ impl LocalBackend {
     }
 }
 
+/// The loaded model, also after a generation panicked while holding it: what it guards
+/// (the weights, the template, the tokenizer) is only read, and each generation makes its
+/// own context, so a panic in one must not disable the model for the rest of a run.
+fn lock<T>(loaded: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    loaded.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// llama.cpp's thread count: at least one, and within its `int`.
+fn thread_count(threads: u32) -> i32 {
+    i32::try_from(threads.clamp(1, 1024)).unwrap_or(1)
+}
+
 /// Throughput figures of the embedded model, measured as llama.cpp's `llama-bench` does:
 /// `pp` decodes a prompt of that many tokens, `tg` generates that many tokens one by one.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -291,13 +307,10 @@ pub struct Speed {
 impl LocalBackend {
     /// Measures prompt and generation speed on `n_prompt` and `n_gen` tokens.
     pub fn speed(&self, n_prompt: usize, n_gen: usize) -> Result<Speed, ModelError> {
-        let loaded = self
-            .loaded
-            .lock()
-            .map_err(|_| fatal("The embedded model failed earlier.".into()))?;
+        let loaded = lock(&self.loaded);
         let model = &loaded.model;
         let backend = llama_backend()?;
-        let threads = self.cfg.threads as i32;
+        let threads = thread_count(self.cfg.threads);
         let context = || {
             let params = LlamaContextParams::default()
                 .with_n_ctx(NonZeroU32::new((n_prompt + n_gen + 16) as u32))
@@ -424,6 +437,15 @@ impl Model for LocalBackend {
         format!("embedded '{}' ({} threads)", self.name, self.cfg.threads)
     }
 
+    fn results_key(&self) -> String {
+        // Threads change the speed, not the (greedy) reply; the context size and the
+        // reply bounds do change what fits, so they count.
+        format!(
+            "embedded '{}' (ctx {}, bounds {:?})",
+            self.name, self.cfg.ctx_size, self.cfg.bounds
+        )
+    }
+
     fn supports_json_schema(&self) -> bool {
         true
     }
@@ -437,5 +459,31 @@ impl Model for LocalBackend {
                 .await
                 .map_err(|e| fatal(format!("The embedded model stopped: {e}.")))?
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{lock, thread_count};
+    use std::sync::{Arc, Mutex};
+
+    #[test]
+    fn a_panic_while_generating_does_not_disable_the_model() {
+        let m = Arc::new(Mutex::new(7));
+        let held = m.clone();
+        let _ = std::thread::spawn(move || {
+            let _guard = held.lock().unwrap();
+            panic!("a generation panicked");
+        })
+        .join();
+        assert!(m.is_poisoned());
+        assert_eq!(*lock(&m), 7, "the next generation still gets the model");
+    }
+
+    #[test]
+    fn thread_counts_fit_llama_cpp() {
+        assert_eq!(thread_count(0), 1);
+        assert_eq!(thread_count(4), 4);
+        assert_eq!(thread_count(u32::MAX), 1024);
     }
 }
