@@ -1,7 +1,7 @@
 //! Anthropic's Messages API: the wire format as pure functions, and the backend.
 
-use crate::http::{self, Failure, LineBuffer, RetryPolicy, Secret, Target, with_retries};
-use crate::openai::{error_message, truncate};
+use crate::http::{self, Failure, RetryPolicy, Secret, Target, with_retries};
+use crate::wire::{error_message, truncate};
 use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage};
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -135,13 +135,13 @@ pub fn parse_message(body: &str) -> Result<ChatResponse, String> {
 /// from `message_start`, output tokens and stop reason from `message_delta`.
 #[derive(Default)]
 pub struct EventCollector {
-    lines: LineBuffer,
     text: String,
     input_tokens: Option<u64>,
     output_tokens: Option<u64>,
     stop_reason: Option<String>,
     stopped: bool,
     error: Option<String>,
+    error_transient: bool,
     events: usize,
 }
 
@@ -151,18 +151,23 @@ impl EventCollector {
         Self::default()
     }
 
-    /// Feeds the next bytes from the wire; lines may be split anywhere.
+    /// Feeds raw bytes already received (a whole body, or chunks in a test), framed as
+    /// the live stream is.
     pub fn push(&mut self, bytes: &[u8]) {
-        let mut lines = std::mem::take(&mut self.lines);
-        lines.push(bytes, |l| self.line(l));
-        self.lines = lines;
+        match crate::wire::sse_data_of(&[bytes]) {
+            Ok(events) => events.iter().for_each(|d| self.event(d)),
+            Err(m) => {
+                self.error.get_or_insert(m);
+            }
+        }
     }
 
-    fn line(&mut self, line: &str) {
-        // The `event:` line repeats the data's `type`, so the data alone is enough.
-        let Some(data) = line.strip_prefix("data:") else {
+    /// Feeds one event's data. The `event:` line repeats the data's `type`, so the data
+    /// alone is enough.
+    pub fn event(&mut self, data: &str) {
+        if data.trim().is_empty() {
             return;
-        };
+        }
         let Ok(v) = serde_json::from_str::<Value>(data.trim()) else {
             self.error
                 .get_or_insert_with(|| format!("a stream event is not JSON: {}", truncate(data, 80)));
@@ -190,7 +195,10 @@ impl EventCollector {
                 }
             }
             "message_stop" => self.stopped = true,
-            "error" => self.error = Some(error_message(&v.to_string())),
+            "error" => {
+                self.error_transient = crate::wire::error_is_transient(&v);
+                self.error = Some(error_message(&v.to_string()));
+            }
             _ => {} // ping, content_block_start/stop
         }
     }
@@ -200,11 +208,14 @@ impl EventCollector {
         self.stopped
     }
 
+    /// Whether the stream carried an error a retry may cure (`overloaded_error`,
+    /// `api_error`, `rate_limit_error`).
+    pub fn error_is_transient(&self) -> bool {
+        self.error.is_some() && self.error_transient
+    }
+
     /// The reply once the stream has ended; an error event or no events is an error.
-    pub fn finish(mut self) -> Result<ChatResponse, String> {
-        if let Some(rest) = self.lines.rest() {
-            self.line(&rest);
-        }
+    pub fn finish(self) -> Result<ChatResponse, String> {
         if let Some(e) = self.error {
             return Err(e);
         }
@@ -300,20 +311,32 @@ impl AnthropicBackend {
             request = request.header("x-api-key", k.expose());
         }
         let mut events = EventCollector::new();
-        match http::send(request, &self.target, self.cfg.timeout, &mut |b| events.push(b)).await? {
-            http::Body::Streamed if events.events > 0 && !events.complete() && events.error.is_none() => {
-                Err(http::broke_off(&self.target))
-            }
-            http::Body::Streamed => events.finish().map_err(|m| self.target.garbage(&m, false)),
+        let body = http::send(request, &self.target, self.cfg.timeout, &mut |d| events.event(d)).await?;
+        match body {
             http::Body::Whole(text)
                 if text.trim_start().starts_with("event:") || text.trim_start().starts_with("data:") =>
             {
                 events.push(text.as_bytes());
-                events.finish().map_err(|m| self.target.garbage(&m, false))
             }
-            http::Body::Whole(text) => parse_message(&text).map_err(|m| self.target.garbage(&m, false)),
+            http::Body::Whole(text) => {
+                return parse_message(&text).map_err(|m| self.target.garbage(&m, transient_body(&text)));
+            }
+            http::Body::Streamed => {}
         }
+        if events.error.is_none() && !events.complete() {
+            // Dropped before `message_stop`, even before the first event: retry as a drop.
+            return Err(http::broke_off(&self.target));
+        }
+        // An overloaded or failed service that says so inside the stream is retried as a 529.
+        let transient = events.error_is_transient();
+        events.finish().map_err(|m| self.target.garbage(&m, transient))
     }
+}
+
+/// Whether a whole reply is an error object that says the service is busy or failed.
+fn transient_body(text: &str) -> bool {
+    serde_json::from_str::<Value>(text)
+        .is_ok_and(|v| v.get("error").is_some() && crate::wire::error_is_transient(&v))
 }
 
 impl Model for AnthropicBackend {

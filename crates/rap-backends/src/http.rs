@@ -2,6 +2,7 @@
 //! and dropped connections (honouring `Retry-After`), and turning failures into one clear
 //! sentence that never contains the key.
 
+use futures_util::StreamExt;
 use rap_core::ModelError;
 use std::time::Duration;
 
@@ -56,16 +57,28 @@ impl RetryPolicy {
     }
 }
 
-/// Reads a `Retry-After` header given in seconds (the HTTP-date form is rare from LLM
-/// servers and is treated as absent).
+/// Reads a `Retry-After` header: seconds (`3`, `0.5`) or an HTTP date, as the HTTP spec
+/// allows. A wait too long for a `Duration` (`1e20`) is `Duration::MAX`, never a panic; a
+/// date in the past is no wait. Anything else is treated as absent.
 pub fn parse_retry_after(value: &str) -> Option<Duration> {
+    retry_after_at(value, std::time::SystemTime::now())
+}
+
+/// [`parse_retry_after`] as of a given moment (for HTTP dates).
+pub fn retry_after_at(value: &str, now: std::time::SystemTime) -> Option<Duration> {
     let v = value.trim();
-    v.parse::<u64>().map(Duration::from_secs).ok().or_else(|| {
-        v.parse::<f64>()
-            .ok()
-            .filter(|s| s.is_finite() && *s >= 0.0)
-            .map(Duration::from_secs_f64)
-    })
+    if let Ok(secs) = v.parse::<u64>() {
+        return Some(Duration::from_secs(secs));
+    }
+    if let Ok(secs) = v.parse::<f64>() {
+        return (secs.is_finite() || secs == f64::INFINITY)
+            .then_some(secs)
+            .filter(|s| *s >= 0.0)
+            .map(|s| Duration::try_from_secs_f64(s).unwrap_or(Duration::MAX));
+    }
+    httpdate::parse_http_date(v)
+        .ok()
+        .map(|at| at.duration_since(now).unwrap_or(Duration::ZERO))
 }
 
 /// Where a request went, to make error sentences and to keep the key out of them.
@@ -104,7 +117,7 @@ impl Target {
     /// The error for an HTTP status other than success.
     pub fn status_error(&self, status: u16, body: &str, retry_after: Option<Duration>) -> Failure {
         let body = self.scrub(body);
-        let detail = crate::openai::error_message(&body);
+        let detail = crate::wire::error_message(&body);
         let base = &self.base_url;
         let message = match status {
             401 | 403 => match &self.key {
@@ -135,7 +148,7 @@ impl Target {
             error: ModelError {
                 message,
                 status: Some(status),
-                body: Some(crate::openai::truncate(&body, 2000)),
+                body: Some(crate::wire::truncate(&body, 2000)),
                 retryable: status == 429 || status >= 500 || status == 408,
             },
             retry_after,
@@ -203,7 +216,8 @@ fn root_cause(err: &(dyn std::error::Error + 'static)) -> String {
 }
 
 /// Runs `attempt` until it succeeds, fails for good, or the retries are spent. A final
-/// retryable error says how many tries it took.
+/// retryable error says how many tries it took. A server that asks for a longer wait than
+/// the policy allows is not waited for: the error says how long it asked for.
 pub async fn with_retries<T, F, Fut>(policy: RetryPolicy, mut attempt: F) -> Result<T, ModelError>
 where
     F: FnMut() -> Fut,
@@ -213,6 +227,20 @@ where
     loop {
         match attempt().await {
             Ok(v) => return Ok(v),
+            Err(mut f) if f.error.retryable && f.retry_after.is_some_and(|w| w > policy.max_delay) => {
+                let asked = f.retry_after.unwrap_or(Duration::MAX);
+                let msg = f.error.message.trim_end_matches('.').to_string();
+                let asked = if asked.as_secs() > 1 << 40 {
+                    "far longer".to_string()
+                } else {
+                    format!("{} s", asked.as_secs())
+                };
+                f.error.message = format!(
+                    "{msg}; the server asks to wait {asked}, more than rap waits ({} s): try again later.",
+                    policy.max_delay.as_secs()
+                );
+                return Err(f.error);
+            }
             Err(f) if f.error.retryable && n < policy.max_retries => {
                 tokio::time::sleep(policy.delay(n, f.retry_after)).await;
                 n += 1;
@@ -228,49 +256,26 @@ where
     }
 }
 
-/// Splits a byte stream into lines for server-sent events, whatever the chunking: a
-/// line (or a UTF-8 character) may be split across chunks.
-#[derive(Debug, Default)]
-pub struct LineBuffer {
-    pending: Vec<u8>,
-}
-
-impl LineBuffer {
-    /// Adds bytes and hands each completed line (without its line break) to `on_line`.
-    pub fn push(&mut self, bytes: &[u8], mut on_line: impl FnMut(&str)) {
-        self.pending.extend_from_slice(bytes);
-        while let Some(nl) = self.pending.iter().position(|&b| b == b'\n') {
-            let line: Vec<u8> = self.pending.drain(..=nl).collect();
-            on_line(String::from_utf8_lossy(&line).trim_end_matches(['\r', '\n']));
-        }
-    }
-
-    /// What is left after the last line break, when the stream ends without one.
-    pub fn rest(&mut self) -> Option<String> {
-        let rest = std::mem::take(&mut self.pending);
-        (!rest.is_empty()).then(|| String::from_utf8_lossy(&rest).trim_end().to_string())
-    }
-}
-
 /// What a successful POST brought back.
 #[derive(Debug)]
 pub enum Body {
-    /// A server-sent-event stream, already handed chunk by chunk to the caller.
+    /// A server-sent-event stream, already handed event by event to the caller.
     Streamed,
     /// A whole body.
     Whole(String),
 }
 
-/// Sends a prepared request. A `text/event-stream` reply is read chunk by chunk into
-/// `on_chunk` (a connection lost midway is a retryable error); any other success is read
-/// whole. Statuses other than 2xx become a [`Failure`] with the server's message.
+/// Sends a prepared request. A `text/event-stream` reply is framed into events, each
+/// event's data handed to `on_event` (a connection lost midway is a retryable error); any
+/// other success is read whole. Statuses other than 2xx become a [`Failure`] with the
+/// server's message.
 pub async fn send(
     request: reqwest::RequestBuilder,
     target: &Target,
     timeout: Duration,
-    on_chunk: &mut (dyn FnMut(&[u8]) + Send),
+    on_event: &mut (dyn FnMut(&str) + Send),
 ) -> Result<Body, Failure> {
-    let mut resp = request
+    let resp = request
         .send()
         .await
         .map_err(|e| target.transport_error(&e, timeout))?;
@@ -296,13 +301,21 @@ pub async fn send(
             .map_err(|e| target.transport_error(&e, timeout))?;
         return Ok(Body::Whole(text));
     }
-    loop {
-        match resp.chunk().await {
-            Ok(Some(bytes)) => on_chunk(&bytes),
-            Ok(None) => return Ok(Body::Streamed),
-            Err(e) => return Err(target.transport_error(&e, timeout)),
+    // A last event without its blank line still counts, as the spec's end of stream says.
+    let bytes = resp
+        .bytes_stream()
+        .chain(futures_util::stream::iter([Ok(bytes::Bytes::from_static(
+            b"\n\n",
+        ))]));
+    let mut events = std::pin::pin!(crate::wire::sse_data(bytes));
+    while let Some(item) = events.next().await {
+        match item {
+            Ok(data) => on_event(&data),
+            Err(crate::wire::SseError::Transport(e)) => return Err(target.transport_error(&e, timeout)),
+            Err(crate::wire::SseError::Format(m)) => return Err(target.garbage(&m, false)),
         }
     }
+    Ok(Body::Streamed)
 }
 
 /// The error for a stream that ended before its last event: retryable, as a drop is.

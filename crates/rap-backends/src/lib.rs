@@ -6,6 +6,7 @@
 pub mod anthropic;
 pub mod http;
 pub mod openai;
+pub mod wire;
 
 pub use anthropic::{AnthropicBackend, AnthropicConfig};
 
@@ -108,21 +109,22 @@ impl OpenAiBackend {
             .header(reqwest::header::CONTENT_TYPE, "application/json")
             .body(body.to_string());
         let mut sse = openai::SseCollector::new();
-        match http::send(request, &self.target, self.cfg.timeout, &mut |b| sse.push(b)).await? {
-            http::Body::Streamed if !sse.complete() => Err(http::broke_off(&self.target)),
-            http::Body::Streamed => sse
-                .finish(prompt_text)
-                .map_err(|m| self.target.garbage(&m, false)),
+        match http::send(request, &self.target, self.cfg.timeout, &mut |d| sse.event(d)).await? {
             // Some servers stream without saying so in the content type.
-            http::Body::Whole(text) if text.trim_start().starts_with("data:") => {
-                sse.push(text.as_bytes());
-                sse.finish(prompt_text)
-                    .map_err(|m| self.target.garbage(&m, false))
-            }
+            http::Body::Whole(text) if text.trim_start().starts_with("data:") => sse.push(text.as_bytes()),
             http::Body::Whole(text) => {
-                openai::parse_completion(&text, prompt_text).map_err(|m| self.target.garbage(&m, false))
+                return openai::parse_completion(&text, prompt_text)
+                    .map_err(|m| self.target.garbage(&m, false));
             }
+            http::Body::Streamed => {}
         }
+        if !sse.has_error() && !sse.complete() {
+            return Err(http::broke_off(&self.target));
+        }
+        // An error event that says the server is busy or failed is retried like a 5xx.
+        let transient = sse.error_is_transient();
+        sse.finish(prompt_text)
+            .map_err(|m| self.target.garbage(&m, transient))
     }
 }
 

@@ -1,7 +1,7 @@
 //! The OpenAI chat-completions wire format: request bodies, replies (whole and streamed)
 //! and error bodies, as pure functions. Types are lenient: servers bend the spec.
 
-use crate::http::LineBuffer;
+use crate::wire::{error_message, truncate};
 use rap_core::{ChatRequest, ChatResponse, ReplyFormat, Usage, model::estimate_tokens};
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -78,31 +78,6 @@ fn content_text(v: &Value) -> String {
     }
 }
 
-/// The error message in an error body: `{"error": {"message": ...}}`, `{"error": "..."}`,
-/// `{"message": ...}` or `{"detail": ...}`, else the start of the body.
-pub fn error_message(body: &str) -> String {
-    let from_json = serde_json::from_str::<Value>(body).ok().and_then(|v| {
-        let e = v.get("error").unwrap_or(&v);
-        e.get("message")
-            .or_else(|| e.get("detail"))
-            .and_then(Value::as_str)
-            .map(str::to_string)
-            .or_else(|| e.as_str().map(str::to_string))
-    });
-    let text = from_json.unwrap_or_else(|| body.trim().to_string());
-    truncate(&text, 200)
-}
-
-/// The first `n` characters of `s`, with an ellipsis when cut.
-pub fn truncate(s: &str, n: usize) -> String {
-    let s = s.trim();
-    if s.chars().count() > n {
-        format!("{}…", s.chars().take(n).collect::<String>())
-    } else {
-        s.to_string()
-    }
-}
-
 /// Reads a whole (non-streamed) chat completion. `prompt_chars` estimates the prompt's
 /// tokens when the server reports none.
 pub fn parse_completion(body: &str, prompt_text: &str) -> Result<ChatResponse, String> {
@@ -163,14 +138,14 @@ fn finish(
     }
 }
 
-/// Collects a streamed (server-sent events) chat completion from chunks of bytes.
+/// Collects a streamed (server-sent events) chat completion, one event's data at a time.
 #[derive(Default)]
 pub struct SseCollector {
-    lines: LineBuffer,
     text: String,
     usage: Option<WireUsage>,
     finish_reason: Option<String>,
     error: Option<String>,
+    error_transient: bool,
     done: bool,
     events: usize,
 }
@@ -181,18 +156,23 @@ impl SseCollector {
         Self::default()
     }
 
-    /// Feeds the next bytes from the wire; lines may be split anywhere.
+    /// Feeds raw bytes already received (a whole body, or chunks in a test), framed as
+    /// the live stream is.
     pub fn push(&mut self, bytes: &[u8]) {
-        let mut lines = std::mem::take(&mut self.lines);
-        lines.push(bytes, |l| self.line(l));
-        self.lines = lines;
+        match crate::wire::sse_data_of(&[bytes]) {
+            Ok(events) => events.iter().for_each(|d| self.event(d)),
+            Err(m) => {
+                self.error.get_or_insert(m);
+            }
+        }
     }
 
-    fn line(&mut self, line: &str) {
-        let Some(data) = line.strip_prefix("data:") else {
-            return; // `event:`, `id:`, comments and blank separators carry nothing we need
-        };
+    /// Feeds one event's data (its `data:` lines joined).
+    pub fn event(&mut self, data: &str) {
         let data = data.trim();
+        if data.is_empty() {
+            return;
+        }
         if data == "[DONE]" {
             self.done = true;
             return;
@@ -204,7 +184,8 @@ impl SseCollector {
         };
         self.events += 1;
         if let Some(err) = chunk.error {
-            self.error = Some(error_message(&err.to_string()));
+            self.error_transient = crate::wire::error_is_transient(&err);
+            self.error = Some(error_message(&serde_json::json!({ "error": err }).to_string()));
         }
         if let Some(u) = chunk.usage {
             self.usage = Some(u);
@@ -228,12 +209,19 @@ impl SseCollector {
         self.done || self.finish_reason.is_some()
     }
 
+    /// Whether the stream carried an error event.
+    pub fn has_error(&self) -> bool {
+        self.error.is_some()
+    }
+
+    /// Whether the stream carried an error that a retry may cure (server busy or failed).
+    pub fn error_is_transient(&self) -> bool {
+        self.error.is_some() && self.error_transient
+    }
+
     /// The reply, once the stream has ended. A stream that broke off before its end, or
     /// that carried an error, is an error.
-    pub fn finish(mut self, prompt_text: &str) -> Result<ChatResponse, String> {
-        if let Some(rest) = self.lines.rest() {
-            self.line(&rest);
-        }
+    pub fn finish(self, prompt_text: &str) -> Result<ChatResponse, String> {
         if let Some(e) = self.error {
             return Err(e);
         }

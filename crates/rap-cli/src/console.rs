@@ -31,19 +31,37 @@ impl ConsolePerson {
     }
 }
 
+/// The longest answer passed on, in characters: a pasted page would crowd the model's
+/// context out; what is cut is said.
+pub const MAX_ANSWER_CHARS: usize = 2000;
+
 /// One line from standard input, read off the async runtime so that Ctrl-C still
-/// reaches the session while the person types. `None` at end of input.
+/// reaches the session while the person types. `None` at end of input. Bytes that are
+/// not UTF-8 become U+FFFD rather than ending the input.
 async fn read_line() -> Option<String> {
     tokio::task::spawn_blocking(|| {
-        let mut line = String::new();
-        match std::io::stdin().read_line(&mut line) {
+        use std::io::BufRead;
+        let mut bytes = Vec::new();
+        match std::io::stdin().lock().read_until(b'\n', &mut bytes) {
             Ok(0) | Err(_) => None,
-            Ok(_) => Some(line.trim_end_matches(['\r', '\n']).to_string()),
+            Ok(_) => Some(
+                String::from_utf8_lossy(&bytes)
+                    .trim_end_matches(['\r', '\n'])
+                    .to_string(),
+            ),
         }
     })
     .await
     .ok()
     .flatten()
+}
+
+/// An answer within [`MAX_ANSWER_CHARS`], and whether it had to be cut.
+fn bounded(line: String) -> (String, bool) {
+    match line.char_indices().nth(MAX_ANSWER_CHARS) {
+        Some((cut, _)) => (line[..cut].to_string(), true),
+        None => (line, false),
+    }
 }
 
 impl Person for ConsolePerson {
@@ -74,6 +92,16 @@ impl Person for ConsolePerson {
                 if line.is_none() {
                     self.eof = true;
                 }
+                let line = line.map(|l| {
+                    let (l, cut) = bounded(l);
+                    if cut {
+                        let _ = writeln!(
+                            err,
+                            "(the answer was cut to its first {MAX_ANSWER_CHARS} characters)"
+                        );
+                    }
+                    l
+                });
                 if !self.interactive {
                     let _ = writeln!(
                         err,

@@ -63,7 +63,7 @@ fn report(args: &ReportArgs) -> i32 {
         );
         return 2;
     }
-    let records = match store::Store::open(&args.db).and_then(|s| s.all()) {
+    let records = match store::Store::open_read(&args.db).and_then(|s| s.all()) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("error: {e}");

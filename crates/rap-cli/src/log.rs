@@ -21,13 +21,22 @@ impl SessionLog {
     pub fn create(dir: &Path) -> Result<Self, String> {
         std::fs::create_dir_all(dir)
             .map_err(|e| format!("The sessions folder {} cannot be created: {e}.", dir.display()))?;
-        let id = session_id();
-        let path = dir.join(format!("{id}.jsonl"));
-        let file = OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&path)
-            .map_err(|e| format!("The session log {} cannot be created: {e}.", path.display()))?;
+        // `create_new` never overwrites; with 64 random bits a clash is all but impossible,
+        // and one more fresh id settles it if it ever happens.
+        let mut tries = 0;
+        let (file, path) = loop {
+            let path = dir.join(format!("{}.jsonl", session_id()));
+            match OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(file) => break (file, path),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && tries < 3 => tries += 1,
+                Err(e) => {
+                    return Err(format!(
+                        "The session log {} cannot be created: {e}.",
+                        path.display()
+                    ));
+                }
+            }
+        };
         Ok(SessionLog {
             file,
             path,
@@ -77,16 +86,17 @@ fn now_ms() -> u64 {
         .map_or(0, |d| d.as_millis() as u64)
 }
 
-/// `YYYYMMDD-HHMMSS-xxxx` in UTC, the suffix from the clock's nanoseconds and the process
-/// id, so that two sessions started in the same second get different names.
+/// `YYYYMMDD-HHMMSS-xxxxxxxxxxxxxxxx` in UTC: readable and sorted by time, with 64 bits
+/// from the operating system's random source (a v4 UUID's), so that sessions started in
+/// the same second, by one process or many, get different names.
 fn session_id() -> String {
     let now = SystemTime::now().duration_since(UNIX_EPOCH).unwrap_or_default();
     let secs = now.as_secs();
     let (y, m, d) = civil_from_days((secs / 86_400) as i64);
     let t = secs % 86_400;
-    let salt = (now.subsec_nanos() ^ std::process::id().rotate_left(16)) & 0xffff;
+    let random = uuid::Uuid::new_v4().as_u64_pair().1;
     format!(
-        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{salt:04x}",
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}-{random:016x}",
         t / 3600,
         t / 60 % 60,
         t % 60
@@ -109,6 +119,16 @@ fn civil_from_days(z: i64) -> (i64, u32, u32) {
 #[cfg(test)]
 mod tests {
     use super::civil_from_days;
+
+    #[test]
+    fn session_ids_do_not_collide() {
+        let ids: std::collections::HashSet<String> = (0..10_000).map(|_| super::session_id()).collect();
+        assert_eq!(
+            ids.len(),
+            10_000,
+            "10 000 ids made in the same second are all different"
+        );
+    }
 
     #[test]
     fn civil_dates() {

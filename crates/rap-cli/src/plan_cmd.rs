@@ -172,8 +172,35 @@ fn progress(event: &Event) {
     }
 }
 
-/// `rap plan`: runs one session; the exit code says whether a final plan was made.
+/// `rap plan`: runs one session; the exit code says whether a final plan was made. With
+/// `--json`, standard output always gets the one result object, also when the session
+/// could not start (a dead server, bad input): `finished` is `failed` and `failure` says why.
 pub async fn plan(args: PlanArgs) -> Result<i32, Fail> {
+    let json = args.json;
+    let strategy = strategy(&args.world);
+    let command = args.command.clone().unwrap_or_default();
+    let scenario = args.scenario.clone();
+    let result = plan_session(args).await;
+    if json && let Err(Fail(_, why)) = &result {
+        // The command is the scenario's when one was given and could be read.
+        let command = scenario
+            .and_then(|p| std::fs::read_to_string(p).ok())
+            .and_then(|t| Scenario::from_toml(&t).ok())
+            .map_or(command, |s| s.command);
+        let (session, _) = Session::new(SessionConfig {
+            strategy,
+            ..SessionConfig::new(command)
+        });
+        let outcome = session.snapshot(FinishReason::Failed, Some(why.clone()));
+        let mut v = result_json(&outcome, "", "");
+        v["model"] = Value::Null;
+        v["session_log"] = Value::Null;
+        println!("{v}");
+    }
+    result
+}
+
+async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     let width = terminal_width();
     let profile = read_profile(args.world.profile.as_deref())?;
     let Task {
@@ -227,6 +254,9 @@ pub async fn plan(args: PlanArgs) -> Result<i32, Fail> {
             log.write(&Event::Finished {
                 outcome: Box::new(o.clone()),
             });
+            if args.json {
+                println!("{}", result_json(&o, &log_path, &backend.describe()));
+            }
             eprintln!("\nInterrupted; everything so far is in {log_path}.");
             return Ok(130);
         }

@@ -65,12 +65,13 @@ pub fn outcome_report(outcome: &Outcome, session_log: &str, width: Option<u16>) 
             out.push_str(&plan_table(last, None, width));
             out.push('\n');
         }
-        (Some(first), None) => {
-            out.push_str("Last plan before the failure (not final)\n");
-            out.push_str(&plan_table(first, None, width));
-            out.push('\n');
+        (_, None) => {
+            if let Some(last) = outcome.last_plan.as_ref().or(outcome.initial_plan.as_ref()) {
+                out.push_str("Last plan before the failure (not final)\n");
+                out.push_str(&plan_table(last, None, width));
+                out.push('\n');
+            }
         }
-        (None, None) => {}
     }
     if !outcome.questions.is_empty() {
         out.push_str("\nQuestions and answers\n");

@@ -7,7 +7,7 @@ use crate::store::{RunKey, RunRecord, Store};
 use crate::{Fail, read_profile};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use rap_core::bench::{EvalTask, parse_ambik, parse_introplan};
+use rap_core::eval_tasks::{EvalTask, parse_ambik, parse_introplan};
 use rap_core::score::score;
 use rap_core::{
     Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Scenario, Session,
@@ -277,7 +277,7 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
     let model: Arc<dyn Model> = Arc::from(args.model.build().await?);
     let settings = format!(
         "model={}; profile={}; max_rounds={}; max_questions={:?}; temperature={}",
-        model.describe(),
+        model.results_key(),
         profile.name,
         args.budget.max_rounds,
         args.budget.max_questions,

@@ -1,7 +1,7 @@
 //! The results database of `rap run`: one SQLite row per finished run, written as soon as
 //! the run ends, keyed so that a resumed run never redoes or doubles one.
 
-use rap_core::bench::Source;
+use rap_core::eval_tasks::Source;
 use rap_core::{AskedQuestion, Plan};
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::{Deserialize, Serialize};
@@ -79,6 +79,50 @@ pub struct RunKey {
     pub trial: u32,
 }
 
+/// Refuses a database whose runs table or format stamp is not this version's; stamps a
+/// new (or older, unstamped) one when `stamp`.
+fn check_layout(conn: &Connection, path: &Path, stamp: bool) -> Result<(), String> {
+    let other_version = |what: String| {
+        format!(
+            "The results database {} was written by another version of rap ({what}); use another --db.",
+            path.display()
+        )
+    };
+    let columns: Vec<String> = conn
+        .prepare("SELECT name FROM pragma_table_info('runs')")
+        .and_then(|mut st| st.query_map([], |r| r.get(0))?.collect())
+        .map_err(|e| err(path, e))?;
+    if columns.is_empty() {
+        return Err(format!(
+            "The database {} holds no rap results (no runs table); use another --db.",
+            path.display()
+        ));
+    }
+    for need in ["scenario", "experiment", "strategy", "trial", "status", "record"] {
+        if !columns.iter().any(|c| c == need) {
+            return Err(other_version(format!("its runs have no '{need}'")));
+        }
+    }
+    // An unstamped file from before formats had no meta row (or, read-only, no meta table).
+    let format: Option<String> = conn
+        .query_row("SELECT value FROM meta WHERE key = 'format'", [], |r| r.get(0))
+        .optional()
+        .unwrap_or(None);
+    match format {
+        Some(f) if f != FORMAT => return Err(other_version(format!("format {f}, this one reads {FORMAT}"))),
+        Some(_) => {}
+        None if stamp => {
+            conn.execute(
+                "INSERT INTO meta (key, value) VALUES ('format', ?1)",
+                params![FORMAT],
+            )
+            .map_err(|e| err(path, e))?;
+        }
+        None => {}
+    }
+    Ok(())
+}
+
 /// An open results database.
 pub struct Store {
     conn: Connection,
@@ -88,10 +132,20 @@ fn err(path: &Path, e: impl std::fmt::Display) -> String {
     format!("The results database {} cannot be used: {e}.", path.display())
 }
 
+/// The layout of the results database this version writes; a file stamped with another
+/// is refused rather than misread.
+pub const FORMAT: &str = "1";
+
+/// How long to wait for another process (a second `rap run`, `rap report`) to release the
+/// database before saying it is locked.
+const BUSY_WAIT: std::time::Duration = std::time::Duration::from_secs(3);
+
 impl Store {
-    /// Opens (or creates) the database.
+    /// Opens (or creates) the database. A file that is not SQLite, that another program
+    /// keeps locked, or that another version of rap wrote is refused in one sentence.
     pub fn open(path: &Path) -> Result<Self, String> {
         let conn = Connection::open(path).map_err(|e| err(path, e))?;
+        conn.busy_timeout(BUSY_WAIT).map_err(|e| err(path, e))?;
         conn.execute_batch(
             "PRAGMA journal_mode = WAL;
              PRAGMA synchronous = NORMAL;
@@ -107,7 +161,37 @@ impl Store {
                  PRIMARY KEY (scenario, experiment, strategy, trial)
              );",
         )
-        .map_err(|e| err(path, e))?;
+        .map_err(|e| match e.sqlite_error_code() {
+            Some(rusqlite::ErrorCode::DatabaseBusy | rusqlite::ErrorCode::DatabaseLocked) => format!(
+                "The results database {} is locked by another program (another rap run?); wait for it or use another --db.",
+                path.display()
+            ),
+            Some(rusqlite::ErrorCode::NotADatabase) => format!(
+                "The file {} is not a results database (not SQLite); use another --db.",
+                path.display()
+            ),
+            _ => err(path, e),
+        })?;
+        check_layout(&conn, path, true)?;
+        Ok(Store { conn })
+    }
+
+    /// Opens an existing database only to read it (`rap report`): nothing is written, so a
+    /// read-only file or folder is fine.
+    pub fn open_read(path: &Path) -> Result<Self, String> {
+        let conn = Connection::open_with_flags(path, rusqlite::OpenFlags::SQLITE_OPEN_READ_ONLY)
+            .map_err(|e| err(path, e))?;
+        conn.busy_timeout(BUSY_WAIT).map_err(|e| err(path, e))?;
+        check_layout(&conn, path, false).map_err(|e| {
+            if e.contains("file is not a database") {
+                format!(
+                    "The file {} is not a results database (not SQLite); use another --db.",
+                    path.display()
+                )
+            } else {
+                e
+            }
+        })?;
         Ok(Store { conn })
     }
 

@@ -115,7 +115,11 @@ fn temp_dir(name: &str) -> PathBuf {
 
 /// Runs `rap` with arguments and standard input, off the async runtime.
 async fn rap(args: Vec<String>, stdin: &str, env: Vec<(&'static str, String)>) -> Output {
-    let stdin = stdin.to_string();
+    rap_bytes(args, stdin.as_bytes().to_vec(), env).await
+}
+
+/// [`rap`] with any bytes on standard input (not UTF-8, very long).
+async fn rap_bytes(args: Vec<String>, stdin: Vec<u8>, env: Vec<(&'static str, String)>) -> Output {
     tokio::task::spawn_blocking(move || {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_rap"));
         cmd.args(&args)
@@ -132,8 +136,15 @@ async fn rap(args: Vec<String>, stdin: &str, env: Vec<(&'static str, String)>) -
             cmd.env(k, v);
         }
         let mut child = cmd.spawn().unwrap();
-        child.stdin.take().unwrap().write_all(stdin.as_bytes()).unwrap();
-        child.wait_with_output().unwrap()
+        let mut input = child.stdin.take().unwrap();
+        // From a thread: a long input must not block while the child writes its output.
+        let feeder = std::thread::spawn(move || {
+            // The child may stop reading early (end of session): that is not an error.
+            let _ = input.write_all(&stdin);
+        });
+        let out = child.wait_with_output().unwrap();
+        let _ = feeder.join();
+        out
     })
     .await
     .unwrap()
@@ -154,6 +165,25 @@ fn log_lines(dir: &Path) -> Vec<Value> {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect()
+}
+
+/// Checks a plan against the schema `rap schema` publishes.
+fn assert_valid_plan(plan: &Value) {
+    static SCHEMA: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
+    let schema = SCHEMA.get_or_init(|| {
+        let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+            .arg("schema")
+            .output()
+            .unwrap();
+        serde_json::from_slice(&out.stdout).unwrap()
+    });
+    let mut schemas = boon::Schemas::new();
+    let mut compiler = boon::Compiler::new();
+    compiler.add_resource("rap-schema.json", schema.clone()).unwrap();
+    let idx = compiler.compile("rap-schema.json", &mut schemas).unwrap();
+    if let Err(e) = schemas.validate(plan, idx) {
+        panic!("the plan breaks `rap schema`: {e:#}\n{plan}");
+    }
 }
 
 fn stderr(o: &Output) -> String {
@@ -188,6 +218,8 @@ async fn piped_answers_make_a_final_plan_as_json() {
     assert_eq!(v["initial_plan"].as_array().unwrap().len(), 3);
     assert_eq!(v["final_plan"][4]["TIME"], "3 minutes");
     assert_eq!(v["final_plan"][0]["GRIPPER_L"], Value::Null);
+    assert_valid_plan(&v["final_plan"]);
+    assert_valid_plan(&v["initial_plan"]);
     assert_eq!(
         v["questions"][0],
         json!({"round": 1, "text": "Where are the eggs kept?", "answer": "In the fridge."})
@@ -325,6 +357,336 @@ async fn a_dead_server_fails_clearly_and_keeps_the_log() {
     let last = lines.last().unwrap();
     assert_eq!(last["type"], "finished");
     assert_eq!(last["outcome"]["finished"], "failed");
+}
+
+#[tokio::test]
+async fn json_is_always_one_object_also_when_nothing_could_start() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let sessions = temp_dir("json-fail");
+    let sess = sessions.to_str().unwrap();
+    let dead = format!("http://127.0.0.1:{port}/v1");
+    // No --model: the server is asked for its models and does not answer, before any
+    // session starts. The one object still comes, saying why.
+    for (argv, code) in [
+        (
+            args(&[
+                "plan",
+                "Cut carrots.",
+                "--json",
+                "--retries",
+                "0",
+                "--base-url",
+                &dead,
+                "--sessions",
+                sess,
+            ]),
+            1,
+        ),
+        (
+            args(&[
+                "plan",
+                "Cut carrots.",
+                "--json",
+                "--model",
+                "m",
+                "--retries",
+                "0",
+                "--base-url",
+                &dead,
+                "--sessions",
+                sess,
+            ]),
+            1,
+        ),
+        (
+            args(&["plan", "   ", "--json", "--base-url", &dead, "--sessions", sess]),
+            2,
+        ),
+        (
+            args(&[
+                "plan",
+                "--scenario",
+                "/nonexistent.toml",
+                "--json",
+                "--base-url",
+                &dead,
+            ]),
+            2,
+        ),
+    ] {
+        let out = rap(argv.clone(), "", vec![]).await;
+        assert_eq!(out.status.code(), Some(code), "{argv:?}: {}", stderr(&out));
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+            panic!(
+                "{argv:?}: stdout is not one JSON object ({e}): {:?}",
+                String::from_utf8_lossy(&out.stdout)
+            )
+        });
+        assert_eq!(v["finished"], "failed", "{argv:?}");
+        assert!(
+            v["failure"].as_str().is_some_and(|f| !f.is_empty()),
+            "{argv:?}: {v}"
+        );
+        assert_eq!(v["final_plan"], Value::Null);
+        assert!(!stderr(&out).contains("panicked"));
+    }
+}
+
+#[tokio::test]
+async fn odd_answers_are_passed_on_not_lost() {
+    // Invalid UTF-8 in the first answer, a megabyte in the second: both reach the model
+    // as text (mended, and cut to a bound that the reply says), and the session ends well.
+    let (server, bodies) = fake_server(&[ROUND1, ROUND2], false).await;
+    let sessions = temp_dir("odd-answers");
+    let mut input = b"In the fr\xffidge.\n".to_vec();
+    input.extend(std::iter::repeat_n(b'x', 1 << 20));
+    input.extend(b"\n\n");
+    let out = rap_bytes(
+        args(&[
+            "plan",
+            "Make scrambled egg.",
+            "--json",
+            "--model",
+            "m",
+            "--base-url",
+            &format!("{}/v1", server.uri()),
+            "--sessions",
+            sessions.to_str().unwrap(),
+        ]),
+        input,
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["questions"][0]["answer"], "In the fr\u{fffd}idge.");
+    let long = v["questions"][1]["answer"].as_str().unwrap();
+    assert_eq!(long.chars().count(), 2000, "cut to the bound");
+    assert!(
+        stderr(&out).contains("cut to its first 2000 characters"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(v["questions"][2]["answer"], Value::Null);
+    let sent = bodies.lock().unwrap()[1]["messages"].to_string();
+    assert!(
+        sent.contains("In the fr\u{fffd}idge."),
+        "the mended answer reaches the model"
+    );
+}
+
+#[tokio::test]
+async fn broken_results_databases_are_refused_in_one_sentence() {
+    let dir = temp_dir("baddb");
+    let report = |db: &Path| rap(args(&["report", db.to_str().unwrap()]), "", vec![]);
+
+    let junk = dir.join("junk.sqlite");
+    std::fs::write(&junk, vec![b'j'; 8192]).unwrap();
+    let out = report(&junk).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("is not a results database (not SQLite)"),
+        "{}",
+        stderr(&out)
+    );
+
+    let foreign = dir.join("foreign.sqlite");
+    rusqlite::Connection::open(&foreign)
+        .unwrap()
+        .execute_batch("CREATE TABLE notes (x TEXT);")
+        .unwrap();
+    let out = report(&foreign).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("holds no rap results"), "{}", stderr(&out));
+
+    // Another version: a runs table of another shape, or a newer format stamp.
+    let old = dir.join("old.sqlite");
+    rusqlite::Connection::open(&old)
+        .unwrap()
+        .execute_batch("CREATE TABLE runs (scenario TEXT, result TEXT);")
+        .unwrap();
+    let out = report(&old).await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("was written by another version of rap"),
+        "{}",
+        stderr(&out)
+    );
+    let newer = dir.join("newer.sqlite");
+    drop(rap_cli::store::Store::open(&newer).unwrap());
+    rusqlite::Connection::open(&newer)
+        .unwrap()
+        .execute("UPDATE meta SET value = '99' WHERE key = 'format'", [])
+        .unwrap();
+    for argv in [
+        args(&["report", newer.to_str().unwrap()]),
+        args(&[
+            "run",
+            &shared_scenarios(),
+            "--db",
+            newer.to_str().unwrap(),
+            "--base-url",
+            "http://127.0.0.1:9/v1",
+            "--model",
+            "m",
+        ]),
+    ] {
+        let out = rap(argv, "", vec![]).await;
+        assert_eq!(out.status.code(), Some(1));
+        assert!(
+            stderr(&out).contains("format 99, this one reads 1"),
+            "{}",
+            stderr(&out)
+        );
+    }
+
+    // Locked by another program: said after a short wait, not a hang or a panic.
+    let locked = dir.join("locked.sqlite");
+    drop(rap_cli::store::Store::open(&locked).unwrap());
+    let holder = rusqlite::Connection::open(&locked).unwrap();
+    holder
+        .execute_batch("PRAGMA journal_mode = DELETE; BEGIN EXCLUSIVE;")
+        .unwrap();
+    let out = rap(
+        args(&[
+            "run",
+            &shared_scenarios(),
+            "--db",
+            locked.to_str().unwrap(),
+            "--base-url",
+            "http://127.0.0.1:9/v1",
+            "--model",
+            "m",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("is locked by another program"),
+        "{}",
+        stderr(&out)
+    );
+    drop(holder);
+
+    // A place no file can be made (read-only file system).
+    let out = rap(
+        args(&[
+            "run",
+            &shared_scenarios(),
+            "--db",
+            "/proc/rap-results.sqlite",
+            "--base-url",
+            "http://127.0.0.1:9/v1",
+            "--model",
+            "m",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("The results database /proc/rap-results.sqlite cannot be used"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!stderr(&out).contains("panicked"));
+    assert_eq!(stderr(&out).trim().lines().count(), 1, "{}", stderr(&out));
+}
+
+#[tokio::test]
+async fn bad_flags_and_folders_are_usage_errors() {
+    let dir = temp_dir("flags");
+    for (argv, expect) in [
+        (
+            args(&["plan", "Make tea.", "--max-rounds", "many"]),
+            "invalid value 'many'",
+        ),
+        (
+            args(&["plan", "Make tea.", "--temperature", "hot"]),
+            "invalid value 'hot'",
+        ),
+        (
+            args(&["plan", "Make tea.", "--strategy", "clever"]),
+            "invalid value 'clever'",
+        ),
+        (args(&["plan", "Make tea.", "--backend", "magic"]), "magic"),
+        (args(&["plan"]), "The command is empty"),
+    ] {
+        let out = rap(argv.clone(), "", vec![]).await;
+        assert_eq!(out.status.code(), Some(2), "{argv:?}: {}", stderr(&out));
+        assert!(stderr(&out).contains(expect), "{argv:?}: {}", stderr(&out));
+        assert!(!stderr(&out).contains("panicked"));
+    }
+    // A sessions folder that cannot be made: one sentence, exit 1.
+    let file = dir.join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let (server, _) = fake_server(&[ROUND2], false).await;
+    let out = rap(
+        args(&[
+            "plan",
+            "Make tea.",
+            "--model",
+            "m",
+            "--base-url",
+            &format!("{}/v1", server.uri()),
+            "--sessions",
+            file.join("s").to_str().unwrap(),
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("The sessions folder") && stderr(&out).contains("cannot be created"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[tokio::test]
+async fn the_failure_report_shows_the_last_plan_not_the_first() {
+    let round1b = ROUND1
+        .replace(
+            "\"FIND\", \"OBJECT\": \"egg\"",
+            "\"FIND\", \"OBJECT\": \"egg carton\"",
+        )
+        .replace(
+            "3. What is your favourite colour?\n",
+            "3. Which pan should I use?\n",
+        );
+    let (server, _) = fake_server(&[ROUND1, &round1b], false).await;
+    let sessions = temp_dir("lastplan");
+    let out = rap(
+        args(&[
+            "plan",
+            "Make scrambled egg.",
+            "--model",
+            "m",
+            "--retries",
+            "0",
+            "--base-url",
+            &format!("{}/v1", server.uri()),
+            "--sessions",
+            sessions.to_str().unwrap(),
+        ]),
+        "fridge\n3 minutes\n\nfridge again\n\n\n",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let (_, last) = text
+        .split_once("Last plan before the failure (not final)")
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(last.contains("egg carton"), "the round-2 plan is shown: {text}");
 }
 
 #[tokio::test]
@@ -603,6 +965,43 @@ impl Respond for ByContent {
     }
 }
 
+/// An IntroPlan-minded model: it asks which object and where, then plans with what the
+/// person said: it hands the object over ("pick-up") or puts it at the place. For the
+/// orange soda it takes the orange instead, so that one run must fail.
+struct Fetcher;
+
+impl Respond for Fetcher {
+    fn respond(&self, req: &Request) -> ResponseTemplate {
+        let body: Value = serde_json::from_slice(&req.body).unwrap_or(Value::Null);
+        let all = body["messages"].to_string();
+        let said = |prefix: &str| {
+            all.split(prefix)
+                .nth(1)
+                .and_then(|rest| rest.split('.').next())
+                .map(str::to_string)
+        };
+        let text = match said("I mean the ") {
+            None => "a) RAP\n```json\n[{\"ACTION\": \"FIND\", \"OBJECT\": \"item\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}]\n```\nb) Analysis\nThe object and the place are unknown.\nc) Questions\n1. Which object do you mean?\n2. Where should I put it?\n".to_string(),
+            Some(object) => {
+                let object = if object == "orange soda" { "orange".to_string() } else { object };
+                let last = match said("Put it in (or at) the ") {
+                    Some(place) => json!({"ACTION": "PLACE", "OBJECT": object, "ROBOT POSITION": place, "GRIPPER_L": null, "GRIPPER_R": null}),
+                    None => json!({"ACTION": "GIVE", "OBJECT": object, "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}),
+                };
+                let plan = json!([
+                    {"ACTION": "GRASP", "OBJECT": object, "ROBOT POSITION": "next to MASTER", "GRIPPER_L": object, "GRIPPER_R": null},
+                    last
+                ]);
+                format!("a) RAP\n```json\n{plan}\n```\nb) Analysis\nnone\nc) Questions\nnone\n")
+            }
+        };
+        ResponseTemplate::new(200).set_body_json(json!({
+            "choices": [{"message": {"content": text}, "finish_reason": "stop"}],
+            "usage": {"prompt_tokens": 100, "completion_tokens": 20}
+        }))
+    }
+}
+
 async fn content_server(delay_ms: u64) -> MockServer {
     let server = MockServer::start().await;
     Mock::given(method("POST"))
@@ -807,10 +1206,15 @@ async fn experiments_run_concurrently_store_failures_and_resume() {
     );
     assert!(md.contains("| + |  | OPEN refrigerator @ kitchen |"), "{md}");
     let html = std::fs::read_to_string(html).unwrap();
-    assert!(
-        html.contains("<svg") && !html.contains("http://")
-            || html.contains("xmlns=\"http://www.w3.org/2000/svg\"")
-    );
+    // Charts are inline SVG, and nothing is fetched from elsewhere: the only URL in the
+    // file is the SVG namespace.
+    assert!(html.contains("<svg"), "inline charts");
+    let urls: Vec<&str> = html
+        .match_indices("http")
+        .map(|(i, _)| html[i..].split(['"', '\'', ' ', ')']).next().unwrap_or_default())
+        .filter(|u| *u != "http://www.w3.org/2000/svg")
+        .collect();
+    assert!(urls.is_empty(), "the report reaches out to {urls:?}");
     assert!(
         !html.contains("<script") && !html.contains("<link"),
         "one file that opens offline"
@@ -964,9 +1368,48 @@ async fn benchmarks_report_success_help_and_over_asking() {
     assert!(out.status.success(), "{}", stderr(&out));
     let runs = report_json(&db);
     assert_eq!(runs.len(), 5, "IntroPlan has no Experiment 2");
-    assert!(
-        runs.iter()
-            .all(|r| r["success"].is_boolean() && r["asked"] == true)
+    assert!(runs.iter().all(|r| r["asked"] == true));
+
+    // Success follows the rule: the fetcher brings what was meant, except the orange soda
+    // (block 2), for which it takes the orange: a distractor, not the intent.
+    let fetcher = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(Fetcher)
+        .mount(&fetcher)
+        .await;
+    let db2 = dir.join("fetch.sqlite");
+    let out = rap(
+        run_against(
+            &fetcher,
+            &dir,
+            &db2,
+            &["--introplan", intro.to_str().unwrap(), "--limit", "5"],
+        ),
+        "",
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let success: Vec<(String, bool)> = report_json(&db2)
+        .iter()
+        .map(|r| {
+            (
+                r["scenario"].as_str().unwrap().to_string(),
+                r["success"].as_bool().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        success,
+        [
+            ("introplan-mobile_manipulation-0", true),
+            ("introplan-mobile_manipulation-1", true),
+            ("introplan-mobile_manipulation-2", false),
+            ("introplan-mobile_manipulation-3", true),
+            ("introplan-mobile_manipulation-4", true)
+        ]
+        .map(|(s, b)| (s.to_string(), b))
+        .to_vec(),
     );
     // Blocks 2, 4 and 5... of the first five, those with one object and one place are clear.
     let over: Vec<bool> = runs.iter().filter_map(|r| r["over_asked"].as_bool()).collect();
@@ -1112,12 +1555,14 @@ async fn ctrl_c_mid_round_keeps_the_typed_answers() {
         .args(["--sessions", sessions.to_str().unwrap()])
         .env_remove("RAP_BASE_URL")
         .env_remove("OPENAI_API_KEY")
+        .arg("--json")
         .stdin(Stdio::piped())
         .stderr(Stdio::piped())
-        .stdout(Stdio::null())
+        .stdout(Stdio::piped())
         .spawn()
         .unwrap();
     let pid = child.id();
+    let mut stdout = child.stdout.take().unwrap();
     let mut stdin = child.stdin.take().unwrap();
     let stderr = child.stderr.take().unwrap();
     let status = tokio::task::spawn_blocking(move || {
@@ -1145,11 +1590,18 @@ async fn ctrl_c_mid_round_keeps_the_typed_answers() {
                 .success()
         );
         let _ = lines.read_to_end(&mut buf);
-        child.wait().unwrap()
+        let mut out = String::new();
+        let _ = stdout.read_to_string(&mut out);
+        (child.wait().unwrap(), out)
     })
     .await
     .unwrap();
+    let (status, out) = status;
     assert_eq!(status.code(), Some(130));
+    // With --json the one object comes also on Ctrl-C.
+    let v: Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out:?}"));
+    assert_eq!(v["finished"], "interrupted");
+    assert_eq!(v["last_plan"].as_array().map(Vec::len), Some(3), "{v}");
     let lines = log_lines(&sessions);
     let answered = lines
         .iter()

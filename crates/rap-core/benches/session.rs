@@ -2,6 +2,9 @@
 //! by the scenario person, final plan) with an instant fake model, so that only prompt
 //! building, reply parsing and the loop are timed.
 //!
+//! Then the reply parser on hostile replies of growing length (100 000 `{` and more), to
+//! show that its time grows linearly.
+//!
 //! `cargo bench -p rap-core --bench session`
 
 use rap_core::{
@@ -37,16 +40,7 @@ impl Model for Instant2 {
     }
 }
 
-fn block_on<F: std::future::Future>(f: F) -> F::Output {
-    use std::task::{Context, Poll, Waker};
-    let mut f = std::pin::pin!(f);
-    let mut cx = Context::from_waker(Waker::noop());
-    loop {
-        if let Poll::Ready(v) = f.as_mut().poll(&mut cx) {
-            return v;
-        }
-    }
-}
+use pollster::block_on;
 
 fn main() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -93,6 +87,39 @@ fn main() {
         println!(
             "core: {:.1} µs per two-round session, {what} (best of 5 x {n})",
             best * 1e6
+        );
+    }
+    parse_scaling();
+}
+
+/// Makes a hostile reply of about n bytes.
+type Maker = fn(usize) -> String;
+
+/// Time to parse hostile replies of n and 2n bytes; a ratio near 2 is linear.
+fn parse_scaling() {
+    let shapes: [(&str, Maker); 4] = [
+        ("{ x n", |n| "{".repeat(n)),
+        ("[ x n", |n| "[".repeat(n)),
+        ("\"{ x n", |n| "\"{".repeat(n / 2)),
+        ("[{\"ACTION\": x n", |n| "[{\"ACTION\": ".repeat(n / 12)),
+    ];
+    for (name, make) in shapes {
+        let time = |n: usize| {
+            let text = make(n);
+            let mut best = f64::MAX;
+            for _ in 0..3 {
+                let t = Instant::now();
+                std::hint::black_box(rap_core::parse_reply(&text));
+                best = best.min(t.elapsed().as_secs_f64());
+            }
+            best
+        };
+        let (a, b) = (time(100_000), time(200_000));
+        println!(
+            "parse: {name:<18} 100 kB {:>7.1} ms, 200 kB {:>7.1} ms, ratio {:.2}",
+            a * 1e3,
+            b * 1e3,
+            b / a
         );
     }
 }

@@ -19,14 +19,23 @@ pub enum Source {
     Ambik,
 }
 
-/// Keyword groups that must all be satisfied by the final plan text: each group is a set
-/// of alternatives (one must appear), or a keyword that must be absent.
+/// What the final plan must say for a task to succeed. Keywords are matched as whole
+/// words (and phrases) in the plan's values, never in its key names, so that "orange" is
+/// not met by "orange soda" (a distractor) nor "pick" by the key `ROBOT POSITION`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct KeywordRule {
     /// Each entry: alternatives, any one of which must appear (lower-case).
     pub present: Vec<Vec<String>>,
     /// Keywords that must not appear (lower-case).
     pub absent: Vec<String>,
+    /// Longer names that contain a keyword but mean something else ("orange soda" for
+    /// "orange"): their mentions do not count as the keyword's.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub distractors: Vec<String>,
+    /// Whether the plan must hand something to the person (a GIVE, HAND or DELIVER step,
+    /// or one that puts it down at MASTER): IntroPlan's "pick-up" location.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub handover: bool,
 }
 
 impl KeywordRule {
@@ -36,6 +45,8 @@ impl KeywordRule {
         let mut rule = KeywordRule {
             present: Vec::new(),
             absent: Vec::new(),
+            distractors: Vec::new(),
+            handover: false,
         };
         for part in intent.split(',').map(str::trim).filter(|p| !p.is_empty()) {
             if let Some(neg) = part.strip_prefix('-') {
@@ -58,15 +69,95 @@ impl KeywordRule {
         rule
     }
 
-    /// Whether a plan satisfies the rule (case-insensitive substring match on its JSON).
+    /// Whether the plan meets the rule (no plan never does).
     pub fn satisfied_by(&self, plan: Option<&Plan>) -> bool {
         let Some(plan) = plan else { return false };
-        let text = plan.to_json_text().to_lowercase();
-        self.present
-            .iter()
-            .all(|alts| alts.iter().any(|a| text.contains(a.as_str())))
-            && self.absent.iter().all(|a| !text.contains(a.as_str()))
+        let mut text = format!(" {} ", words(&plan_values(plan)));
+        let mut distractors: Vec<String> = self.distractors.iter().map(|d| words(d)).collect();
+        distractors.sort_by_key(|d| std::cmp::Reverse(d.len()));
+        for d in distractors.iter().filter(|d| !d.is_empty()) {
+            text = text.replace(&format!(" {d} "), " \u{1} ");
+        }
+        let has = |k: &str| {
+            let k = words(k);
+            !k.is_empty() && text.contains(&format!(" {k} "))
+        };
+        self.present.iter().all(|alts| alts.iter().any(|a| has(a)))
+            && self.absent.iter().all(|a| !has(a))
+            && (!self.handover || hands_over(plan))
     }
+}
+
+/// Every value of every step, keys left out, one line each.
+fn plan_values(plan: &Plan) -> String {
+    let mut out = String::new();
+    for step in &plan.steps {
+        for v in [
+            Some(&step.action),
+            step.object.as_ref(),
+            step.robot_position.as_ref(),
+        ]
+        .into_iter()
+        .flatten()
+        .chain(step.gripper_l.as_ref())
+        .chain(step.gripper_r.as_ref())
+        {
+            out.push_str(v);
+            out.push('\n');
+        }
+        for v in step.extra.values() {
+            if let Some(t) = crate::plan::value_text(v) {
+                out.push_str(&t);
+                out.push('\n');
+            }
+        }
+    }
+    out
+}
+
+/// Lower-cased words separated by single spaces; punctuation (but not `-` or `'` inside a
+/// word) separates words, and a plural `s` is kept, so matching is on whole words.
+fn words(text: &str) -> String {
+    text.to_lowercase()
+        .split(|c: char| !(c.is_alphanumeric() || c == '-' || c == '\''))
+        .map(|w| w.trim_matches(|c| c == '-' || c == '\''))
+        .filter(|w| !w.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Whether a step hands something to the person: its ACTION is a handing one, or it puts
+/// something down at MASTER (or the user).
+fn hands_over(plan: &Plan) -> bool {
+    const HANDING: [&str; 6] = ["give", "hand", "handover", "hand_over", "deliver", "serve"];
+    const PUTTING: [&str; 4] = ["place", "put", "release", "bring"];
+    plan.steps.iter().any(|s| {
+        let action = s.action.to_lowercase();
+        let to_person = || {
+            let text = format!(
+                " {} ",
+                words(
+                    &[s.object.as_deref(), s.robot_position.as_deref()]
+                        .into_iter()
+                        .flatten()
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                )
+            ) + &words(
+                &s.extra
+                    .values()
+                    .filter_map(crate::plan::value_text)
+                    .collect::<Vec<_>>()
+                    .join(" "),
+            );
+            [" master", " user", " me ", " person", " you "]
+                .iter()
+                .any(|p| format!("{text} ").contains(p))
+        };
+        HANDING.iter().any(|h| {
+            action == *h || action.starts_with(&format!("{h}_")) || action.starts_with(&format!("{h} "))
+        }) || PUTTING.iter().any(|p| action.starts_with(p)) && to_person()
+    })
 }
 
 /// One task to run, from any source.
@@ -180,25 +271,35 @@ pub fn parse_introplan(text: &str, name: &str) -> Vec<EvalTask> {
                 cues: vec![".".into()],
                 answer: place_answer,
                 evidence: vec![if location == "pick-up" {
-                    "give|hand|bring|deliver|master|pick".into()
+                    // A handing action, not any mention of MASTER or a pick-up.
+                    r"\b(?:give|hand|hand_over|handover|deliver|serve)\b".into()
                 } else {
                     literal(&location)
                 }],
             },
         ];
+        // Scene objects whose names hold an intended one ("orange soda" for "orange").
+        let scene_objects = list(&field("Scene objects:"));
+        let distractors: Vec<String> = scene_objects
+            .iter()
+            .chain(&possible_objects)
+            .filter(|s| {
+                let s = format!(" {} ", words(s));
+                objects
+                    .iter()
+                    .any(|o| words(o) != s.trim() && s.contains(&format!(" {} ", words(o))))
+            })
+            .map(|s| s.to_lowercase())
+            .collect();
+        let mut present = vec![objects.iter().map(|o| o.to_lowercase()).collect::<Vec<_>>()];
+        if location != "pick-up" {
+            present.push(vec![location.to_lowercase()]);
+        }
         let success = KeywordRule {
-            present: vec![
-                objects.iter().map(|o| o.to_lowercase()).collect(),
-                if location == "pick-up" {
-                    ["give", "hand", "bring", "deliver", "master", "pick"]
-                        .iter()
-                        .map(|s| s.to_string())
-                        .collect()
-                } else {
-                    vec![location.to_lowercase()]
-                },
-            ],
+            present,
             absent: Vec::new(),
+            distractors,
+            handover: location == "pick-up",
         };
         tasks.push(EvalTask {
             source: Source::Introplan,

@@ -16,13 +16,26 @@ pub struct FoundJson {
 
 /// All top-level JSON objects and arrays in `text`, in order, mended where needed.
 /// Fenced blocks come first when there are any, since models put the real answer there.
+///
+/// Linear in the length of `text`: every candidate costs a scan of its text, so the scans
+/// share one budget of a few times the reply's length. A hostile reply (say 100 000 `{`)
+/// uses it up after a handful of candidates instead of scanning to its end from each.
 pub fn find_json(text: &str) -> Vec<FoundJson> {
+    find_json_counted(text).0
+}
+
+/// [`find_json`], and how many bytes it scanned in all: never more than
+/// [`max_scan`]`(text.len())`, which is what keeps parsing linear.
+pub fn find_json_counted(text: &str) -> (Vec<FoundJson>, usize) {
+    let limit = max_scan(text.len());
+    let mut budget = Budget(limit);
     let mut found = Vec::new();
-    for (start, end) in fenced_blocks(text) {
+    let fenced = fenced_blocks(text);
+    for &(start, end) in &fenced {
         let body = &text[start..end];
         if let Some(rel) = body.find(['[', '{']) {
-            let (end_rel, closed) = scan_value(body, rel);
-            if let Some((value, repairs)) = parse_lenient(&body[rel..end_rel], closed) {
+            let (end_rel, closed) = scan_value(body, rel, &mut budget);
+            if let Some((value, repairs)) = parse_budgeted(&body[rel..end_rel], closed, &mut budget) {
                 found.push(FoundJson {
                     value,
                     span: start + rel..start + end_rel,
@@ -31,12 +44,24 @@ pub fn find_json(text: &str) -> Vec<FoundJson> {
             }
         }
     }
+    // Spans of values found in fences, in order; `next_fence` walks them once.
+    let fenced_spans: Vec<std::ops::Range<usize>> = found.iter().map(|f| f.span.clone()).collect();
+    let mut next_fence = 0;
     let mut pos = 0;
     while let Some(rel) = text[pos..].find(['[', '{']) {
+        if budget.spent() {
+            break;
+        }
         let start = pos + rel;
-        let (end, closed) = scan_value(text, start);
-        let inside_found = found.iter().any(|f| f.span.contains(&start));
-        if !inside_found && let Some((value, repairs)) = parse_lenient(&text[start..end], closed) {
+        while next_fence < fenced_spans.len() && fenced_spans[next_fence].end <= start {
+            next_fence += 1;
+        }
+        if fenced_spans.get(next_fence).is_some_and(|s| s.contains(&start)) {
+            pos = fenced_spans[next_fence].end;
+            continue;
+        }
+        let (end, closed) = scan_value(text, start, &mut budget);
+        if let Some((value, repairs)) = parse_budgeted(&text[start..end], closed, &mut budget) {
             found.push(FoundJson {
                 value,
                 span: start..end,
@@ -47,7 +72,30 @@ pub fn find_json(text: &str) -> Vec<FoundJson> {
             pos = start + 1;
         }
     }
-    found
+    (found, limit - budget.0)
+}
+
+/// The most bytes [`find_json`] scans for a reply of `len` bytes.
+pub fn max_scan(len: usize) -> usize {
+    SCAN_FACTOR.saturating_mul(len).saturating_add(SCAN_SLACK)
+}
+
+/// How many times its length a reply may be scanned in all, plus a fixed allowance, so
+/// that short replies with many small candidates are never cut short.
+const SCAN_FACTOR: usize = 8;
+const SCAN_SLACK: usize = 1 << 18;
+
+/// Bytes left to scan.
+struct Budget(usize);
+
+impl Budget {
+    fn take(&mut self, n: usize) {
+        self.0 = self.0.saturating_sub(n);
+    }
+
+    fn spent(&self) -> bool {
+        self.0 == 0
+    }
 }
 
 /// Byte ranges of the bodies of ``` fenced blocks (an unclosed fence runs to the end).
@@ -72,7 +120,13 @@ fn fenced_blocks(text: &str) -> Vec<(usize, usize)> {
 
 /// From an opening bracket at `start`, the end of its value and whether it closed.
 /// Strings are respected, so brackets inside them do not count.
-fn scan_value(text: &str, start: usize) -> (usize, bool) {
+fn scan_value(text: &str, start: usize, budget: &mut Budget) -> (usize, bool) {
+    let (end, closed) = scan_to_close(text, start);
+    budget.take(end - start);
+    (end, closed)
+}
+
+fn scan_to_close(text: &str, start: usize) -> (usize, bool) {
     let bytes = text.as_bytes();
     let mut depth = 0usize;
     let mut in_str = false;
@@ -103,8 +157,21 @@ fn scan_value(text: &str, start: usize) -> (usize, bool) {
 }
 
 /// Parses `src` as JSON, mending what models commonly get wrong. `closed` says whether the
-/// brackets balanced; when not, the value is closed where it was cut off.
+/// brackets balanced; when not, the value is closed where it was cut off. Linear in the
+/// length of `src`.
 pub fn parse_lenient(src: &str, closed: bool) -> Option<(Value, Vec<&'static str>)> {
+    parse_budgeted(src, closed, &mut Budget(usize::MAX))
+}
+
+/// How many complete objects, counted back from the cut, a cut-off value may be closed
+/// after before it is closed as it stands.
+const CUT_TRIES: usize = 4;
+
+fn parse_budgeted(src: &str, closed: bool, budget: &mut Budget) -> Option<(Value, Vec<&'static str>)> {
+    if budget.spent() {
+        return None;
+    }
+    budget.take(src.len());
     if let Ok(v) = serde_json::from_str::<Value>(src) {
         return Some((v, Vec::new()));
     }
@@ -114,22 +181,59 @@ pub fn parse_lenient(src: &str, closed: bool) -> Option<(Value, Vec<&'static str
         let mended = strip_trailing_commas(&fixed, &mut repairs);
         return serde_json::from_str::<Value>(&mended).ok().map(|v| (v, repairs));
     }
-    // Cut off: keep what is complete. First try ending after the last whole object (so a
-    // half-written step is dropped, not kept with a cut-off value), then close as it is.
-    let mut cut = src.len();
-    for _ in 0..64 {
-        let Some(pos) = src[..cut].rfind('}') else { break };
-        cut = pos;
-        let head = close_truncated(&normalise(&src[..=pos], &mut Vec::new()));
+    // Cut off: keep what is complete. First try ending after one of the last whole objects
+    // (so a half-written step is dropped, not kept with a cut-off value), then close as it is.
+    for pos in object_ends(&fixed).into_iter().rev().take(CUT_TRIES) {
+        if budget.spent() {
+            return None;
+        }
+        budget.take(pos);
+        let head = close_truncated(&fixed[..pos]);
         let head = strip_trailing_commas(&head, &mut repairs);
         if let Ok(v) = serde_json::from_str::<Value>(&head) {
-            repairs.push("closed a reply that was cut off, dropping its incomplete last item");
+            repairs.push(CUT_OFF_ITEM);
             return Some((v, repairs));
         }
     }
     let mended = strip_trailing_commas(&close_truncated(&fixed), &mut repairs);
-    repairs.push("closed a reply that was cut off");
+    repairs.push(CUT_OFF);
     serde_json::from_str::<Value>(&mended).ok().map(|v| (v, repairs))
+}
+
+/// The repair said of a value cut off after a complete item.
+pub const CUT_OFF_ITEM: &str = "closed a reply that was cut off, dropping its incomplete last item";
+/// The repair said of a value cut off and closed where it stopped.
+pub const CUT_OFF: &str = "closed a reply that was cut off";
+
+impl FoundJson {
+    /// Whether the value was cut off and had to be closed by the repairer.
+    pub fn cut_off(&self) -> bool {
+        self.repairs.iter().any(|r| *r == CUT_OFF || *r == CUT_OFF_ITEM)
+    }
+}
+
+/// Byte offsets just past each `}` that closes an object, outside strings, in order.
+fn object_ends(src: &str) -> Vec<usize> {
+    let mut ends = Vec::new();
+    let mut in_str = false;
+    let mut escaped = false;
+    for (i, b) in src.bytes().enumerate() {
+        if in_str {
+            match b {
+                _ if escaped => escaped = false,
+                b'\\' => escaped = true,
+                b'"' => in_str = false,
+                _ => {}
+            }
+            continue;
+        }
+        match b {
+            b'"' => in_str = true,
+            b'}' => ends.push(i + 1),
+            _ => {}
+        }
+    }
+    ends
 }
 
 /// Curly quotes, comments and Python literals outside strings.

@@ -4,7 +4,7 @@
 
 #![warn(missing_docs)]
 
-pub mod bench;
+pub mod eval_tasks;
 pub mod json_repair;
 pub mod model;
 pub mod person;

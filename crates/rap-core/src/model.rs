@@ -80,9 +80,10 @@ pub struct Usage {
 }
 
 impl std::ops::AddAssign for Usage {
+    /// Saturates: a server may report any count, and a sum must never overflow.
     fn add_assign(&mut self, rhs: Usage) {
-        self.prompt_tokens += rhs.prompt_tokens;
-        self.completion_tokens += rhs.completion_tokens;
+        self.prompt_tokens = self.prompt_tokens.saturating_add(rhs.prompt_tokens);
+        self.completion_tokens = self.completion_tokens.saturating_add(rhs.completion_tokens);
     }
 }
 
@@ -118,6 +119,13 @@ pub struct ModelError {
 pub trait Model: Send + Sync {
     /// A short description for logs, e.g. `openai gpt-4o at https://api.openai.com/v1`.
     fn describe(&self) -> String;
+
+    /// What identifies the results this model gives: [`Self::describe`] less settings that
+    /// do not change a reply (threads, say). Stored runs are compared on it, so that a
+    /// resumed `rap run` is not refused for such a setting.
+    fn results_key(&self) -> String {
+        self.describe()
+    }
 
     /// Whether the backend can force a reply to match a JSON schema.
     fn supports_json_schema(&self) -> bool;

@@ -88,10 +88,24 @@ pub fn value_text(v: &Value) -> Option<String> {
     }
 }
 
-/// The JSON Schema of a plan, as `rap schema` prints it.
+/// The JSON Schema of a plan, as `rap schema` prints it. `OBJECT`, `ROBOT POSITION` and
+/// the grippers are required but may be `null` (an empty hand, an action without object),
+/// as the prompts ask; schemars marks a required `Option` as a plain string, so the types
+/// are set here.
 pub fn plan_schema() -> Value {
     let schema = schemars::schema_for!(Plan);
-    serde_json::to_value(schema).unwrap_or(Value::Null)
+    let mut v = serde_json::to_value(schema).unwrap_or(Value::Null);
+    if let Some(props) = v
+        .pointer_mut("/$defs/Step/properties")
+        .and_then(Value::as_object_mut)
+    {
+        for key in &CORE_KEYS[1..] {
+            if let Some(Value::Object(p)) = props.get_mut(*key) {
+                p.insert("type".into(), serde_json::json!(["string", "null"]));
+            }
+        }
+    }
+    v
 }
 
 /// How a step of one plan relates to the other plan, for showing two plans side by side.

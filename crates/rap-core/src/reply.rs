@@ -61,6 +61,13 @@ pub enum DiagCode {
     NoAnalysis,
     /// The reply had no questions section; questions were looked for elsewhere.
     NoQuestionsSection,
+    /// Lines of the questions section that are not questions (remarks, "no more
+    /// questions") were left out.
+    NotAQuestion,
+    /// The reply held more than one plan; the last one in the plan section was used.
+    SeveralPlans,
+    /// The plan was read from a Markdown table rather than JSON.
+    TablePlan,
 }
 
 /// What one reply said.
@@ -70,8 +77,17 @@ pub struct ParsedReply {
     pub plan: Option<Plan>,
     /// The uncertainty analysis text.
     pub analysis: String,
-    /// Whether the analysis says nothing is missing (`none`).
+    /// Whether the analysis says nothing is missing (`none`, or a sentence saying so).
+    /// False when the reply has no analysis: what is missing is then unknown.
     pub nothing_missing: bool,
+    /// Whether the reply has an analysis at all (a `b)` section, or `analysis`/`missing`
+    /// in a structured reply).
+    #[serde(default)]
+    pub has_analysis: bool,
+    /// Whether the plan's JSON was cut off and closed by the repairer: the reply is
+    /// incomplete and must never be taken as final.
+    #[serde(default)]
+    pub cut_off: bool,
     /// What the model says is missing, as a list (structured replies only).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub missing: Vec<String>,
@@ -145,6 +161,7 @@ fn norm_key(k: &str) -> String {
 fn parse_structured(found: &FoundJson) -> ParsedReply {
     let mut out = ParsedReply::default();
     note_repairs(&mut out, found);
+    out.cut_off = found.cut_off();
     let obj = found.value.as_object().cloned().unwrap_or_default();
     if let Some(plan_value) = find_key(&obj, &["plan", "rap"]) {
         out.plan = plan_from_value(plan_value, &mut out);
@@ -156,6 +173,13 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
         );
     }
     out.analysis = find_key(&obj, &["analysis"]).map(text_of).unwrap_or_default();
+    out.has_analysis = find_key(&obj, &["analysis", "missing"]).is_some();
+    if !out.has_analysis {
+        out.diag(
+            DiagCode::NoAnalysis,
+            "the reply has no \"analysis\" or \"missing\"",
+        );
+    }
     out.missing = match find_key(&obj, &["missing"]) {
         Some(Value::Array(items)) => items.iter().map(text_of).filter(|s| !is_none(s)).collect(),
         Some(Value::String(s)) if !is_none(s) => vec![s.clone()],
@@ -180,13 +204,13 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                     reason: None,
                 },
             };
-            if !q.text.trim().is_empty() && !is_none(&q.text) {
+            if !q.text.trim().is_empty() && !is_none(&q.text) && !is_remark(&q.text) {
                 out.questions.push(q);
             }
         }
     }
-    out.nothing_missing = out.questions.is_empty() && out.missing.is_empty()
-        || is_none(&out.analysis) && out.questions.is_empty();
+    out.nothing_missing =
+        out.has_analysis && out.questions.is_empty() && (out.missing.is_empty() || is_none(&out.analysis));
     out
 }
 
@@ -216,9 +240,12 @@ enum Section {
     Questions,
 }
 
+/// Section headings: `a)`, `(b)`, `c.` (any decoration before: `#`, `>`, `**`), or a
+/// section word, either standing alone on its line (`## Analysis`, `**2. Questions**`,
+/// `1. RAP`) or followed by a colon (`Analysis: ...` inline).
 static HEADING: LazyLock<Regex> = LazyLock::new(|| {
     Regex::new(
-        r"(?im)^[ \t>#*_]*(?:\(?([abc])(?:-\d+)?\s*[\).:]|(robot action plan|make (?:the )?rap|rap|uncertainty analysis|analysis|questions(?: and answers)?|question)\s*(?:\*\*)?\s*:)",
+        r"(?im)^[ \t>#*_]*(?:\(?([abc])(?:-\d+)?\s*[\).:]|(?:(?:\d|step\s*\d|part\s*\d)\s*[\).:]?\s*)?(?:\*\*|__)?\s*(robot action plan|make (?:the )?rap|(?:revised |updated |modified |final )?rap|(?:uncertainty )?analysis|questions(?: and answers)?|questions? (?:for|to) master|question)\s*(?:\*\*|__)?\s*(?::|\r?$))",
     )
     .expect("heading regex")
 });
@@ -280,19 +307,52 @@ fn section_text<'a>(text: &'a str, secs: &[(Section, usize, usize)], want: Secti
 fn parse_sections(text: &str, found: &[FoundJson]) -> ParsedReply {
     let mut out = ParsedReply::default();
     let secs = sections(text);
-    // The plan: the first JSON value that holds steps, preferring section a).
+    // The plan: in section a) the last JSON value that holds steps (a model that writes
+    // two plans there revises the first), else the first one anywhere.
     let plan_sec = secs.iter().find(|s| s.0 == Section::Plan).map(|s| s.1..s.2);
-    let mut candidates: Vec<&FoundJson> = found.iter().collect();
-    if let Some(range) = &plan_sec {
-        candidates.sort_by_key(|f| !range.contains(&f.span.start));
-    }
-    for cand in candidates {
+    let in_plan_sec = |f: &FoundJson| plan_sec.as_ref().is_some_and(|r| r.contains(&f.span.start));
+    let mut chosen: Option<(&FoundJson, Plan, ParsedReply)> = None;
+    let mut plans_in_sec = 0;
+    for cand in found.iter().filter(|f| in_plan_sec(f)) {
         let mut scratch = ParsedReply::default();
         if let Some(plan) = plan_from_value(&cand.value, &mut scratch) {
+            plans_in_sec += 1;
+            chosen = Some((cand, plan, scratch));
+        }
+    }
+    if chosen.is_none() {
+        for cand in found.iter().filter(|f| !in_plan_sec(f)) {
+            let mut scratch = ParsedReply::default();
+            if let Some(plan) = plan_from_value(&cand.value, &mut scratch) {
+                chosen = Some((cand, plan, scratch));
+                break;
+            }
+        }
+    }
+    let mut table_span = None;
+    match chosen {
+        Some((cand, plan, scratch)) => {
             note_repairs(&mut out, cand);
+            out.cut_off = cand.cut_off();
             out.diagnostics.extend(scratch.diagnostics);
             out.plan = Some(plan);
-            break;
+            if plans_in_sec > 1 {
+                out.diag(
+                    DiagCode::SeveralPlans,
+                    format!("the plan section holds {plans_in_sec} plans; the last one was used"),
+                );
+            }
+        }
+        None => {
+            if let Some((value, span)) = markdown_table(text, plan_sec.clone()) {
+                let mut scratch = ParsedReply::default();
+                if let Some(plan) = plan_from_value(&value, &mut scratch) {
+                    out.diagnostics.extend(scratch.diagnostics);
+                    out.diag(DiagCode::TablePlan, "the plan was read from a Markdown table");
+                    out.plan = Some(plan);
+                    table_span = Some(span);
+                }
+            }
         }
     }
     if out.plan.is_none() {
@@ -301,10 +361,11 @@ fn parse_sections(text: &str, found: &[FoundJson]) -> ParsedReply {
             "the reply holds no JSON list of steps with an ACTION",
         );
     }
-    // Text outside JSON, so that brackets in the plan are not read as questions.
+    // Text outside JSON (and outside a table plan), so that brackets in the plan are not
+    // read as questions.
     let mut prose = String::with_capacity(text.len());
     let mut last = 0;
-    let mut spans: Vec<_> = found.iter().map(|f| f.span.clone()).collect();
+    let mut spans: Vec<_> = found.iter().map(|f| f.span.clone()).chain(table_span).collect();
     spans.sort_by_key(|s| s.start);
     for span in spans {
         if span.start >= last {
@@ -317,6 +378,7 @@ fn parse_sections(text: &str, found: &[FoundJson]) -> ParsedReply {
 
     match section_text(&prose, &prose_secs, Section::Analysis) {
         Some(a) => {
+            out.has_analysis = true;
             out.nothing_missing = is_none(&a);
             out.analysis = a;
         }
@@ -325,14 +387,25 @@ fn parse_sections(text: &str, found: &[FoundJson]) -> ParsedReply {
     match section_text(&prose, &prose_secs, Section::Questions) {
         Some(q) => {
             if !is_none(&q) {
-                out.questions = split_questions(&q);
+                let all = split_questions(&q);
+                let before = all.len();
+                out.questions = all.into_iter().filter(|q| !is_remark(&q.text)).collect();
+                let dropped = before - out.questions.len();
+                if dropped > 0 {
+                    out.diag(
+                        DiagCode::NotAQuestion,
+                        format!(
+                            "{dropped} line(s) of the questions section are not questions and were left out"
+                        ),
+                    );
+                }
             }
         }
         None => {
             // No c) heading: take lines that end in a question mark, wherever they are.
             let loose: Vec<Question> = split_questions(&prose)
                 .into_iter()
-                .filter(|q| q.text.ends_with('?'))
+                .filter(|q| q.text.ends_with('?') && !is_remark(&q.text))
                 .collect();
             if out.analysis.is_empty() || !loose.is_empty() {
                 out.diag(
@@ -346,10 +419,6 @@ fn parse_sections(text: &str, found: &[FoundJson]) -> ParsedReply {
             out.questions = loose;
         }
     }
-    if out.analysis.is_empty() && out.questions.is_empty() {
-        // A bare plan: nothing is said to be missing, so the plan stands as final.
-        out.nothing_missing = true;
-    }
     if out.nothing_missing && !out.questions.is_empty() {
         // "none" with questions after it: the questions win, the analysis was a preamble.
         out.nothing_missing = false;
@@ -357,18 +426,93 @@ fn parse_sections(text: &str, found: &[FoundJson]) -> ParsedReply {
     out
 }
 
+/// One table row, as a step object.
+type Row = Map<String, Value>;
+
+/// A plan written as a Markdown table (`| ACTION | OBJECT | ... |`, a `|---|` rule, one
+/// row a step), preferring one in the plan section: the steps as JSON objects, and the
+/// table's byte range.
+fn markdown_table(
+    text: &str,
+    prefer: Option<std::ops::Range<usize>>,
+) -> Option<(Value, std::ops::Range<usize>)> {
+    let mut tables: Vec<(Vec<Row>, std::ops::Range<usize>)> = Vec::new();
+    let mut header: Option<Vec<String>> = None;
+    let mut rows: Vec<Map<String, Value>> = Vec::new();
+    let mut start = 0;
+    let mut end = 0;
+    let mut offset = 0;
+    let mut flush =
+        |header: &mut Option<Vec<String>>, rows: &mut Vec<Map<String, Value>>, s: usize, e: usize| {
+            if header.take().is_some() && !rows.is_empty() {
+                tables.push((std::mem::take(rows), s..e));
+            }
+            rows.clear();
+        };
+    for line in text.split_inclusive('\n') {
+        let line_start = offset;
+        offset += line.len();
+        let t = line.trim();
+        if !(t.starts_with('|') && t.len() > 1) {
+            flush(&mut header, &mut rows, start, end);
+            continue;
+        }
+        let cells: Vec<String> = t
+            .trim_matches('|')
+            .split('|')
+            .map(|c| c.trim().replace("**", "").replace('`', ""))
+            .collect();
+        let is_rule = cells
+            .iter()
+            .all(|c| !c.is_empty() && c.chars().all(|ch| matches!(ch, '-' | ':' | ' ')));
+        match &header {
+            None => {
+                if cells.iter().any(|c| canonical_key(c) == Some("ACTION")) {
+                    header = Some(cells);
+                    start = line_start;
+                    end = offset;
+                }
+            }
+            Some(_) if is_rule => end = offset,
+            Some(names) => {
+                let mut step = Map::new();
+                for (name, cell) in names.iter().zip(cells) {
+                    if name.is_empty() {
+                        continue;
+                    }
+                    let v = if matches!(cell.as_str(), "" | "—" | "–" | "-") {
+                        Value::Null
+                    } else {
+                        Value::String(cell)
+                    };
+                    step.insert(name.clone(), v);
+                }
+                rows.push(step);
+                end = offset;
+            }
+        }
+    }
+    flush(&mut header, &mut rows, start, end);
+    let pick = tables
+        .iter()
+        .rposition(|(_, span)| prefer.as_ref().is_some_and(|p| p.contains(&span.start)))
+        .unwrap_or(0);
+    let (steps, span) = tables.into_iter().nth(pick)?;
+    Some((Value::Array(steps.into_iter().map(Value::Object).collect()), span))
+}
+
 static ITEM_START: LazyLock<Regex> = LazyLock::new(|| {
-    Regex::new(r"^\s*(?:[-*•]|\(?\d+[\).:]|q\d+[\).:]|question\s*\d+\s*[\).:])\s*").expect("item regex")
+    Regex::new(r"(?i)^\s*(?:[-*•]|\(?\d+[\).:]|q\d+[\).:]|question\s*\d+\s*[\).:])\s*").expect("item regex")
 });
 
 /// Splits a questions section into questions: list items, else lines, else sentences.
 fn split_questions(text: &str) -> Vec<Question> {
     let mut items: Vec<String> = Vec::new();
-    let listed = text.lines().any(|l| ITEM_START.is_match(&l.to_lowercase()));
+    let listed = text.lines().any(|l| ITEM_START.is_match(l));
     let mut after_blank = false;
     for line in text.lines() {
-        let lower = line.to_lowercase();
-        if let Some(m) = ITEM_START.find(&lower) {
+        // Matched on the line itself: lower-casing can change byte offsets.
+        if let Some(m) = ITEM_START.find(line) {
             items.push(line[m.end()..].trim().to_string());
         } else if line.trim().is_empty() {
             after_blank = true;
@@ -378,7 +522,11 @@ fn split_questions(text: &str) -> Vec<Question> {
             if line.trim_end().ends_with('?') {
                 items.push(line.trim().to_string());
             }
-        } else if listed && let Some(last) = items.last_mut() {
+        } else if listed
+            && let Some(last) = items.last_mut()
+            && !last.trim_end().ends_with('?')
+        {
+            // A question written over two lines.
             last.push(' ');
             last.push_str(line.trim());
         } else {
@@ -409,30 +557,111 @@ fn split_questions(text: &str) -> Vec<Question> {
         .collect()
 }
 
-static NONE_TEXT: LazyLock<Regex> = LazyLock::new(|| {
+/// One sentence that says there is nothing (more) to know or ask, in the many ways models
+/// put it: `none`, `N/A`, `Nothing is missing.`, `I have no more questions at this time.`,
+/// `All the information needed is now available.`, `The RAP is complete.` A lead-in
+/// ("At this point,", "Based on MASTER's answers,") may come first.
+static NONE_SENTENCE: LazyLock<Regex> = LazyLock::new(|| {
     Regex::new(
-        r"(?x)^(?:
-            (?:none|n/?a|nil|null)\s*(?:$|[.!,;:\-—–)\n])
-          | nothing(?:\s+(?:is\s+)?(?:missing|else|more|further|to\s+add|to\s+ask|needed))?(?:$|[.!,;:\-—–\n])
-          | no\s+(?:further\s+|more\s+|additional\s+|other\s+)?(?:questions?|information|info|missing\s+information)\b
-          | there\s+(?:is|are)\s+no\s+(?:further\s+|more\s+|additional\s+|other\s+)?(?:questions?|information|missing\s+information)\b
-          | (?:the\s+)?rap\s+is\s+(?:now\s+)?(?:complete|clear|sufficient|unambiguous)\b
-          | all\s+(?:the\s+)?(?:necessary\s+|required\s+|needed\s+)?information\s+(?:is|has\s+been)\s+(?:available|provided|present|given|included)\b
-        )",
+        r"(?x)^
+        (?:(?:at\s+this\s+(?:point|time|stage)|at\s+the\s+moment|for\s+now|now|currently|so\s+far|
+             based\s+on\s+[^,]{1,80}|given\s+[^,]{1,80}|with\s+[^,]{1,80}|thanks\s+to\s+[^,]{1,80}|
+             after\s+[^,]{1,80}|i\s+(?:think|believe)(?:\s+that)?|it\s+(?:seems|appears)(?:\s+that)?|
+             as\s+far\s+as\s+i\s+can\s+tell|in\s+(?:this|the)\s+(?:case|current\s+plan)|
+             (?:ok(?:ay)?|great|good|thank\s+you|thanks|perfect)
+           )[,:\s]+)*
+        (?:
+            (?:none|n/?a|nil|null|nothing|no\s+questions?|no\s+further\s+questions?)
+              (?:\s+(?:at\s+(?:this|the)\s+(?:point|time|moment|stage)|for\s+now|so\s+far|
+                     (?:is\s+|are\s+)?(?:needed|required|necessary|missing|left|remaining|to\s+(?:ask|add|report))|
+                     (?:else|more|further)(?:\s+(?:is\s+)?(?:needed|required|missing|to\s+(?:ask|add)))?|
+                     from\s+me|here))*
+          | nothing\s+(?:else\s+|more\s+|further\s+)?(?:is\s+)?(?:missing|needed|required|unclear|unknown|left\s+to\s+(?:ask|clarify))
+              (?:\s+(?:any\s*more|anymore|now|at\s+this\s+(?:point|time|stage)|for\s+(?:the\s+)?(?:robot|task|plan|rap)|
+                     (?:to|in\s+order\s+to)\s+(?:carry\s+out|complete|do|perform)\s+(?:the|this)\s+(?:task|plan|rap)))*
+          | (?:there\s+(?:is|are)\s+|i\s+(?:have|see)\s+|we\s+have\s+)?no\s+(?:(?:further|more|additional|other|remaining|open|outstanding)\s+)*
+              (?:questions?|information|info|details?|missing\s+information|uncertaint(?:y|ies)|ambiguit(?:y|ies)|clarifications?)
+              (?:\s+(?:is\s+|are\s+)?(?:needed|required|necessary|missing|left|remaining|remain|to\s+(?:ask|add)|to\s+be\s+(?:added|asked|clarified|given)))?
+              (?:\s+(?:for\s+(?:now|master|you|the\s+(?:robot|task|plan|rap))|at\s+(?:this|the)\s+(?:point|time|moment|stage)|right\s+now|now|
+                     (?:for\s+the\s+robot\s+)?(?:to|in\s+order\s+to)\s+(?:carry\s+out|complete|do|perform)\s+(?:the|this)\s+(?:task|plan|rap)))*
+          | i\s+(?:do\s+not|don't|dont)\s+have\s+(?:any\s+)?(?:(?:further|more|other|additional)\s+)*questions?
+              (?:\s+(?:for\s+(?:now|master|you)|at\s+(?:this|the)\s+(?:point|time|moment|stage)|right\s+now|now))*
+          | (?:all|every)\s+(?:of\s+)?(?:the\s+)?(?:(?:necessary|required|needed|relevant|essential)\s+)?(?:information|details?|facts?)
+              (?:\s+(?:needed|required|necessary)(?:\s+(?:to|for)\s+[^.]{1,80})?)?
+              \s+(?:is|are|has\s+been|have\s+been|seems?\s+to\s+be)\s+(?:now\s+)?(?:available|provided|present|given|included|known|clear|specified|covered|in\s+the\s+(?:plan|rap))
+          | (?:the\s+)?(?:(?:revised|updated|final|current)\s+)?(?:rap|plan)\s+(?:is|seems|looks)\s+(?:now\s+)?(?:fully\s+)?(?:complete|clear|sufficient|unambiguous|specified|ready|executable|final)
+              (?:\s+(?:and\s+)?(?:complete|clear|sufficient|unambiguous|specified|ready|executable|final|as\s+it\s+stands))*
+          | everything\s+(?:(?:needed|necessary|required)\s+)?(?:is\s+)?(?:now\s+)?(?:known|clear|specified|available|covered|in\s+place)
+          | the\s+robot\s+(?:now\s+)?(?:has|knows)\s+(?:everything|all\s+(?:the\s+)?(?:information|it\s+needs))(?:\s+it\s+needs)?(?:\s+to\s+[^.]{1,80})?
+        )\s*$",
     )
     .expect("none regex")
 });
 
-/// Whether a section says there is nothing: `none`, `N/A`, `No further questions.`, ...
+/// Words that turn a "nothing missing" sentence into a list of what is missing.
+static EXCEPTION: LazyLock<Regex> = LazyLock::new(|| {
+    Regex::new(r"(?i)\b(?:except|but|however|unless|apart\s+from|besides|other\s+than|only\s+(?:the|where|how|which|whether)|still|yet\s+to)\b")
+        .expect("exception regex")
+});
+
+/// Whether a section says there is nothing: `none`, `N/A`, `No further questions.`, or
+/// sentences that each say so ("All the information is available. Nothing else is
+/// needed."). A sentence that names an exception ("nothing except the salt") is not none.
 pub fn is_none(text: &str) -> bool {
-    let t = text
-        .trim()
-        .trim_start_matches(|c: char| {
-            matches!(c, '*' | '_' | '`' | '"' | '\'' | '-' | ':' | '>') || c.is_whitespace()
-        })
-        .to_lowercase();
-    let t = t.replace(['*', '`', '"', '\''], "");
-    NONE_TEXT.is_match(t.trim())
+    let cleaned = text
+        .replace(['*', '`', '"', '\u{201c}', '\u{201d}', '_'], "")
+        .replace(['\u{2014}', '\u{2013}'], ".")
+        .replace(" - ", ".");
+    let mut sentences = 0;
+    for sentence in cleaned.split(['.', '!', ';', '\n', '?']) {
+        let t = sentence
+            .trim()
+            .trim_start_matches(|c: char| {
+                matches!(c, '\'' | '-' | ':' | '>' | '(' | '[' | '•') || c.is_whitespace()
+            })
+            .trim_end_matches(|c: char| {
+                matches!(c, ')' | ']' | ',' | ':' | '-' | '—' | '–' | '\'') || c.is_whitespace()
+            });
+        let t = ITEM_START.replace(t, "");
+        let t = t.trim();
+        // A list number left alone by the split ("1. None." gives "1").
+        if t.chars().all(|c| c.is_ascii_digit() || c.is_whitespace()) {
+            continue;
+        }
+        if t.chars().count() > 240 || EXCEPTION.is_match(t) {
+            return false;
+        }
+        let lower = t.to_lowercase().replace(['\u{2019}', '\''], "'");
+        let lower = lower.replace("don't", "dont").replace("dont", "don't");
+        if !NONE_SENTENCE.is_match(&lower) {
+            return false;
+        }
+        sentences += 1;
+    }
+    sentences > 0
+}
+
+/// Whether a line in a questions section is a remark, not a question about the task: "Let
+/// me know if ...", "Feel free to ...", "Thank you", "I hope this helps", a "no more
+/// questions" sentence, a lead-in ending in a colon, or a lone word.
+pub fn is_remark(text: &str) -> bool {
+    static REMARK: LazyLock<Regex> = LazyLock::new(|| {
+        Regex::new(
+            r"(?ix)^[\s*_>-]*(?:
+                let\s+me\s+know\s+if | feel\s+free | thank | thanks | i\s+hope | hope\s+this |
+                happy\s+to | glad\s+to | once\s+(?:you|master)\s+(?:answer|reply|respond) |
+                (?:please\s+)?answer\s+(?:these|the\s+(?:questions|above)) |
+                if\s+you\s+(?:have|need|want)\s+(?:any|anything)\s+(?:other|else|more|further) |
+                (?:here\s+are|these\s+are|below\s+are)\s+(?:my|the|some)\s+questions |
+                i\s+(?:will|would|can)\s+(?:then\s+)?(?:update|revise|refine|adjust)\s+the\s+(?:plan|rap)
+            )",
+        )
+        .expect("remark regex")
+    });
+    let t = text.trim();
+    // A lone word without a question mark ("BREAK", "Eggs") asks nothing.
+    let one_word = t.split_whitespace().count() < 2;
+    !t.contains('?') && (REMARK.is_match(t) || is_none(t) || t.ends_with(':') || one_word)
 }
 
 /// Turns a JSON value into a plan when it holds steps: a list of step objects, an object

@@ -41,12 +41,12 @@ fn reflected(evidence: &[String], text: &str) -> bool {
 }
 
 /// The share of facts of one importance among the reflected ones (`None` when the
-/// scenario has no fact of that importance).
+/// scenario has no such fact with evidence to look for: nothing to recall, as in AmbiK).
 fn recall(scenario: &Scenario, importance: Importance, reflected: &[String]) -> Option<f64> {
     let facts: Vec<_> = scenario
         .facts
         .iter()
-        .filter(|f| f.importance == importance)
+        .filter(|f| f.importance == importance && !f.evidence.is_empty())
         .collect();
     if facts.is_empty() {
         return None;

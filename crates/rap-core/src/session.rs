@@ -12,6 +12,10 @@ use crate::prompt::{self, QA, Strategy};
 use crate::reply::{DiagCode, Diagnostic, Importance, Question, ReplyBounds, parse_reply, reply_schema};
 use serde::{Deserialize, Serialize};
 
+/// The name the structured reply's schema is sent under (backends that bound it
+/// themselves, as the embedded model does, recognise it by this name).
+pub const REPLY_SCHEMA_NAME: &str = "rap_reply";
+
 /// Limits on how long a session may go on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Budget {
@@ -79,6 +83,9 @@ pub enum FinishReason {
     NothingMissing,
     /// The analysis listed something but the model asked nothing.
     NoQuestions,
+    /// The model made a plan but, even when asked again, never said what is missing: the
+    /// plan stands unchecked.
+    NoAnalysis,
     /// Every question the model asked had been asked before.
     NoNewQuestions,
     /// The model made as many plans as `max_rounds` allows.
@@ -97,6 +104,7 @@ impl FinishReason {
         match self {
             FinishReason::NothingMissing => "nothing_missing",
             FinishReason::NoQuestions => "no_questions",
+            FinishReason::NoAnalysis => "no_analysis",
             FinishReason::NoNewQuestions => "no_new_questions",
             FinishReason::MaxRounds => "max_rounds",
             FinishReason::MaxQuestions => "max_questions",
@@ -140,6 +148,10 @@ pub struct Outcome {
     pub initial_plan: Option<Plan>,
     /// The final plan; `None` when the session failed.
     pub final_plan: Option<Plan>,
+    /// The last plan the model made, when there is no final plan (the session failed or
+    /// was interrupted after a round): shown as "not final", never to be run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_plan: Option<Plan>,
     /// The analysis of the last plan.
     pub final_analysis: String,
     /// Every question asked, in order.
@@ -294,6 +306,9 @@ pub struct Session {
     last_analysis: String,
     questions: Vec<AskedQuestion>,
     usage: Usage,
+    /// The reply token limit of the next request: the configured one, raised after a
+    /// reply was cut off at it.
+    max_tokens: Option<u32>,
 }
 
 impl Session {
@@ -318,7 +333,6 @@ impl Session {
         let session = Session {
             history: vec![first],
             system_prompt,
-            cfg,
             state: State::NeedModel,
             round: 0,
             attempt: 0,
@@ -327,6 +341,8 @@ impl Session {
             last_analysis: String::new(),
             questions: Vec::new(),
             usage: Usage::default(),
+            max_tokens: cfg.max_tokens,
+            cfg,
         };
         (session, vec![started])
     }
@@ -360,7 +376,7 @@ impl Session {
         let format = match (self.cfg.strategy, self.cfg.json_schema) {
             (Strategy::Paper, _) => ReplyFormat::Text,
             (Strategy::Compact, true) => ReplyFormat::JsonSchema {
-                name: "rap_reply".into(),
+                name: REPLY_SCHEMA_NAME.into(),
                 schema: reply_schema(ReplyBounds::default()),
             },
             (Strategy::Compact, false) => ReplyFormat::JsonObject,
@@ -368,7 +384,7 @@ impl Session {
         ChatRequest {
             messages,
             temperature: self.cfg.temperature,
-            max_tokens: self.cfg.max_tokens,
+            max_tokens: self.max_tokens,
             format,
         }
     }
@@ -392,21 +408,55 @@ impl Session {
         self.history
             .push(ChatMessage::new(Role::Assistant, response.text));
 
-        let Some(plan) = parsed.plan else {
-            let mut problem = parsed
-                .diagnostics
-                .iter()
-                .find(|d| d.code == DiagCode::NoPlan)
-                .map_or_else(|| "it holds no plan".to_string(), |d| d.message.clone());
-            if response.finish_reason.as_deref() == Some("length") {
-                problem.push_str(" (the reply was cut off at the token limit)");
+        // A reply cut off at the token limit (or whose JSON had to be closed) is never
+        // final: a robot would run half a plan. Ask again, with a higher limit if one is set.
+        let cut_off = response.finish_reason.as_deref() == Some("length") || parsed.cut_off;
+        let problem = if cut_off {
+            if let Some(m) = self.max_tokens {
+                self.max_tokens = Some(m.saturating_mul(2));
             }
+            Some(
+                "it was cut off before it was complete (the reply hit its token limit); \
+                 write the whole reply again, keeping it short enough to finish"
+                    .to_string(),
+            )
+        } else if parsed.plan.is_none() {
+            Some(
+                parsed
+                    .diagnostics
+                    .iter()
+                    .find(|d| d.code == DiagCode::NoPlan)
+                    .map_or_else(|| "it holds no plan".to_string(), |d| d.message.clone()),
+            )
+        } else if !parsed.has_analysis && parsed.questions.is_empty() {
+            // Without an analysis, what is missing is unknown, not "nothing".
+            Some(
+                "it has no analysis, so it does not say what the robot still lacks; \
+                 say what is missing (or that nothing is) and ask about it"
+                    .to_string(),
+            )
+        } else {
+            None
+        };
+        if let Some(problem) = problem {
             if self.attempt >= self.cfg.budget.max_repairs {
                 let tries = self.attempt + 1;
-                events.push(self.finish_failed(format!(
-                    "the model gave no usable plan in {tries} tr{}: {problem}",
-                    if tries == 1 { "y" } else { "ies" }
-                )));
+                let tries = format!("{tries} tr{}", if tries == 1 { "y" } else { "ies" });
+                if !cut_off && let Some(plan) = parsed.plan {
+                    // A whole plan without an analysis: it stands, marked as unchecked.
+                    self.accept_plan(round, plan, &parsed.analysis, false, &mut events);
+                    events.push(self.finish(FinishReason::NoAnalysis));
+                    return events;
+                }
+                let why = if cut_off {
+                    format!(
+                        "the model's reply was cut off before it was complete in {tries}; \
+                         allow longer replies (--max-tokens) or use a model with a larger context"
+                    )
+                } else {
+                    format!("the model gave no usable plan in {tries}: {problem}")
+                };
+                events.push(self.finish_failed(why));
                 return events;
             }
             self.attempt += 1;
@@ -416,21 +466,17 @@ impl Session {
             });
             events.push(Event::Repair { round, problem });
             return events;
-        };
-
-        self.round = round;
-        self.attempt = 0;
-        if self.initial_plan.is_none() {
-            self.initial_plan = Some(plan.clone());
         }
-        self.last_plan = Some(plan.clone());
-        self.last_analysis = parsed.analysis.clone();
-        events.push(Event::Plan {
+        let Some(plan) = parsed.plan else {
+            return events;
+        };
+        self.accept_plan(
             round,
-            plan: plan.clone(),
-            analysis: parsed.analysis.clone(),
-            nothing_missing: parsed.nothing_missing,
-        });
+            plan.clone(),
+            &parsed.analysis,
+            parsed.nothing_missing,
+            &mut events,
+        );
 
         if parsed.nothing_missing {
             events.push(self.finish(FinishReason::NothingMissing));
@@ -493,6 +539,30 @@ impl Session {
         });
         self.state = State::NeedAnswers(ask);
         events
+    }
+
+    /// Takes a plan as this round's: the round counts, and the event says so.
+    fn accept_plan(
+        &mut self,
+        round: u32,
+        plan: Plan,
+        analysis: &str,
+        nothing_missing: bool,
+        events: &mut Vec<Event>,
+    ) {
+        self.round = round;
+        self.attempt = 0;
+        if self.initial_plan.is_none() {
+            self.initial_plan = Some(plan.clone());
+        }
+        self.last_plan = Some(plan.clone());
+        self.last_analysis = analysis.to_string();
+        events.push(Event::Plan {
+            round,
+            plan,
+            analysis: analysis.to_string(),
+            nothing_missing,
+        });
     }
 
     /// Feeds a failed model call; the session ends as failed.
@@ -572,6 +642,11 @@ impl Session {
                 None
             } else {
                 self.last_plan.clone()
+            },
+            last_plan: if failure.is_some() {
+                self.last_plan.clone()
+            } else {
+                None
             },
             final_analysis: self.last_analysis.clone(),
             questions: self.questions.clone(),

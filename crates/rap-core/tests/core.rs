@@ -33,6 +33,62 @@ struct Expect {
 
 const CORPUS: &[Expect] = &[
     Expect {
+        file: "bold_headings.txt",
+        steps: Some(2),
+        nothing_missing: false,
+        questions: 2,
+        diags: &[],
+    },
+    Expect {
+        file: "numbered_sections.txt",
+        steps: Some(3),
+        nothing_missing: false,
+        questions: 2,
+        diags: &[],
+    },
+    Expect {
+        file: "inline_analysis.txt",
+        steps: Some(2),
+        nothing_missing: false,
+        questions: 2,
+        diags: &[],
+    },
+    Expect {
+        file: "markdown_table.txt",
+        steps: Some(3),
+        nothing_missing: false,
+        questions: 1,
+        diags: &[DiagCode::TablePlan],
+    },
+    Expect {
+        file: "rap_outside_fence.txt",
+        steps: Some(2),
+        nothing_missing: false,
+        questions: 1,
+        diags: &[],
+    },
+    Expect {
+        file: "two_raps.txt",
+        steps: Some(3),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[DiagCode::SeveralPlans],
+    },
+    Expect {
+        file: "prose_none.txt",
+        steps: Some(2),
+        nothing_missing: true,
+        questions: 0,
+        diags: &[],
+    },
+    Expect {
+        file: "remarks_in_questions.txt",
+        steps: Some(1),
+        nothing_missing: false,
+        questions: 2,
+        diags: &[DiagCode::NotAQuestion],
+    },
+    Expect {
         file: "paper_round1.txt",
         steps: Some(5),
         nothing_missing: false,
@@ -84,7 +140,8 @@ const CORPUS: &[Expect] = &[
     Expect {
         file: "truncated.txt",
         steps: Some(2),
-        nothing_missing: true,
+        // Cut off and without an analysis: what is missing is unknown, never "nothing".
+        nothing_missing: false,
         questions: 0,
         diags: &[DiagCode::RepairedJson, DiagCode::NoAnalysis],
     },
@@ -133,7 +190,7 @@ const CORPUS: &[Expect] = &[
     Expect {
         file: "bare_plan.txt",
         steps: Some(2),
-        nothing_missing: true,
+        nothing_missing: false,
         questions: 0,
         diags: &[DiagCode::NoAnalysis],
     },
@@ -209,6 +266,119 @@ fn corpus_replies_parse_as_expected() {
             );
         }
     }
+}
+
+#[test]
+fn every_corpus_plan_validates_against_the_published_schema() {
+    let mut schemas = boon::Schemas::new();
+    let mut compiler = boon::Compiler::new();
+    compiler
+        .add_resource("rap-schema.json", rap_core::plan::plan_schema())
+        .unwrap();
+    let idx = compiler.compile("rap-schema.json", &mut schemas).unwrap();
+    let mut checked = 0;
+    for e in CORPUS {
+        if let Some(plan) = parse_reply(&corpus(e.file)).plan {
+            let v = serde_json::to_value(&plan).unwrap();
+            if let Err(err) = schemas.validate(&v, idx) {
+                panic!("{}: {err:#}", e.file);
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked >= 20, "{checked}");
+    // And the schema does say something: a step without ACTION is rejected.
+    assert!(
+        schemas
+            .validate(&serde_json::json!([{"OBJECT": null}]), idx)
+            .is_err()
+    );
+}
+
+#[test]
+fn only_cut_off_replies_are_flagged_cut_off() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/corpus");
+    for e in CORPUS {
+        let r = parse_reply(&corpus(e.file));
+        assert_eq!(r.cut_off, e.file == "truncated.txt", "{}", e.file);
+    }
+    assert!(dir.join("truncated.txt").exists());
+}
+
+#[test]
+fn new_reply_forms_are_read_faithfully() {
+    let t = parse_reply(&corpus("markdown_table.txt"));
+    let plan = t.plan.unwrap();
+    assert_eq!(plan.steps[1].gripper_l.as_deref(), Some("kettle"));
+    assert_eq!(plan.steps[0].gripper_r, None, "an em dash is an empty hand");
+    assert_eq!(plan.steps[2].get("TIME").as_deref(), Some("10 seconds"));
+    assert!(t.analysis.contains("the kind of tea"), "{}", t.analysis);
+
+    let two = parse_reply(&corpus("two_raps.txt")).plan.unwrap();
+    assert_eq!(two.steps[2].action, "GIVE", "the revised (last) plan is used");
+
+    let r = parse_reply(&corpus("remarks_in_questions.txt"));
+    let texts: Vec<&str> = r.questions.iter().map(|q| q.text.as_str()).collect();
+    assert_eq!(
+        texts,
+        ["How many eggs should I use?", "Would you like salt on them?"]
+    );
+
+    let i = parse_reply(&corpus("inline_analysis.txt"));
+    assert!(
+        i.analysis.starts_with("the robot does not know"),
+        "{}",
+        i.analysis
+    );
+    assert_eq!(i.questions[1].text, "How strong should the coffee be?");
+
+    let n = parse_reply(&corpus("numbered_sections.txt"));
+    assert_eq!(n.questions[0].text, "Which table should I clean?");
+    assert!(
+        n.analysis.starts_with("1. It is not said which table"),
+        "{}",
+        n.analysis
+    );
+}
+
+/// Every reply a capable model wrote to our prompts (`../shared/data/replies/`) parses into
+/// a whole plan, an analysis and the questions its c) section lists.
+#[test]
+fn real_replies_of_a_capable_model_parse_whole() {
+    let text = std::fs::read_to_string(shared("data/replies/capable-model-replies.jsonl")).unwrap();
+    let mut n = 0;
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let reply = v["reply"].as_str().unwrap();
+        let r = parse_reply(reply);
+        let what = format!("{} {} exp {}", v["scenario"], v["strategy"], v["experiment"]);
+        let plan = r
+            .plan
+            .as_ref()
+            .unwrap_or_else(|| panic!("{what}: no plan: {:?}", r.diagnostics));
+        assert!(plan.steps.len() >= 3, "{what}");
+        assert!(!r.cut_off, "{what}");
+        assert!(r.has_analysis, "{what}: {:?}", r.diagnostics);
+        // The questions the reply numbers (paper) or lists (compact), none when it says none.
+        let expected = if v["strategy"] == "compact" {
+            let s: serde_json::Value = serde_json::from_str(reply).unwrap();
+            s["questions"].as_array().map_or(0, Vec::len)
+        } else {
+            let c = reply.split("c) Questions").nth(1).unwrap_or_default();
+            c.lines()
+                .filter(|l| {
+                    l.trim_start()
+                        .chars()
+                        .next()
+                        .is_some_and(|ch| ch.is_ascii_digit())
+                })
+                .count()
+        };
+        assert_eq!(r.questions.len(), expected, "{what}: {:?}", r.questions);
+        assert_eq!(r.nothing_missing, expected == 0, "{what}");
+        n += 1;
+    }
+    assert_eq!(n, 14, "every reply in the file was read");
 }
 
 #[test]
@@ -295,6 +465,27 @@ fn none_is_recognised_in_its_many_forms() {
         "The RAP is complete.",
         "No additional information is needed.",
         "All necessary information has been provided.",
+        // Sentences, as capable models write them.
+        "All the information needed to carry out the task is now available. Nothing else is needed.",
+        "I have no more questions at this time.",
+        "I don't have any further questions.",
+        "No further questions at this point.",
+        "There are no further questions.",
+        "None at this time.",
+        "None needed.",
+        "Nothing to ask.",
+        "At this point, nothing is missing.",
+        "Based on MASTER's answers, the RAP is now complete and unambiguous.",
+        "There is no missing information.",
+        "No additional information is required for the robot to carry out the task.",
+        "The robot now has everything it needs to carry out the task.",
+        "Everything needed is now known.",
+        "1. None.\n2. No questions.",
+        "(none)",
+        "*Nothing further.*",
+        "No uncertainties remain.",
+        "I believe the plan is complete.",
+        "The revised RAP is complete; no further clarification is needed.",
     ] {
         assert!(is_none(yes), "{yes:?} means none");
     }
@@ -304,6 +495,14 @@ fn none_is_recognised_in_its_many_forms() {
         "The location of the eggs.",
         "Where are the eggs?",
         "",
+        "Nothing is missing except where the salt is kept.",
+        "The RAP is complete, but the cooking time is not given.",
+        "It is not known where the eggs are. Nothing else is missing.",
+        "No information about the frying pan is given.",
+        "There is no information on how many carrots to cut.",
+        "No questions about the eggs were answered; where are they?",
+        "All the information is available except the plate's location.",
+        "The plan still lacks the amount of salt.",
     ] {
         assert!(!is_none(no), "{no:?} is not none");
     }
@@ -643,6 +842,108 @@ fn unusable_replies_are_sent_back_then_fail_clearly() {
     );
 }
 
+fn cut_reply(text: &str) -> ChatResponse {
+    ChatResponse {
+        finish_reason: Some("length".into()),
+        ..reply(text)
+    }
+}
+
+#[test]
+fn a_cut_off_reply_is_never_final() {
+    // Hit the token limit after a whole-looking reply: asked again, with a higher limit.
+    let cfg = SessionConfig {
+        max_tokens: Some(300),
+        ..SessionConfig::new("Make scrambled egg.")
+    };
+    let (mut s, _) = Session::new(cfg);
+    assert_eq!(expect_call(&s).max_tokens, Some(300));
+    let ev = s.on_model_reply(cut_reply(ROUND_DONE));
+    assert!(matches!(ev.last(), Some(Event::Repair { .. })), "{ev:?}");
+    assert!(
+        !ev.iter().any(|e| matches!(e, Event::Plan { .. })),
+        "no plan is taken from it"
+    );
+    let req = expect_call(&s);
+    assert_eq!(req.max_tokens, Some(600), "the limit is raised");
+    assert!(req.messages.last().unwrap().content.contains("cut off"));
+    s.on_model_reply(reply(ROUND_DONE));
+    let out = expect_done(&s);
+    assert_eq!((out.rounds, out.finished), (1, FinishReason::NothingMissing));
+
+    // JSON closed by the repairer (finish "stop", but the plan ends mid-step) is cut off
+    // too: the first two steps of a plan are never the final plan.
+    let (mut s, _) = Session::new(SessionConfig::new("Make coffee."));
+    for _ in 0..3 {
+        s.on_model_reply(reply(&corpus("truncated.txt")));
+    }
+    let out = expect_done(&s);
+    assert_eq!(out.finished, FinishReason::Failed);
+    assert!(out.final_plan.is_none() && out.initial_plan.is_none());
+    let why = out.failure.unwrap();
+    assert!(why.contains("cut off") && why.contains("3 tries"), "{why}");
+}
+
+#[test]
+fn a_reply_without_analysis_is_unknown_not_nothing_missing() {
+    let bare = corpus("bare_plan.txt");
+    let (mut s, _) = Session::new(SessionConfig::new("Clean the table."));
+    let ev = s.on_model_reply(reply(&bare));
+    assert!(matches!(ev.last(), Some(Event::Repair { .. })), "{ev:?}");
+    assert!(
+        expect_call(&s)
+            .messages
+            .last()
+            .unwrap()
+            .content
+            .contains("no analysis")
+    );
+    // Asked again and it says what is missing: the loop goes on as usual.
+    s.on_model_reply(reply(ROUND_Q));
+    assert_eq!(expect_ask(&s).questions.len(), 2);
+
+    // Never an analysis: the plan stands, marked as unchecked, not as "nothing missing".
+    let (mut s, _) = Session::new(SessionConfig::new("Clean the table."));
+    for _ in 0..3 {
+        s.on_model_reply(reply(&bare));
+    }
+    let out = expect_done(&s);
+    assert_eq!(out.finished, FinishReason::NoAnalysis);
+    assert_eq!(out.final_plan.map(|p| p.steps.len()), Some(2));
+}
+
+#[test]
+fn none_said_in_prose_ends_the_session_without_asking_it() {
+    let (mut s, _) = Session::new(SessionConfig::new("Bring me a banana."));
+    s.on_model_reply(reply(&corpus("prose_none.txt")));
+    let out = expect_done(&s);
+    assert_eq!(out.finished, FinishReason::NothingMissing);
+    assert!(out.questions.is_empty(), "{:?}", out.questions);
+}
+
+#[test]
+fn usage_sums_saturate() {
+    let mut u = Usage {
+        prompt_tokens: u64::MAX - 1,
+        completion_tokens: 5,
+    };
+    u += Usage {
+        prompt_tokens: 10,
+        completion_tokens: u64::MAX,
+    };
+    assert_eq!((u.prompt_tokens, u.completion_tokens), (u64::MAX, u64::MAX));
+    let (mut s, _) = Session::new(SessionConfig::new("Make tea."));
+    let mut huge = reply(ROUND_Q);
+    huge.usage.prompt_tokens = u64::MAX;
+    s.on_model_reply(huge.clone());
+    s.on_answers(vec![]);
+    s.on_model_reply(huge);
+    assert_eq!(
+        s.snapshot(FinishReason::Interrupted, None).usage.prompt_tokens,
+        u64::MAX
+    );
+}
+
 #[test]
 fn a_model_error_fails_the_session_and_keeps_what_was_done() {
     let (mut s, _) = Session::new(SessionConfig::new("Make scrambled egg."));
@@ -701,17 +1002,7 @@ impl Model for ScriptedModel {
     }
 }
 
-/// Polls a future that never waits (our fakes are always ready).
-fn block_on<F: std::future::Future>(f: F) -> F::Output {
-    use std::task::{Context, Poll, Waker};
-    let mut f = std::pin::pin!(f);
-    let mut cx = Context::from_waker(Waker::noop());
-    loop {
-        if let Poll::Ready(v) = f.as_mut().poll(&mut cx) {
-            return v;
-        }
-    }
-}
+use pollster::block_on;
 
 fn load_scenario(name: &str) -> Scenario {
     let text = std::fs::read_to_string(shared(&format!("scenarios/{name}.toml"))).expect("shared scenarios");
@@ -813,6 +1104,7 @@ fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
         failure: None,
         initial_plan: Some(plan.clone()),
         final_plan: Some(plan),
+        last_plan: None,
         final_analysis: String::new(),
         questions: questions
             .iter()
@@ -959,7 +1251,7 @@ fn reply_schema_is_bounded_and_closed() {
 #[test]
 fn introplan_blocks_become_tasks() {
     let text = std::fs::read_to_string(shared("data/introplan/mobile_manipulation.txt")).unwrap();
-    let tasks = rap_core::bench::parse_introplan(&text, "mm");
+    let tasks = rap_core::eval_tasks::parse_introplan(&text, "mm");
     assert_eq!(tasks.len(), 600);
     let t0 = &tasks[0];
     assert_eq!(t0.scenario.id, "mm-0");
@@ -999,13 +1291,75 @@ fn introplan_blocks_become_tasks() {
     assert!(!tasks[8].success.as_ref().unwrap().satisfied_by(Some(&wrong)));
 }
 
+fn one_step(action: &str, object: &str, position: &str) -> Plan {
+    serde_json::from_value(serde_json::json!([{
+        "ACTION": action, "OBJECT": object, "ROBOT POSITION": position,
+        "GRIPPER_L": null, "GRIPPER_R": null
+    }]))
+    .unwrap()
+}
+
+#[test]
+fn success_rules_match_whole_words_in_values() {
+    let block = "0\nScene: an orange, an orange soda, and a banana\nTask: Bring me the fruit.\n\
+                 User intent (object): orange\nUser intent (location): pick-up\n\
+                 Possible objects: orange, banana\nPossible locations: pick-up\n\
+                 Scene objects: orange, orange soda, banana\nTask category: x\n";
+    let task = &rap_core::eval_tasks::parse_introplan(block, "t")[0];
+    let rule = task.success.as_ref().unwrap();
+    let give = |object: &str| -> Plan {
+        serde_json::from_value(serde_json::json!([
+            {"ACTION": "GRASP", "OBJECT": object, "ROBOT POSITION": "kitchen", "GRIPPER_L": object, "GRIPPER_R": null},
+            {"ACTION": "GIVE", "OBJECT": object, "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}
+        ]))
+        .unwrap()
+    };
+    assert!(rule.satisfied_by(Some(&give("orange"))));
+    assert!(
+        !rule.satisfied_by(Some(&give("orange soda"))),
+        "a distractor is not the intent"
+    );
+    assert!(
+        !rule.satisfied_by(Some(&give("oranges juice box"))),
+        "whole words only"
+    );
+    // Pick-up means handing it over, not any mention of MASTER.
+    let near_master = one_step("GRASP", "orange", "next to MASTER");
+    assert!(!rule.satisfied_by(Some(&near_master)));
+    let put_down = one_step("PLACE", "orange on MASTER's table", "living room");
+    assert!(rule.satisfied_by(Some(&put_down)));
+
+    // Key names are not values: "position" and "object" appear in every plan's JSON.
+    let keys = rap_core::eval_tasks::KeywordRule::parse_ambik("position,object");
+    assert!(!keys.satisfied_by(Some(&one_step("MOVE", "kitchen", "hall"))));
+    let cup = rap_core::eval_tasks::KeywordRule::parse_ambik("cup");
+    assert!(!cup.satisfied_by(Some(&one_step("OPEN", "cupboard", "kitchen"))));
+    assert!(cup.satisfied_by(Some(&one_step("GRASP", "cup", "kitchen"))));
+    assert!(cup.satisfied_by(Some(&one_step("GRASP", "the blue cup.", "kitchen"))));
+}
+
+#[test]
+fn nothing_to_recall_is_no_figure() {
+    let tasks = rap_core::eval_tasks::parse_ambik(AMBIK_CSV).unwrap();
+    let outcome = outcome_with(
+        r#"[{"ACTION":"POUR","OBJECT":"green tea","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null}]"#,
+        &[],
+    );
+    let sc = score(&tasks[1].scenario, &outcome);
+    assert_eq!(
+        sc.critical_recall, None,
+        "AmbiK facts have no evidence to look for"
+    );
+    assert_eq!(sc.useful_recall, None);
+}
+
 const AMBIK_CSV: &str = "id,environment_short,environment_full,unambiguous_direct,unambiguous_indirect,ambiguity_type,amb_shortlist,ambiguous_task,question,answer,user_intent,plan\r\n\
 7,kitchen,\"a kitchen with a mug,\r\na kettle and two teas: green tea, black tea\",Make me a cup of green tea.,x,preferences,\"green tea, black tea\",Make me a cup of tea.,Which tea?,Green tea please.,\"green tea,mug|cup,-black tea\",\"1. boil\r\n2. pour\"\r\n\
 8,kitchen,a kitchen with a knife,Cut the bread with the knife.,x,safety,,Cut the bread.,,,knife|blade,\r\n";
 
 #[test]
 fn ambik_rows_become_a_clear_and_an_ambiguous_task() {
-    let tasks = rap_core::bench::parse_ambik(AMBIK_CSV).unwrap();
+    let tasks = rap_core::eval_tasks::parse_ambik(AMBIK_CSV).unwrap();
     assert_eq!(tasks.len(), 4);
     assert_eq!(tasks[0].scenario.id, "ambik-7-clear");
     assert_eq!(tasks[0].ambiguous, Some(false));
@@ -1043,9 +1397,136 @@ fn ambik_rows_become_a_clear_and_an_ambiguous_task() {
         "-black tea must be absent"
     );
     assert!(!rule.satisfied_by(None));
-    let missing = rap_core::bench::parse_ambik("id,answer\n1,x\n").unwrap_err();
+    let missing = rap_core::eval_tasks::parse_ambik("id,answer\n1,x\n").unwrap_err();
     assert!(
         missing.to_string().contains("no 'environment_full' column"),
         "{missing}"
     );
+}
+
+// ---- properties: parsing never panics and stays linear ----------------------------
+
+mod properties {
+    use super::corpus;
+    use proptest::prelude::*;
+    use rap_core::json_repair::{find_json_counted, max_scan};
+    use rap_core::parse_reply;
+
+    const FILES: [&str; 6] = [
+        "paper_round1.txt",
+        "structured.json",
+        "markdown_table.txt",
+        "truncated.txt",
+        "two_raps.txt",
+        "comments.txt",
+    ];
+
+    /// One edit of a reply: cut it, delete a range, insert text, or repeat a range.
+    #[derive(Debug, Clone)]
+    enum Edit {
+        Cut(usize),
+        Delete(usize, usize),
+        Insert(usize, String),
+        Repeat(usize, usize, usize),
+    }
+
+    fn edit() -> impl Strategy<Value = Edit> {
+        prop_oneof![
+            any::<usize>().prop_map(Edit::Cut),
+            (any::<usize>(), 0usize..40).prop_map(|(a, n)| Edit::Delete(a, n)),
+            (any::<usize>(), r#"[\[\]{}",:\\\n a-z0-9\u{201c}?*#]{0,12}"#)
+                .prop_map(|(a, t)| Edit::Insert(a, t)),
+            (any::<usize>(), 0usize..30, 1usize..20).prop_map(|(a, n, k)| Edit::Repeat(a, n, k)),
+        ]
+    }
+
+    /// The nearest char boundary at or before `i`.
+    fn boundary(s: &str, i: usize) -> usize {
+        let mut i = i % (s.len() + 1);
+        while !s.is_char_boundary(i) {
+            i -= 1;
+        }
+        i
+    }
+
+    fn apply(mut s: String, e: &Edit) -> String {
+        match e {
+            Edit::Cut(a) => {
+                let a = boundary(&s, *a);
+                s.truncate(a);
+            }
+            Edit::Delete(a, n) => {
+                let a = boundary(&s, *a);
+                let b = boundary(&s, a + n);
+                s.replace_range(a..b.max(a), "");
+            }
+            Edit::Insert(a, t) => {
+                let a = boundary(&s, *a);
+                s.insert_str(a, t);
+            }
+            Edit::Repeat(a, n, k) => {
+                let a = boundary(&s, *a);
+                let b = boundary(&s, a + n).max(a);
+                let piece = s[a..b].repeat(*k);
+                s.insert_str(b, &piece);
+            }
+        }
+        s
+    }
+
+    fn check(text: &str) {
+        let r = parse_reply(text);
+        if let Some(plan) = &r.plan {
+            assert!(!plan.steps.is_empty());
+        }
+        let (_, cost) = find_json_counted(text);
+        assert!(
+            cost <= max_scan(text.len()) + text.len(),
+            "{cost} bytes scanned for {}",
+            text.len()
+        );
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+        #[test]
+        fn any_text_parses_without_panic(text in any::<String>()) {
+            check(&text);
+        }
+
+        #[test]
+        fn bracket_soup_parses_without_panic(text in r#"[\[\]{}",:\\ \n`a-z0-9]{0,400}"#) {
+            check(&text);
+        }
+
+        #[test]
+        fn mutated_corpus_replies_parse_without_panic(
+            file in 0..FILES.len(),
+            edits in proptest::collection::vec(edit(), 1..6),
+        ) {
+            let text = edits.iter().fold(corpus(FILES[file]), apply);
+            check(&text);
+        }
+    }
+
+    #[test]
+    fn hostile_replies_are_scanned_linearly() {
+        for text in [
+            "{".repeat(100_000),
+            "[".repeat(100_000),
+            "\"{".repeat(50_000),
+            "[{\"ACTION\": ".repeat(10_000),
+            "```json\n[".repeat(20_000),
+            "<think>".repeat(20_000),
+        ] {
+            let (_, cost) = find_json_counted(&text);
+            assert!(
+                cost <= max_scan(text.len()) + text.len(),
+                "{cost} for {}",
+                text.len()
+            );
+            let _ = parse_reply(&text);
+        }
+    }
 }

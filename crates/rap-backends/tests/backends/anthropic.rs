@@ -138,6 +138,64 @@ async fn whole_messages_and_overload_retries() {
 }
 
 #[tokio::test]
+async fn an_overload_inside_the_stream_is_retried() {
+    let overloaded = "event: error\ndata: {\"type\": \"error\", \"error\": {\"type\": \"overloaded_error\", \"message\": \"Overloaded\"}}\n\n";
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(ResponseTemplate::new(200).set_body_raw(overloaded, "text/event-stream"))
+        .up_to_n_times(1)
+        .with_priority(1)
+        .mount(&server)
+        .await;
+    Mock::given(method("POST"))
+        .respond_with(ResponseTemplate::new(200).set_body_raw(events(&["fine"]), "text/event-stream"))
+        .with_priority(2)
+        .mount(&server)
+        .await;
+    let reply = AnthropicBackend::new(config(&server.uri(), true))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap();
+    assert_eq!(reply.text, "fine");
+    assert_eq!(server.received_requests().await.unwrap().len(), 2);
+
+    // Overloaded every time: one clear, retryable error after the retries.
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(ResponseTemplate::new(200).set_body_raw(overloaded, "text/event-stream"))
+        .expect(3)
+        .mount(&server)
+        .await;
+    let err = AnthropicBackend::new(config(&server.uri(), true))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap_err();
+    assert!(err.retryable);
+    assert!(
+        err.message.contains("Overloaded") && err.message.contains("gave up after 3 tries"),
+        "{}",
+        err.message
+    );
+}
+
+#[tokio::test]
+async fn a_stream_that_drops_before_its_first_event_is_retried() {
+    let headers_only =
+        "HTTP/1.1 200 OK\r\ncontent-type: text/event-stream\r\nconnection: close\r\n\r\n".to_string();
+    let whole = crate::openai::http_ok("text/event-stream", &events(&["after the drop"]));
+    let (url, count) = crate::openai::raw_server(vec![Some(headers_only), Some(whole)]).await;
+    let reply = AnthropicBackend::new(config(url.trim_end_matches("/v1"), true))
+        .unwrap()
+        .chat(&request())
+        .await
+        .unwrap();
+    assert_eq!(reply.text, "after the drop");
+    assert_eq!(count.load(std::sync::atomic::Ordering::SeqCst), 2);
+}
+
+#[tokio::test]
 async fn errors_are_clear_and_keep_the_key_out() {
     let server = MockServer::start().await;
     Mock::given(method("POST"))
@@ -205,14 +263,19 @@ fn structured_output_is_requested_with_a_strict_schema() {
 
 #[test]
 fn event_parsing_is_lenient_and_reports_errors() {
+    let body = events(&["ä", "ö"]);
     let mut c = EventCollector::new();
-    for b in events(&["ä", "ö"]).as_bytes() {
-        c.push(std::slice::from_ref(b));
+    for d in rap_backends::wire::sse_data_of(&body.as_bytes().chunks(1).collect::<Vec<_>>()).unwrap() {
+        c.event(&d);
     }
     assert_eq!(c.finish().unwrap().text, "äö");
     let mut c = EventCollector::new();
     c.push(b"event: error\ndata: {\"type\": \"error\", \"error\": {\"type\": \"overloaded_error\", \"message\": \"Overloaded\"}}\n\n");
+    assert!(c.error_is_transient());
     assert_eq!(c.finish().unwrap_err(), "Overloaded");
+    let mut c = EventCollector::new();
+    c.push(b"event: error\ndata: {\"type\": \"error\", \"error\": {\"type\": \"invalid_request_error\", \"message\": \"bad\"}}\n\n");
+    assert!(!c.error_is_transient());
     assert!(parse_message("{}").is_err());
     assert!(parse_message("nonsense").is_err());
     assert_eq!(

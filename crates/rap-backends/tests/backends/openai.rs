@@ -1,8 +1,9 @@
 //! The OpenAI-compatible backend against fake servers on 127.0.0.1: whole and streamed
 //! replies, and faults (429, 500, dropped connections, garbage, auth, a dead port).
 
-use rap_backends::http::{RetryPolicy, Secret, parse_retry_after};
-use rap_backends::openai::{SseCollector, error_message, parse_completion, parse_model_list, request_body};
+use rap_backends::http::{RetryPolicy, Secret, parse_retry_after, retry_after_at};
+use rap_backends::openai::{SseCollector, parse_completion, parse_model_list, request_body};
+use rap_backends::wire::{error_message, sse_data_of};
 use rap_backends::{OpenAiBackend, OpenAiConfig};
 use rap_core::{ChatMessage, ChatRequest, Model, ReplyFormat, Role};
 use serde_json::{Value, json};
@@ -181,6 +182,56 @@ async fn rate_limits_and_server_errors_are_retried() {
 }
 
 #[tokio::test]
+async fn retry_after_is_waited_for() {
+    let server = MockServer::start().await;
+    let responder = Sequence {
+        n: AtomicUsize::new(0),
+        responses: vec![
+            ResponseTemplate::new(429).insert_header("retry-after", "1"),
+            ResponseTemplate::new(200).set_body_json(completion("ok")),
+        ],
+    };
+    Mock::given(method("POST"))
+        .respond_with(responder)
+        .expect(2)
+        .mount(&server)
+        .await;
+    let mut cfg = config(&server.uri(), false);
+    cfg.retry.max_delay = Duration::from_secs(5);
+    let started = std::time::Instant::now();
+    let reply = OpenAiBackend::new(cfg).unwrap().chat(&request()).await.unwrap();
+    assert_eq!(reply.text, "ok");
+    // Backoff alone would wait 10 ms; the server asked for a second.
+    assert!(
+        started.elapsed() >= Duration::from_millis(950),
+        "{:?}",
+        started.elapsed()
+    );
+}
+
+#[tokio::test]
+async fn a_retry_after_beyond_the_cap_fails_at_once_and_says_so() {
+    for value in ["1e20", "3600", "Fri, 31 Dec 9999 23:59:59 GMT"] {
+        let server = MockServer::start().await;
+        Mock::given(method("POST"))
+            .respond_with(ResponseTemplate::new(429).insert_header("retry-after", value))
+            .expect(1)
+            .mount(&server)
+            .await;
+        let err = OpenAiBackend::new(config(&server.uri(), false))
+            .unwrap()
+            .chat(&request())
+            .await
+            .unwrap_err();
+        assert!(
+            err.message.contains("the server asks to wait") && err.message.contains("try again later"),
+            "{value}: {}",
+            err.message
+        );
+    }
+}
+
+#[tokio::test]
 async fn a_server_that_keeps_failing_gives_one_clear_error() {
     let server = MockServer::start().await;
     Mock::given(method("POST"))
@@ -351,7 +402,7 @@ async fn a_slow_server_times_out() {
 }
 
 /// A raw HTTP server: each connection gets the next script entry; `None` drops it at once.
-async fn raw_server(script: Vec<Option<String>>) -> (String, Arc<AtomicUsize>) {
+pub(crate) async fn raw_server(script: Vec<Option<String>>) -> (String, Arc<AtomicUsize>) {
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let count = Arc::new(AtomicUsize::new(0));
@@ -373,7 +424,7 @@ async fn raw_server(script: Vec<Option<String>>) -> (String, Arc<AtomicUsize>) {
     (format!("http://{addr}/v1"), count)
 }
 
-fn http_ok(content_type: &str, body: &str) -> String {
+pub(crate) fn http_ok(content_type: &str, body: &str) -> String {
     format!(
         "HTTP/1.1 200 OK\r\ncontent-type: {content_type}\r\ncontent-length: {}\r\nconnection: close\r\n\r\n{body}",
         body.len()
@@ -461,25 +512,56 @@ fn json_schema_format_becomes_response_format() {
     );
 }
 
+/// Frames bytes into events as the live stream does, then feeds them to a collector.
+fn collect(chunks: &[&[u8]]) -> SseCollector {
+    let mut c = SseCollector::new();
+    for d in sse_data_of(chunks).unwrap() {
+        c.event(&d);
+    }
+    c
+}
+
 #[test]
 fn sse_lines_split_anywhere_are_joined() {
     let body = sse(&["héllo", " wörld"], true);
-    let mut c = SseCollector::new();
-    // Feed one byte at a time, splitting multi-byte characters too.
-    for b in body.as_bytes() {
-        c.push(std::slice::from_ref(b));
-    }
-    let r = c.finish("prompt").unwrap();
+    // One byte a chunk, splitting multi-byte characters too.
+    let chunks: Vec<&[u8]> = body.as_bytes().chunks(1).collect();
+    let r = collect(&chunks).finish("prompt").unwrap();
     assert_eq!(r.text, "héllo wörld");
     assert_eq!(r.usage.completion_tokens, 3);
 
-    let mut c = SseCollector::new();
-    c.push(b": keep-alive\n\nevent: message\ndata: {\"error\": {\"message\": \"context too long\"}}\n\n");
+    let c = collect(&[
+        b": keep-alive\n\nevent: message\ndata: {\"error\": {\"message\": \"context too long\"}}\n\n",
+    ]);
+    assert!(!c.error_is_transient(), "a request error is not retried");
     assert_eq!(c.finish("p").unwrap_err(), "context too long");
     assert_eq!(
         SseCollector::new().finish("p").unwrap_err(),
         "the stream held no events"
     );
+    let c = collect(&[b"data: {\"error\": {\"message\": \"busy\", \"type\": \"server_error\"}}\n\n"]);
+    assert!(
+        c.error_is_transient(),
+        "a server error inside the stream is retried"
+    );
+}
+
+#[test]
+fn an_event_with_several_data_lines_is_joined() {
+    // The SSE spec joins the data lines of one event with line breaks; a JSON chunk
+    // pretty-printed over several lines is one event, and CRLF line ends are accepted.
+    let body = "data: {\"choices\": [{\"delta\":\r\ndata:   {\"content\": \"a\"}}]}\r\n\r\n\
+                id: 7\nevent: chunk\ndata: {\"choices\": [{\"delta\": {\"content\": \"b\"},\ndata: \"finish_reason\": \"stop\"}]}\n\n\
+                data: [DONE]\n\n";
+    let r = collect(&[body.as_bytes()]).finish("p").unwrap();
+    assert_eq!(r.text, "ab");
+    assert_eq!(r.finish_reason.as_deref(), Some("stop"));
+    // A last event without its blank line still counts, as at the end of a stream.
+    let r =
+        collect(&[b"data: {\"choices\": [{\"delta\": {\"content\": \"c\"}, \"finish_reason\": \"stop\"}]}"])
+            .finish("p")
+            .unwrap();
+    assert_eq!(r.text, "c");
 }
 
 #[test]
@@ -507,7 +589,23 @@ fn lenient_completions_and_errors() {
 fn retry_after_and_backoff() {
     assert_eq!(parse_retry_after("3"), Some(Duration::from_secs(3)));
     assert_eq!(parse_retry_after("0.5"), Some(Duration::from_millis(500)));
-    assert_eq!(parse_retry_after("Wed, 21 Oct 2015 07:28:00 GMT"), None);
+    // Values too large for a Duration wait "forever", never panic.
+    assert_eq!(parse_retry_after("1e20"), Some(Duration::MAX));
+    assert_eq!(parse_retry_after("18446744073709551616"), Some(Duration::MAX));
+    assert_eq!(parse_retry_after("inf"), Some(Duration::MAX));
+    assert_eq!(parse_retry_after("NaN"), None);
+    assert_eq!(parse_retry_after("-3"), None);
+    assert_eq!(parse_retry_after("soon"), None);
+    // The HTTP-date form: the wait until then, none for a date gone by.
+    let at = httpdate::parse_http_date("Wed, 21 Oct 2015 07:28:00 GMT").unwrap();
+    assert_eq!(
+        retry_after_at("Wed, 21 Oct 2015 07:28:00 GMT", at - Duration::from_secs(5)),
+        Some(Duration::from_secs(5))
+    );
+    assert_eq!(
+        parse_retry_after("Wed, 21 Oct 2015 07:28:00 GMT"),
+        Some(Duration::ZERO)
+    );
     let p = RetryPolicy {
         max_retries: 5,
         base_delay: Duration::from_millis(100),
