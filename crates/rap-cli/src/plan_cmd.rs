@@ -147,7 +147,7 @@ fn progress(event: &Event) {
             eprintln!("Round {round}: asking the model for a plan...");
         }
         Event::Repair { problem, .. } => {
-            eprintln!("  the reply had no usable plan ({problem}); asking again")
+            eprintln!("  the reply could not be used: {problem}; asking again")
         }
         Event::Plan {
             round,

@@ -83,7 +83,7 @@ pub fn max_scan(len: usize) -> usize {
 /// How many times its length a reply may be scanned in all, plus a fixed allowance, so
 /// that short replies with many small candidates are never cut short.
 const SCAN_FACTOR: usize = 8;
-const SCAN_SLACK: usize = 1 << 18;
+const SCAN_SLACK: usize = 1 << 14;
 
 /// Bytes left to scan.
 struct Budget(usize);

@@ -213,7 +213,7 @@ pub enum Event {
         /// What had to be mended.
         diagnostics: Vec<Diagnostic>,
     },
-    /// A reply had no usable plan and is sent back to be fixed.
+    /// A reply could not be used (no plan, cut off, no analysis) and is sent back.
     Repair {
         /// The round.
         round: u32,
