@@ -47,3 +47,15 @@ apt_runner() {
     return 1
   fi
 }
+
+# True when a CA bundle is there for cargo to fetch crates over HTTPS (a minimal Debian
+# has none until ca-certificates is installed). With arguments, only those files count.
+has_ca_bundle() {
+  local f
+  [ $# -gt 0 ] || set -- "${SSL_CERT_FILE:-}" "${CARGO_HTTP_CAINFO:-}" \
+    /etc/ssl/certs/ca-certificates.crt /etc/pki/tls/certs/ca-bundle.crt /etc/ssl/cert.pem
+  for f in "$@"; do
+    [ -n "$f" ] && [ -s "$f" ] && return 0
+  done
+  return 1
+}

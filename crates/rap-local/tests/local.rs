@@ -121,7 +121,7 @@ fn detect(call: &str) -> bool {
 }
 
 #[test]
-fn setup_finds_libclang_by_the_names_bindgen_loads() {
+fn setup_finds_libclang_and_certificates_as_their_users_do() {
     let root = std::env::temp_dir().join(format!("rap-detect-{}", std::process::id()));
     let case = |name: &str, files: &[&str]| {
         let dir = root.join(name);
@@ -147,6 +147,12 @@ fn setup_finds_libclang_by_the_names_bindgen_loads() {
             "{file} is what bindgen loads"
         );
     }
+    // A CA bundle for cargo's downloads: a file with something in it.
+    let ca = root.join("ca.crt");
+    std::fs::write(&ca, b"").unwrap();
+    assert!(!detect(&format!("has_ca_bundle '{}' /nonexistent", ca.display())));
+    std::fs::write(&ca, b"-----BEGIN CERTIFICATE-----").unwrap();
+    assert!(detect(&format!("has_ca_bundle /nonexistent '{}'", ca.display())));
     // Several folders: one with libclang is enough.
     let dirs = format!(
         "'{}' '{}'",
