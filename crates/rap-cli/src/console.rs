@@ -86,7 +86,12 @@ impl Person for ConsolePerson {
             }
             let mut answers = Vec::with_capacity(ask.questions.len());
             for (i, q) in ask.questions.iter().enumerate() {
-                let _ = write!(err, "Q{}: {}\n> ", i + 1, q.text);
+                let from = if q.from_check {
+                    " (from the world check)"
+                } else {
+                    ""
+                };
+                let _ = write!(err, "Q{}{from}: {}\n> ", i + 1, q.text);
                 let _ = err.flush();
                 let line = if self.eof { None } else { read_line().await };
                 if line.is_none() {

@@ -3,6 +3,7 @@
 
 #![warn(missing_docs)]
 
+pub mod check_cmd;
 pub mod console;
 pub mod log;
 pub mod model_args;
@@ -37,6 +38,8 @@ pub enum Command {
     Run(Box<run_cmd::RunArgs>),
     /// Report the runs in a results database (JSON, Markdown, HTML).
     Report(ReportArgs),
+    /// Run the world check on a plan: steps that cannot work as written, facts assumed.
+    Check(check_cmd::CheckArgs),
 }
 
 /// Arguments of `rap report`.
@@ -149,5 +152,6 @@ pub fn run() -> i32 {
         Command::Plan(args) => block_on(plan_cmd::plan(*args)),
         Command::Run(args) => block_on(run_cmd::run(*args)),
         Command::Report(args) => report(&args),
+        Command::Check(args) => check_cmd::run(&args),
     }
 }

@@ -64,7 +64,7 @@ pub struct ModelArgs {
     pub ctx_size: u32,
 }
 
-/// The limits of a session, shared by `rap plan` and `rap run`.
+/// The limits of a session and its world check, shared by `rap plan` and `rap run`.
 #[derive(Debug, Clone, Args)]
 pub struct BudgetArgs {
     /// Most plans the model may make per session.
@@ -73,9 +73,14 @@ pub struct BudgetArgs {
     /// Most questions to ask in all per session.
     #[arg(long)]
     pub max_questions: Option<u32>,
-    /// How often to send a reply without a usable plan back to the model.
+    /// How often to send a reply back to the model (no usable plan, cut off, no analysis,
+    /// or steps the world check finds cannot work).
     #[arg(long, default_value_t = 2)]
     pub max_repairs: u32,
+    /// The world check on every plan: facts the plan assumes are asked, steps that cannot
+    /// work go back to the model.
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    pub check: String,
 }
 
 impl BudgetArgs {
@@ -86,6 +91,11 @@ impl BudgetArgs {
             max_questions: self.max_questions,
             max_repairs: self.max_repairs,
         }
+    }
+
+    /// Whether the world check is on.
+    pub fn check(&self) -> bool {
+        self.check == "on"
     }
 }
 

@@ -222,6 +222,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         temperature: args.model.temperature,
         max_tokens: args.model.max_tokens,
         json_schema: backend.supports_json_schema(),
+        check: args.budget.check(),
     };
     let (mut session, started) = Session::new(cfg);
     for e in &started {

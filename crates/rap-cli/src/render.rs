@@ -96,3 +96,27 @@ pub fn outcome_report(outcome: &Outcome, session_log: &str, width: Option<u16>) 
     out.push_str(&format!("Session log: {session_log}\n"));
     out
 }
+
+/// The world check's findings as a table: step, rule, kind, what is wrong.
+pub fn findings_table(findings: &[rap_core::check::Finding]) -> String {
+    let mut t = Table::new();
+    t.load_preset(UTF8_FULL_CONDENSED);
+    t.set_header(["step", "rule", "kind", "finding"]);
+    for f in findings {
+        let kind = match f.kind {
+            rap_core::check::FindingKind::Inconsistency => "inconsistency",
+            rap_core::check::FindingKind::MissingFact => "missing fact",
+        };
+        let what = match &f.question {
+            Some(q) => format!("{} (ask: {q})", f.message),
+            None => f.message.clone(),
+        };
+        t.add_row([
+            f.step.to_string(),
+            f.rule.as_str().to_string(),
+            kind.to_string(),
+            what,
+        ]);
+    }
+    t.to_string()
+}

@@ -47,6 +47,8 @@ pub struct Summary {
     pub unimportant: f64,
     /// Runs whose plan leapt.
     pub leaps: usize,
+    /// Mean world-check findings per final plan.
+    pub findings: f64,
     /// Success rate (benchmarks).
     pub success: Option<f64>,
     /// Share of runs that asked at all.
@@ -89,6 +91,7 @@ fn summarise<K: Ord + Clone>(records: &[RunRecord], key: impl Fn(&RunRecord) -> 
                 useful_recall: mean(ok.iter().filter_map(|r| r.useful_recall)),
                 unimportant: m(&|r| r.unimportant_questions as f64),
                 leaps: ok.iter().filter(|r| r.leap).count(),
+                findings: m(&|r| r.findings.len() as f64),
                 success: mean(
                     rs.iter()
                         .filter_map(|r| r.success.map(|s| if s { 1.0 } else { 0.0 })),
@@ -217,7 +220,7 @@ fn comparisons(records: &[RunRecord]) -> Vec<(String, Vec<Comparison>)> {
     out
 }
 
-const FIGURE_HEAD: [&str; 14] = [
+const FIGURE_HEAD: [&str; 15] = [
     "scenario",
     "strategy",
     "exp",
@@ -231,6 +234,7 @@ const FIGURE_HEAD: [&str; 14] = [
     "useful recall",
     "unimportant q",
     "leaps",
+    "check findings",
     "paper q / rounds",
 ];
 
@@ -260,6 +264,7 @@ fn figure_row(s: &Summary) -> Vec<String> {
         pct(s.useful_recall),
         format!("{:.2}", s.unimportant),
         s.leaps.to_string(),
+        format!("{:.2}", s.findings),
         match (s.experiment, paper_figures(&s.scenario)) {
             (1, Some((q, r))) => format!("{q:.2} / {r:.2}"),
             _ => "—".into(),

@@ -187,6 +187,7 @@ async fn run_one(
         temperature: args.model.temperature,
         max_tokens: args.model.max_tokens,
         json_schema: model.supports_json_schema(),
+        check: args.budget.check(),
     };
     let started = Instant::now();
     let (mut session, first) = Session::new(cfg);
@@ -264,6 +265,7 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
         initial_plan: outcome.initial_plan,
         final_plan: outcome.final_plan,
         dialogue: outcome.questions,
+        findings: outcome.findings,
         session_log,
     }
 }

@@ -62,6 +62,9 @@ pub struct RunRecord {
     pub final_plan: Option<Plan>,
     /// The questions and answers.
     pub dialogue: Vec<AskedQuestion>,
+    /// What the world check finds in the final plan (empty with `--check off`).
+    #[serde(default)]
+    pub findings: Vec<rap_core::check::Finding>,
     /// The session log's path.
     pub session_log: String,
 }

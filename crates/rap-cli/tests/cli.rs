@@ -15,7 +15,7 @@ const ROUND1: &str = r#"a) RAP
 [
   {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
   {"ACTION": "FIND", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
-  {"ACTION": "COOK", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": "frying pan", "GRIPPER_R": "spatula"}
+  {"ACTION": "COOK", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}
 ]
 ```
 b) Analysis
@@ -32,8 +32,8 @@ const ROUND2: &str = r#"a) RAP
   {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
   {"ACTION": "OPEN", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
   {"ACTION": "FIND", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
-  {"ACTION": "CLOSE", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "egg"},
-  {"ACTION": "COOK", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": "frying pan", "GRIPPER_R": "spatula", "TIME": "3 minutes"}
+  {"ACTION": "CLOSE", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "COOK", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "TIME": "3 minutes"}
 ]
 ```
 b) Analysis
@@ -933,7 +933,7 @@ async fn schema_and_prompt_commands() {
 // ---- rap run and rap report ------------------------------------------------------
 
 const STRUCTURED_ASK: &str = r#"{"plan": [{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}], "analysis": "Where the things are is unknown.", "missing": ["location"], "questions": [{"question": "Where are the eggs kept?", "importance": "critical", "reason": "to find them"}, {"question": "What type of egg?", "importance": "optional", "reason": "taste"}]}"#;
-const STRUCTURED_DONE: &str = r#"{"plan": [{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}, {"ACTION": "OPEN", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}], "analysis": "none", "missing": [], "questions": []}"#;
+const STRUCTURED_DONE: &str = r#"{"plan": [{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}, {"ACTION": "OPEN", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}, {"ACTION": "CLOSE", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}], "analysis": "none", "missing": [], "questions": []}"#;
 
 /// Answers by what the request holds, so that concurrent runs get the right reply: a
 /// command with FAIL gets a 500, answered chats get the final plan.
@@ -984,13 +984,14 @@ impl Respond for Fetcher {
             None => "a) RAP\n```json\n[{\"ACTION\": \"FIND\", \"OBJECT\": \"item\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}]\n```\nb) Analysis\nThe object and the place are unknown.\nc) Questions\n1. Which object do you mean?\n2. Where should I put it?\n".to_string(),
             Some(object) => {
                 let object = if object == "orange soda" { "orange".to_string() } else { object };
-                let last = match said("Put it in (or at) the ") {
-                    Some(place) => json!({"ACTION": "PLACE", "OBJECT": object, "ROBOT POSITION": place, "GRIPPER_L": null, "GRIPPER_R": null}),
-                    None => json!({"ACTION": "GIVE", "OBJECT": object, "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}),
+                let (place, last) = match said("Put it in (or at) the ") {
+                    Some(place) => (place.clone(), "PLACE"),
+                    None => ("living room".to_string(), "GIVE"),
                 };
                 let plan = json!([
-                    {"ACTION": "GRASP", "OBJECT": object, "ROBOT POSITION": "next to MASTER", "GRIPPER_L": object, "GRIPPER_R": null},
-                    last
+                    {"ACTION": "GRASP", "OBJECT": object, "ROBOT POSITION": "shelf", "GRIPPER_L": object, "GRIPPER_R": null},
+                    {"ACTION": "MOVE", "OBJECT": place, "ROBOT POSITION": "shelf", "GRIPPER_L": object, "GRIPPER_R": null},
+                    {"ACTION": last, "OBJECT": object, "ROBOT POSITION": place, "GRIPPER_L": null, "GRIPPER_R": null}
                 ]);
                 format!("a) RAP\n```json\n{plan}\n```\nb) Analysis\nnone\nc) Questions\nnone\n")
             }
@@ -1614,4 +1615,166 @@ async fn ctrl_c_mid_round_keeps_the_typed_answers() {
     let last = lines.last().unwrap();
     assert_eq!(last["type"], "finished");
     assert_eq!(last["outcome"]["finished"], "interrupted");
+}
+
+const SALT_ASSUMED: &str = "a) RAP\n```json\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null},\n {\"ACTION\": \"GRASP\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": \"salt\", \"GRIPPER_R\": null},\n {\"ACTION\": \"PLACE\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null, \"LOCATION\": \"table\"}]\n```\nb) Analysis\nnone\nc) Questions\nnone\n";
+const SALT_KNOWN: &str = "a) RAP\n```json\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null},\n {\"ACTION\": \"FIND\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null, \"LOCATION\": \"spice rack\"},\n {\"ACTION\": \"GRASP\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": \"salt\", \"GRIPPER_R\": null},\n {\"ACTION\": \"PLACE\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null, \"LOCATION\": \"table\"}]\n```\nb) Analysis\nnone\nc) Questions\nnone\n";
+
+#[tokio::test]
+async fn the_world_check_asks_what_the_model_assumed() {
+    let (server, bodies) = fake_server(&[SALT_ASSUMED, SALT_KNOWN], false).await;
+    let sessions = temp_dir("check-loop");
+    let base = format!("{}/v1", server.uri());
+    let plan_args = |extra: &[&str]| {
+        let mut a = args(&[
+            "plan",
+            "Bring the salt to the table.",
+            "--json",
+            "--model",
+            "m",
+            "--base-url",
+            &base,
+        ]);
+        a.extend(args(&["--sessions", sessions.to_str().unwrap()]));
+        a.extend(args(extra));
+        a
+    };
+    let out = rap(plan_args(&[]), "In the spice rack.\n", vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("Q1 (from the world check): Where can the robot find the salt?"),
+        "{}",
+        stderr(&out)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["questions"][0]["from_check"], true, "{v}");
+    assert_eq!(v["questions"][0]["answer"], "In the spice rack.");
+    assert!(v["final_plan"].to_string().contains("spice rack"));
+    assert!(v.get("findings").is_none(), "the final plan has no findings: {v}");
+    assert_eq!(bodies.lock().unwrap().len(), 2);
+
+    // With --check off the assumption stands.
+    let (server, _) = fake_server(&[SALT_ASSUMED], false).await;
+    let base = format!("{}/v1", server.uri());
+    let out = rap(
+        args(&[
+            "plan",
+            "Bring the salt.",
+            "--json",
+            "--model",
+            "m",
+            "--base-url",
+            &base,
+            "--check",
+            "off",
+            "--sessions",
+            sessions.to_str().unwrap(),
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["questions"].as_array().unwrap().len(), 0);
+}
+
+#[tokio::test]
+async fn rap_check_reads_plans_and_results_and_says_what_it_found() {
+    let dir = temp_dir("check-cmd");
+    let check = |argv: &[&str], stdin: &str| {
+        let (argv, stdin) = (args(&[&["check"], argv].concat()), stdin.as_bytes().to_vec());
+        rap_bytes(argv, stdin, vec![])
+    };
+    let bad = dir.join("bad.json");
+    std::fs::write(
+        &bad,
+        r#"[{"ACTION":"MOVE","OBJECT":"kitchen","ROBOT POSITION":"living room","GRIPPER_L":null,"GRIPPER_R":null},
+            {"ACTION":"OPEN","OBJECT":"refrigerator","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null},
+            {"ACTION":"GRASP","OBJECT":"milk","ROBOT POSITION":"kitchen","GRIPPER_L":"milk","GRIPPER_R":null},
+            {"ACTION":"TELEPORT","OBJECT":"living room","ROBOT POSITION":"kitchen","GRIPPER_L":"milk","GRIPPER_R":null}]"#,
+    )
+    .unwrap();
+    let out = check(&[bad.to_str().unwrap()], "").await;
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for rule in ["unknown_location", "left_open", "unknown_action"] {
+        assert!(text.contains(rule), "{rule}: {text}");
+    }
+    assert!(text.contains("3 finding(s) in a plan of 4 steps."), "{text}");
+
+    let out = check(&[bad.to_str().unwrap(), "--json"], "").await;
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ok"], false);
+    let f = v["findings"].as_array().unwrap();
+    assert_eq!(f.len(), 3);
+    assert_eq!(
+        f[0],
+        json!({"step": 2, "rule": "left_open", "kind": "inconsistency", "message": "step 2: the refrigerator is opened and never closed", "question": null})
+    );
+    assert_eq!(f[1]["question"], "Where can the robot find the milk?");
+    assert_eq!(f[1]["kind"], "missing_fact");
+
+    // The profile's vocabulary and the scene count; standard input works.
+    let profile = dir.join("robot.toml");
+    std::fs::write(
+        &profile,
+        "name = \"r\"\ncapabilities = [\"It teleports.\"]\n[vocabulary]\nactions = { TELEPORT = \"move\" }\ncontainers = [\"cooler\"]\n",
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(&bad).unwrap().replace(
+        "\"OPEN\",\"OBJECT\":\"refrigerator\"",
+        "\"OPEN\",\"OBJECT\":\"cooler\"",
+    );
+    let out = check(
+        &[
+            "-",
+            "--profile",
+            profile.to_str().unwrap(),
+            "--scene",
+            "milk in the cooler",
+            "--json",
+        ],
+        &text,
+    )
+    .await;
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rules: Vec<&str> = v["findings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["rule"].as_str().unwrap())
+        .collect();
+    assert_eq!(rules, ["left_open"], "{v}");
+
+    // A `rap plan --json` result: its final plan, and its answers as knowledge.
+    let result = json!({
+        "final_plan": [{"ACTION":"GRASP","OBJECT":"milk","ROBOT POSITION":"kitchen","GRIPPER_L":"milk","GRIPPER_R":null}],
+        "questions": [{"round": 1, "text": "Where is the milk?", "answer": "On the table."}]
+    });
+    let out = check(&["-"], &result.to_string()).await;
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("No findings"));
+
+    // Bad input: one sentence, exit 2.
+    for (input, says) in [
+        ("not json", "it is not JSON"),
+        ("{\"command\": \"x\"}", "without a final_plan"),
+        ("[]", "has no steps"),
+        ("42", "neither a RAP"),
+        ("[{\"OBJECT\": 1}]", "its plan is not a RAP"),
+    ] {
+        let out = check(&["-"], input).await;
+        assert_eq!(out.status.code(), Some(2), "{input}");
+        assert!(stderr(&out).contains(says), "{input}: {}", stderr(&out));
+        assert_eq!(stderr(&out).trim().lines().count(), 1);
+    }
+    let out = check(&["/nonexistent/plan.json"], "").await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("cannot be read"), "{}", stderr(&out));
 }

@@ -90,6 +90,39 @@ fn main() {
         );
     }
     parse_scaling();
+    check_cost();
+}
+
+/// The world check's time per plan, on the real replies of a capable model (22-56 steps):
+/// it runs on every plan of every session.
+fn check_cost() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(dir.join("../../../shared/data/replies/capable-model-replies.jsonl"))
+        .unwrap_or_default();
+    let plans: Vec<rap_core::Plan> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| rap_core::parse_reply(v["reply"].as_str()?).plan)
+        .collect();
+    let steps: usize = plans.iter().map(|p| p.steps.len()).sum();
+    let vocab = rap_core::check::Vocabulary::default();
+    let n = 2000;
+    let mut best = f64::MAX;
+    for _ in 0..5 {
+        let t = Instant::now();
+        for _ in 0..n {
+            for p in &plans {
+                std::hint::black_box(rap_core::check::check(p, &vocab, Default::default()));
+            }
+        }
+        best = best.min(t.elapsed().as_secs_f64() / (n * plans.len()) as f64);
+    }
+    println!(
+        "check: {:.1} µs per plan ({} real plans, {:.0} steps on average; best of 5 x {n})",
+        best * 1e6,
+        plans.len(),
+        steps as f64 / plans.len().max(1) as f64
+    );
 }
 
 /// Makes a hostile reply of about n bytes.

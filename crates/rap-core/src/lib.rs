@@ -4,6 +4,7 @@
 
 #![warn(missing_docs)]
 
+pub mod check;
 pub mod eval_tasks;
 pub mod json_repair;
 pub mod model;

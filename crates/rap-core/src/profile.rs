@@ -20,6 +20,10 @@ pub struct RobotProfile {
     /// Where the robot, the person and things are when the command is given.
     #[serde(default)]
     pub initial_state: Vec<String>,
+    /// Action names and containers for the world check, added to its defaults
+    /// (`[vocabulary]` with `actions = { SAUTE = "cook" }`, `containers = ["bread bin"]`).
+    #[serde(default)]
+    pub vocabulary: crate::check::Vocabulary,
 }
 
 /// A profile file that could not be read as a profile.
@@ -45,6 +49,7 @@ impl RobotProfile {
                 s("The robot is in the living room."),
                 s("The person who gives the commands, called MASTER, sits on a chair in the living room."),
             ],
+            vocabulary: crate::check::Vocabulary::default(),
         }
     }
 

@@ -32,6 +32,9 @@ pub struct Question {
     /// Why it is asked, when the model said.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// Whether the world check asked it (a fact the plan assumed), not the model.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub from_check: bool,
 }
 
 /// Something in a reply that had to be mended, guessed or left out.
@@ -197,11 +200,13 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                     reason: find_key(q, &["reason", "why"])
                         .map(text_of)
                         .filter(|s| !s.is_empty()),
+                    from_check: false,
                 },
                 other => Question {
                     text: text_of(other),
                     importance: None,
                     reason: None,
+                    from_check: false,
                 },
             };
             if !q.text.trim().is_empty() && !is_none(&q.text) && !is_remark(&q.text) {
@@ -553,6 +558,7 @@ fn split_questions(text: &str) -> Vec<Question> {
             text,
             importance: None,
             reason: None,
+            from_check: false,
         })
         .collect()
 }

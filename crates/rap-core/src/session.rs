@@ -5,6 +5,7 @@
 //! the result back (`on_model_reply`, `on_model_error`, `on_answers`); every change is
 //! returned as [`Event`]s, which front-ends show and log.
 
+use crate::check::{Finding, FindingKind, Known, check};
 use crate::model::{ChatMessage, ChatRequest, ChatResponse, ModelError, ReplyFormat, Role, Usage};
 use crate::plan::Plan;
 use crate::profile::RobotProfile;
@@ -57,6 +58,10 @@ pub struct SessionConfig {
     /// Whether the model can be held to a JSON Schema (else plain JSON mode is asked for).
     /// Only the `compact` strategy asks for structured replies.
     pub json_schema: bool,
+    /// Whether the world check runs on every plan: its missing facts are asked, its
+    /// inconsistencies sent back to the model. Off in [`SessionConfig::new`] (the paper
+    /// has no check); the command turns it on.
+    pub check: bool,
 }
 
 impl SessionConfig {
@@ -71,6 +76,7 @@ impl SessionConfig {
             temperature: 0.0,
             max_tokens: None,
             json_schema: false,
+            check: false,
         }
     }
 }
@@ -127,6 +133,9 @@ pub struct AskedQuestion {
     /// Why it was asked, when the model said.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// Whether the world check asked it rather than the model.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub from_check: bool,
     /// The answer, or `None` when the person declined.
     pub answer: Option<String>,
 }
@@ -158,6 +167,10 @@ pub struct Outcome {
     pub questions: Vec<AskedQuestion>,
     /// Tokens used by all model calls.
     pub usage: Usage,
+    /// What the world check finds in the final plan (with everything the person said),
+    /// when the check is on.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub findings: Vec<Finding>,
 }
 
 /// A question dropped before it reached the person.
@@ -230,6 +243,9 @@ pub enum Event {
         analysis: String,
         /// Whether the analysis says nothing is missing.
         nothing_missing: bool,
+        /// What the world check found in it.
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        findings: Vec<Finding>,
     },
     /// A question was dropped.
     Skipped {
@@ -444,7 +460,8 @@ impl Session {
                 let tries = format!("{tries} tr{}", if tries == 1 { "y" } else { "ies" });
                 if !cut_off && let Some(plan) = parsed.plan {
                     // A whole plan without an analysis: it stands, marked as unchecked.
-                    self.accept_plan(round, plan, &parsed.analysis, false, &mut events);
+                    let findings = self.check_plan(&plan);
+                    self.accept_plan(round, plan, &parsed.analysis, false, findings, &mut events);
                     events.push(self.finish(FinishReason::NoAnalysis));
                     return events;
                 }
@@ -470,19 +487,46 @@ impl Session {
         let Some(plan) = parsed.plan else {
             return events;
         };
+        // The world check: inconsistencies go back to the model (within the repairs),
+        // missing facts become questions of its own.
+        let findings = self.check_plan(&plan);
+        let wrong: Vec<&Finding> = findings
+            .iter()
+            .filter(|f| f.kind == FindingKind::Inconsistency)
+            .collect();
+        if !wrong.is_empty() && self.attempt < self.cfg.budget.max_repairs {
+            let list: Vec<String> = wrong.iter().map(|f| f.message.clone()).collect();
+            let problem = format!(
+                "the world check finds steps that cannot work as written: {}; fix them and keep the rest",
+                list.join("; ")
+            );
+            self.attempt += 1;
+            self.history.push(match self.cfg.strategy {
+                Strategy::Paper => prompt::repair_message(&problem),
+                Strategy::Compact => prompt::compact_repair_message(&problem),
+            });
+            events.push(Event::Repair { round, problem });
+            return events;
+        }
+        let mut questions = parsed.questions;
+        let from_check = self.check_questions(&findings, &questions);
+        let asks_more = !from_check.is_empty();
+        questions.extend(from_check);
+        let nothing_missing = parsed.nothing_missing && !asks_more;
         self.accept_plan(
             round,
             plan.clone(),
             &parsed.analysis,
-            parsed.nothing_missing,
+            nothing_missing,
+            findings,
             &mut events,
         );
 
-        if parsed.nothing_missing {
+        if nothing_missing {
             events.push(self.finish(FinishReason::NothingMissing));
             return events;
         }
-        if parsed.questions.is_empty() {
+        if questions.is_empty() {
             events.push(self.finish(FinishReason::NoQuestions));
             return events;
         }
@@ -494,7 +538,7 @@ impl Session {
         // No question twice: against everything asked before and within this reply.
         let mut seen: Vec<String> = self.questions.iter().map(|q| question_key(&q.text)).collect();
         let mut fresh = Vec::new();
-        for q in parsed.questions {
+        for q in questions {
             let key = question_key(&q.text);
             if seen.contains(&key) {
                 events.push(Event::Skipped {
@@ -548,6 +592,7 @@ impl Session {
         plan: Plan,
         analysis: &str,
         nothing_missing: bool,
+        findings: Vec<Finding>,
         events: &mut Vec<Event>,
     ) {
         self.round = round;
@@ -562,7 +607,51 @@ impl Session {
             plan,
             analysis: analysis.to_string(),
             nothing_missing,
+            findings,
         });
+    }
+
+    /// The world check on a plan, with everything the person has said; nothing when the
+    /// check is off.
+    fn check_plan(&self, plan: &Plan) -> Vec<Finding> {
+        if !self.cfg.check {
+            return Vec::new();
+        }
+        // Each answer with its question, so that "In the spice rack." tells where the salt is.
+        let answers: Vec<String> = self
+            .questions
+            .iter()
+            .filter_map(|q| q.answer.as_ref().map(|a| format!("{} {a}", q.text)))
+            .collect();
+        let known = Known {
+            scene: self.cfg.scene.as_deref(),
+            initial_state: &self.cfg.profile.initial_state,
+            answers: &answers,
+        };
+        check(plan, &self.cfg.profile.vocabulary, known)
+    }
+
+    /// The questions the check's missing facts become: critical, marked as the check's,
+    /// and left out when the model asks about the same thing in this reply.
+    fn check_questions(&self, findings: &[Finding], model_asks: &[Question]) -> Vec<Question> {
+        findings
+            .iter()
+            .filter(|f| f.kind == FindingKind::MissingFact)
+            .filter_map(|f| {
+                let text = f.question.clone()?;
+                let object = f.object.as_deref().unwrap_or_default();
+                let model_asked = !object.is_empty()
+                    && model_asks
+                        .iter()
+                        .any(|q| crate::check::same_subject(&q.text, object, f.rule));
+                (!model_asked).then(|| Question {
+                    text,
+                    importance: Some(Importance::Critical),
+                    reason: Some(f.message.clone()),
+                    from_check: true,
+                })
+            })
+            .collect()
     }
 
     /// Feeds a failed model call; the session ends as failed.
@@ -599,6 +688,7 @@ impl Session {
                 text: q.text.clone(),
                 importance: q.importance,
                 reason: q.reason.clone(),
+                from_check: q.from_check,
                 answer: qa.answer.clone(),
             });
         }
@@ -651,6 +741,14 @@ impl Session {
             final_analysis: self.last_analysis.clone(),
             questions: self.questions.clone(),
             usage: self.usage,
+            findings: if failure.is_some() {
+                Vec::new()
+            } else {
+                self.last_plan
+                    .as_ref()
+                    .map(|p| self.check_plan(p))
+                    .unwrap_or_default()
+            },
         }
     }
 
@@ -667,18 +765,23 @@ impl Session {
     }
 }
 
-/// A question reduced to its words, so that rewordings in case and punctuation match.
+/// A question reduced to what it asks, so that rewordings match: lower case, singular,
+/// without filler words, with the many ways of asking where something is made one
+/// ("Where are the eggs kept?" and "Where is the egg stored?" are the same question).
 fn question_key(text: &str) -> String {
-    text.chars()
-        .map(|c| {
-            if c.is_alphanumeric() {
-                c.to_ascii_lowercase()
-            } else {
-                ' '
-            }
-        })
-        .collect::<String>()
-        .split_whitespace()
-        .collect::<Vec<_>>()
-        .join(" ")
+    const FILLER: &[&str] = &[
+        "the", "a", "an", "is", "are", "was", "were", "be", "do", "does", "did", "i", "we", "you", "robot",
+        "should", "shall", "would", "could", "can", "will", "please", "tell", "me", "us", "of", "to", "in",
+        "on", "at", "it", "them", "they", "there", "any", "some", "kept", "stored", "located", "placed",
+        "put", "found", "find", "usually", "normally",
+    ];
+    let mut words: Vec<String> = text
+        .to_lowercase()
+        .split(|c: char| !c.is_alphanumeric())
+        .filter(|w| !w.is_empty() && !FILLER.contains(w))
+        .map(crate::check::singular_word)
+        .collect();
+    words.sort();
+    words.dedup();
+    words.join(" ")
 }

@@ -1113,6 +1113,7 @@ fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
                 text: q.to_string(),
                 importance: None,
                 reason: None,
+                from_check: false,
                 answer: None,
             })
             .collect(),
@@ -1120,6 +1121,7 @@ fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
             prompt_tokens: 10,
             completion_tokens: 5,
         },
+        findings: Vec::new(),
     }
 }
 
@@ -1528,5 +1530,236 @@ mod properties {
             );
             let _ = parse_reply(&text);
         }
+    }
+}
+
+// ---- the world check -------------------------------------------------------------
+
+mod world_check {
+    use rap_core::Plan;
+    use rap_core::check::{Known, Rule, Vocabulary, check};
+    use serde_json::Value;
+    use std::collections::BTreeMap;
+
+    /// Per rule: found and expected, found and not expected, expected and not found.
+    #[derive(Default, Debug, Clone, Copy)]
+    pub struct Counts {
+        pub tp: usize,
+        pub fp: usize,
+        pub fn_: usize,
+    }
+
+    /// Runs the labelled corpus; the counts per rule and the cases that differ.
+    pub fn run_corpus() -> (BTreeMap<&'static str, Counts>, Vec<String>) {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/check/corpus.json")).unwrap();
+        let cases: Vec<Value> = serde_json::from_str(&text).unwrap();
+        assert!(cases.len() >= 40, "{} plans", cases.len());
+        let mut counts: BTreeMap<&'static str, Counts> = Rule::ALL
+            .iter()
+            .map(|r| (r.as_str(), Counts::default()))
+            .collect();
+        let mut differ = Vec::new();
+        let vocab = Vocabulary::default();
+        for case in &cases {
+            let plan: Plan = serde_json::from_value(case["plan"].clone()).unwrap();
+            let answers: Vec<String> = case["answers"]
+                .as_array()
+                .map(|a| a.iter().map(|x| x.as_str().unwrap().to_string()).collect())
+                .unwrap_or_default();
+            let known = Known {
+                scene: case["scene"].as_str(),
+                initial_state: &[],
+                answers: &answers,
+            };
+            let mut got: Vec<(usize, &'static str)> = check(&plan, &vocab, known)
+                .iter()
+                .map(|f| (f.step, f.rule.as_str()))
+                .collect();
+            got.sort();
+            let want: Vec<(usize, String)> = case["expect"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|e| {
+                    (
+                        e[0].as_u64().unwrap() as usize,
+                        e[1].as_str().unwrap().to_string(),
+                    )
+                })
+                .collect();
+            for (step, rule) in &got {
+                let c = counts.get_mut(rule).unwrap();
+                if want.iter().any(|(s, r)| s == step && r == rule) {
+                    c.tp += 1;
+                } else {
+                    c.fp += 1;
+                }
+            }
+            for (step, rule) in &want {
+                if !got.iter().any(|(s, r)| s == step && r == rule) {
+                    counts.get_mut(rule.as_str()).unwrap().fn_ += 1;
+                }
+            }
+            let mut want_s: Vec<(usize, &str)> = want.iter().map(|(s, r)| (*s, r.as_str())).collect();
+            want_s.sort();
+            if got != want_s {
+                differ.push(format!("{}: got {got:?}, want {want_s:?}", case["name"]));
+            }
+        }
+        (counts, differ)
+    }
+
+    #[test]
+    fn the_labelled_corpus_is_found_as_labelled() {
+        let (counts, differ) = run_corpus();
+        let (tp, fp, fn_) = counts
+            .values()
+            .fold((0, 0, 0), |a, c| (a.0 + c.tp, a.1 + c.fp, a.2 + c.fn_));
+        for (rule, c) in &counts {
+            println!("{rule:<18} tp {:>2} fp {:>2} fn {:>2}", c.tp, c.fp, c.fn_);
+            assert!(c.tp > 0, "{rule}: the corpus must exercise every rule");
+        }
+        let precision = tp as f64 / (tp + fp) as f64;
+        let recall = tp as f64 / (tp + fn_) as f64;
+        println!("precision {precision:.3} recall {recall:.3}");
+        assert!(differ.is_empty(), "{differ:#?}");
+    }
+}
+
+// ---- the world check in the loop --------------------------------------------------
+
+mod check_in_the_loop {
+    use super::{ScriptedModel, reply};
+    use pollster::block_on;
+    use rap_core::*;
+
+    const ASSUMES_SALT: &str = "a) RAP\n```json\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null},\n {\"ACTION\": \"GRASP\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": \"salt\", \"GRIPPER_R\": null},\n {\"ACTION\": \"PLACE\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null, \"LOCATION\": \"table\"}]\n```\nb) Analysis\nnone\nc) Questions\nnone\n";
+    const KNOWS_SALT: &str = "a) RAP\n```json\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null},\n {\"ACTION\": \"FIND\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null, \"LOCATION\": \"spice rack\"},\n {\"ACTION\": \"GRASP\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": \"salt\", \"GRIPPER_R\": null},\n {\"ACTION\": \"PLACE\", \"OBJECT\": \"salt\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null, \"LOCATION\": \"table\"}]\n```\nb) Analysis\nnone\nc) Questions\nnone\n";
+
+    fn checked(command: &str) -> SessionConfig {
+        SessionConfig {
+            check: true,
+            ..SessionConfig::new(command)
+        }
+    }
+
+    /// Answers where the salt is, declines the rest.
+    struct KnowsTheSalt;
+
+    impl Person for KnowsTheSalt {
+        fn answer<'a>(&'a mut self, ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
+            let answers = ask
+                .questions
+                .iter()
+                .map(|q| q.text.contains("salt").then(|| "In the spice rack.".to_string()))
+                .collect();
+            Box::pin(async move { answers })
+        }
+    }
+
+    #[test]
+    fn an_assumed_location_is_asked_and_ends_up_in_the_plan() {
+        let model = ScriptedModel::new(&[ASSUMES_SALT, KNOWS_SALT]);
+        let (mut session, _) = Session::new(checked("Bring the salt to the table."));
+        let mut events = Vec::new();
+        let out = block_on(drive(
+            &mut session,
+            &model,
+            &mut KnowsTheSalt,
+            &mut |e: &Event| events.push(e.clone()),
+        ));
+        // The model said nothing is missing; the check asked anyway.
+        assert_eq!(out.questions.len(), 1, "{:?}", out.questions);
+        let q = &out.questions[0];
+        assert!(
+            q.from_check && q.text == "Where can the robot find the salt?",
+            "{q:?}"
+        );
+        assert_eq!(q.answer.as_deref(), Some("In the spice rack."));
+        assert_eq!(out.finished, FinishReason::NothingMissing);
+        let last = serde_json::to_string(&out.final_plan.unwrap()).unwrap();
+        assert!(last.contains("spice rack"), "{last}");
+        assert!(out.findings.is_empty(), "{:?}", out.findings);
+        // The log says which plan had which findings.
+        let first_findings = events.iter().find_map(|e| match e {
+            Event::Plan { findings, .. } => Some(findings.clone()),
+            _ => None,
+        });
+        assert_eq!(first_findings.unwrap()[0].rule, check::Rule::UnknownLocation);
+
+        // Off, the same model's first plan is final, assumption and all.
+        let model = ScriptedModel::new(&[ASSUMES_SALT]);
+        let (mut session, _) = Session::new(SessionConfig::new("Bring the salt to the table."));
+        let out = block_on(drive(
+            &mut session,
+            &model,
+            &mut KnowsTheSalt,
+            &mut |_: &Event| {},
+        ));
+        assert!(out.questions.is_empty() && out.findings.is_empty());
+    }
+
+    #[test]
+    fn inconsistencies_go_back_to_the_model_within_the_repairs() {
+        // The fridge is opened and never closed.
+        let open = "a) RAP\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}, {\"ACTION\": \"OPEN\", \"OBJECT\": \"refrigerator\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}]\nb) Analysis\nnone\nc) Questions\nnone\n";
+        let (mut s, _) = Session::new(checked("Open the fridge."));
+        let ev = s.on_model_reply(reply(open));
+        let Some(Event::Repair { problem, .. }) = ev.last() else {
+            panic!("{ev:?}")
+        };
+        assert!(
+            problem.contains("refrigerator is opened and never closed"),
+            "{problem}"
+        );
+        let Action::CallModel(req) = s.next_action() else {
+            panic!()
+        };
+        assert!(req.messages.last().unwrap().content.contains("world check"));
+        // Still wrong after the repairs: the plan stands, with its findings.
+        s.on_model_reply(reply(open));
+        s.on_model_reply(reply(open));
+        let Action::Done(out) = s.next_action() else {
+            panic!()
+        };
+        assert_eq!(out.rounds, 1);
+        assert_eq!(out.findings.len(), 1);
+        assert_eq!(out.findings[0].rule, check::Rule::LeftOpen);
+    }
+
+    #[test]
+    fn the_model_asking_about_it_is_enough() {
+        // The model asks where the salt is: the check does not ask again.
+        let asks = ASSUMES_SALT.replace(
+            "c) Questions\nnone",
+            "c) Questions\n1. Where do you keep the salt?",
+        );
+        let (mut s, _) = Session::new(checked("Bring the salt."));
+        s.on_model_reply(reply(&asks));
+        let Action::AskPerson(ask) = s.next_action() else {
+            panic!()
+        };
+        assert_eq!(ask.questions.len(), 1);
+        assert!(!ask.questions[0].from_check);
+    }
+
+    #[test]
+    fn near_duplicate_questions_are_asked_once() {
+        let q1 = "a) RAP\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}]\nb) Analysis\nThe eggs.\nc) Questions\n1. Where are the eggs kept?\n2. Where is the egg stored?\n";
+        let (mut s, _) = Session::new(SessionConfig::new("Make eggs."));
+        let ev = s.on_model_reply(reply(q1));
+        let Action::AskPerson(ask) = s.next_action() else {
+            panic!()
+        };
+        assert_eq!(ask.questions.len(), 1, "within one reply");
+        assert!(ev.iter().any(|e| matches!(e, Event::Skipped { .. })));
+        s.on_answers(vec![Some("In the fridge.".into())]);
+        let again = q1.replace("2. Where is the egg stored?", "2. Where can I find the eggs?");
+        s.on_model_reply(reply(&again));
+        let Action::Done(out) = s.next_action() else {
+            panic!("{:?}", s.next_action())
+        };
+        assert_eq!(out.finished, FinishReason::NoNewQuestions, "across rounds");
     }
 }

@@ -1,0 +1,143 @@
+//! `rap check`: the world check on a plan from a file or standard input, as a table or
+//! JSON; the exit code says whether it found anything.
+
+use crate::read_profile;
+use crate::render::findings_table;
+use clap::Args;
+use rap_core::Plan;
+use rap_core::check::{Finding, Known, check};
+use serde_json::{Value, json};
+use std::io::Read;
+use std::path::PathBuf;
+
+/// Arguments of `rap check`.
+#[derive(Debug, Clone, Args)]
+pub struct CheckArgs {
+    /// A RAP (a JSON array of steps), a `rap plan --json` result (its final plan, and the
+    /// answers in it), or `-` for standard input.
+    pub plan: PathBuf,
+    /// The robot profile (its vocabulary and initial state).
+    #[arg(long, value_name = "FILE")]
+    pub profile: Option<PathBuf>,
+    /// What the robot knows is there.
+    #[arg(long, value_name = "TEXT")]
+    pub scene: Option<String>,
+    /// Print one JSON object `{ok, findings}`.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A plan and the answers that came with it, from the text of a file.
+pub fn read_plan(text: &str) -> Result<(Plan, Vec<String>), String> {
+    let v: Value = serde_json::from_str(text).map_err(|e| format!("it is not JSON ({e})"))?;
+    let (plan, answers) = match &v {
+        Value::Array(_) => (v.clone(), Vec::new()),
+        Value::Object(o) => {
+            let plan = o
+                .get("final_plan")
+                .filter(|p| !p.is_null())
+                .or_else(|| o.get("last_plan"))
+                .cloned()
+                .ok_or("it is an object without a final_plan (a `rap plan --json` result has one)")?;
+            let answers = o
+                .get("questions")
+                .and_then(Value::as_array)
+                .map(|qs| {
+                    qs.iter()
+                        .filter_map(|q| {
+                            // With its question, so that "On the table." says where the milk is.
+                            let text = q.get("text").and_then(Value::as_str).unwrap_or_default();
+                            q.get("answer")
+                                .and_then(Value::as_str)
+                                .map(|a| format!("{text} {a}"))
+                        })
+                        .collect()
+                })
+                .unwrap_or_default();
+            (plan, answers)
+        }
+        _ => {
+            return Err(
+                "it holds neither a RAP (a JSON array of steps) nor a `rap plan --json` result".into(),
+            );
+        }
+    };
+    let plan: Plan = serde_json::from_value(plan).map_err(|e| format!("its plan is not a RAP ({e})"))?;
+    if plan.steps.is_empty() {
+        return Err("its plan has no steps".into());
+    }
+    Ok((plan, answers))
+}
+
+/// The `--json` form of findings.
+pub fn findings_json(findings: &[Finding]) -> Value {
+    json!({
+        "ok": findings.is_empty(),
+        "findings": findings.iter().map(|f| json!({
+            "step": f.step,
+            "rule": f.rule.as_str(),
+            "kind": f.kind,
+            "message": f.message,
+            "question": f.question,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// `rap check`: 0 when nothing is found, 1 when something is, 2 for bad input.
+pub fn run(args: &CheckArgs) -> i32 {
+    let fail = |msg: String| {
+        eprintln!("error: {msg}");
+        2
+    };
+    let profile = match read_profile(args.profile.as_deref()) {
+        Ok(p) => p,
+        Err(crate::Fail(code, msg)) => {
+            eprintln!("error: {msg}");
+            return code;
+        }
+    };
+    let (name, text) = if args.plan.as_os_str() == "-" {
+        let mut bytes = Vec::new();
+        if let Err(e) = std::io::stdin().read_to_end(&mut bytes) {
+            return fail(format!("Standard input cannot be read: {e}."));
+        }
+        (
+            "standard input".to_string(),
+            String::from_utf8_lossy(&bytes).into_owned(),
+        )
+    } else {
+        match std::fs::read(&args.plan) {
+            Ok(b) => (
+                args.plan.display().to_string(),
+                String::from_utf8_lossy(&b).into_owned(),
+            ),
+            Err(e) => return fail(format!("The plan {} cannot be read: {e}.", args.plan.display())),
+        }
+    };
+    let (plan, answers) = match read_plan(&text) {
+        Ok(p) => p,
+        Err(why) => return fail(format!("The plan in {name} cannot be checked: {why}.")),
+    };
+    let known = Known {
+        scene: args.scene.as_deref(),
+        initial_state: &profile.initial_state,
+        answers: &answers,
+    };
+    let findings = check(&plan, &profile.vocabulary, known);
+    if args.json {
+        println!("{}", findings_json(&findings));
+    } else if findings.is_empty() {
+        println!(
+            "No findings: the plan of {} steps runs as written.",
+            plan.steps.len()
+        );
+    } else {
+        println!("{}", findings_table(&findings));
+        println!(
+            "{} finding(s) in a plan of {} steps.",
+            findings.len(),
+            plan.steps.len()
+        );
+    }
+    i32::from(!findings.is_empty())
+}
