@@ -153,6 +153,7 @@ fn progress(event: &Event) {
             round,
             plan,
             nothing_missing,
+            findings,
             ..
         } => {
             let note = if *nothing_missing {
@@ -160,7 +161,21 @@ fn progress(event: &Event) {
             } else {
                 ""
             };
-            eprintln!("Round {round}: a plan of {} steps{note}.", plan.steps.len());
+            let check = match findings.len() {
+                0 => String::new(),
+                n => format!(
+                    " (the world check found {n}: {})",
+                    findings
+                        .iter()
+                        .map(|f| f.rule.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            };
+            eprintln!(
+                "Round {round}: a plan of {} steps{note}{check}.",
+                plan.steps.len()
+            );
         }
         Event::Skipped { question, reason, .. } => {
             eprintln!(

@@ -171,6 +171,15 @@ struct Comparison {
     left_title: String,
     right_title: String,
     rows: Vec<(Mark, String, String)>,
+    /// The world check's findings on (b), one line each (Experiment 1's final RAP).
+    findings: Option<Vec<String>>,
+}
+
+fn finding_lines(r: &RunRecord) -> Vec<String> {
+    r.findings
+        .iter()
+        .map(|f| format!("step {} {}: {}", f.step, f.rule.as_str(), f.message))
+        .collect()
 }
 
 fn comparisons(records: &[RunRecord]) -> Vec<(String, Vec<Comparison>)> {
@@ -196,6 +205,7 @@ fn comparisons(records: &[RunRecord]) -> Vec<(String, Vec<Comparison>)> {
                 left_title: "(a) first RAP, from the command alone".into(),
                 right_title: format!("(b) final RAP after {} round(s)", e1.rounds),
                 rows: side_by_side(first, last),
+                findings: Some(finding_lines(e1)),
             });
         }
         if let (Some(last), Some(e2)) = (&e1.final_plan, representative(records, &scenario, &strategy, 2))
@@ -208,6 +218,7 @@ fn comparisons(records: &[RunRecord]) -> Vec<(String, Vec<Comparison>)> {
                 left_title: "(a) final RAP from the short command".into(),
                 right_title: "(b) RAP from the human-elaborated command".into(),
                 rows: side_by_side(last, elab),
+                findings: None,
             });
         }
         if !list.is_empty() {
@@ -350,6 +361,17 @@ pub fn markdown(records: &[RunRecord]) -> String {
                 let _ = writeln!(out, "| {} | {} | {} |", mark(*m), esc_md(l), esc_md(r));
             }
             out.push_str("\n+ only in (b), − only in (a), ~ changed.\n\n");
+            match &c.findings {
+                Some(f) if f.is_empty() => out.push_str("World check on (b): nothing found.\n\n"),
+                Some(f) => {
+                    out.push_str("World check on (b):\n\n");
+                    for line in f {
+                        let _ = writeln!(out, "- {}", esc_md(line));
+                    }
+                    out.push('\n');
+                }
+                None => {}
+            }
         }
     }
     let failures: Vec<&RunRecord> = records.iter().filter(|r| r.status != "ok").collect();
@@ -502,6 +524,17 @@ pub fn html(records: &[RunRecord]) -> String {
                 );
             }
             out.push_str("</tbody></table><p>+ only in (b), − only in (a), ~ changed.</p>");
+            match &c.findings {
+                Some(f) if f.is_empty() => out.push_str("<p>World check on (b): nothing found.</p>"),
+                Some(f) => {
+                    out.push_str("<p>World check on (b):</p><ul>");
+                    for line in f {
+                        let _ = write!(out, "<li>{}</li>", esc_html(line));
+                    }
+                    out.push_str("</ul>");
+                }
+                None => {}
+            }
         }
     }
     out.push_str("</body></html>\n");

@@ -1778,3 +1778,38 @@ async fn rap_check_reads_plans_and_results_and_says_what_it_found() {
     assert_eq!(out.status.code(), Some(2));
     assert!(stderr(&out).contains("cannot be read"), "{}", stderr(&out));
 }
+
+#[test]
+fn the_report_lists_the_final_plans_findings() {
+    let plan = json!([
+        {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+        {"ACTION": "OPEN", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}
+    ]);
+    let findings = rap_core::check::check(
+        &serde_json::from_value(plan.clone()).unwrap(),
+        &rap_core::check::Vocabulary::default(),
+        Default::default(),
+    );
+    let record: rap_cli::store::RunRecord = serde_json::from_value(json!({
+        "scenario": "fridge", "source": "scenario", "experiment": 1, "strategy": "paper", "trial": 1,
+        "status": "ok", "failure": null, "finished": "nothing_missing", "command": "Open the fridge.",
+        "category": null, "ambiguous": null, "questions": 0, "rounds": 1, "prompt_tokens": 1,
+        "completion_tokens": 1, "wall_ms": 1, "critical_recall": null, "useful_recall": null,
+        "unimportant_questions": 0, "leap": false, "success": null, "asked": false, "over_asked": null,
+        "initial_plan": plan, "final_plan": plan, "dialogue": [], "session_log": "", "findings": findings
+    }))
+    .unwrap();
+    let md = rap_cli::report::markdown(std::slice::from_ref(&record));
+    assert!(
+        md.contains(
+            "World check on (b):\n\n- step 2 left_open: step 2: the refrigerator is opened and never closed"
+        ),
+        "{md}"
+    );
+    assert!(md.contains("| 1.00 |"), "the mean findings column: {md}");
+    let html = rap_cli::report::html(&[record]);
+    assert!(
+        html.contains("<li>step 2 left_open: step 2: the refrigerator is opened and never closed</li>"),
+        "{html}"
+    );
+}
