@@ -1646,6 +1646,11 @@ async fn the_world_check_asks_what_the_model_assumed() {
         "{}",
         stderr(&out)
     );
+    assert!(
+        stderr(&out).contains("Round 1: a plan of 3 steps (the world check found 1: unknown_location)."),
+        "{}",
+        stderr(&out)
+    );
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["questions"][0]["from_check"], true, "{v}");
     assert_eq!(v["questions"][0]["answer"], "In the spice rack.");
