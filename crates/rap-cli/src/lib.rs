@@ -45,9 +45,12 @@ pub enum Command {
 /// Arguments of `rap report`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReportArgs {
-    /// The results database written by `rap run`.
-    pub db: std::path::PathBuf,
-    /// Print every stored run as one JSON array.
+    /// The results databases written by `rap run`; several are reported side by side,
+    /// labelled by their stored settings, and compared pairwise with the first.
+    #[arg(required = true, num_args = 1..)]
+    pub db: Vec<std::path::PathBuf>,
+    /// Print every stored run as one JSON array (with several databases, one
+    /// `{database, settings, runs}` object each).
     #[arg(long)]
     pub json: bool,
     /// Write the report as Markdown to this file.
@@ -59,29 +62,48 @@ pub struct ReportArgs {
 }
 
 fn report(args: &ReportArgs) -> i32 {
-    if !args.db.exists() {
-        eprintln!(
-            "error: The results database {} does not exist: make it with `rap run`.",
-            args.db.display()
-        );
-        return 2;
-    }
-    let records = match store::Store::open_read(&args.db).and_then(|s| s.all()) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return 1;
+    let mut dbs = Vec::new();
+    let mut json = Vec::new();
+    for path in &args.db {
+        if !path.exists() {
+            eprintln!(
+                "error: The results database {} does not exist: make it with `rap run`.",
+                path.display()
+            );
+            return 2;
         }
-    };
+        let (settings, records) =
+            match store::Store::open_read(path).and_then(|s| Ok((s.settings(), s.all()?))) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return 1;
+                }
+            };
+        let file = path.display().to_string();
+        // Tables name a database by its file; the settings are listed once at the top.
+        let name = path
+            .file_name()
+            .map_or_else(|| file.clone(), |n| n.to_string_lossy().into_owned());
+        let label = name;
+        json.push(serde_json::json!({"database": file, "settings": &settings, "runs": &records}));
+        dbs.push(report::Db {
+            label,
+            settings,
+            records,
+        });
+    }
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&records).unwrap_or_else(|_| "[]".into())
-        );
+        let out = if dbs.len() == 1 {
+            serde_json::to_string_pretty(&dbs[0].records)
+        } else {
+            serde_json::to_string_pretty(&json)
+        };
+        println!("{}", out.unwrap_or_else(|_| "[]".into()));
     }
     for (path, text) in [
-        (&args.md, report::markdown(&records)),
-        (&args.html, report::html(&records)),
+        (&args.md, report::markdown_many(&dbs)),
+        (&args.html, report::html_many(&dbs)),
     ] {
         if let Some(path) = path
             && let Err(e) = std::fs::write(path, text)
@@ -91,7 +113,7 @@ fn report(args: &ReportArgs) -> i32 {
         }
     }
     if !args.json && args.md.is_none() && args.html.is_none() {
-        print!("{}", report::markdown(&records));
+        print!("{}", report::markdown_many(&dbs));
     }
     0
 }

@@ -3,6 +3,7 @@
 //! and SVG charts comparing strategies. Rendering is pure: records in, text out.
 
 use crate::store::RunRecord;
+use rap_core::stats::{Interval, mean_ci, paired};
 use rap_core::{Mark, Plan, align_plans, step_line};
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -29,26 +30,26 @@ pub struct Summary {
     pub runs: usize,
     /// Runs that made a final plan.
     pub ok: usize,
-    /// Mean questions.
-    pub questions: f64,
-    /// Mean rounds.
-    pub rounds: f64,
-    /// Mean prompt tokens.
-    pub prompt_tokens: f64,
-    /// Mean completion tokens.
-    pub completion_tokens: f64,
-    /// Mean wall time in seconds.
-    pub seconds: f64,
-    /// Mean critical recall (over runs that have it).
-    pub critical_recall: Option<f64>,
-    /// Mean useful recall.
-    pub useful_recall: Option<f64>,
-    /// Mean unimportant questions.
-    pub unimportant: f64,
+    /// Questions (mean and 95 % interval over the runs that made a final plan).
+    pub questions: Interval,
+    /// Rounds.
+    pub rounds: Interval,
+    /// Prompt tokens.
+    pub prompt_tokens: Interval,
+    /// Completion tokens.
+    pub completion_tokens: Interval,
+    /// Wall time in seconds.
+    pub seconds: Interval,
+    /// Critical recall (over runs that have it).
+    pub critical_recall: Option<Interval>,
+    /// Useful recall.
+    pub useful_recall: Option<Interval>,
+    /// Unimportant questions.
+    pub unimportant: Interval,
     /// Runs whose plan leapt.
     pub leaps: usize,
-    /// Mean world-check findings per final plan.
-    pub findings: f64,
+    /// World-check findings per final plan.
+    pub findings: Interval,
     /// Success rate (benchmarks).
     pub success: Option<f64>,
     /// Share of runs that asked at all.
@@ -74,7 +75,7 @@ fn summarise<K: Ord + Clone>(records: &[RunRecord], key: impl Fn(&RunRecord) -> 
         .into_iter()
         .map(|(k, rs)| {
             let ok: Vec<&&RunRecord> = rs.iter().filter(|r| r.status == "ok").collect();
-            let m = |f: &dyn Fn(&RunRecord) -> f64| mean(ok.iter().map(|r| f(r))).unwrap_or(0.0);
+            let m = |f: &dyn Fn(&RunRecord) -> f64| interval(ok.iter().map(|r| f(r)));
             let clear: Vec<&&RunRecord> = rs.iter().filter(|r| r.ambiguous == Some(false)).collect();
             let s = Summary {
                 scenario: rs[0].scenario.clone(),
@@ -87,8 +88,8 @@ fn summarise<K: Ord + Clone>(records: &[RunRecord], key: impl Fn(&RunRecord) -> 
                 prompt_tokens: m(&|r| r.prompt_tokens as f64),
                 completion_tokens: m(&|r| r.completion_tokens as f64),
                 seconds: m(&|r| r.wall_ms as f64 / 1000.0),
-                critical_recall: mean(ok.iter().filter_map(|r| r.critical_recall)),
-                useful_recall: mean(ok.iter().filter_map(|r| r.useful_recall)),
+                critical_recall: mean_ci(&ok.iter().filter_map(|r| r.critical_recall).collect::<Vec<_>>()),
+                useful_recall: mean_ci(&ok.iter().filter_map(|r| r.useful_recall).collect::<Vec<_>>()),
                 unimportant: m(&|r| r.unimportant_questions as f64),
                 leaps: ok.iter().filter(|r| r.leap).count(),
                 findings: m(&|r| r.findings.len() as f64),
@@ -106,6 +107,27 @@ fn summarise<K: Ord + Clone>(records: &[RunRecord], key: impl Fn(&RunRecord) -> 
             (k, s)
         })
         .collect()
+}
+
+/// The interval of the values; zero over nothing (tables show "—" where no run finished).
+fn interval(values: impl Iterator<Item = f64>) -> Interval {
+    let v: Vec<f64> = values.collect();
+    mean_ci(&v).unwrap_or(Interval {
+        mean: 0.0,
+        half: None,
+        n: 0,
+    })
+}
+
+/// A share with its interval, in percent: `67% ± 20`.
+fn pct_ci(v: Option<Interval>) -> String {
+    v.map_or_else(
+        || "—".into(),
+        |i| match i.half {
+            Some(h) => format!("{:.0}% ± {:.0}", i.mean * 100.0, h * 100.0),
+            None => format!("{:.0}%", i.mean * 100.0),
+        },
+    )
 }
 
 fn pct(v: Option<f64>) -> String {
@@ -266,16 +288,16 @@ fn figure_row(s: &Summary) -> Vec<String> {
         s.strategy.clone(),
         s.experiment.to_string(),
         format!("{} ({})", s.runs, s.ok),
-        format!("{:.2}", s.questions),
-        format!("{:.2}", s.rounds),
-        format!("{:.0}", s.prompt_tokens),
-        format!("{:.0}", s.completion_tokens),
-        format!("{:.1}", s.seconds),
-        pct(s.critical_recall),
-        pct(s.useful_recall),
-        format!("{:.2}", s.unimportant),
+        s.questions.show(2),
+        s.rounds.show(2),
+        s.prompt_tokens.show(0),
+        s.completion_tokens.show(0),
+        s.seconds.show(1),
+        pct_ci(s.critical_recall),
+        pct_ci(s.useful_recall),
+        s.unimportant.show(2),
         s.leaps.to_string(),
-        format!("{:.2}", s.findings),
+        s.findings.show(2),
         match (s.experiment, paper_figures(&s.scenario)) {
             (1, Some((q, r))) => format!("{q:.2} / {r:.2}"),
             _ => "—".into(),
@@ -326,6 +348,162 @@ pub fn summaries(records: &[RunRecord]) -> Vec<Summary> {
     .collect()
 }
 
+/// The runs of one results database, with the label it is shown under.
+#[derive(Debug, Clone)]
+pub struct Db {
+    /// How the database is named in the report's tables (its file name).
+    pub label: String,
+    /// The settings its runs were made with, when stored.
+    pub settings: Option<String>,
+    /// Its runs.
+    pub records: Vec<RunRecord>,
+}
+
+/// A figure read from a run, for paired comparisons: name, decimals, the value.
+type Figure = (&'static str, usize, fn(&RunRecord) -> Option<f64>);
+
+const PAIRED_FIGURES: [Figure; 9] = [
+    ("questions", 2, |r| Some(r.questions as f64)),
+    ("rounds", 2, |r| Some(f64::from(r.rounds))),
+    ("prompt tokens", 0, |r| Some(r.prompt_tokens as f64)),
+    ("completion tokens", 0, |r| Some(r.completion_tokens as f64)),
+    ("time s", 1, |r| Some(r.wall_ms as f64 / 1000.0)),
+    ("critical recall", 2, |r| r.critical_recall),
+    ("useful recall", 2, |r| r.useful_recall),
+    ("unimportant q", 2, |r| Some(r.unimportant_questions as f64)),
+    ("check findings", 2, |r| Some(r.findings.len() as f64)),
+];
+
+const PAIRED_HEAD: [&str; 5] = [
+    "figure",
+    "pairs",
+    "difference (b − a)",
+    "95 % interval",
+    "reading",
+];
+
+/// One row per figure: the mean difference b − a over the pairs with its 95 % interval,
+/// and what it says (a sign only where the interval leaves out zero).
+fn paired_rows(pairs: &[(&RunRecord, &RunRecord)]) -> Vec<Vec<String>> {
+    PAIRED_FIGURES
+        .iter()
+        .filter_map(|(name, decimals, get)| {
+            let values: Vec<(Option<f64>, Option<f64>)> =
+                pairs.iter().map(|(a, b)| (get(a), get(b))).collect();
+            let d = paired(&values)?;
+            let reading = if !d.excludes_zero() {
+                "no clear difference"
+            } else if d.mean > 0.0 {
+                "higher in b"
+            } else {
+                "lower in b"
+            };
+            let range = match d.half {
+                Some(_) => format!("[{:.*}, {:.*}]", decimals, d.low(), decimals, d.high()),
+                None => "—".into(),
+            };
+            Some(vec![
+                name.to_string(),
+                d.n.to_string(),
+                d.show(*decimals),
+                range,
+                reading.into(),
+            ])
+        })
+        .collect()
+}
+
+/// Runs of the two strategies on the same scenario, experiment and trial, both finished.
+fn strategy_pairs(records: &[RunRecord], experiment: u8) -> Vec<(&RunRecord, &RunRecord)> {
+    let ok = |r: &&RunRecord| r.status == "ok" && r.experiment == experiment;
+    let mut out = Vec::new();
+    for a in records.iter().filter(ok).filter(|r| r.strategy == "paper") {
+        if let Some(b) = records
+            .iter()
+            .filter(ok)
+            .find(|b| b.strategy == "compact" && b.scenario == a.scenario && b.trial == a.trial)
+        {
+            out.push((a, b));
+        }
+    }
+    out
+}
+
+/// Runs of two databases under the same key, both finished.
+fn db_pairs<'a>(a: &'a [RunRecord], b: &'a [RunRecord]) -> Vec<(&'a RunRecord, &'a RunRecord)> {
+    a.iter()
+        .filter(|r| r.status == "ok")
+        .filter_map(|x| {
+            b.iter()
+                .find(|y| {
+                    y.status == "ok"
+                        && y.scenario == x.scenario
+                        && y.experiment == x.experiment
+                        && y.strategy == x.strategy
+                        && y.trial == x.trial
+                })
+                .map(|y| (x, y))
+        })
+        .collect()
+}
+
+/// The paired comparisons a report holds: a title, what a and b are, the rows.
+fn paired_sections(dbs: &[Db]) -> Vec<(String, Vec<Vec<String>>)> {
+    let mut out = Vec::new();
+    for db in dbs {
+        for experiment in [1u8, 2] {
+            let pairs = strategy_pairs(&db.records, experiment);
+            if pairs.len() >= 2 {
+                let of = if dbs.len() > 1 {
+                    format!(" ({})", db.label)
+                } else {
+                    String::new()
+                };
+                out.push((
+                    format!("Experiment {experiment}{of}: a = paper, b = compact, paired by task and trial"),
+                    paired_rows(&pairs),
+                ));
+            }
+        }
+    }
+    if let Some((first, rest)) = dbs.split_first() {
+        for other in rest {
+            let pairs = db_pairs(&first.records, &other.records);
+            if pairs.len() >= 2 {
+                out.push((
+                    format!(
+                        "a = {}, b = {}, paired by task, experiment, strategy and trial",
+                        first.label, other.label
+                    ),
+                    paired_rows(&pairs),
+                ));
+            }
+        }
+    }
+    out
+}
+
+/// The figures table of one or more databases (a first column names the database when
+/// there are several).
+fn figure_table(dbs: &[Db]) -> (Vec<String>, Vec<Vec<String>>) {
+    let many = dbs.len() > 1;
+    let mut head: Vec<String> = FIGURE_HEAD.iter().map(|h| h.to_string()).collect();
+    if many {
+        head.insert(0, "database".into());
+    }
+    let mut rows = Vec::new();
+    for db in dbs {
+        for s in summaries(&db.records) {
+            let mut row = figure_row(&s);
+            if many {
+                row.insert(0, db.label.clone());
+            }
+            rows.push(row);
+        }
+    }
+    (head, rows)
+}
+
 fn md_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
     let _ = writeln!(out, "| {} |", head.join(" | "));
     let _ = writeln!(out, "|{}", head.iter().map(|_| "---|").collect::<String>());
@@ -340,13 +518,42 @@ fn md_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
 
 /// The whole report as Markdown.
 pub fn markdown(records: &[RunRecord]) -> String {
+    markdown_many(&[Db {
+        label: String::new(),
+        settings: None,
+        records: records.to_vec(),
+    }])
+}
+
+/// The Markdown report of several databases side by side (the first one's plans shown).
+pub fn markdown_many(dbs: &[Db]) -> String {
+    let records: &[RunRecord] = dbs.first().map_or(&[], |d| &d.records);
     let mut out = String::from("# rap experiment report\n\n");
-    let failed = records.iter().filter(|r| r.status != "ok").count();
-    let _ = writeln!(out, "{} runs stored, {} failed.\n", records.len(), failed);
-    out.push_str("## Figures per task\n\nMeans over the runs that made a final plan. ");
+    for db in dbs {
+        let failed = db.records.iter().filter(|r| r.status != "ok").count();
+        let of = match (&db.settings, dbs.len() > 1) {
+            (Some(s), true) => format!("{} ({s}): ", db.label),
+            (None, true) => format!("{}: ", db.label),
+            _ => String::new(),
+        };
+        let _ = writeln!(out, "{of}{} runs stored, {} failed.\n", db.records.len(), failed);
+    }
+    out.push_str("## Figures per task\n\nMean ± half the 95 % confidence interval (Student's t) over the runs that made a final plan; \"runs (ok)\" gives their number. ");
     out.push_str("The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for *Make scrambled egg*, 2.00 for *Cut carrots*.\n\n");
-    let rows: Vec<Vec<String>> = summaries(records).iter().map(figure_row).collect();
-    md_table(&mut out, &FIGURE_HEAD, &rows);
+    let (head, rows) = figure_table(dbs);
+    md_table(
+        &mut out,
+        &head.iter().map(String::as_str).collect::<Vec<_>>(),
+        &rows,
+    );
+    let sections = paired_sections(dbs);
+    if !sections.is_empty() {
+        out.push_str("\n## Paired comparisons\n\nThe mean difference b − a over runs of the same task and trial, with its 95 % interval (paired t). A sign is read only where the interval leaves out zero.\n");
+        for (title, rows) in &sections {
+            let _ = writeln!(out, "\n### {title}\n");
+            md_table(&mut out, &PAIRED_HEAD, rows);
+        }
+    }
     let bench = bench_rows(records);
     if !bench.is_empty() {
         out.push_str("\n## Benchmarks\n\nSuccess: the final plan meets the source's rule (intended object and place; AmbiK's keywords). Help (ask) rate: asked at all. Over-asking: asked although the task was clear. Correct ask: asked exactly when the task was ambiguous.\n\n");
@@ -393,14 +600,14 @@ pub fn markdown(records: &[RunRecord]) -> String {
 }
 
 /// A horizontal bar chart as SVG: one bar per (label, value).
-pub fn bar_chart(title: &str, bars: &[(String, f64)], fmt: &dyn Fn(f64) -> String) -> String {
+pub fn bar_chart(title: &str, bars: &[(String, Interval)], fmt: &dyn Fn(f64) -> String) -> String {
     let row = 22.0;
     let label_w = 260.0;
     let bar_w = 320.0;
     let height = 30.0 + row * bars.len() as f64;
     let max = bars
         .iter()
-        .map(|b| b.1)
+        .map(|b| b.1.high())
         .fold(0.0f64, f64::max)
         .max(f64::MIN_POSITIVE);
     let mut svg = format!(
@@ -410,7 +617,8 @@ pub fn bar_chart(title: &str, bars: &[(String, f64)], fmt: &dyn Fn(f64) -> Strin
         esc_html(title),
         esc_html(title)
     );
-    for (i, (label, v)) in bars.iter().enumerate() {
+    for (i, (label, iv)) in bars.iter().enumerate() {
+        let v = &iv.mean;
         let y = 26.0 + row * i as f64;
         let w = (v / max * bar_w).max(1.0);
         let colour = if label.contains("compact") {
@@ -425,10 +633,29 @@ pub fn bar_chart(title: &str, bars: &[(String, f64)], fmt: &dyn Fn(f64) -> Strin
             y + 14.0,
             esc_html(label),
             row - 6.0,
-            label_w + w + 4.0,
+            label_w + (iv.high() / max * bar_w).max(w) + 4.0,
             y + 14.0,
-            esc_html(&fmt(*v))
+            esc_html(&match iv.half {
+                Some(h) => format!("{} ± {}", fmt(*v), fmt(h)),
+                None => fmt(*v),
+            })
         );
+        // The 95 % interval as a whisker over the bar.
+        if let Some(h) = iv.half {
+            let (x0, x1) = (
+                label_w + ((v - h).max(0.0) / max * bar_w),
+                label_w + ((v + h) / max * bar_w),
+            );
+            let ym = y + (row - 6.0) / 2.0;
+            let _ = write!(
+                svg,
+                "<path class=\"ci\" d=\"M{x0:.1} {ym:.1}H{x1:.1}M{x0:.1} {:.1}V{:.1}M{x1:.1} {:.1}V{:.1}\" stroke=\"#222\" fill=\"none\"/>",
+                ym - 4.0,
+                ym + 4.0,
+                ym - 4.0,
+                ym + 4.0
+            );
+        }
     }
     svg.push_str("</svg>");
     svg
@@ -440,7 +667,7 @@ fn charts(records: &[RunRecord]) -> Vec<String> {
         .filter(|s| s.experiment == 1)
         .collect();
     let label = |s: &Summary| format!("{} · {}", s.scenario, s.strategy);
-    let bars = |f: &dyn Fn(&Summary) -> f64| sums.iter().map(|s| (label(s), f(s))).collect::<Vec<_>>();
+    let bars = |f: &dyn Fn(&Summary) -> Interval| sums.iter().map(|s| (label(s), f(s))).collect::<Vec<_>>();
     vec![
         bar_chart(
             "Prompt tokens per finished plan (Experiment 1)",
@@ -451,7 +678,13 @@ fn charts(records: &[RunRecord]) -> Vec<String> {
         bar_chart("Rounds", &bars(&|s| s.rounds), &|v| format!("{v:.2}")),
         bar_chart(
             "Critical recall",
-            &bars(&|s| s.critical_recall.unwrap_or(0.0)),
+            &bars(&|s| {
+                s.critical_recall.unwrap_or(Interval {
+                    mean: 0.0,
+                    half: None,
+                    n: 0,
+                })
+            }),
             &|v| format!("{:.0}%", v * 100.0),
         ),
     ]
@@ -475,6 +708,16 @@ fn html_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
 
 /// The whole report as one HTML file with inline styles and SVG: it opens offline.
 pub fn html(records: &[RunRecord]) -> String {
+    html_many(&[Db {
+        label: String::new(),
+        settings: None,
+        records: records.to_vec(),
+    }])
+}
+
+/// The HTML report of several databases side by side (the first one's plans shown).
+pub fn html_many(dbs: &[Db]) -> String {
+    let records: &[RunRecord] = dbs.first().map_or(&[], |d| &d.records);
     let mut out = String::from(
         "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>rap experiment report</title><style>\
          body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px}table{border-collapse:collapse;margin:1em 0}\
@@ -483,11 +726,36 @@ pub fn html(records: &[RunRecord]) -> String {
          td.m{font-weight:bold;text-align:center}.charts svg{display:block;margin:1em 0}\
          </style></head><body><h1>rap experiment report</h1>",
     );
-    let failed = records.iter().filter(|r| r.status != "ok").count();
-    let _ = write!(out, "<p>{} runs stored, {} failed.</p>", records.len(), failed);
-    out.push_str("<h2>Figures per task</h2><p>Means over the runs that made a final plan. The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for <i>Make scrambled egg</i>, 2.00 for <i>Cut carrots</i>.</p>");
-    let rows: Vec<Vec<String>> = summaries(records).iter().map(figure_row).collect();
-    html_table(&mut out, &FIGURE_HEAD, &rows);
+    for db in dbs {
+        let failed = db.records.iter().filter(|r| r.status != "ok").count();
+        let of = match (&db.settings, dbs.len() > 1) {
+            (Some(s), true) => format!("{} ({s}): ", db.label),
+            (None, true) => format!("{}: ", db.label),
+            _ => String::new(),
+        };
+        let _ = write!(
+            out,
+            "<p>{}{} runs stored, {} failed.</p>",
+            esc_html(&of),
+            db.records.len(),
+            failed
+        );
+    }
+    out.push_str("<h2>Figures per task</h2><p>Mean ± half the 95 % confidence interval (Student's t) over the runs that made a final plan. The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for <i>Make scrambled egg</i>, 2.00 for <i>Cut carrots</i>.</p>");
+    let (head, rows) = figure_table(dbs);
+    html_table(
+        &mut out,
+        &head.iter().map(String::as_str).collect::<Vec<_>>(),
+        &rows,
+    );
+    let sections = paired_sections(dbs);
+    if !sections.is_empty() {
+        out.push_str("<h2>Paired comparisons</h2><p>The mean difference b − a over runs of the same task and trial, with its 95 % interval (paired t). A sign is read only where the interval leaves out zero.</p>");
+        for (title, rows) in &sections {
+            let _ = write!(out, "<h3>{}</h3>", esc_html(title));
+            html_table(&mut out, &PAIRED_HEAD, rows);
+        }
+    }
     out.push_str("<h2>Strategies compared</h2><div class=\"charts\">");
     for c in charts(records) {
         out.push_str(&c);

@@ -267,6 +267,13 @@ impl Store {
             .map_err(|e| e.to_string())
     }
 
+    /// The settings the runs were made with, as stored by the first `rap run`.
+    pub fn settings(&self) -> Option<String> {
+        self.conn
+            .query_row("SELECT value FROM meta WHERE key = 'settings'", [], |r| r.get(0))
+            .ok()
+    }
+
     /// Every stored run, in key order.
     pub fn all(&self) -> Result<Vec<RunRecord>, String> {
         let mut stmt = self

@@ -1818,3 +1818,123 @@ fn the_report_lists_the_final_plans_findings() {
         "{html}"
     );
 }
+
+#[tokio::test]
+async fn reports_of_several_databases_compare_with_intervals() {
+    // Two "models" (the same fake under two names) over three trials of two scenarios.
+    let server = content_server(0).await;
+    let dir = temp_dir("two-dbs");
+    let scenarios = dir.join("scenarios");
+    std::fs::create_dir_all(&scenarios).unwrap();
+    for s in ["scrambled-egg", "cut-carrots"] {
+        std::fs::copy(
+            PathBuf::from(shared_scenarios()).join(format!("{s}.toml")),
+            scenarios.join(format!("{s}.toml")),
+        )
+        .unwrap();
+    }
+    let mut dbs = Vec::new();
+    for model in ["model-a", "model-b"] {
+        let db = dir.join(format!("{model}.sqlite"));
+        let mut a = run_against(
+            &server,
+            &dir,
+            &db,
+            &[scenarios.to_str().unwrap(), "--trials", "3", "--strategy", "both"],
+        );
+        let m = a.iter().position(|x| x == "m").unwrap();
+        a[m] = model.into();
+        let out = rap(a, "", vec![]).await;
+        assert!(out.status.success(), "{}", stderr(&out));
+        dbs.push(db);
+    }
+    let html = dir.join("r.html");
+    let out = rap(
+        args(&[
+            "report",
+            dbs[0].to_str().unwrap(),
+            dbs[1].to_str().unwrap(),
+            "--html",
+            html.to_str().unwrap(),
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let out = rap(
+        args(&["report", dbs[0].to_str().unwrap(), dbs[1].to_str().unwrap()]),
+        "",
+        vec![],
+    )
+    .await;
+    let md = String::from_utf8_lossy(&out.stdout).to_string();
+    // Both databases, named by their settings, in one figures table with intervals.
+    assert!(md.contains("| database | scenario |"), "{md}");
+    assert!(
+        md.contains("model-a.sqlite (model=openai-compatible 'model-a'"),
+        "{md}"
+    );
+    assert!(
+        md.contains("model-b.sqlite (model=openai-compatible 'model-b'"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| model-b.sqlite | scrambled-egg | paper | 1 | 3 (3) | 3.00 ± 0.00 |"),
+        "three trials, all the same: {md}"
+    );
+    // Strategies paired within each database, and the databases paired with each other.
+    assert!(
+        md.contains("### Experiment 1 (") && md.contains("a = paper, b = compact"),
+        "{md}"
+    );
+    assert!(
+        md.contains(
+            "### a = model-a.sqlite, b = model-b.sqlite, paired by task, experiment, strategy and trial"
+        ),
+        "{md}"
+    );
+    assert!(
+        md.contains("| questions | 24 | 0.00 ± 0.00 | [0.00, 0.00] | no clear difference |"),
+        "{md}"
+    );
+    let html = std::fs::read_to_string(html).unwrap();
+    assert!(
+        html.contains("<h2>Paired comparisons</h2>"),
+        "paired tables in the page"
+    );
+    // --json of several databases: one object each.
+    let out = rap(
+        args(&[
+            "report",
+            dbs[0].to_str().unwrap(),
+            dbs[1].to_str().unwrap(),
+            "--json",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v.as_array().unwrap().len(), 2);
+    assert_eq!(v[1]["runs"].as_array().unwrap().len(), 24);
+}
+
+#[test]
+fn charts_draw_the_intervals() {
+    use rap_core::stats::mean_ci;
+    let svg = rap_cli::report::bar_chart(
+        "Questions",
+        &[
+            ("a · paper".into(), mean_ci(&[1.0, 3.0, 2.0]).unwrap()),
+            ("a · compact".into(), mean_ci(&[2.0]).unwrap()),
+        ],
+        &|v| format!("{v:.2}"),
+    );
+    assert_eq!(
+        svg.matches("class=\"ci\"").count(),
+        1,
+        "a whisker where there is an interval: {svg}"
+    );
+    assert!(svg.contains("2.00 ± 2.48"), "{svg}");
+}

@@ -16,6 +16,7 @@ pub mod reply;
 pub mod scenario;
 pub mod score;
 pub mod session;
+pub mod stats;
 
 pub use model::{
     BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage,

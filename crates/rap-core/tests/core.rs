@@ -1763,3 +1763,36 @@ mod check_in_the_loop {
         assert_eq!(out.finished, FinishReason::NoNewQuestions, "across rounds");
     }
 }
+
+#[test]
+fn intervals_follow_students_t() {
+    use rap_core::stats::{mean_ci, paired};
+    // 2, 4, 4, 4, 5, 5, 7, 9: mean 5, sd 2.138, n 8, t(7) 2.365 → half 1.788.
+    let i = mean_ci(&[2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0]).unwrap();
+    assert_eq!((i.mean, i.n), (5.0, 8));
+    assert!((i.half.unwrap() - 1.7875).abs() < 1e-3, "{i:?}");
+    assert_eq!(i.show(2), "5.00 ± 1.79");
+    assert!(i.excludes_zero());
+    // One value: a mean without an interval; none: nothing.
+    let one = mean_ci(&[3.0]).unwrap();
+    assert_eq!((one.half, one.show(1)), (None, "3.0".to_string()));
+    assert!(mean_ci(&[]).is_none());
+    // Paired: b - a on the pairs that have both; a difference that straddles zero.
+    let d = paired(&[
+        (Some(1.0), Some(2.0)),
+        (Some(2.0), Some(2.0)),
+        (None, Some(9.0)),
+        (Some(3.0), Some(2.5)),
+    ])
+    .unwrap();
+    assert_eq!(d.n, 3);
+    assert!((d.mean - 0.1667).abs() < 1e-3);
+    assert!(!d.excludes_zero(), "{d:?}");
+    let clear = paired(&[
+        (Some(1.0), Some(3.0)),
+        (Some(1.0), Some(3.2)),
+        (Some(1.2), Some(3.1)),
+    ])
+    .unwrap();
+    assert!(clear.excludes_zero() && clear.low() > 1.0, "{clear:?}");
+}
