@@ -174,6 +174,8 @@ const STIRRERS: &[&str] = &[
     "beater",
     "turner",
 ];
+/// Machines that stir or blend by themselves: no utensil in hand needed.
+const APPLIANCES: &[&str] = &["blender", "mixer", "food processor", "machine"];
 /// Blades CUT-kind steps need one of in a hand.
 const BLADES: &[&str] = &["knife", "blade", "cleaver", "scissors", "peeler", "slicer"];
 
@@ -625,7 +627,20 @@ pub fn check(plan: &Plan, vocab: &Vocabulary, known: Known<'_>) -> Vec<Finding> 
                 }
             }
             Some(kind @ (ActionKind::Place | ActionKind::Give)) => {
+                // The paper's "PUT_IN blender" names where the held thing goes.
+                let into_object = kind == ActionKind::Place
+                    && matches!(
+                        action_name(&step.action).as_str(),
+                        "PUT_IN" | "PUT_INTO" | "PUT_ON" | "INSERT" | "PUT_DOWN_IN"
+                    );
                 match held_index(&hands, &object) {
+                    None if into_object && hands.iter().any(Option::is_some) => {
+                        for (h, d) in sim.iter_mut().zip(&declared) {
+                            if d.is_none() {
+                                *h = None;
+                            }
+                        }
+                    }
                     Some(_) => {
                         for h in sim.iter_mut() {
                             if h.as_deref().is_some_and(|x| same_thing(x, &object)) {
@@ -678,7 +693,8 @@ pub fn check(plan: &Plan, vocab: &Vocabulary, known: Known<'_>) -> Vec<Finding> 
                         Rule::NeedsAmount,
                         format!("step {n}: how much to pour is not given"),
                         Some(format!(
-                            "How much should the robot pour into the {}?",
+                            "How much should the robot pour ({} {})?",
+                            step.action,
                             object.trim()
                         )),
                         Some(object.clone()),
@@ -742,11 +758,12 @@ pub fn check(plan: &Plan, vocab: &Vocabulary, known: Known<'_>) -> Vec<Finding> 
                 }
             }
             Some(ActionKind::Stir)
-                if !hands
-                    .iter()
-                    .chain(&declared)
-                    .flatten()
-                    .any(|h| STIRRERS.iter().any(|s| mentions(h, s))) =>
+                if !APPLIANCES.iter().any(|a| mentions(&object, a))
+                    && !hands
+                        .iter()
+                        .chain(&declared)
+                        .flatten()
+                        .any(|h| STIRRERS.iter().any(|s| mentions(h, s))) =>
             {
                 push(
                     n,
