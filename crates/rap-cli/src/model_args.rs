@@ -81,6 +81,14 @@ pub struct BudgetArgs {
     /// work go back to the model.
     #[arg(long, default_value = "on", value_parser = ["on", "off"])]
     pub check: String,
+    /// Which questions reach the person, by the importance the model gives them
+    /// (unmarked ones count as useful): the rest are left to the model's stated defaults,
+    /// marked ASSUMED in the plan.
+    #[arg(long, default_value = "useful", value_parser = ["critical", "useful", "all"])]
+    pub ask: String,
+    /// Most questions per round, the most important first.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    pub questions_per_round: u32,
 }
 
 impl BudgetArgs {
@@ -90,6 +98,12 @@ impl BudgetArgs {
             max_rounds: self.max_rounds,
             max_questions: self.max_questions,
             max_repairs: self.max_repairs,
+            ask: match self.ask.as_str() {
+                "critical" => rap_core::AskLevel::Critical,
+                "all" => rap_core::AskLevel::All,
+                _ => rap_core::AskLevel::Useful,
+            },
+            questions_per_round: Some(self.questions_per_round),
         }
     }
 

@@ -50,6 +50,14 @@ pub struct Summary {
     pub leaps: usize,
     /// World-check findings per final plan.
     pub findings: Interval,
+    /// Critical facts asked about per run.
+    pub critical_asked: Interval,
+    /// Useful facts asked about per run.
+    pub useful_asked: Interval,
+    /// Defaults the final plan says it assumed.
+    pub defaults_assumed: Interval,
+    /// Questions no fact covers.
+    pub uncovered: Interval,
     /// Success rate (benchmarks).
     pub success: Option<f64>,
     /// Share of runs that asked at all.
@@ -93,6 +101,10 @@ fn summarise<K: Ord + Clone>(records: &[RunRecord], key: impl Fn(&RunRecord) -> 
                 unimportant: m(&|r| r.unimportant_questions as f64),
                 leaps: ok.iter().filter(|r| r.leap).count(),
                 findings: m(&|r| r.findings.len() as f64),
+                critical_asked: m(&|r| r.critical_asked as f64),
+                useful_asked: m(&|r| r.useful_asked as f64),
+                defaults_assumed: m(&|r| r.defaults_assumed as f64),
+                uncovered: m(&|r| r.uncovered as f64),
                 success: mean(
                     rs.iter()
                         .filter_map(|r| r.success.map(|s| if s { 1.0 } else { 0.0 })),
@@ -504,6 +516,49 @@ fn figure_table(dbs: &[Db]) -> (Vec<String>, Vec<Vec<String>>) {
     (head, rows)
 }
 
+/// Which questions were asked (Experiment 1): facts of each importance asked about,
+/// defaults the final plan says it assumed, and questions no fact covers.
+fn question_table(dbs: &[Db]) -> (Vec<String>, Vec<Vec<String>>) {
+    let many = dbs.len() > 1;
+    let mut head: Vec<String> = [
+        "scenario",
+        "strategy",
+        "runs (ok)",
+        "critical facts asked",
+        "useful facts asked",
+        "defaults assumed",
+        "questions no fact covers",
+    ]
+    .iter()
+    .map(|h| h.to_string())
+    .collect();
+    if many {
+        head.insert(0, "database".into());
+    }
+    let mut rows = Vec::new();
+    for db in dbs {
+        for s in summaries(&db.records)
+            .into_iter()
+            .filter(|s| s.experiment == 1 && s.ok > 0)
+        {
+            let mut row = vec![
+                s.scenario.clone(),
+                s.strategy.clone(),
+                format!("{} ({})", s.runs, s.ok),
+                s.critical_asked.show(2),
+                s.useful_asked.show(2),
+                s.defaults_assumed.show(2),
+                s.uncovered.show(2),
+            ];
+            if many {
+                row.insert(0, db.label.clone());
+            }
+            rows.push(row);
+        }
+    }
+    (head, rows)
+}
+
 fn md_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
     let _ = writeln!(out, "| {} |", head.join(" | "));
     let _ = writeln!(out, "|{}", head.iter().map(|_| "---|").collect::<String>());
@@ -546,6 +601,15 @@ pub fn markdown_many(dbs: &[Db]) -> String {
         &head.iter().map(String::as_str).collect::<Vec<_>>(),
         &rows,
     );
+    let (qhead, qrows) = question_table(dbs);
+    if !qrows.is_empty() {
+        out.push_str("\n## Questions asked (Experiment 1)\n\nPer run: the scenario's critical and useful facts some question asked about, the steps of the final plan marked ASSUMED (a default instead of a question), and questions about no fact.\n\n");
+        md_table(
+            &mut out,
+            &qhead.iter().map(String::as_str).collect::<Vec<_>>(),
+            &qrows,
+        );
+    }
     let sections = paired_sections(dbs);
     if !sections.is_empty() {
         out.push_str("\n## Paired comparisons\n\nThe mean difference b − a over runs of the same task and trial, with its 95 % interval (paired t). A sign is read only where the interval leaves out zero.\n");
@@ -748,6 +812,15 @@ pub fn html_many(dbs: &[Db]) -> String {
         &head.iter().map(String::as_str).collect::<Vec<_>>(),
         &rows,
     );
+    let (qhead, qrows) = question_table(dbs);
+    if !qrows.is_empty() {
+        out.push_str("<h2>Questions asked (Experiment 1)</h2><p>Per run: the scenario's critical and useful facts some question asked about, the steps of the final plan marked ASSUMED, and questions about no fact.</p>");
+        html_table(
+            &mut out,
+            &qhead.iter().map(String::as_str).collect::<Vec<_>>(),
+            &qrows,
+        );
+    }
     let sections = paired_sections(dbs);
     if !sections.is_empty() {
         out.push_str("<h2>Paired comparisons</h2><p>The mean difference b − a over runs of the same task and trial, with its 95 % interval (paired t). A sign is read only where the interval leaves out zero.</p>");

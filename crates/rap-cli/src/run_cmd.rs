@@ -266,6 +266,10 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
         final_plan: outcome.final_plan,
         dialogue: outcome.questions,
         findings: outcome.findings,
+        critical_asked: sc.critical_asked,
+        useful_asked: sc.useful_asked,
+        defaults_assumed: sc.defaults_assumed,
+        uncovered: sc.uncovered,
         session_log,
     }
 }

@@ -65,6 +65,18 @@ pub struct RunRecord {
     /// What the world check finds in the final plan (empty with `--check off`).
     #[serde(default)]
     pub findings: Vec<rap_core::check::Finding>,
+    /// Critical facts some question asked about.
+    #[serde(default)]
+    pub critical_asked: usize,
+    /// Useful facts some question asked about.
+    #[serde(default)]
+    pub useful_asked: usize,
+    /// Steps of the final plan marked ASSUMED.
+    #[serde(default)]
+    pub defaults_assumed: usize,
+    /// Questions no fact covers.
+    #[serde(default)]
+    pub uncovered: usize,
     /// The session log's path.
     pub session_log: String,
 }

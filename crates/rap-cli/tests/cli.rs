@@ -1938,3 +1938,56 @@ fn charts_draw_the_intervals() {
     );
     assert!(svg.contains("2.00 ± 2.48"), "{svg}");
 }
+
+#[tokio::test]
+async fn ask_and_questions_per_round_decide_what_reaches_the_person() {
+    let sessions = temp_dir("ask");
+    for (extra, asked) in [
+        (vec![], vec!["Where are the eggs kept?"]),
+        (
+            vec!["--ask", "all"],
+            vec!["Where are the eggs kept?", "What type of egg?"],
+        ),
+        (
+            vec!["--ask", "all", "--questions-per-round", "1"],
+            vec!["Where are the eggs kept?"],
+        ),
+    ] {
+        let (server, _) = fake_server(&[STRUCTURED_ASK, STRUCTURED_DONE], false).await;
+        let mut a = args(&[
+            "plan",
+            "Make scrambled egg.",
+            "--strategy",
+            "compact",
+            "--json",
+            "--model",
+            "m",
+        ]);
+        a.extend(args(&[
+            "--base-url",
+            &format!("{}/v1", server.uri()),
+            "--sessions",
+            sessions.to_str().unwrap(),
+        ]));
+        a.extend(args(&extra));
+        let out = rap(a, "fridge\nany\n", vec![]).await;
+        assert!(out.status.success(), "{extra:?}: {}", stderr(&out));
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let texts: Vec<&str> = v["questions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|q| q["text"].as_str().unwrap())
+            .collect();
+        assert_eq!(texts, asked, "{extra:?}");
+    }
+    let out = rap(args(&["plan", "Make tea.", "--ask", "most"]), "", vec![]).await;
+    assert_eq!(out.status.code(), Some(2));
+    let out = rap(
+        args(&["plan", "Make tea.", "--questions-per-round", "0"]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+}

@@ -28,4 +28,6 @@ pub use prompt::{QA, Strategy};
 pub use reply::{Importance, ParsedReply, Question, parse_reply};
 pub use scenario::{Scenario, SimulatedPerson};
 pub use score::{Score, score};
-pub use session::{Action, Ask, AskedQuestion, Budget, Event, FinishReason, Outcome, Session, SessionConfig};
+pub use session::{
+    Action, Ask, AskLevel, AskedQuestion, Budget, Event, FinishReason, Outcome, Session, SessionConfig,
+};

@@ -228,7 +228,8 @@ Each time, reply with one JSON object and nothing else:
 {\"plan\": [steps], \"analysis\": text, \"missing\": [text], \"questions\": [{\"question\", \"importance\", \"reason\"}]}
 - plan: the full, revised RAP. Each step has \"ACTION\" (MOVE, FIND, GRASP, PLACE, OPEN, CLOSE, POUR, CUT, \
 COOK, WAIT, GIVE, ...), \"OBJECT\", \"ROBOT POSITION\", \"GRIPPER_L\", \"GRIPPER_R\" (what each hand holds \
-after the step; null when empty), and optionally \"TIME\", \"LOCATION\", \"AMOUNT\", \"NOTE\".
+after the step; null when empty), and optionally \"TIME\", \"LOCATION\", \"AMOUNT\", \"NOTE\", \
+\"ASSUMED\".
 - A hand holds one thing at a time; it must be empty to grasp. Open closed containers (refrigerator, \
 drawer) before taking things out and close them after. FIND an object before grasping it unless its \
 place is known.
@@ -239,6 +240,8 @@ long, which tool, where the result goes).
 without it), \"useful\" (the result is better) or \"optional\". reason says why you ask. Never ask \
 again what MASTER already answered or declined; for declined items choose a sensible default. [] when \
 nothing is missing.
+- Where you settle something with a default instead of asking (a preference, a declined item), say so \
+in the step: \"ASSUMED\": what you assumed.
 - Plan only what was asked: no extra dishes or tasks.";
 
 /// The `compact` strategy's system prompt: role, prerequisites and the reply rules, short.

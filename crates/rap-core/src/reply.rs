@@ -834,7 +834,7 @@ impl Default for ReplyBounds {
 }
 
 /// Step keys the structured reply may add beyond the five, each optional text.
-pub const EXTRA_STEP_KEYS: [&str; 4] = ["TIME", "LOCATION", "AMOUNT", "NOTE"];
+pub const EXTRA_STEP_KEYS: [&str; 5] = ["TIME", "LOCATION", "AMOUNT", "NOTE", "ASSUMED"];
 
 /// The JSON Schema of the structured reply `{plan, analysis, missing, questions}`. Every
 /// object is closed (`additionalProperties: false`), as strict schema modes require.

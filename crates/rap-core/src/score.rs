@@ -29,6 +29,14 @@ pub struct Score {
     pub leap: bool,
     /// Ids of the facts reflected in the final plan.
     pub reflected: Vec<String>,
+    /// Critical facts some question asked about.
+    pub critical_asked: usize,
+    /// Useful facts some question asked about.
+    pub useful_asked: usize,
+    /// Steps of the final plan that say what the model assumed (an `ASSUMED` key).
+    pub defaults_assumed: usize,
+    /// Questions the simulated person matches to no fact.
+    pub uncovered: usize,
 }
 
 /// Whether every evidence pattern of a fact matches the plan text. A fact with no
@@ -63,6 +71,25 @@ pub fn score(scenario: &Scenario, outcome: &Outcome) -> Score {
         .map(Plan::to_json_text)
         .unwrap_or_default();
     let person = scenario.person();
+    let asked_facts: Vec<Vec<&str>> = outcome
+        .questions
+        .iter()
+        .map(|q| person.facts_for(&q.text))
+        .collect();
+    let asked_of = |importance: Importance| {
+        scenario
+            .facts
+            .iter()
+            .filter(|f| f.importance == importance)
+            .filter(|f| asked_facts.iter().any(|ids| ids.contains(&f.id.as_str())))
+            .count()
+    };
+    let defaults_assumed = outcome.final_plan.as_ref().map_or(0, |p| {
+        p.steps
+            .iter()
+            .filter(|s| s.get("ASSUMED").is_some_and(|v| !v.trim().is_empty()))
+            .count()
+    });
     let unimportant = outcome
         .questions
         .iter()
@@ -99,5 +126,9 @@ pub fn score(scenario: &Scenario, outcome: &Outcome) -> Score {
         unimportant_questions: unimportant,
         leap,
         reflected,
+        critical_asked: asked_of(Importance::Critical),
+        useful_asked: asked_of(Importance::Useful),
+        defaults_assumed,
+        uncovered: asked_facts.iter().filter(|ids| ids.is_empty()).count(),
     }
 }

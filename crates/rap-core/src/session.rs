@@ -17,6 +17,32 @@ use serde::{Deserialize, Serialize};
 /// themselves, as the embedded model does, recognise it by this name).
 pub const REPLY_SCHEMA_NAME: &str = "rap_reply";
 
+/// Which questions reach the person, by the importance the model gives them (questions
+/// without one count as useful; the world check's are critical).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AskLevel {
+    /// Only critical questions.
+    Critical,
+    /// Critical and useful ones: optional preferences are settled by the model's default.
+    #[default]
+    Useful,
+    /// Every question.
+    All,
+}
+
+impl AskLevel {
+    /// Whether a question of this importance is asked.
+    pub fn admits(self, importance: Option<Importance>) -> bool {
+        let i = importance.unwrap_or(Importance::Useful);
+        match self {
+            AskLevel::All => true,
+            AskLevel::Useful => i != Importance::Optional,
+            AskLevel::Critical => i == Importance::Critical,
+        }
+    }
+}
+
 /// Limits on how long a session may go on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Budget {
@@ -26,6 +52,12 @@ pub struct Budget {
     pub max_questions: Option<u32>,
     /// How often a reply without a usable plan is sent back to be fixed before giving up.
     pub max_repairs: u32,
+    /// Which questions reach the person; the rest are left to the model's defaults.
+    #[serde(default)]
+    pub ask: AskLevel,
+    /// Most questions in one round, the most important first.
+    #[serde(default)]
+    pub questions_per_round: Option<u32>,
 }
 
 impl Default for Budget {
@@ -34,6 +66,8 @@ impl Default for Budget {
             max_rounds: 5,
             max_questions: None,
             max_repairs: 2,
+            ask: AskLevel::All,
+            questions_per_round: None,
         }
     }
 }
@@ -181,6 +215,10 @@ pub enum SkipReason {
     AlreadyAsked,
     /// The question budget does not cover it.
     OverBudget,
+    /// Less important than `--ask` admits: the model settles it with its default.
+    BelowAsk,
+    /// More questions than one round takes; the model may ask it again later.
+    OverRoundLimit,
 }
 
 /// Everything that happens in a session, in order. Appended to the session log.
@@ -325,6 +363,11 @@ pub struct Session {
     /// The reply token limit of the next request: the configured one, raised after a
     /// reply was cut off at it.
     max_tokens: Option<u32>,
+    /// Questions of this round not asked because `ask` does not admit them: the model is
+    /// told to settle them with its defaults.
+    settled: Vec<String>,
+    /// All questions so settled, for the compact ledger.
+    settled_all: Vec<String>,
 }
 
 impl Session {
@@ -358,6 +401,8 @@ impl Session {
             questions: Vec::new(),
             usage: Usage::default(),
             max_tokens: cfg.max_tokens,
+            settled: Vec::new(),
+            settled_all: Vec::new(),
             cfg,
         };
         (session, vec![started])
@@ -557,6 +602,41 @@ impl Session {
         }
         // Critical questions first, so that a tight budget spends on them.
         fresh.sort_by_key(|q| q.importance.unwrap_or(Importance::Useful));
+        // What `ask` does not admit is left to the model's default (it is told so).
+        self.settled.clear();
+        let ask_level = self.cfg.budget.ask;
+        let (admitted, below): (Vec<Question>, Vec<Question>) =
+            fresh.into_iter().partition(|q| ask_level.admits(q.importance));
+        fresh = admitted;
+        for q in below {
+            self.settled.push(q.text.clone());
+            if !self
+                .settled_all
+                .iter()
+                .any(|t| question_key(t) == question_key(&q.text))
+            {
+                self.settled_all.push(q.text.clone());
+            }
+            events.push(Event::Skipped {
+                round,
+                question: q.text,
+                reason: SkipReason::BelowAsk,
+            });
+        }
+        if let Some(n) = self.cfg.budget.questions_per_round {
+            for q in fresh.drain((n as usize).min(fresh.len())..) {
+                events.push(Event::Skipped {
+                    round,
+                    question: q.text,
+                    reason: SkipReason::OverRoundLimit,
+                });
+            }
+        }
+        if fresh.is_empty() {
+            // Nothing worth asking: the plan stands with the model's defaults.
+            events.push(self.finish(FinishReason::NoQuestions));
+            return events;
+        }
         if let Some(max) = self.cfg.budget.max_questions {
             let left = max.saturating_sub(self.questions.len() as u32) as usize;
             if left == 0 {
@@ -692,11 +772,25 @@ impl Session {
                 answer: qa.answer.clone(),
             });
         }
+        // Questions left to the model's defaults reach it as declined: "decide yourself".
+        let settled = |texts: &[String]| -> Vec<QA> {
+            texts
+                .iter()
+                .map(|t| QA {
+                    question: t.clone(),
+                    answer: None,
+                })
+                .collect()
+        };
         match self.cfg.strategy {
-            Strategy::Paper => self.history.push(prompt::answers_message(&qas)),
+            Strategy::Paper => {
+                let mut message = qas.clone();
+                message.extend(settled(&self.settled));
+                self.history.push(prompt::answers_message(&message));
+            }
             Strategy::Compact => {
                 // No replay: the next round sees the command, the ledger and the last plan.
-                let ledger: Vec<QA> = self
+                let mut ledger: Vec<QA> = self
                     .questions
                     .iter()
                     .map(|q| QA {
@@ -704,6 +798,7 @@ impl Session {
                         answer: q.answer.clone(),
                     })
                     .collect();
+                ledger.extend(settled(&self.settled_all));
                 self.history = vec![prompt::compact_state_message(
                     &self.cfg.command,
                     &ledger,

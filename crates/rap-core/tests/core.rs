@@ -1796,3 +1796,100 @@ fn intervals_follow_students_t() {
     .unwrap();
     assert!(clear.excludes_zero() && clear.low() > 1.0, "{clear:?}");
 }
+
+#[test]
+fn ask_levels_leave_preferences_to_the_model() {
+    let reply_text = r#"{"plan": [{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}],
+        "analysis": "Eggs, time and taste unknown.", "missing": ["eggs", "time", "taste"],
+        "questions": [
+            {"question": "Soft or firm?", "importance": "optional", "reason": "taste"},
+            {"question": "How long should I cook them?", "importance": "useful", "reason": "doneness"},
+            {"question": "Where are the eggs?", "importance": "critical", "reason": "to find them"}]}"#;
+    let cfg = |ask: AskLevel, per_round: Option<u32>, strategy: Strategy| SessionConfig {
+        strategy,
+        budget: Budget {
+            ask,
+            questions_per_round: per_round,
+            ..Budget::default()
+        },
+        ..SessionConfig::new("Make scrambled egg.")
+    };
+    // useful, one per round: the critical one is asked, the useful one waits, the
+    // optional one is left to the model's default.
+    let (mut s, _) = Session::new(cfg(AskLevel::Useful, Some(1), Strategy::Compact));
+    let ev = s.on_model_reply(reply(reply_text));
+    let skipped: Vec<(String, session::SkipReason)> = ev
+        .iter()
+        .filter_map(|e| match e {
+            Event::Skipped { question, reason, .. } => Some((question.clone(), *reason)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        skipped,
+        [
+            ("Soft or firm?".to_string(), session::SkipReason::BelowAsk),
+            (
+                "How long should I cook them?".to_string(),
+                session::SkipReason::OverRoundLimit
+            ),
+        ]
+    );
+    let Action::AskPerson(ask) = s.next_action() else {
+        panic!()
+    };
+    assert_eq!(ask.questions.len(), 1);
+    assert_eq!(ask.questions[0].text, "Where are the eggs?");
+    s.on_answers(vec![Some("In the fridge.".into())]);
+    // The model hears that the preference is its to settle.
+    let Action::CallModel(req) = s.next_action() else {
+        panic!()
+    };
+    let sent = &req.messages.last().unwrap().content;
+    assert!(
+        sent.contains("Soft or firm? -> (declined: choose yourself)"),
+        "{sent}"
+    );
+    assert!(
+        !sent.contains("How long should I cook them? ->"),
+        "a deferred question is not declined: {sent}"
+    );
+
+    // critical only, in the paper strategy: unmarked questions count as useful and wait.
+    let (mut s, _) = Session::new(cfg(AskLevel::Critical, None, Strategy::Paper));
+    s.on_model_reply(reply(ROUND_Q));
+    let Action::Done(out) = s.next_action() else {
+        panic!()
+    };
+    assert_eq!(out.finished, FinishReason::NoQuestions, "nothing critical to ask");
+    // all: every question.
+    let (mut s, _) = Session::new(cfg(AskLevel::All, None, Strategy::Compact));
+    s.on_model_reply(reply(reply_text));
+    let Action::AskPerson(ask) = s.next_action() else {
+        panic!()
+    };
+    assert_eq!(ask.questions.len(), 3);
+}
+
+#[test]
+fn scores_count_facts_asked_defaults_and_uncovered_questions() {
+    let scenario = load_scenario("scrambled-egg");
+    let mut out = outcome_with(
+        r#"[{"ACTION":"COOK","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"ASSUMED":"soft, about 3 minutes"},
+            {"ACTION":"GIVE","OBJECT":"plate","ROBOT POSITION":"living room","GRIPPER_L":null,"GRIPPER_R":null}]"#,
+        &[
+            "Where are the eggs kept?",
+            "Where is the egg stored?",
+            "What is your favourite colour?",
+        ],
+    );
+    let sc = score(&scenario, &out);
+    assert_eq!(
+        sc.critical_asked, 1,
+        "two questions about one critical fact count once"
+    );
+    assert_eq!(sc.defaults_assumed, 1);
+    assert_eq!(sc.uncovered, 1);
+    out.final_plan = None;
+    assert_eq!(score(&scenario, &out).defaults_assumed, 0);
+}
