@@ -368,6 +368,11 @@ pub struct Session {
     settled: Vec<String>,
     /// All questions so settled, for the compact ledger.
     settled_all: Vec<String>,
+    /// Inconsistencies already sent back (rule and message without the step), so that
+    /// one the model could not fix is not sent again in a later round.
+    sent_back: Vec<String>,
+    /// The round whose plan was last sent back for the check (one such repair a round).
+    check_repair_round: u32,
 }
 
 impl Session {
@@ -403,6 +408,8 @@ impl Session {
             max_tokens: cfg.max_tokens,
             settled: Vec::new(),
             settled_all: Vec::new(),
+            sent_back: Vec::new(),
+            check_repair_round: 0,
             cfg,
         };
         (session, vec![started])
@@ -535,11 +542,20 @@ impl Session {
         // The world check: inconsistencies go back to the model (within the repairs),
         // missing facts become questions of its own.
         let findings = self.check_plan(&plan);
+        // At most one such repair a round, and only for what was not sent back before: a
+        // model that cannot fix a step is not asked again and again (each try is a call).
+        let key = |f: &Finding| {
+            let m = f.message.split_once(": ").map_or(f.message.as_str(), |(_, m)| m);
+            format!("{} {m}", f.rule.as_str())
+        };
         let wrong: Vec<&Finding> = findings
             .iter()
-            .filter(|f| f.kind == FindingKind::Inconsistency)
+            .filter(|f| f.kind == FindingKind::Inconsistency && !self.sent_back.contains(&key(f)))
             .collect();
-        if !wrong.is_empty() && self.attempt < self.cfg.budget.max_repairs {
+        if !wrong.is_empty() && self.attempt < self.cfg.budget.max_repairs && self.check_repair_round != round
+        {
+            self.check_repair_round = round;
+            self.sent_back.extend(wrong.iter().map(|f| key(f)));
             let list: Vec<String> = wrong.iter().map(|f| f.message.clone()).collect();
             let problem = format!(
                 "the world check finds steps that cannot work as written: {}; fix them and keep the rest",

@@ -1701,7 +1701,7 @@ mod check_in_the_loop {
     }
 
     #[test]
-    fn inconsistencies_go_back_to_the_model_within_the_repairs() {
+    fn inconsistencies_go_back_to_the_model_once() {
         // The fridge is opened and never closed.
         let open = "a) RAP\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}, {\"ACTION\": \"OPEN\", \"OBJECT\": \"refrigerator\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}]\nb) Analysis\nnone\nc) Questions\nnone\n";
         let (mut s, _) = Session::new(checked("Open the fridge."));
@@ -1717,9 +1717,10 @@ mod check_in_the_loop {
             panic!()
         };
         assert!(req.messages.last().unwrap().content.contains("world check"));
-        // Still wrong after the repairs: the plan stands, with its findings.
-        s.on_model_reply(reply(open));
-        s.on_model_reply(reply(open));
+        // Still wrong after the repair: the same finding is not sent back twice (each try
+        // is a model call); the plan stands, with its findings.
+        let ev = s.on_model_reply(reply(open));
+        assert!(!ev.iter().any(|e| matches!(e, Event::Repair { .. })), "{ev:?}");
         let Action::Done(out) = s.next_action() else {
             panic!()
         };
