@@ -45,11 +45,9 @@ pub fn read_plan(text: &str) -> Result<(Plan, Vec<String>), String> {
                 .map(|qs| {
                     qs.iter()
                         .filter_map(|q| {
-                            // With its question, so that "On the table." says where the milk is.
                             let text = q.get("text").and_then(Value::as_str).unwrap_or_default();
-                            q.get("answer")
-                                .and_then(Value::as_str)
-                                .map(|a| format!("{text} {a}"))
+                            let answer = q.get("answer").and_then(Value::as_str)?;
+                            Some(rap_core::check::told(text, answer))
                         })
                         .collect()
                 })

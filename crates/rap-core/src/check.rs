@@ -336,6 +336,12 @@ pub struct Known<'a> {
     pub answers: &'a [String],
 }
 
+/// An answer as knowledge for the check: with its question, so that "In the spice rack."
+/// tells where the salt is.
+pub fn told(question: &str, answer: &str) -> String {
+    format!("{question} {answer}")
+}
+
 /// Keys that give a step's place, time, size and amount (upper case).
 const LOCATION_KEYS: &[&str] = &["LOCATION", "FROM", "PLACE", "SOURCE", "WHERE"];
 const TIME_KEYS: &[&str] = &["TIME", "DURATION", "UNTIL"];
@@ -381,11 +387,6 @@ fn tokens(text: &str) -> Vec<String> {
         .collect()
 }
 
-/// A word in its singular form (eggs → egg, dishes → dish, berries → berry).
-pub fn singular_word(w: &str) -> String {
-    singular(w)
-}
-
 /// Whether a question is about the same thing a finding is: it names the object, and asks
 /// for the missing aspect (where, how much, how long, what size).
 pub fn same_subject(question: &str, object: &str, rule: Rule) -> bool {
@@ -410,7 +411,8 @@ pub fn same_subject(question: &str, object: &str, rule: Rule) -> bool {
     aspect && tokens(object).iter().any(|w| q_words.contains(w))
 }
 
-fn singular(w: &str) -> String {
+/// A word in its singular form (eggs → egg, dishes → dish, berries → berry).
+pub fn singular(w: &str) -> String {
     if w.len() > 4 && w.ends_with("ies") {
         format!("{}y", &w[..w.len() - 3])
     } else if w.len() > 3 && (w.ends_with("ches") || w.ends_with("shes") || w.ends_with("xes")) {
@@ -425,18 +427,16 @@ fn singular(w: &str) -> String {
 /// Whether two names mean the same thing: the words of one are all among the other's
 /// ("energy drink can" and "blue Monster energy drink can", "eggs" and "2 eggs").
 pub fn same_thing(a: &str, b: &str) -> bool {
-    let (x, y) = (tokens(a), tokens(b));
-    !x.is_empty() && !y.is_empty() && (x.iter().all(|w| y.contains(w)) || y.iter().all(|w| x.contains(w)))
+    same_tokens(&tokens(a), &tokens(b))
 }
 
-/// Whether every word of `name` is among those of `wider` ("energy drink can" within
-/// "blue Monster energy drink can").
-fn within(name: &str, wider: &str) -> bool {
-    let (n, w) = (tokens(name), tokens(wider));
-    !n.is_empty() && n.iter().all(|x| w.contains(x))
+/// [`same_thing`] on names already split into words.
+fn same_tokens(a: &[String], b: &[String]) -> bool {
+    !a.is_empty() && !b.is_empty() && (a.iter().all(|w| b.contains(w)) || b.iter().all(|w| a.contains(w)))
 }
 
-/// Whether `text` mentions the thing `name` names (all its words appear).
+/// Whether `text` mentions the thing `name` names (all its words appear): "blue Monster
+/// energy drink can" mentions the "energy drink can".
 fn mentions(text: &str, name: &str) -> bool {
     let t = tokens(text);
     let n = tokens(name);
@@ -585,7 +585,7 @@ pub fn check(plan: &Plan, vocab: &Vocabulary, known: Known<'_>) -> Vec<Finding> 
                     found_at
                         .iter()
                         .rev()
-                        .find(|(o, _)| within(&object, o))
+                        .find(|(o, _)| mentions(o, &object))
                         .map(|(_, l)| l.clone())
                 });
                 if let Some(c) = from.as_deref().and_then(container_of)
@@ -614,8 +614,6 @@ pub fn check(plan: &Plan, vocab: &Vocabulary, known: Known<'_>) -> Vec<Finding> 
                         Some(format!("Where can the robot find the {}?", object.trim())),
                         Some(object.clone()),
                     );
-                    // Asked once per object.
-                    located_by_find.push(object.clone());
                 }
             }
             Some(ActionKind::Find) => {
@@ -849,10 +847,6 @@ pub fn check(plan: &Plan, vocab: &Vocabulary, known: Known<'_>) -> Vec<Finding> 
     });
     out.sort_by_key(|f| f.step);
     out
-}
-
-fn same_tokens(a: &[String], b: &[String]) -> bool {
-    !a.is_empty() && !b.is_empty() && (a.iter().all(|w| b.contains(w)) || b.iter().all(|w| a.contains(w)))
 }
 
 fn hand_name(h: usize) -> &'static str {

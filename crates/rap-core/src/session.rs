@@ -713,11 +713,10 @@ impl Session {
         if !self.cfg.check {
             return Vec::new();
         }
-        // Each answer with its question, so that "In the spice rack." tells where the salt is.
         let answers: Vec<String> = self
             .questions
             .iter()
-            .filter_map(|q| q.answer.as_ref().map(|a| format!("{} {a}", q.text)))
+            .filter_map(|q| q.answer.as_ref().map(|a| crate::check::told(&q.text, a)))
             .collect();
         let known = Known {
             scene: self.cfg.scene.as_deref(),
@@ -890,7 +889,7 @@ fn question_key(text: &str) -> String {
         .to_lowercase()
         .split(|c: char| !c.is_alphanumeric())
         .filter(|w| !w.is_empty() && !FILLER.contains(w))
-        .map(crate::check::singular_word)
+        .map(crate::check::singular)
         .collect();
     words.sort();
     words.dedup();
