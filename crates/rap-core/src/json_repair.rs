@@ -126,23 +126,42 @@ fn scan_value(text: &str, start: usize, budget: &mut Budget) -> (usize, bool) {
     (end, closed)
 }
 
-fn scan_to_close(text: &str, start: usize) -> (usize, bool) {
-    let bytes = text.as_bytes();
-    let mut depth = 0usize;
-    let mut in_str = false;
-    let mut escaped = false;
-    for (i, &b) in bytes.iter().enumerate().skip(start) {
-        if in_str {
-            match b {
-                _ if escaped => escaped = false,
-                b'\\' => escaped = true,
-                b'"' => in_str = false,
+/// Where a scan stands relative to JSON strings: fed the text one character at a time,
+/// it says whether each one is structure (outside every string; quotes are not). Bytes
+/// can be fed as characters too: no byte of a multi-byte character is a quote or `\\`.
+#[derive(Default)]
+struct Strings {
+    inside: bool,
+    escaped: bool,
+}
+
+impl Strings {
+    fn structural(&mut self, c: char) -> bool {
+        if self.inside {
+            match c {
+                _ if self.escaped => self.escaped = false,
+                '\\' => self.escaped = true,
+                '"' => self.inside = false,
                 _ => {}
             }
+            false
+        } else if c == '"' {
+            self.inside = true;
+            false
+        } else {
+            true
+        }
+    }
+}
+
+fn scan_to_close(text: &str, start: usize) -> (usize, bool) {
+    let mut depth = 0usize;
+    let mut strings = Strings::default();
+    for (i, &b) in text.as_bytes().iter().enumerate().skip(start) {
+        if !strings.structural(char::from(b)) {
             continue;
         }
         match b {
-            b'"' => in_str = true,
             b'[' | b'{' => depth += 1,
             b']' | b'}' => {
                 depth = depth.saturating_sub(1);
@@ -214,26 +233,12 @@ impl FoundJson {
 
 /// Byte offsets just past each `}` that closes an object, outside strings, in order.
 fn object_ends(src: &str) -> Vec<usize> {
-    let mut ends = Vec::new();
-    let mut in_str = false;
-    let mut escaped = false;
-    for (i, b) in src.bytes().enumerate() {
-        if in_str {
-            match b {
-                _ if escaped => escaped = false,
-                b'\\' => escaped = true,
-                b'"' => in_str = false,
-                _ => {}
-            }
-            continue;
-        }
-        match b {
-            b'"' => in_str = true,
-            b'}' => ends.push(i + 1),
-            _ => {}
-        }
-    }
-    ends
+    let mut strings = Strings::default();
+    src.bytes()
+        .enumerate()
+        .filter(|&(_, b)| strings.structural(char::from(b)) && b == b'}')
+        .map(|(i, _)| i + 1)
+        .collect()
 }
 
 /// Curly quotes, comments and Python literals outside strings.
@@ -328,20 +333,10 @@ fn normalise(src: &str, repairs: &mut Vec<&'static str>) -> String {
 /// Removes commas that stand right before a closing bracket, outside strings.
 fn strip_trailing_commas(src: &str, repairs: &mut Vec<&'static str>) -> String {
     let mut out = String::with_capacity(src.len());
-    let mut in_str = false;
-    let mut escaped = false;
+    let mut strings = Strings::default();
     let chars: Vec<char> = src.chars().collect();
     for (i, &c) in chars.iter().enumerate() {
-        if in_str {
-            match c {
-                _ if escaped => escaped = false,
-                '\\' => escaped = true,
-                '"' => in_str = false,
-                _ => {}
-            }
-        } else if c == '"' {
-            in_str = true;
-        } else if c == ',' {
+        if strings.structural(c) && c == ',' {
             let next = chars[i + 1..].iter().find(|c| !c.is_whitespace());
             if matches!(next, Some(']') | Some('}') | None) {
                 if !repairs.contains(&"removed trailing commas") {
@@ -358,20 +353,12 @@ fn strip_trailing_commas(src: &str, repairs: &mut Vec<&'static str>) -> String {
 /// Closes an unterminated string and every open bracket, dropping a dangling key or comma.
 fn close_truncated(src: &str) -> String {
     let mut stack = Vec::new();
-    let mut in_str = false;
-    let mut escaped = false;
+    let mut strings = Strings::default();
     for c in src.chars() {
-        if in_str {
-            match c {
-                _ if escaped => escaped = false,
-                '\\' => escaped = true,
-                '"' => in_str = false,
-                _ => {}
-            }
+        if !strings.structural(c) {
             continue;
         }
         match c {
-            '"' => in_str = true,
             '[' => stack.push(']'),
             '{' => stack.push('}'),
             ']' | '}' => {
@@ -381,7 +368,7 @@ fn close_truncated(src: &str) -> String {
         }
     }
     let mut out = src.to_string();
-    if in_str {
+    if strings.inside {
         out.push('"');
     }
     // A value cut right after `"key":` or a comma cannot be closed as it is: complete it.
