@@ -301,13 +301,7 @@ pub async fn send(
             .map_err(|e| target.transport_error(&e, timeout))?;
         return Ok(Body::Whole(text));
     }
-    // A last event without its blank line still counts, as the spec's end of stream says.
-    let bytes = resp
-        .bytes_stream()
-        .chain(futures_util::stream::iter([Ok(bytes::Bytes::from_static(
-            b"\n\n",
-        ))]));
-    let mut events = std::pin::pin!(crate::wire::sse_data(bytes));
+    let mut events = std::pin::pin!(crate::wire::sse_data(resp.bytes_stream()));
     while let Some(item) = events.next().await {
         match item {
             Ok(data) => on_event(&data),

@@ -83,14 +83,16 @@ pub enum SseError<E> {
 }
 
 /// Frames a byte stream into events with `eventsource-stream` (any chunking; comments,
-/// `event:`, `id:` and `retry:` lines handled), keeping each event's data.
-pub fn sse_data<S, B, E>(bytes: S) -> impl Stream<Item = SseItem<E>>
+/// `event:`, `id:` and `retry:` lines handled), keeping each event's data. A last event
+/// without its closing blank line still counts, as the spec's end of stream says
+/// (`eventsource-stream` dispatches an event only at its blank line, so one is added).
+pub fn sse_data<S, E>(bytes: S) -> impl Stream<Item = SseItem<E>>
 where
-    S: Stream<Item = Result<B, E>> + Unpin,
-    B: AsRef<[u8]>,
+    S: Stream<Item = Result<Bytes, E>> + Unpin,
     E: std::error::Error,
 {
-    bytes.eventsource().map(|item| match item {
+    let closed = bytes.chain(futures_util::stream::iter([Ok(Bytes::from_static(b"\n\n"))]));
+    closed.eventsource().map(|item| match item {
         Ok(event) => Ok(event.data),
         Err(EventStreamError::Transport(e)) => Err(SseError::Transport(e)),
         Err(EventStreamError::Utf8(e)) => Err(SseError::Format(format!("the stream is not UTF-8: {e}"))),
@@ -102,11 +104,8 @@ where
 
 /// The event data in a whole body or in chunks already received (a server that streams
 /// without saying so, or a test): the same framing as [`sse_data`], run to its end.
-/// A last event without its closing blank line still counts, as a stream cut there would.
 pub fn sse_data_of(chunks: &[&[u8]]) -> Result<Vec<String>, String> {
-    let mut owned: Vec<Bytes> = chunks.iter().map(|c| Bytes::copy_from_slice(c)).collect();
-    // eventsource-stream dispatches an event only at its blank line; close the last one.
-    owned.push(Bytes::from_static(b"\n\n"));
+    let owned: Vec<Bytes> = chunks.iter().map(|c| Bytes::copy_from_slice(c)).collect();
     let stream = futures_util::stream::iter(owned.into_iter().map(Ok::<_, std::io::Error>));
     pollster::block_on(sse_data(stream).collect::<Vec<_>>())
         .into_iter()
