@@ -495,6 +495,23 @@ fn paired_sections(dbs: &[Db]) -> Vec<(String, Vec<Vec<String>>)> {
     out
 }
 
+/// What the "Questions asked" table counts.
+const QUESTIONS_NOTE: &str = "Per run: the scenario's critical and useful facts some question asked about, the steps of the final plan marked ASSUMED (a default instead of a question), and questions about no fact.";
+
+/// How to read the paired comparisons.
+const PAIRED_NOTE: &str = "The mean difference b − a over runs of the same task and trial, with its 95 % interval (paired t). A sign is read only where the interval leaves out zero.";
+
+/// "db.sqlite (its settings): 24 runs stored, 0 failed." (the name only with several).
+fn stored_line(db: &Db, many: bool) -> String {
+    let failed = db.records.iter().filter(|r| r.status != "ok").count();
+    let of = match (&db.settings, many) {
+        (Some(s), true) => format!("{} ({s}): ", db.label),
+        (None, true) => format!("{}: ", db.label),
+        _ => String::new(),
+    };
+    format!("{of}{} runs stored, {failed} failed.", db.records.len())
+}
+
 /// The figures table of one or more databases (a first column names the database when
 /// there are several).
 fn figure_table(dbs: &[Db]) -> (Vec<String>, Vec<Vec<String>>) {
@@ -585,13 +602,7 @@ pub fn markdown_many(dbs: &[Db]) -> String {
     let records: &[RunRecord] = dbs.first().map_or(&[], |d| &d.records);
     let mut out = String::from("# rap experiment report\n\n");
     for db in dbs {
-        let failed = db.records.iter().filter(|r| r.status != "ok").count();
-        let of = match (&db.settings, dbs.len() > 1) {
-            (Some(s), true) => format!("{} ({s}): ", db.label),
-            (None, true) => format!("{}: ", db.label),
-            _ => String::new(),
-        };
-        let _ = writeln!(out, "{of}{} runs stored, {} failed.\n", db.records.len(), failed);
+        let _ = writeln!(out, "{}\n", stored_line(db, dbs.len() > 1));
     }
     out.push_str("## Figures per task\n\nMean ± half the 95 % confidence interval (Student's t) over the runs that made a final plan; \"runs (ok)\" gives their number. ");
     out.push_str("The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for *Make scrambled egg*, 2.00 for *Cut carrots*.\n\n");
@@ -603,7 +614,7 @@ pub fn markdown_many(dbs: &[Db]) -> String {
     );
     let (qhead, qrows) = question_table(dbs);
     if !qrows.is_empty() {
-        out.push_str("\n## Questions asked (Experiment 1)\n\nPer run: the scenario's critical and useful facts some question asked about, the steps of the final plan marked ASSUMED (a default instead of a question), and questions about no fact.\n\n");
+        let _ = write!(out, "\n## Questions asked (Experiment 1)\n\n{QUESTIONS_NOTE}\n\n");
         md_table(
             &mut out,
             &qhead.iter().map(String::as_str).collect::<Vec<_>>(),
@@ -612,7 +623,7 @@ pub fn markdown_many(dbs: &[Db]) -> String {
     }
     let sections = paired_sections(dbs);
     if !sections.is_empty() {
-        out.push_str("\n## Paired comparisons\n\nThe mean difference b − a over runs of the same task and trial, with its 95 % interval (paired t). A sign is read only where the interval leaves out zero.\n");
+        let _ = writeln!(out, "\n## Paired comparisons\n\n{PAIRED_NOTE}");
         for (title, rows) in &sections {
             let _ = writeln!(out, "\n### {title}\n");
             md_table(&mut out, &PAIRED_HEAD, rows);
@@ -791,19 +802,7 @@ pub fn html_many(dbs: &[Db]) -> String {
          </style></head><body><h1>rap experiment report</h1>",
     );
     for db in dbs {
-        let failed = db.records.iter().filter(|r| r.status != "ok").count();
-        let of = match (&db.settings, dbs.len() > 1) {
-            (Some(s), true) => format!("{} ({s}): ", db.label),
-            (None, true) => format!("{}: ", db.label),
-            _ => String::new(),
-        };
-        let _ = write!(
-            out,
-            "<p>{}{} runs stored, {} failed.</p>",
-            esc_html(&of),
-            db.records.len(),
-            failed
-        );
+        let _ = write!(out, "<p>{}</p>", esc_html(&stored_line(db, dbs.len() > 1)));
     }
     out.push_str("<h2>Figures per task</h2><p>Mean ± half the 95 % confidence interval (Student's t) over the runs that made a final plan. The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for <i>Make scrambled egg</i>, 2.00 for <i>Cut carrots</i>.</p>");
     let (head, rows) = figure_table(dbs);
@@ -814,7 +813,11 @@ pub fn html_many(dbs: &[Db]) -> String {
     );
     let (qhead, qrows) = question_table(dbs);
     if !qrows.is_empty() {
-        out.push_str("<h2>Questions asked (Experiment 1)</h2><p>Per run: the scenario's critical and useful facts some question asked about, the steps of the final plan marked ASSUMED, and questions about no fact.</p>");
+        let _ = write!(
+            out,
+            "<h2>Questions asked (Experiment 1)</h2><p>{}</p>",
+            esc_html(QUESTIONS_NOTE)
+        );
         html_table(
             &mut out,
             &qhead.iter().map(String::as_str).collect::<Vec<_>>(),
@@ -823,7 +826,7 @@ pub fn html_many(dbs: &[Db]) -> String {
     }
     let sections = paired_sections(dbs);
     if !sections.is_empty() {
-        out.push_str("<h2>Paired comparisons</h2><p>The mean difference b − a over runs of the same task and trial, with its 95 % interval (paired t). A sign is read only where the interval leaves out zero.</p>");
+        let _ = write!(out, "<h2>Paired comparisons</h2><p>{}</p>", esc_html(PAIRED_NOTE));
         for (title, rows) in &sections {
             let _ = write!(out, "<h3>{}</h3>", esc_html(title));
             html_table(&mut out, &PAIRED_HEAD, rows);
