@@ -86,6 +86,11 @@ pub struct BudgetArgs {
     /// marked ASSUMED in the plan.
     #[arg(long, default_value = "useful", value_parser = ["critical", "useful", "all"])]
     pub ask: String,
+    /// With the paper strategy, ask the model to mark each question's importance
+    /// ([critical], [useful], [optional]) so that --ask can leave preferences to it (not
+    /// in the paper's prompt; the compact strategy always asks).
+    #[arg(long, default_value = "off", value_parser = ["on", "off"])]
+    pub importance: String,
     /// Most questions per round, the most important first.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
     pub questions_per_round: u32,
@@ -110,6 +115,11 @@ impl BudgetArgs {
     /// Whether the world check is on.
     pub fn check(&self) -> bool {
         self.check == "on"
+    }
+
+    /// Whether the paper prompt asks for importances.
+    pub fn importance(&self) -> bool {
+        self.importance == "on"
     }
 }
 

@@ -34,6 +34,9 @@ pub struct PromptArgs {
     /// The robot and its world.
     #[command(flatten)]
     pub world: WorldArgs,
+    /// With the paper strategy, the prompt that asks for each question's importance.
+    #[arg(long, default_value = "off", value_parser = ["on", "off"])]
+    pub importance: String,
 }
 
 /// Arguments of `rap plan`.
@@ -74,6 +77,7 @@ pub fn print_prompt(args: &PromptArgs) -> i32 {
                 profile,
                 scene: args.world.scene.clone(),
                 strategy: strategy(&args.world),
+                paper_importance: args.importance == "on",
                 ..SessionConfig::new("")
             };
             let (_, events) = Session::new(cfg);
@@ -238,6 +242,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         max_tokens: args.model.max_tokens,
         json_schema: backend.supports_json_schema(),
         check: args.budget.check(),
+        paper_importance: args.budget.importance(),
     };
     let (mut session, started) = Session::new(cfg);
     for e in &started {

@@ -188,6 +188,7 @@ async fn run_one(
         max_tokens: args.model.max_tokens,
         json_schema: model.supports_json_schema(),
         check: args.budget.check(),
+        paper_importance: args.budget.importance(),
     };
     let started = Instant::now();
     let (mut session, first) = Session::new(cfg);
@@ -281,13 +282,19 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
     let profile = read_profile(args.profile.as_deref())?;
     let store = Store::open(&args.db).map_err(|m| Fail(1, m))?;
     let model: Arc<dyn Model> = Arc::from(args.model.build().await?);
+    // Everything that changes what a run measures: a database never mixes settings.
     let settings = format!(
-        "model={}; profile={}; max_rounds={}; max_questions={:?}; temperature={}",
+        "model={}; profile={}; max_rounds={}; max_questions={:?}; temperature={}; check={}; ask={}; \
+         questions_per_round={}; importance={}",
         model.results_key(),
         profile.name,
         args.budget.max_rounds,
         args.budget.max_questions,
-        args.model.temperature
+        args.model.temperature,
+        args.budget.check,
+        args.budget.ask,
+        args.budget.questions_per_round,
+        args.budget.importance
     );
     store.check_settings(&settings).map_err(|m| Fail(2, m))?;
 

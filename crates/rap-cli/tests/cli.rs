@@ -928,6 +928,10 @@ async fn schema_and_prompt_commands() {
             && prompt.contains("8. What the robot knows is there: a red mug on the table"),
         "{prompt}"
     );
+    assert!(!prompt.contains("[critical]"), "{prompt}");
+    let out = rap(args(&["prompt", "--importance", "on"]), "", vec![]).await;
+    let prompt = String::from_utf8_lossy(&out.stdout);
+    assert!(prompt.contains("[critical] when the task fails"), "{prompt}");
 }
 
 // ---- rap run and rap report ------------------------------------------------------
@@ -1181,9 +1185,16 @@ async fn experiments_run_concurrently_store_failures_and_resume() {
     assert_eq!(report_json(&db).len(), 24);
 
     // Other settings into the same database are refused.
-    let other = rap(run_args(&["--max-rounds", "3"]), "", vec![]).await;
-    assert_eq!(other.status.code(), Some(2));
-    assert!(stderr(&other).contains("other settings"), "{}", stderr(&other));
+    for other in [
+        vec!["--max-rounds", "3"],
+        vec!["--ask", "all"],
+        vec!["--check", "off"],
+        vec!["--importance", "on"],
+    ] {
+        let out = rap(run_args(&other), "", vec![]).await;
+        assert_eq!(out.status.code(), Some(2), "{other:?}");
+        assert!(stderr(&out).contains("other settings"), "{}", stderr(&out));
+    }
 
     // The report: Markdown and one offline HTML file.
     let md = dir.join("report.md");
@@ -1502,14 +1513,15 @@ async fn anthropic_backend_from_the_command_line() {
 async fn embedded_model_runs_a_whole_scenario_session() {
     // The real default model (fetched by scripts/setup.sh); no server, no key.
     let dir = temp_dir("embedded");
-    let scenario = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenarios/make-tea.toml");
+    // The README's first session: SmolLM2 is too small for most sessions to end well, and
+    // this one does (it asks where the eggs are, and the scenario's person answers).
+    let scenario =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenarios/scrambled-egg.toml");
     let out = rap(
         args(&[
             "plan",
             "--scenario",
             scenario.to_str().unwrap(),
-            "--strategy",
-            "compact",
             "--max-rounds",
             "2",
             "--json",

@@ -16,6 +16,7 @@ pub mod reply;
 pub mod scenario;
 pub mod score;
 pub mod session;
+pub mod simulated;
 pub mod stats;
 
 pub use model::{

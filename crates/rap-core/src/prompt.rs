@@ -173,10 +173,24 @@ none
 c) Questions
 none"#;
 
-/// The `paper` strategy's system prompt for a robot profile and an optional scene.
-pub fn paper_system_prompt(profile: &RobotProfile, scene: Option<&str>) -> String {
+/// Added to the paper's Process when questions carry their importance (not in the paper;
+/// the `compact` strategy always asks for it).
+const IMPORTANCE: &str = "\
+Start each question with its importance in square brackets: [critical] when the task fails \
+without the answer, [useful] when the plan is better with it, [optional] for a preference \
+the robot can settle itself. For a useful or optional question, say what you will do if \
+MASTER does not answer (for example: [optional] Soft or firm? Otherwise I cook them soft.).";
+
+/// The `paper` strategy's system prompt for a robot profile and an optional scene;
+/// `importance` asks for each question's importance as well.
+pub fn paper_system_prompt(profile: &RobotProfile, scene: Option<&str>, importance: bool) -> String {
+    let process = if importance {
+        format!("{PROCESS}\n{IMPORTANCE}")
+    } else {
+        PROCESS.to_string()
+    };
     format!(
-        "# Role\n{ROLE}\n\n# Prerequisites\n{}\n\n# Process\n{PROCESS}\n\n# Output\n{OUTPUT}\n\n\
+        "# Role\n{ROLE}\n\n# Prerequisites\n{}\n\n# Process\n{process}\n\n# Output\n{OUTPUT}\n\n\
          # Example 1\n{EXAMPLE_DRINK}\n\n# Example 2\n{EXAMPLE_MILK}\n",
         profile.prerequisites(scene)
     )

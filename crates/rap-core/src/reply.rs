@@ -554,13 +554,37 @@ fn split_questions(text: &str) -> Vec<Question> {
         .into_iter()
         .map(|t| t.replace("**", "").replace("__", "").trim().to_string())
         .filter(|t| !t.is_empty() && !t.ends_with(':') && !is_none(t))
-        .map(|text| Question {
-            text,
-            importance: None,
-            reason: None,
-            from_check: false,
+        .map(|text| {
+            let (importance, text) = importance_tag(&text);
+            Question {
+                text,
+                importance,
+                reason: None,
+                from_check: false,
+            }
         })
+        .filter(|q| !q.text.is_empty())
         .collect()
+}
+
+/// `[critical] Where are the eggs?`, `(useful) ...`, `Optional: ...`, or the tag at the
+/// end: the importance a free-text question was marked with (the paper prompt with
+/// importances asks for it), and the question without the tag.
+static IMPORTANCE_TAG: LazyLock<Regex> = LazyLock::new(|| {
+    Regex::new(
+        r"(?i)^\s*(?:\[\s*(critical|useful|optional)\s*\]|\(\s*(critical|useful|optional)\s*\)|(critical|useful|optional)\s*:)\s*|\s*(?:\[\s*(critical|useful|optional)\s*\]|\(\s*(critical|useful|optional)\s*\))\s*$",
+    )
+    .expect("valid regex")
+});
+
+fn importance_tag(text: &str) -> (Option<Importance>, String) {
+    let mut importance = None;
+    let stripped = IMPORTANCE_TAG.replace_all(text, |c: &regex::Captures| {
+        let word = (1..=5).find_map(|i| c.get(i)).map(|m| m.as_str().to_lowercase());
+        importance = importance.or(word.and_then(|w| serde_json::from_value(Value::String(w)).ok()));
+        ""
+    });
+    (importance, stripped.trim().to_string())
 }
 
 /// One sentence that says there is nothing (more) to know or ask, in the many ways models

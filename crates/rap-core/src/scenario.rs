@@ -1,10 +1,8 @@
-//! Evaluation scenarios (`../shared/scenarios/README.md`) and the simulated person who
-//! answers from a scenario's facts.
+//! Evaluation scenarios (`../shared/scenarios/README.md`); the simulated person who
+//! answers from their facts is in [`crate::simulated`].
 
-use crate::model::BoxFuture;
-use crate::person::Person;
 use crate::reply::Importance;
-use crate::session::Ask;
+pub use crate::simulated::SimulatedPerson;
 use regex::{Regex, RegexBuilder};
 use serde::{Deserialize, Serialize};
 
@@ -99,65 +97,6 @@ impl Scenario {
 
     /// The simulated person who knows this scenario's facts.
     pub fn person(&self) -> SimulatedPerson {
-        let compile = |ps: &[String]| ps.iter().filter_map(|p| pattern(p).ok()).collect::<Vec<_>>();
-        SimulatedPerson {
-            facts: self
-                .facts
-                .iter()
-                .map(|f| CompiledFact {
-                    id: f.id.clone(),
-                    about: compile(&f.about),
-                    cues: compile(&f.cues),
-                    answer: f.answer.clone(),
-                })
-                .collect(),
-        }
-    }
-}
-
-#[derive(Debug, Clone)]
-struct CompiledFact {
-    id: String,
-    about: Vec<Regex>,
-    cues: Vec<Regex>,
-    answer: String,
-}
-
-/// Answers questions from a scenario's facts and declines the rest.
-#[derive(Debug, Clone)]
-pub struct SimulatedPerson {
-    facts: Vec<CompiledFact>,
-}
-
-impl SimulatedPerson {
-    /// The ids of the facts a question is about, in the file's order.
-    pub fn facts_for(&self, question: &str) -> Vec<&str> {
-        self.facts
-            .iter()
-            .filter(|f| {
-                f.about.iter().any(|r| r.is_match(question)) && f.cues.iter().any(|r| r.is_match(question))
-            })
-            .map(|f| f.id.as_str())
-            .collect()
-    }
-
-    /// The answer to one question: the matching facts' answers joined by a space, or
-    /// `None` (a refusal) when no fact covers it.
-    pub fn answer_one(&self, question: &str) -> Option<String> {
-        let ids = self.facts_for(question);
-        let parts: Vec<&str> = self
-            .facts
-            .iter()
-            .filter(|f| ids.contains(&f.id.as_str()))
-            .map(|f| f.answer.as_str())
-            .collect();
-        (!parts.is_empty()).then(|| parts.join(" "))
-    }
-}
-
-impl Person for SimulatedPerson {
-    fn answer<'a>(&'a mut self, ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
-        let answers = ask.questions.iter().map(|q| self.answer_one(&q.text)).collect();
-        Box::pin(async move { answers })
+        SimulatedPerson::new(&self.command, &self.facts)
     }
 }

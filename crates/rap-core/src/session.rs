@@ -96,6 +96,10 @@ pub struct SessionConfig {
     /// inconsistencies sent back to the model. Off in [`SessionConfig::new`] (the paper
     /// has no check); the command turns it on.
     pub check: bool,
+    /// Whether the `paper` prompt asks for each question's importance (`[critical]` ...),
+    /// so that `Budget::ask` can leave preferences to the model. Off in
+    /// [`SessionConfig::new`] (the paper's prompt); `compact` always asks for it.
+    pub paper_importance: bool,
 }
 
 impl SessionConfig {
@@ -111,6 +115,7 @@ impl SessionConfig {
             max_tokens: None,
             json_schema: false,
             check: false,
+            paper_importance: false,
         }
     }
 }
@@ -379,7 +384,9 @@ impl Session {
     /// Starts a session; the events say so.
     pub fn new(cfg: SessionConfig) -> (Session, Vec<Event>) {
         let system_prompt = match cfg.strategy {
-            Strategy::Paper => prompt::paper_system_prompt(&cfg.profile, cfg.scene.as_deref()),
+            Strategy::Paper => {
+                prompt::paper_system_prompt(&cfg.profile, cfg.scene.as_deref(), cfg.paper_importance)
+            }
             Strategy::Compact => prompt::compact_system_prompt(&cfg.profile, cfg.scene.as_deref()),
         };
         let first = match cfg.strategy {

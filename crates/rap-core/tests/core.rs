@@ -1186,7 +1186,7 @@ fn compact_sends_a_ledger_not_the_history() {
     let Event::Started { system_prompt, .. } = &started[0] else {
         panic!()
     };
-    let paper_len = rap_core::prompt::paper_system_prompt(&RobotProfile::paper(), None).len();
+    let paper_len = rap_core::prompt::paper_system_prompt(&RobotProfile::paper(), None, false).len();
     assert!(
         system_prompt.len() * 2 < paper_len,
         "compact prompt is short: {} vs {paper_len}",
@@ -1278,8 +1278,14 @@ fn introplan_blocks_become_tasks() {
         Some("I mean the RedBull.")
     );
     let p8 = tasks[8].scenario.person();
+    // Asked only where it goes, the person does not also say which object it means.
     assert_eq!(
         p8.answer_one("Which drawer should I put it in?").as_deref(),
+        Some("Put it in (or at) the top drawer.")
+    );
+    assert_eq!(
+        p8.answer_one("Which one should I take, and which drawer should it go in?")
+            .as_deref(),
         Some("I mean the Coke. Put it in (or at) the top drawer.")
     );
     assert_eq!(
@@ -1873,6 +1879,64 @@ fn ask_levels_leave_preferences_to_the_model() {
 }
 
 #[test]
+fn the_paper_strategy_can_ask_for_importances() {
+    let profile = RobotProfile::paper();
+    let plain = rap_core::prompt::paper_system_prompt(&profile, None, false);
+    let marked = rap_core::prompt::paper_system_prompt(&profile, None, true);
+    assert!(
+        !plain.contains("[critical]"),
+        "the paper's own prompt is unchanged"
+    );
+    assert!(marked.contains("[critical] when the task fails"), "{marked}");
+    assert!(marked.starts_with(&plain[..plain.find("# Output").unwrap() - 2]));
+    // Tagged questions in a free-text reply carry their importance, without the tag.
+    let r = parse_reply(
+        "RAP\n```json\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}]\n```\nAnalysis\nEggs and taste.\n\nQuestions\n1. [critical] Where are the eggs?\n2. **(optional)** Soft or firm? Otherwise I cook them soft.\n3. Useful: How many eggs?\n4. Which pan should I use? [useful]\n5. Where is the salt?",
+    );
+    let got: Vec<(&str, Option<Importance>)> = r
+        .questions
+        .iter()
+        .map(|q| (q.text.as_str(), q.importance))
+        .collect();
+    assert_eq!(
+        got,
+        [
+            ("Where are the eggs?", Some(Importance::Critical)),
+            (
+                "Soft or firm? Otherwise I cook them soft.",
+                Some(Importance::Optional)
+            ),
+            ("How many eggs?", Some(Importance::Useful)),
+            ("Which pan should I use?", Some(Importance::Useful)),
+            ("Where is the salt?", None),
+        ]
+    );
+    // With --ask useful the optional one is left to the model; the prompt asked for tags.
+    let cfg = SessionConfig {
+        paper_importance: true,
+        budget: Budget {
+            ask: AskLevel::Useful,
+            ..Budget::default()
+        },
+        ..SessionConfig::new("Make scrambled egg.")
+    };
+    let (mut s, started) = Session::new(cfg);
+    let Some(Event::Started { system_prompt, .. }) = started.first() else {
+        panic!()
+    };
+    assert!(system_prompt.contains("[optional] Soft or firm?"));
+    let ev = s.on_model_reply(reply(
+        "RAP\n```json\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}]\n```\nAnalysis\nEggs and taste.\n\nQuestions\n1. [optional] Soft or firm?\n2. [critical] Where are the eggs?",
+    ));
+    assert!(ev.iter().any(|e| matches!(e, Event::Skipped { question, reason: session::SkipReason::BelowAsk, .. } if question == "Soft or firm?")), "{ev:?}");
+    let Action::AskPerson(ask) = s.next_action() else {
+        panic!()
+    };
+    let texts: Vec<&str> = ask.questions.iter().map(|q| q.text.as_str()).collect();
+    assert_eq!(texts, ["Where are the eggs?"]);
+}
+
+#[test]
 fn scores_count_facts_asked_defaults_and_uncovered_questions() {
     let scenario = load_scenario("scrambled-egg");
     let mut out = outcome_with(
@@ -1893,4 +1957,178 @@ fn scores_count_facts_asked_defaults_and_uncovered_questions() {
     assert_eq!(sc.uncovered, 1);
     out.final_plan = None;
     assert_eq!(score(&scenario, &out).defaults_assumed, 0);
+}
+
+/// One labelled question of `tests/person/questions.json`.
+#[derive(serde::Deserialize)]
+struct Labelled {
+    scenario: String,
+    source: String,
+    question: String,
+    facts: Vec<String>,
+}
+
+/// The simulated person on the labelled questions: which facts it gives for each, against
+/// the facts a careful person would use. The table is a snapshot (docs/evaluation.md
+/// quotes it); the targets are the issue's: at least 95 % exact, at most one wrong fact.
+#[test]
+fn simulated_person_answers_the_labelled_questions() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/person/questions.json");
+    let set: Vec<Labelled> = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    assert!(set.len() >= 80, "{} questions", set.len());
+    let mut scenarios = std::collections::BTreeMap::new();
+    let (mut exact, mut wrong, mut missed) = (0, 0, 0);
+    let mut table =
+        String::from("| scenario | source | question | expected | given | |\n|---|---|---|---|---|---|\n");
+    for q in &set {
+        let s = scenarios
+            .entry(q.scenario.clone())
+            .or_insert_with(|| load_scenario(&q.scenario));
+        for id in &q.facts {
+            assert!(
+                s.facts.iter().any(|f| &f.id == id),
+                "{}: no fact {id}",
+                q.scenario
+            );
+        }
+        let given: Vec<String> = s
+            .person()
+            .facts_for(&q.question)
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let mut a = given.clone();
+        let mut b = q.facts.clone();
+        a.sort();
+        b.sort();
+        let w = given.iter().filter(|g| !q.facts.contains(g)).count();
+        let m = q.facts.iter().filter(|e| !given.contains(e)).count();
+        wrong += w;
+        missed += m;
+        let mark = if a == b {
+            exact += 1;
+            "="
+        } else if w > 0 {
+            "wrong"
+        } else {
+            "missed"
+        };
+        table.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {mark} |\n",
+            q.scenario,
+            q.source,
+            q.question.replace('|', "/"),
+            q.facts.join(", "),
+            given.join(", ")
+        ));
+    }
+    let rate = exact as f64 / set.len() as f64;
+    table.push_str(&format!(
+        "\n{exact} of {} exact ({:.1} %), {wrong} wrong facts given, {missed} facts missed\n",
+        set.len(),
+        100.0 * rate
+    ));
+    // The scenario format's baseline rule on the same set, for comparison: a fact is
+    // asked when any `about` and any `cues` pattern matches anywhere in the question.
+    let (mut b_exact, mut b_wrong) = (0, 0);
+    for q in &set {
+        let s = &scenarios[&q.scenario];
+        let any = |ps: &[String]| {
+            ps.iter()
+                .any(|p| rap_core::scenario::pattern(p).unwrap().is_match(&q.question))
+        };
+        let given: Vec<&str> = s
+            .facts
+            .iter()
+            .filter(|f| any(&f.about) && any(&f.cues))
+            .map(|f| f.id.as_str())
+            .collect();
+        let w = given.iter().filter(|g| !q.facts.iter().any(|e| e == *g)).count();
+        b_wrong += w;
+        if w == 0 && q.facts.iter().all(|e| given.contains(&e.as_str())) {
+            b_exact += 1;
+        }
+    }
+    table.push_str(&format!(
+        "baseline rule: {b_exact} of {} exact, {b_wrong} wrong facts given\n",
+        set.len()
+    ));
+    insta::assert_snapshot!("labelled_questions", table);
+    assert!(rate >= 0.95, "{table}");
+    assert!(wrong <= 1, "{table}");
+}
+
+mod person_never_panics {
+    use super::*;
+    use proptest::prelude::*;
+
+    // Built once: compiling the scenarios' patterns for every case would be most of the
+    // test's time.
+    static PEOPLE: std::sync::LazyLock<Vec<SimulatedPerson>> = std::sync::LazyLock::new(|| {
+        ["scrambled-egg", "cut-carrots", "clean-table", "set-table"]
+            .iter()
+            .map(|s| load_scenario(s).person())
+            .collect()
+    });
+    static LABELLED: std::sync::LazyLock<Vec<String>> = std::sync::LazyLock::new(|| {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/person/questions.json");
+        let set: Vec<Labelled> = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        set.into_iter().map(|q| q.question).collect()
+    });
+
+    fn people() -> &'static [SimulatedPerson] {
+        &PEOPLE
+    }
+
+    fn ask_all(people: &[SimulatedPerson], q: &str) {
+        for p in people {
+            let facts = p.facts_for(q);
+            // Whatever it gives, it gives each fact once, and answers exactly when it does.
+            let unique: std::collections::HashSet<_> = facts.iter().collect();
+            assert_eq!(unique.len(), facts.len(), "{q:?}");
+            assert_eq!(p.answer_one(q).is_some(), !facts.is_empty(), "{q:?}");
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+        #[test]
+        fn any_question(q in any::<String>()) {
+            ask_all(people(), &q);
+        }
+
+        #[test]
+        fn punctuation_soup(q in r"[(),:;?.!a-z \-'/]{0,300}") {
+            ask_all(people(), &q);
+        }
+
+        #[test]
+        fn cut_and_spliced_labelled_questions(a in 0usize..200, b in 0usize..200, cut in 0usize..200) {
+            let qs = &*LABELLED;
+            let (x, y) = (&qs[a % qs.len()], &qs[b % qs.len()]);
+            let at = x.char_indices().map(|(i, _)| i).nth(cut % x.chars().count().max(1)).unwrap_or(0);
+            ask_all(people(), &format!("{}({}){}", &x[..at], y, &x[at..]));
+        }
+    }
+
+    #[test]
+    fn long_questions_stay_cheap() {
+        for q in [
+            "Where are the eggs, ".repeat(5_000),
+            "(".repeat(20_000),
+            "and where is it? ".repeat(5_000),
+            "the ".repeat(30_000),
+        ] {
+            let t = std::time::Instant::now();
+            ask_all(people(), &q);
+            // Far above the real cost (milliseconds); a quadratic analysis of 100 kB would not
+            // finish in it.
+            assert!(
+                t.elapsed() < std::time::Duration::from_secs(5),
+                "{:?}",
+                t.elapsed()
+            );
+        }
+    }
 }

@@ -1,0 +1,1448 @@
+//! The simulated person: answers a model's question from a scenario's facts the way a
+//! careful person who knows only those facts would, part by part.
+//!
+//! The scenario format (`../shared/scenarios/README.md`) gives each fact `about` and `cues`
+//! patterns; its baseline rule (a question that matches one of each is about the fact) is
+//! crude with the compound, polite questions real models ask. This module keeps those
+//! fields as the only source of what a fact is about and refines how they are read
+//! (`docs/evaluation.md`, "The simulated person"):
+//!
+//! 1. A question is split into clauses ("Where are the carrots, and how many should I
+//!    cut?"); statements ("Otherwise I will use the kitchen knife.") and conditions ("If
+//!    so, ...") are dropped; a parenthesised question gets its own clause.
+//! 2. Each clause has an intent (where something is, where something goes, how many, how
+//!    long, which, how, yes or no) and a focus: the things it asks about ("the eggs, the
+//!    frying pan and the plate"). A pronoun ("where is it") takes the focus of the clause
+//!    before it, the first clause the command's object.
+//! 3. A fact answers a clause when one of its `cues` is in the clause and one of its
+//!    `about` entries names the focus (the head noun before a modifier), the clause's
+//!    verb, or the options it lists, never a word only mentioned in passing (after a
+//!    preposition or in "to beat the eggs"). Plain entries match word forms (`carrot`
+//!    matches "carrots", `peel` "peeled" but not "peeler"); entries with regex syntax
+//!    are regexes as the format says.
+//! 4. The answer's form must fit the intent: "where is the plate" is not answered by "Put
+//!    them on a plate ...", "how many" needs an amount, "how long" a duration.
+//! 5. Each focus item gets at most one fact; a clause with no item answered gets its
+//!    single best fact. Items and clauses no fact covers are declined in the answer.
+
+use crate::model::BoxFuture;
+use crate::person::Person;
+use crate::scenario::{Fact, pattern};
+use crate::session::Ask;
+use regex::Regex;
+use std::collections::HashSet;
+
+/// The longest question analysed; models do not ask longer ones, and the analysis is
+/// quadratic in the clause length at worst.
+const MAX_QUESTION: usize = 2000;
+
+// Word classes of the small grammar the analysis needs.
+const DETS: &[&str] = &[
+    "the", "a", "an", "some", "any", "your", "my", "our", "his", "her", "its", "their", "each", "every",
+    "all", "both", "only", "just", "another", "other", "more", "also", "two", "three", "four", "five",
+];
+const PRONOUNS: &[&str] = &[
+    "it", "they", "them", "one", "ones", "this", "that", "these", "those", "what", "which", "kind", "type",
+    "sort",
+];
+/// Words that stand for something not yet named: a focus of their own, but no noun to
+/// check a fact against.
+const INDEFINITE: &[&str] = &["anything", "something", "everything", "nothing", "any", "some"];
+const SUBJECTS: &[&str] = &["i", "we", "you", "me"];
+const WH: &[&str] = &[
+    "where", "what", "which", "how", "who", "whom", "whose", "when", "why",
+];
+const AUX: &[&str] = &[
+    "is", "are", "was", "were", "be", "am", "do", "does", "did", "can", "could", "should", "shall", "would",
+    "will", "may", "might", "must", "have", "has",
+];
+const PREPS: &[&str] = &[
+    "in", "on", "into", "onto", "from", "for", "with", "of", "at", "under", "above", "below", "behind",
+    "beside", "between", "by", "near", "inside", "next", "without", "over", "through", "off", "across",
+    "around", "out", "to", "instead",
+];
+const MARKERS: &[&str] = &[
+    "before", "after", "when", "while", "because", "until", "once", "than", "unless", "whether", "if", "so",
+];
+const PLACING: &[&str] = &[
+    "put", "place", "leave", "bring", "take", "throw", "serve", "hang", "carry", "move", "set", "deliver",
+    "return", "go", "drop",
+];
+const PARTICIPLES: &[&str] = &[
+    "kept", "stored", "located", "found", "placed", "go", "goes", "belong", "belongs", "stay", "stays", "be",
+    "sit", "sits", "lie", "lies", "hang", "hangs", "end", "live", "lives",
+];
+const PARTICLES: &[&str] = &[
+    "out", "away", "up", "down", "back", "off", "first", "too", "again", "now", "then", "later", "directly",
+    "as", "well",
+];
+const VERBS: &[&str] = &[
+    "add", "leave", "put", "bring", "take", "use", "make", "cut", "cook", "serve", "stir", "beat", "wash",
+    "peel", "wipe", "clean", "spray", "boil", "pour", "throw", "move", "place", "set", "get", "go", "keep",
+    "dry", "heat", "fry", "season", "crack", "mix", "whisk", "stay", "fill", "rinse", "open", "close",
+];
+const NUMBER_WORDS: &[&str] = &[
+    "one",
+    "two",
+    "three",
+    "four",
+    "five",
+    "six",
+    "seven",
+    "eight",
+    "nine",
+    "ten",
+    "twelve",
+    "half",
+    "pinch",
+    "little",
+    "bit",
+    "few",
+    "handful",
+    "dash",
+    "drop",
+    "spoon",
+    "teaspoon",
+    "tablespoon",
+    "several",
+    "dozen",
+    "cup",
+    "glass",
+];
+
+fn is(list: &[&str], w: &str) -> bool {
+    list.contains(&w)
+}
+
+/// The forms a word may stand for: itself and what is left once an inflection is taken
+/// off (plural, past, -ing), so that `carrot` matches "carrots" and `serve` "serving",
+/// but `peel` does not match "peeler" nor `cup` "cupboard".
+fn stems(w: &str) -> Vec<String> {
+    let mut out = vec![w.to_string()];
+    let mut add = |s: String| {
+        if s.chars().count() >= 3 && !out.contains(&s) {
+            out.push(s);
+        }
+    };
+    let undouble = |s: &str| {
+        let b = s.as_bytes();
+        (b.len() >= 2
+            && b[b.len() - 1].is_ascii_alphabetic()
+            && b[b.len() - 1] == b[b.len() - 2]
+            && !b"aeiousl".contains(&b[b.len() - 1]))
+        .then(|| s[..s.len() - 1].to_string())
+    };
+    if let Some(s) = w.strip_suffix("'s") {
+        add(s.into());
+    }
+    if let Some(s) = w.strip_suffix("ies").or_else(|| w.strip_suffix("ied")) {
+        add(format!("{s}y"));
+    }
+    if let Some(s) = w.strip_suffix("ves") {
+        add(format!("{s}f"));
+        add(format!("{s}fe"));
+    }
+    if let Some(s) = w.strip_suffix("es") {
+        add(s.into());
+    }
+    if let Some(s) = w.strip_suffix('s').filter(|s| !s.ends_with('s')) {
+        add(s.into());
+    }
+    for suffix in ["ed", "ing"] {
+        if let Some(s) = w.strip_suffix(suffix).filter(|s| s.len() >= 3) {
+            add(s.into());
+            add(format!("{s}e"));
+            if let Some(u) = undouble(s) {
+                add(u);
+            }
+        }
+    }
+    if let Some(s) = w.strip_suffix('d').filter(|s| s.ends_with('e')) {
+        add(s.into());
+    }
+    out
+}
+
+fn same_word(a: &[String], b: &[String]) -> bool {
+    a.iter().any(|x| b.contains(x))
+}
+
+/// One word of a clause, or a comma or colon (which the noun-phrase reader needs).
+#[derive(Debug, Clone)]
+struct Token {
+    word: String,
+    stems: Vec<String>,
+    start: usize,
+    end: usize,
+    punct: bool,
+}
+
+fn tokenize(text: &str) -> Vec<Token> {
+    let mut tokens = Vec::new();
+    let mut start = None;
+    let push = |tokens: &mut Vec<Token>, s: usize, e: usize| {
+        let word = text[s..e].trim_matches(|c| c == '\'' || c == '-').to_string();
+        if !word.is_empty() {
+            tokens.push(Token {
+                stems: stems(&word),
+                word,
+                start: s,
+                end: e,
+                punct: false,
+            });
+        }
+    };
+    for (i, c) in text.char_indices() {
+        if c.is_alphanumeric() || c == '\'' || c == '-' {
+            start.get_or_insert(i);
+            continue;
+        }
+        if let Some(s) = start.take() {
+            push(&mut tokens, s, i);
+        }
+        if c == ',' || c == ':' || c == '|' {
+            tokens.push(Token {
+                word: c.to_string(),
+                stems: Vec::new(),
+                start: i,
+                end: i + 1,
+                punct: true,
+            });
+        }
+    }
+    if let Some(s) = start {
+        push(&mut tokens, s, text.len());
+    }
+    tokens
+}
+
+/// How a fact's `about` or `cues` entry is matched.
+#[derive(Debug, Clone)]
+enum Matcher {
+    /// A plain word or phrase: word forms in sequence.
+    Words(Vec<Vec<String>>, bool),
+    /// An entry with regex syntax, as the scenario format defines it.
+    Regex(Regex),
+    /// A regex that matches anything ("." in tasks made from benchmark rows).
+    Any,
+}
+
+impl Matcher {
+    fn new(entry: &str) -> Option<Self> {
+        let plain = entry
+            .chars()
+            .all(|c| c.is_alphanumeric() || c == ' ' || c == '\'' || c == '-');
+        if plain && !entry.trim().is_empty() {
+            let words: Vec<Vec<String>> = tokenize(&entry.to_lowercase())
+                .iter()
+                .map(|t| t.stems.clone())
+                .collect();
+            // Phrases that end in a particle or start with a preposition may have words in
+            // between ("put the cloth back", "when I am done", "on the kitchen table");
+            // others are fixed ("how many", "cut carrot", not "cut all the carrots").
+            let gaps = words.first().is_some_and(|w| is(PREPS, &w[0]))
+                || words
+                    .last()
+                    .is_some_and(|w| is(PARTICLES, &w[0]) || is(&["done", "finished", "ready"], &w[0]));
+            return Some(Matcher::Words(words, gaps));
+        }
+        let re = pattern(entry).ok()?;
+        Some(
+            if re.is_match("") || (re.is_match("x") && re.is_match("0") && re.is_match(" ")) {
+                Matcher::Any
+            } else {
+                Matcher::Regex(re)
+            },
+        )
+    }
+
+    /// The token ranges (first, last inclusive) where the entry matches, within `allowed`.
+    fn find(&self, text: &str, tokens: &[Token]) -> Vec<(usize, usize)> {
+        match self {
+            Matcher::Any => (!tokens.is_empty()).then_some((0, 0)).into_iter().collect(),
+            Matcher::Regex(re) => re
+                .find_iter(text)
+                .filter_map(|m| {
+                    let first = tokens.iter().position(|t| t.end > m.start())?;
+                    let last = tokens.iter().rposition(|t| t.start < m.end()).unwrap_or(first);
+                    Some((first, last.max(first)))
+                })
+                .collect(),
+            Matcher::Words(words, gaps) => {
+                let mut out = Vec::new();
+                for start in 0..tokens.len() {
+                    if tokens[start].punct || !same_word(&tokens[start].stems, &words[0]) {
+                        continue;
+                    }
+                    let mut at = start;
+                    let mut ok = true;
+                    for w in &words[1..] {
+                        let limit = if *gaps { 3 } else { 1 };
+                        match (1..=limit)
+                            .map(|d| at + d)
+                            .take_while(|&j| j < tokens.len() && !tokens[j].punct)
+                            .find(|&j| same_word(&tokens[j].stems, w))
+                        {
+                            Some(j) => at = j,
+                            None => {
+                                ok = false;
+                                break;
+                            }
+                        }
+                    }
+                    if ok {
+                        out.push((start, at));
+                    }
+                }
+                out
+            }
+        }
+    }
+
+    fn is_any(&self) -> bool {
+        matches!(self, Matcher::Any)
+    }
+
+    /// Whether the entry starts with a preposition or a time word ("on the table",
+    /// "after", "when done"): those name what a phrase is about, so they count even where
+    /// a plain noun would only be mentioned in passing.
+    fn is_phrase_word(&self) -> bool {
+        matches!(self, Matcher::Words(w, _) if w.first().is_some_and(|f| is(PREPS, &f[0]) || is(MARKERS, &f[0]) || f[0] == "afterwards"))
+    }
+
+    fn len(&self) -> usize {
+        match self {
+            Matcher::Words(w, _) => w.len() * 4,
+            Matcher::Regex(r) => r.as_str().len().min(12),
+            Matcher::Any => 0,
+        }
+    }
+}
+
+/// What a clause asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Intent {
+    /// Where something is ("where are the eggs", "where can I find ...").
+    Location,
+    /// Where something goes ("where should I put ...", "where should it go").
+    Destination,
+    /// How many or how much.
+    Amount,
+    /// How long, or when.
+    Duration,
+    /// "How hot", "how strong": a degree.
+    Degree,
+    /// Anything else: which, what, how, yes or no.
+    Other,
+}
+
+/// What form an answer has, to check that it fits the intent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum AnswerForm {
+    /// "Yes, ..." / "No, ...".
+    YesNo,
+    /// "Put ...", "Bring ...": where something goes.
+    Placing,
+    /// "Use the ... in the ...".
+    Use,
+    /// "The X is in the ...".
+    Where,
+    /// Anything else.
+    Other,
+}
+
+fn answer_form(answer: &str) -> AnswerForm {
+    let tokens = tokenize(&answer.to_lowercase());
+    let first = tokens
+        .iter()
+        .map(|t| t.word.as_str())
+        .find(|w| *w != "please")
+        .unwrap_or_default();
+    if first == "yes" || first == "no" {
+        return AnswerForm::YesNo;
+    }
+    if is(PLACING, first) {
+        return AnswerForm::Placing;
+    }
+    if first == "use" {
+        return AnswerForm::Use;
+    }
+    let words: Vec<&str> = tokens.iter().map(|t| t.word.as_str()).collect();
+    let locates = words
+        .windows(2)
+        .any(|w| is(&["is", "are"], w[0]) && is(PREPS, w[1]));
+    if locates {
+        AnswerForm::Where
+    } else {
+        AnswerForm::Other
+    }
+}
+
+fn has_amount(answer: &str) -> bool {
+    tokenize(&answer.to_lowercase())
+        .iter()
+        .any(|t| t.word.chars().any(|c| c.is_ascii_digit()) || is(NUMBER_WORDS, &t.word))
+}
+
+fn has_duration(answer: &str) -> bool {
+    let words: Vec<String> = tokenize(&answer.to_lowercase())
+        .into_iter()
+        .map(|t| t.word)
+        .collect();
+    words.iter().any(|w| {
+        w.starts_with("minute")
+            || w.starts_with("second")
+            || w.starts_with("hour")
+            || w == "min"
+            || w == "until"
+    })
+}
+
+/// Whether an answer of this form can answer a clause of this intent.
+fn fits(intent: Intent, form: AnswerForm, answer: &str) -> bool {
+    match intent {
+        Intent::Location => !matches!(form, AnswerForm::YesNo | AnswerForm::Placing),
+        Intent::Destination => !matches!(form, AnswerForm::YesNo | AnswerForm::Where | AnswerForm::Use),
+        Intent::Amount => has_amount(answer),
+        Intent::Duration => has_duration(answer),
+        Intent::Degree => matches!(form, AnswerForm::Other),
+        Intent::Other => true,
+    }
+}
+
+/// A fact ready for matching.
+#[derive(Debug, Clone)]
+struct Known {
+    id: String,
+    about: Vec<Matcher>,
+    cues: Vec<Matcher>,
+    answer: String,
+    form: AnswerForm,
+    /// Word forms the fact's answer and `about` entries use.
+    words: Vec<Vec<String>>,
+    /// Whether the answer's object is a pronoun ("Bring it to me"), so that it can be
+    /// about any of the task's things.
+    pronoun_object: bool,
+}
+
+impl Known {
+    fn catch_all(&self) -> bool {
+        self.about.iter().all(Matcher::is_any) && self.cues.iter().all(Matcher::is_any)
+    }
+
+    fn uses(&self, stems: &[String]) -> bool {
+        self.words.iter().any(|w| same_word(w, stems))
+    }
+}
+
+/// Where in a clause a word is, for what it may say about the clause.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Place {
+    /// Part of focus item n; the bool says whether it is the item's head (last) word.
+    Focus(usize, bool),
+    /// The options a clause lists ("round slices, sticks or cubes").
+    Options,
+    /// Neither focus nor mentioned in passing (the verb, the question words).
+    Plain,
+    /// Mentioned in passing: after a preposition or in a subordinate phrase.
+    Passing,
+}
+
+/// One clause, analysed.
+#[derive(Debug, Clone)]
+struct Clause {
+    text: String,
+    tokens: Vec<Token>,
+    places: Vec<Place>,
+    intent: Intent,
+    /// Focus items as text (for the next clause's pronouns and for declining).
+    items: Vec<String>,
+    /// Whether the focus is the clause's own (not a pronoun's antecedent).
+    own_focus: bool,
+    /// The head words of its own focus items.
+    heads: Vec<Vec<String>>,
+}
+
+/// A sentence's clauses before analysis: text, and the antecedent a parenthesised question
+/// refers to.
+struct RawClause {
+    text: String,
+    antecedent: Option<String>,
+    options: Option<String>,
+    example: Option<String>,
+}
+
+fn normalise(question: &str) -> String {
+    let mut q: String = question
+        .chars()
+        .take(MAX_QUESTION)
+        .collect::<String>()
+        .to_lowercase();
+    for (from, to) in [
+        ("’", "'"),
+        ("‘", "'"),
+        ("“", "\""),
+        ("”", "\""),
+        ("e.g.,", "for example"),
+        ("e.g.", "for example"),
+        ("i.e.", "that is"),
+        ("and/or", "or"),
+        (" & ", " and "),
+        ("*", " "),
+    ] {
+        q = q.replace(from, to);
+    }
+    q
+}
+
+fn starts_clause(words: &[&str]) -> bool {
+    match words {
+        [] => false,
+        [w, ..] if is(WH, w) => true,
+        ["if", "so", ..] => true,
+        [a, b, ..] if is(AUX, a) => {
+            is(SUBJECTS, b)
+                || is(PRONOUNS, b)
+                || is(INDEFINITE, b)
+                || is(DETS, b)
+                || *b == "there"
+                || *b == "he"
+                || *b == "she"
+        }
+        _ => false,
+    }
+}
+
+/// Splits a sentence (already without its parentheses) into clause texts.
+fn split_sentence(sentence: &str) -> Vec<String> {
+    let tokens = tokenize(sentence);
+    let words: Vec<&str> = tokens.iter().map(|t| t.word.as_str()).collect();
+    let mut cuts = Vec::new();
+    for i in 1..tokens.len() {
+        let after = if words[i] == "and" || words[i] == "or" {
+            i + 1
+        } else {
+            i
+        };
+        let sep = tokens[i].punct || words[i] == "and" || words[i] == "or";
+        if sep && after < words.len() {
+            let next = if tokens[after].punct { after + 1 } else { after };
+            let next = if next < words.len() && (words[next] == "and" || words[next] == "or") {
+                next + 1
+            } else {
+                next
+            };
+            if next < words.len() && starts_clause(&words[next..]) {
+                cuts.push((tokens[i].start, tokens[next].start));
+            }
+        }
+    }
+    let mut out = Vec::new();
+    let mut from = 0;
+    for (end, next) in cuts {
+        if end > from {
+            out.push(sentence[from..end].to_string());
+        }
+        from = next.max(from);
+    }
+    out.push(sentence[from..].to_string());
+    out.into_iter()
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .collect()
+}
+
+/// Drops what is not a question from the start of a clause: "if so,", "if I should peel
+/// them,", "otherwise", "please", "could you tell me".
+fn strip_lead(mut s: &str) -> &str {
+    loop {
+        let t = s.trim_start_matches([' ', ',', ':', '-']);
+        let next = if t.starts_with("if ") {
+            match t.find(',') {
+                Some(i) => &t[i + 1..],
+                None => t,
+            }
+        } else {
+            let mut rest = t;
+            for lead in [
+                "and ",
+                "also ",
+                "or ",
+                "but ",
+                "so ",
+                "then ",
+                "otherwise ",
+                "please ",
+                "could you tell me ",
+                "can you tell me ",
+                "tell me ",
+                "let me know ",
+                "do you know ",
+                "in that case ",
+            ] {
+                if let Some(r) = rest.strip_prefix(lead) {
+                    rest = r;
+                    break;
+                }
+            }
+            rest
+        };
+        if next.len() == s.len() {
+            return t;
+        }
+        s = next;
+    }
+}
+
+/// What a parenthesis holds.
+fn parenthesis_kind(p: &str) -> &'static str {
+    let t = p.trim();
+    let words: Vec<String> = tokenize(t).into_iter().map(|t| t.word).collect();
+    let w: Vec<&str> = words.iter().map(String::as_str).collect();
+    if t.ends_with('?')
+        || w.first().is_some_and(|f| is(WH, f))
+        || w.starts_with(&["if", "so"])
+        || w.windows(2).any(|x| is(&["and", "or"], x[0]) && is(WH, x[1]))
+    {
+        "question"
+    } else if w.starts_with(&["for", "example"])
+        || w.starts_with(&["such", "as"])
+        || w.first() == Some(&"like")
+    {
+        "example"
+    } else if w
+        .first()
+        .is_some_and(|f| is(&["if", "otherwise", "i", "i'll"], f))
+        || w.windows(2).any(|x| x == ["i", "will"])
+    {
+        "statement"
+    } else if w.first().is_some_and(|f| is(&["or", "and"], f)) {
+        "inline"
+    } else {
+        "options"
+    }
+}
+
+/// The last few content words before a position: what a parenthesis right after it is
+/// about ("the trash bin (where is it)").
+fn last_phrase(text: &str) -> String {
+    let tokens = tokenize(text);
+    let mut words = Vec::new();
+    for t in tokens.iter().rev() {
+        if t.punct
+            || is(PREPS, &t.word)
+            || is(AUX, &t.word)
+            || is(SUBJECTS, &t.word)
+            || is(DETS, &t.word)
+            || is(WH, &t.word)
+        {
+            if !words.is_empty() {
+                break;
+            }
+            continue;
+        }
+        words.push(t.word.clone());
+        if words.len() == 3 {
+            break;
+        }
+    }
+    words.reverse();
+    words.join(" ")
+}
+
+/// Splits a question into its clauses.
+fn raw_clauses(question: &str) -> Vec<RawClause> {
+    let q = normalise(question);
+    // Parentheses: questions become clauses of their own, examples name what a bare
+    // "what" asks for, statements go, options stay with their clause.
+    let mut main = String::new();
+    let mut extra: Vec<(usize, RawClause)> = Vec::new();
+    let mut examples: Vec<(usize, String)> = Vec::new();
+    let mut options: Vec<(usize, String)> = Vec::new();
+    let mut depth = 0usize;
+    let mut inner = String::new();
+    for c in q.chars() {
+        match c {
+            '(' | '[' => {
+                if depth > 0 {
+                    inner.push(' ');
+                }
+                depth += 1;
+            }
+            ')' | ']' if depth > 0 => {
+                depth -= 1;
+                if depth == 0 {
+                    let p = std::mem::take(&mut inner);
+                    match parenthesis_kind(&p) {
+                        "question" => {
+                            let antecedent = Some(last_phrase(&main)).filter(|a| !a.is_empty());
+                            let mut first = true;
+                            for s in p.split(['?', ';']) {
+                                for part in split_sentence(s) {
+                                    let text = strip_lead(&part).to_string();
+                                    if first
+                                        && !starts_clause(
+                                            &tokenize(&text)
+                                                .iter()
+                                                .map(|t| t.word.as_str())
+                                                .collect::<Vec<_>>(),
+                                        )
+                                    {
+                                        // "(waste bin or compost, and where is it)": the
+                                        // fragment names what the question is about.
+                                        first = false;
+                                        extra.push((
+                                            main.len(),
+                                            RawClause {
+                                                text: String::new(),
+                                                antecedent: Some(text),
+                                                options: None,
+                                                example: None,
+                                            },
+                                        ));
+                                        continue;
+                                    }
+                                    first = false;
+                                    extra.push((
+                                        main.len(),
+                                        RawClause {
+                                            text,
+                                            antecedent: antecedent.clone(),
+                                            options: None,
+                                            example: None,
+                                        },
+                                    ));
+                                }
+                            }
+                        }
+                        "example" => examples.push((main.trim_end().len(), p)),
+                        "options" => options.push((main.trim_end().len(), p)),
+                        "inline" => {
+                            main.push(' ');
+                            main.push_str(&p);
+                            main.push(' ');
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            _ if depth > 0 => inner.push(c),
+            _ => main.push(c),
+        }
+    }
+    // Sentences: '?', '!', ';' and full stops end them; a sentence that does not end in
+    // '?' and does not start like a question is a statement ("Otherwise I will ...").
+    let mut out = Vec::new();
+    let mut start = 0;
+    let bytes: Vec<(usize, char)> = main.char_indices().collect();
+    let mut bounds = Vec::new();
+    for (n, &(i, c)) in bytes.iter().enumerate() {
+        let next_space = bytes.get(n + 1).is_none_or(|&(_, d)| d.is_whitespace());
+        if c == '?' || c == '!' || c == ';' || (c == '.' && next_space) {
+            bounds.push((i, c == '?'));
+        }
+    }
+    bounds.push((main.len(), false));
+    let mut pending = extra.into_iter().peekable();
+    for (end, asked) in bounds {
+        let sentence = &main[start..end];
+        let lead = strip_lead(sentence);
+        let words: Vec<String> = tokenize(lead).into_iter().map(|t| t.word).collect();
+        let w: Vec<&str> = words.iter().map(String::as_str).collect();
+        let question = !w.is_empty() && (asked || starts_clause(&w) || w.first().is_some_and(|f| is(WH, f)));
+        // Each clause with where it ends in `main`, so that a parenthesis goes to the
+        // clause it was written in.
+        let mut merged: Vec<(RawClause, usize)> = Vec::new();
+        if question {
+            let mut from = 0;
+            for c in split_sentence(lead) {
+                let at = lead[from..]
+                    .find(c.as_str())
+                    .map_or(lead.len(), |i| from + i + c.len());
+                from = at.min(lead.len());
+                let end_in_main = end - (lead.len() - from);
+                let text = strip_lead(&c).to_string();
+                let cw: Vec<String> = tokenize(&text).into_iter().map(|t| t.word).collect();
+                let cw: Vec<&str> = cw.iter().map(String::as_str).collect();
+                // Fragments that start no clause ("round slices, sticks or cubes") stay
+                // with the clause before them.
+                match merged.last_mut() {
+                    Some((last, last_end)) if !starts_clause(&cw) => {
+                        last.text.push_str(", ");
+                        last.text.push_str(&text);
+                        *last_end = end_in_main;
+                    }
+                    _ => merged.push((
+                        RawClause {
+                            text,
+                            antecedent: None,
+                            options: None,
+                            example: None,
+                        },
+                        end_in_main,
+                    )),
+                }
+            }
+        }
+        let owner = |at: usize, merged: &mut Vec<(RawClause, usize)>| -> Option<usize> {
+            if at < start || at > end || merged.is_empty() {
+                return None;
+            }
+            Some(
+                merged
+                    .iter()
+                    .position(|(_, e)| at <= *e)
+                    .unwrap_or(merged.len() - 1),
+            )
+        };
+        for (at, p) in &examples {
+            if let Some(k) = owner(*at, &mut merged) {
+                merged[k].0.example = Some(p.clone());
+            }
+        }
+        for (at, p) in &options {
+            if let Some(k) = owner(*at, &mut merged) {
+                merged[k].0.options = Some(p.clone());
+            }
+        }
+        let merged: Vec<RawClause> = merged.into_iter().map(|(c, _)| c).collect();
+        out.extend(merged);
+        while pending.peek().is_some_and(|(at, _)| *at <= end) {
+            if let Some((_, c)) = pending.next() {
+                out.push(c);
+            }
+        }
+        start = (end + 1).min(main.len());
+    }
+    out.extend(pending.map(|(_, c)| c));
+    out
+}
+
+/// Reads a noun phrase (or a list of them) from `at`: the items' token ranges.
+fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
+    let mut items = Vec::new();
+    loop {
+        while at < tokens.len()
+            && !tokens[at].punct
+            && is(DETS, &tokens[at].word)
+            && !is(PRONOUNS, &tokens[at].word)
+        {
+            at += 1;
+        }
+        let start = at;
+        while at < tokens.len() {
+            let w = tokens[at].word.as_str();
+            let stop = tokens[at].punct
+                || is(PREPS, w)
+                || is(AUX, w)
+                || is(WH, w)
+                || is(SUBJECTS, w)
+                || is(MARKERS, w)
+                || is(PARTICLES, w)
+                || w == "and"
+                || w == "or"
+                || w == "that"
+                || (at > start && is(PARTICIPLES, w))
+                || (at > start && is(DETS, w))
+                || (at > start && is(PRONOUNS, w));
+            if stop {
+                break;
+            }
+            at += 1;
+            if at > start && is(PRONOUNS, w) {
+                break;
+            }
+        }
+        if at == start {
+            break;
+        }
+        items.push((start, at - 1));
+        // A list goes on after a comma, "and" or "or" when a noun follows, not a verb.
+        let mut next = at;
+        while next < tokens.len()
+            && (tokens[next].word == "," || tokens[next].word == "and" || tokens[next].word == "or")
+        {
+            next += 1;
+        }
+        if next == at || next >= tokens.len() {
+            break;
+        }
+        let w = tokens[next].word.as_str();
+        if tokens[next].punct
+            || is(VERBS, w)
+            || is(AUX, w)
+            || is(WH, w)
+            || is(SUBJECTS, w)
+            || is(PREPS, w)
+            || is(MARKERS, w)
+            || is(PARTICLES, w)
+        {
+            break;
+        }
+        at = next;
+        if items.len() >= 12 {
+            break;
+        }
+    }
+    items
+}
+
+/// The word at `i`, or "" past the end.
+fn at(words: &[String], i: usize) -> &str {
+    words.get(i).map_or("", String::as_str)
+}
+
+/// What a clause asks for, from its first words.
+fn intent_of(words: &[String], colon: usize) -> Intent {
+    let w = |i: usize| at(words, i);
+    match w(0) {
+        "where" => {
+            let placing = (1..colon).any(|i| is(PLACING, w(i)) && !is(DETS, w(i - 1)));
+            if placing {
+                Intent::Destination
+            } else {
+                Intent::Location
+            }
+        }
+        "how" => match w(1) {
+            "many" | "much" if w(2) == "time" => Intent::Duration,
+            "many" | "much" => Intent::Amount,
+            "long" => Intent::Duration,
+            x if !x.is_empty() && !is(AUX, x) && !is(SUBJECTS, x) && x != "to" => Intent::Degree,
+            _ => Intent::Other,
+        },
+        "when" => Intent::Duration,
+        _ => Intent::Other,
+    }
+}
+
+/// The index of the verb after a subject at `s`, past auxiliaries and "want me to",
+/// "need to", "please".
+fn verb_after(words: &[String], s: usize) -> usize {
+    let w = |i: usize| at(words, i);
+    let mut v = s + 1;
+    loop {
+        match w(v) {
+            x if is(AUX, x) => v += 1,
+            "please" | "me" | "to" => v += 1,
+            "want" | "like" | "need" | "have" if matches!(w(v + 1), "me" | "to") => v += 1,
+            _ => return v,
+        }
+    }
+}
+
+/// The focus of a clause's own words (`n` of them): the noun after the question word,
+/// after "there", after the first auxiliary, or after the clause's verb. `None` for a
+/// bare "what" that asks for a tool ("What should I stir the eggs with?").
+fn focus_of(tokens: &[Token], words: &[String], n: usize) -> Option<Vec<(usize, usize)>> {
+    let w = |i: usize| at(words, i);
+    let tokens = &tokens[..n];
+    let after_wh = match (w(0), w(1)) {
+        ("how", "many" | "much") => Some(2),
+        ("what" | "which", "kind" | "type" | "sort") if w(2) == "of" => Some(3),
+        // "what kind: chicken or duck?": the kind of what the clause before was about.
+        ("what" | "which", "kind" | "type" | "sort") => None,
+        ("what" | "which", _) => Some(1),
+        // "(tell me) where the eggs are kept"
+        ("where" | "when", x) if is(DETS, x) => Some(1),
+        _ => None,
+    };
+    if let Some(i) = after_wh
+        .filter(|&i| i < n && !is(AUX, w(i)) && !is(SUBJECTS, w(i)) && !tokens[i].punct && w(i) != "to")
+    {
+        let focus = noun_phrases(tokens, i);
+        if !focus.is_empty() {
+            return Some(focus);
+        }
+    }
+    let instrument = is(&["what", "which"], w(0))
+        && tokens
+            .last()
+            .is_some_and(|t| is(&["with", "in", "on", "into", "for"], &t.word))
+        && !(1..n).any(|i| w(i) == "do" && w(i + 1) == "with");
+    if instrument {
+        return None;
+    }
+    let start = usize::from(is(WH, w(0)));
+    if let Some(i) = (start..n).find(|&i| w(i) == "there" && i > 0 && is(AUX, w(i - 1))) {
+        return Some(noun_phrases(tokens, i + 1));
+    }
+    if let Some(a) = (start..n)
+        .find(|&i| is(AUX, w(i)))
+        .filter(|&a| a + 1 < n && !is(SUBJECTS, w(a + 1)))
+    {
+        let focus = noun_phrases(tokens, a + 1);
+        if let Some(&(_, e)) = focus.last() {
+            // "Where can the robot find the eggs?": a noun followed by a verb and its
+            // object is the subject; the object is what is asked about.
+            let v = e + 1;
+            let verb = v < n && !tokens[v].punct && !is(PREPS, w(v)) && !is(AUX, w(v)) && !is(MARKERS, w(v));
+            let object = if verb && !is(&["be", "been"], w(v)) {
+                noun_phrases(tokens, v + 1)
+            } else {
+                Vec::new()
+            };
+            return Some(if object.is_empty() { focus } else { object });
+        }
+    }
+    let Some(s) = (0..n).find(|&i| is(SUBJECTS, w(i))) else {
+        return Some(Vec::new());
+    };
+    let mut o = verb_after(words, s) + 1;
+    // "wash or peel the carrots": the second verb has the object.
+    if is(&["or", "and"], w(o)) && o + 1 < n && !is(DETS, w(o + 1)) {
+        o += 2;
+    }
+    while o < n && is(PARTICLES, w(o)) {
+        o += 1;
+    }
+    Some(if o <= n {
+        noun_phrases(tokens, o.min(n))
+    } else {
+        Vec::new()
+    })
+}
+
+impl Clause {
+    fn analyse(raw: &RawClause, topic: &Option<Vec<String>>) -> Clause {
+        let mut text = raw.text.clone();
+        let own_len = text.len();
+        if let Some(o) = &raw.options {
+            text.push_str(" : ");
+            text.push_str(o);
+        }
+        let mut tokens = tokenize(&text);
+        let own_tokens = tokens.iter().filter(|t| t.start < own_len).count();
+        let colon = tokens.iter().position(|t| t.word == ":").unwrap_or(tokens.len());
+        let words: Vec<String> = tokens.iter().map(|t| t.word.clone()).collect();
+        let w = |i: usize| at(&words, i);
+        let intent = intent_of(&words, colon);
+        let n = own_tokens.min(colon);
+        let found = focus_of(&tokens, &words, n);
+        let instrument = found.is_none();
+        let focus = found.unwrap_or_default();
+        let pronoun = focus.iter().all(|&(s, e)| s == e && is(PRONOUNS, w(s)));
+        // "Do you want it with milk?": after a pronoun the phrase is what is asked.
+        let bare_pronoun = !focus.is_empty() && pronoun;
+        let mut places = vec![Place::Plain; tokens.len()];
+        for p in places.iter_mut().skip(colon) {
+            *p = Place::Options;
+        }
+        // Mentioned in passing: the noun after a preposition, whatever follows a
+        // subordinate marker ("to beat the eggs", "before cutting them"), and in a
+        // question for a tool every noun.
+        for i in 0..n {
+            let x = w(i);
+            let infinitive =
+                x == "to" && !is(DETS, w(i + 1)) && !is(SUBJECTS, w(i + 1)) && !is(PRONOUNS, w(i + 1));
+            let marker = is(MARKERS, x)
+                || (infinitive && !(i > 0 && is(&["me", "want", "need", "like", "have", "going"], w(i - 1))));
+            if marker && i > 0 {
+                for p in &mut places[i..n] {
+                    *p = Place::Passing;
+                }
+                break;
+            }
+            if is(PREPS, x) && !infinitive && !bare_pronoun && i > 0 {
+                for (s, e) in noun_phrases(&tokens[..n], i + 1) {
+                    for p in &mut places[s..=e] {
+                        *p = Place::Passing;
+                    }
+                }
+            }
+        }
+        if instrument {
+            for p in places.iter_mut().take(n).skip(1) {
+                *p = Place::Passing;
+            }
+        }
+        let mut items: Vec<String> = Vec::new();
+        let mut heads = Vec::new();
+        if !pronoun {
+            for (k, &(s, e)) in focus.iter().enumerate() {
+                for (j, p) in places.iter_mut().enumerate().take(e + 1).skip(s) {
+                    *p = Place::Focus(k, j == e);
+                }
+                // With its determiner, so that a decline reads "the spatula".
+                let from = if s > 0 && is(DETS, w(s - 1)) { s - 1 } else { s };
+                items.push(text[tokens[from].start..tokens[e].end].to_string());
+                if !is(INDEFINITE, &tokens[e].word) {
+                    heads.push(tokens[e].stems.clone());
+                }
+            }
+        }
+        // A pronoun, a bare "what" with an example, or no focus at all: the focus is the
+        // example, the phrase a parenthesis follows, or what the clause before was about
+        // (nothing, after a question for a tool that names none).
+        let borrowed = if !pronoun {
+            None
+        } else if let Some(e) = &raw.example {
+            Some(vec![strip_example(e)])
+        } else if let Some(a) = &raw.antecedent {
+            Some(vec![a.clone()])
+        } else if instrument {
+            Some(Vec::new())
+        } else {
+            topic.clone()
+        };
+        for (k, item) in borrowed.iter().flatten().enumerate() {
+            let offset = text.len() + 3;
+            text.push_str(" | ");
+            text.push_str(item);
+            let added = tokenize(item);
+            let last = added.len().saturating_sub(1);
+            for (j, mut t) in added.into_iter().enumerate() {
+                t.start += offset;
+                t.end += offset;
+                tokens.push(t);
+                places.push(Place::Focus(k, j == last));
+            }
+            items.push(item.clone());
+        }
+        Clause {
+            text,
+            tokens,
+            places,
+            intent,
+            items,
+            own_focus: !pronoun,
+            heads,
+        }
+    }
+
+    /// The cue text: the clause with the ways people ask put in the words the scenario
+    /// files use ("shall" for "should", "do you keep" for "kept" ...).
+    fn cue_tokens(&self) -> Vec<Token> {
+        let mut t = self.text.clone();
+        let has = |p: &str| format!(" {} ", self.text).contains(&format!(" {p} "));
+        let mut add = |words: &str| {
+            t.push_str(" | ");
+            t.push_str(words);
+        };
+        if has("shall")
+            || has("would you like")
+            || has("do you want")
+            || has("want me to")
+            || has("would you prefer")
+            || has("do you prefer")
+        {
+            add("should want like prefer");
+        }
+        if has("do you take") || has("do you like") {
+            add("want like");
+        }
+        if ["where", "location", "located", "find", "kept", "keep", "stored"]
+            .iter()
+            .any(|w| has(w))
+        {
+            add("where location find kept stored");
+        }
+        if has("how many") || has("how much") || has("number of") {
+            add("how many number quantity amount");
+        }
+        if has("how long") || has("how much time") {
+            add("how long time duration");
+        }
+        tokenize(&t)
+    }
+}
+
+fn strip_example(e: &str) -> String {
+    let t = e.trim();
+    for lead in ["for example ", "such as ", "like "] {
+        if let Some(r) = t.strip_prefix(lead) {
+            return r.trim().to_string();
+        }
+    }
+    t.to_string()
+}
+
+/// The noun phrase a command is about ("Make scrambled egg." → "scrambled egg"): what a
+/// first pronoun refers to.
+fn command_topic(command: &str) -> Option<Vec<String>> {
+    let text = normalise(command);
+    let tokens = tokenize(&text);
+    let items = noun_phrases(&tokens, 1);
+    (!items.is_empty()).then(|| {
+        items
+            .iter()
+            .map(|&(s, e)| text[tokens[s].start..tokens[e].end].to_string())
+            .collect()
+    })
+}
+
+/// Answers questions from a scenario's facts and declines the rest.
+#[derive(Debug, Clone)]
+pub struct SimulatedPerson {
+    facts: Vec<Known>,
+    topic: Option<Vec<String>>,
+    /// Word forms of the task's things: the command and every fact's words.
+    task_words: Vec<Vec<String>>,
+}
+
+/// The facts that answer each part of a question, and the parts none answers.
+#[derive(Debug, Clone, Default)]
+struct Answered {
+    /// Fact indices, in the order the question asks about them.
+    facts: Vec<usize>,
+    /// What the person cannot say anything about ("the spatula").
+    declined: Vec<String>,
+}
+
+impl SimulatedPerson {
+    /// The person who knows these facts; `command` tells what a first pronoun refers to.
+    pub fn new(command: &str, facts: &[Fact]) -> Self {
+        let compile = |ps: &[String]| ps.iter().filter_map(|p| Matcher::new(p)).collect::<Vec<_>>();
+        let words_of = |s: &str| {
+            tokenize(&s.to_lowercase())
+                .into_iter()
+                .map(|t| t.stems)
+                .collect::<Vec<_>>()
+        };
+        let facts: Vec<Known> = facts
+            .iter()
+            .map(|f| {
+                let mut words = words_of(&f.answer);
+                for a in &f.about {
+                    words.extend(words_of(a));
+                }
+                let answer_words: Vec<String> = tokenize(&f.answer.to_lowercase())
+                    .into_iter()
+                    .map(|t| t.word)
+                    .collect();
+                let pronoun_object = answer_words
+                    .iter()
+                    .position(|w| is(PLACING, w) || w == "use" || is(VERBS, w))
+                    .and_then(|i| answer_words.get(i + 1))
+                    .is_some_and(|o| is(&["it", "them", "they"], o));
+                Known {
+                    id: f.id.clone(),
+                    about: compile(&f.about),
+                    cues: compile(&f.cues),
+                    form: answer_form(&f.answer),
+                    answer: f.answer.clone(),
+                    words,
+                    pronoun_object,
+                }
+            })
+            .collect();
+        let mut task_words = words_of(command);
+        for f in &facts {
+            task_words.extend(f.words.iter().cloned());
+        }
+        SimulatedPerson {
+            facts,
+            topic: command_topic(command),
+            task_words,
+        }
+    }
+
+    /// Which facts answer which parts of a question.
+    fn analyse(&self, question: &str) -> Answered {
+        let mut out = Answered::default();
+        let raw = raw_clauses(question);
+        let mut topic = self.topic.clone();
+        let mut any_clause = false;
+        for r in &raw {
+            if r.text.trim().is_empty() {
+                // A fragment that names what the next parenthesised question is about.
+                if r.antecedent.is_some() {
+                    topic = r.antecedent.clone().map(|a| vec![a]);
+                }
+                continue;
+            }
+            let clause = Clause::analyse(r, &topic);
+            any_clause = true;
+            let (chosen, declined) = self.answer_clause(&clause);
+            for f in chosen {
+                if !out.facts.contains(&f) {
+                    out.facts.push(f);
+                }
+            }
+            out.declined.extend(declined);
+            if !clause.items.is_empty() || !clause.own_focus {
+                topic = Some(clause.items.clone());
+            }
+        }
+        if !any_clause {
+            // Not a question the analysis understands at all: the catch-all facts of
+            // benchmark rows still answer it.
+            out.facts.extend(
+                self.facts
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, f)| f.catch_all())
+                    .map(|(i, _)| i),
+            );
+        }
+        out
+    }
+
+    fn answer_clause(&self, clause: &Clause) -> (Vec<usize>, Vec<String>) {
+        let cue_tokens = clause.cue_tokens();
+        let cue_text: String = cue_tokens
+            .iter()
+            .map(|t| t.word.as_str())
+            .collect::<Vec<_>>()
+            .join(" ");
+        let cue_tokens = tokenize(&cue_text);
+        // (fact, best place, about length, cue length)
+        let mut candidates: Vec<(usize, Place, usize, usize)> = Vec::new();
+        for (i, f) in self.facts.iter().enumerate() {
+            if f.catch_all() {
+                candidates.push((i, Place::Plain, 0, 0));
+                continue;
+            }
+            let cue_len = f
+                .cues
+                .iter()
+                .filter(|c| !c.find(&cue_text, &cue_tokens).is_empty())
+                .map(Matcher::len)
+                .max();
+            let Some(cue_len) = cue_len else { continue };
+            let mut best: Option<(Place, usize)> = None;
+            for a in &f.about {
+                for (s, e) in a.find(&clause.text, &clause.tokens) {
+                    let place = (s..=e)
+                        .map(|k| clause.places[k])
+                        .min_by_key(|p| rank(*p))
+                        .unwrap_or(Place::Plain);
+                    if place == Place::Passing && !a.is_phrase_word() && !a.is_any() {
+                        continue;
+                    }
+                    let place = if place == Place::Passing {
+                        Place::Plain
+                    } else {
+                        place
+                    };
+                    let better = best.is_none_or(|(p, l)| {
+                        (rank(place), std::cmp::Reverse(a.len())) < (rank(p), std::cmp::Reverse(l))
+                    });
+                    if better {
+                        best = Some((place, a.len()));
+                    }
+                }
+            }
+            let Some((place, about_len)) = best else { continue };
+            if !fits(clause.intent, f.form, &f.answer) {
+                continue;
+            }
+            // A fact named only by the verb or a time word ("put", "after") must be about
+            // the clause's own focus: "Should I put butter in the pan?" is not about
+            // serving the eggs on a plate.
+            if !matches!(place, Place::Focus(..) | Place::Options)
+                && clause.own_focus
+                && !clause.heads.is_empty()
+            {
+                let agrees = clause.heads.iter().any(|h| {
+                    f.uses(h) || (f.pronoun_object && self.task_words.iter().any(|t| same_word(t, h)))
+                });
+                if !agrees {
+                    continue;
+                }
+            }
+            candidates.push((i, place, about_len, cue_len));
+        }
+
+        let mut chosen = Vec::new();
+        let mut declined = Vec::new();
+        let n_items = clause.items.len();
+        for k in 0..n_items {
+            let best = candidates
+                .iter()
+                .filter_map(|&(i, p, a, c)| match p {
+                    Place::Focus(item, head) if item == k => Some((head, a, c, std::cmp::Reverse(i), i)),
+                    _ => None,
+                })
+                .max();
+            match best {
+                Some((.., i)) => {
+                    if !chosen.contains(&i) {
+                        chosen.push(i);
+                    }
+                }
+                None => declined.push(clause.items[k].clone()),
+            }
+        }
+        if chosen.is_empty() {
+            declined.clear();
+            let best = candidates
+                .iter()
+                .map(|&(i, p, a, c)| (std::cmp::Reverse(rank(p)), a + c, std::cmp::Reverse(i), i))
+                .max();
+            match best {
+                Some((.., i)) => chosen.push(i),
+                None => declined.push(clause.items.join(" and ")),
+            }
+        }
+        // A clause that asks where something goes, answered by no fact's words: the fact
+        // that says where the thing goes, if its answer names the thing.
+        if chosen.is_empty() && clause.intent == Intent::Destination {
+            let words: Vec<Vec<String>> = clause
+                .items
+                .iter()
+                .flat_map(|item| {
+                    tokenize(item)
+                        .into_iter()
+                        .filter(|t| !t.word.contains('-') && !is(DETS, &t.word))
+                        .map(|t| t.stems)
+                })
+                .collect();
+            if let Some(i) = self.facts.iter().position(|f| {
+                matches!(f.form, AnswerForm::Placing | AnswerForm::Other)
+                    && !(has_amount(&f.answer) && f.answer.split_whitespace().count() <= 3)
+                    && tokenize(&f.answer.to_lowercase())
+                        .iter()
+                        .any(|t| words.iter().any(|w| same_word(w, &t.stems)))
+            }) {
+                chosen.push(i);
+                declined.clear();
+            }
+        }
+        declined.retain(|d| !d.trim().is_empty());
+        (chosen, declined)
+    }
+
+    /// The ids of the facts a question asks about, in the order it asks.
+    pub fn facts_for(&self, question: &str) -> Vec<&str> {
+        self.analyse(question)
+            .facts
+            .iter()
+            .map(|&i| self.facts[i].id.as_str())
+            .collect()
+    }
+
+    /// The answer to one question: each asked fact's answer, and a sentence declining
+    /// the parts no fact covers; `None` (a refusal) when no fact covers any part.
+    pub fn answer_one(&self, question: &str) -> Option<String> {
+        let a = self.analyse(question);
+        if a.facts.is_empty() {
+            return None;
+        }
+        let mut parts: Vec<String> = a.facts.iter().map(|&i| self.facts[i].answer.clone()).collect();
+        let mut seen = HashSet::new();
+        let declined: Vec<&String> = a.declined.iter().filter(|d| seen.insert(d.as_str())).collect();
+        if !declined.is_empty() {
+            let list = declined.iter().map(|d| d.as_str()).collect::<Vec<_>>().join(", ");
+            parts.push(format!("I don't know about {list}; please decide yourself."));
+        }
+        Some(parts.join(" "))
+    }
+}
+
+fn rank(p: Place) -> u8 {
+    match p {
+        Place::Focus(_, true) => 0,
+        Place::Focus(_, false) => 1,
+        Place::Options => 2,
+        Place::Plain => 3,
+        Place::Passing => 4,
+    }
+}
+
+impl Person for SimulatedPerson {
+    fn answer<'a>(&'a mut self, ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
+        let answers = ask.questions.iter().map(|q| self.answer_one(&q.text)).collect();
+        Box::pin(async move { answers })
+    }
+}
