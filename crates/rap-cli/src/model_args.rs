@@ -62,6 +62,11 @@ pub struct ModelArgs {
     /// Context size in tokens for the embedded model.
     #[arg(long, default_value_t = 8192)]
     pub ctx_size: u32,
+    /// The embedded model keeps what it has read between requests and decodes only what
+    /// is new (the next round's prompt starts with this one's); off decodes every prompt
+    /// whole, for comparison.
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    pub prompt_cache: String,
 }
 
 /// The limits of a session and its world check, shared by `rap plan` and `rap run`.
@@ -216,6 +221,7 @@ impl ModelArgs {
                     cfg.threads = t.max(1);
                 }
                 cfg.ctx_size = self.ctx_size.max(512);
+                cfg.prompt_cache = self.prompt_cache == "on";
                 if self.gguf.is_none() {
                     eprintln!("{}", rap_local::DEFAULT_MODEL_NOTE);
                 }

@@ -1993,8 +1993,13 @@ async fn ask_and_questions_per_round_decide_what_reaches_the_person() {
             .collect();
         assert_eq!(texts, asked, "{extra:?}");
     }
-    let out = rap(args(&["plan", "Make tea.", "--ask", "most"]), "", vec![]).await;
-    assert_eq!(out.status.code(), Some(2));
+    for bad in [["--ask", "most"], ["--prompt-cache", "maybe"], ["--importance", "yes"]] {
+        let mut a = args(&["plan", "Make tea."]);
+        a.extend(args(&bad));
+        let out = rap(a, "", vec![]).await;
+        assert_eq!(out.status.code(), Some(2), "{bad:?}");
+        assert!(stderr(&out).contains(bad[1]), "{}", stderr(&out));
+    }
     let out = rap(
         args(&["plan", "Make tea.", "--questions-per-round", "0"]),
         "",

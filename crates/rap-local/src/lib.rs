@@ -19,7 +19,9 @@ use rap_core::session::REPLY_SCHEMA_NAME;
 use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage};
 use std::num::NonZeroU32;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::OnceLock;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
 /// The default model's file name inside the cache folder.
 pub const DEFAULT_MODEL_FILE: &str = "SmolLM2-135M-Instruct.Q4_1.gguf";
@@ -55,6 +57,9 @@ pub struct LocalConfig {
     pub max_tokens: u32,
     /// Bounds for the reply schema when the request carries none.
     pub bounds: ReplyBounds,
+    /// Keep the context between requests and decode only what follows the longest
+    /// prefix it already holds (`--prompt-cache`).
+    pub prompt_cache: bool,
 }
 
 impl LocalConfig {
@@ -71,6 +76,7 @@ impl LocalConfig {
                 max_questions: 3,
                 max_len: 80,
             },
+            prompt_cache: true,
         }
     }
 }
@@ -125,17 +131,19 @@ pub fn check_gguf(path: &Path) -> Result<(), ModelError> {
 
 const BATCH: usize = 512;
 
-/// Feeds the prompt to the context in batches; logits only for the last token.
+/// Feeds `tokens[from..]` to the context in batches at their positions (the context
+/// already holds `tokens[..from]`); logits only for the last token.
 fn decode_prompt(
     ctx: &mut LlamaContext<'_>,
     batch: &mut LlamaBatch,
     tokens: &[LlamaToken],
+    from: usize,
 ) -> Result<(), ModelError> {
     let last = tokens.len().saturating_sub(1);
-    for (chunk_i, chunk) in tokens.chunks(BATCH).enumerate() {
+    for (chunk_i, chunk) in tokens[from..].chunks(BATCH).enumerate() {
         batch.clear();
         for (j, tok) in chunk.iter().enumerate() {
-            let pos = chunk_i * BATCH + j;
+            let pos = from + chunk_i * BATCH + j;
             batch
                 .add(*tok, pos as i32, &[0], pos == last)
                 .map_err(|e| fatal(format!("The embedded model's batch failed: {e}.")))?;
@@ -167,13 +175,45 @@ struct Loaded {
     tok_env: llguidance::toktrie::TokEnv,
 }
 
-/// A GGUF model loaded in this process.
+/// The context kept between requests, and the prompt tokens its KV cache holds
+/// (positions `0..tokens.len()`, each decoded in a batch that starts at a multiple of
+/// `BATCH`).
+struct Cached<'m> {
+    ctx: LlamaContext<'m>,
+    tokens: Vec<LlamaToken>,
+}
+
+/// What one generation cost, beyond the usage a server would report.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GenerationStats {
+    /// Tokens in the prompt.
+    pub prompt_tokens: usize,
+    /// Prompt tokens decoded: all of them without the prompt cache, else those after the
+    /// prefix the kept context already held.
+    pub decoded_tokens: usize,
+    /// From the request to the first generated token (prompt decoding included).
+    pub time_to_first_token: Duration,
+    /// From the request to the end of the reply.
+    pub total: Duration,
+}
+
+/// A request to the thread that owns the model.
+enum Job {
+    Generate(
+        Box<ChatRequest>,
+        mpsc::Sender<Result<(ChatResponse, GenerationStats), ModelError>>,
+    ),
+    Speed(usize, usize, mpsc::Sender<Result<Speed, ModelError>>),
+}
+
+/// A GGUF model loaded in this process. The model and its kept context live on one
+/// thread of their own (llama.cpp contexts are not `Send`), which serves one request at
+/// a time; clones share it.
 #[derive(Clone)]
 pub struct LocalBackend {
     cfg: LocalConfig,
     name: String,
-    // One generation at a time: llama.cpp contexts are not shared between threads.
-    loaded: Arc<Mutex<Loaded>>,
+    jobs: mpsc::Sender<Job>,
 }
 
 impl std::fmt::Debug for LocalBackend {
@@ -184,107 +224,224 @@ impl std::fmt::Debug for LocalBackend {
     }
 }
 
+fn stopped() -> ModelError {
+    fatal("The embedded model stopped.".into())
+}
+
+/// Runs one job, turning a panic inside llama.cpp's glue into an error, so that one bad
+/// request does not end the model's thread (the kept context is dropped with it).
+fn guarded<T>(f: impl FnOnce() -> Result<T, ModelError>) -> Result<T, ModelError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|_| {
+        Err(fatal(
+            "The embedded model failed on this request (it panicked); it starts afresh on the next.".into(),
+        ))
+    })
+}
+
 impl LocalBackend {
     /// Loads the model file (blocking; seconds for small models).
     pub fn load(cfg: LocalConfig) -> Result<Self, ModelError> {
         check_gguf(&cfg.path)?;
         let backend = llama_backend()?;
-        let model = LlamaModel::load_from_file(backend, &cfg.path, &LlamaModelParams::default()).map_err(|e| {
-            fatal(format!(
-                "The model file {} could not be loaded ({e}): it may be damaged; fetch it again or pass another --gguf.",
-                cfg.path.display()
-            ))
-        })?;
-        let template = model.chat_template(None).ok();
-        let tok_env = LlamaSampler::llguidance_tok_env(&model);
+        let (jobs, inbox) = mpsc::channel::<Job>();
+        let (ready_tx, ready) = mpsc::channel::<Result<(), ModelError>>();
+        let worker_cfg = cfg.clone();
+        std::thread::Builder::new()
+            .name("rap-embedded-model".into())
+            .spawn(move || {
+                let model = match LlamaModel::load_from_file(backend, &worker_cfg.path, &LlamaModelParams::default()) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(fatal(format!(
+                            "The model file {} could not be loaded ({e}): it may be damaged; fetch it again or pass another --gguf.",
+                            worker_cfg.path.display()
+                        ))));
+                        return;
+                    }
+                };
+                let loaded = Loaded {
+                    template: model.chat_template(None).ok(),
+                    tok_env: LlamaSampler::llguidance_tok_env(&model),
+                    model,
+                };
+                let _ = ready_tx.send(Ok(()));
+                serve(&worker_cfg, &loaded, inbox);
+            })
+            .map_err(|e| fatal(format!("The embedded model's thread could not start: {e}.")))?;
+        ready.recv().map_err(|_| stopped())??;
         let name = cfg
             .path
             .file_name()
             .map_or_else(|| "model".into(), |f| f.to_string_lossy().to_string());
-        Ok(LocalBackend {
-            cfg,
-            name,
-            loaded: Arc::new(Mutex::new(Loaded {
-                model,
-                template,
-                tok_env,
-            })),
-        })
+        Ok(LocalBackend { cfg, name, jobs })
     }
 
     /// Runs one request to the end (blocking).
     pub fn generate(&self, request: &ChatRequest) -> Result<ChatResponse, ModelError> {
-        let loaded = lock(&self.loaded);
-        let prompt = render_prompt(&loaded, request)?;
-        let model = &loaded.model;
-        let tokens = model.vocab().tokenize(prompt.as_bytes(), true, true);
-        let max_new = request.max_tokens.unwrap_or(self.cfg.max_tokens);
-        let n_ctx = self.cfg.ctx_size;
-        // In u64: a token limit near u32::MAX must not overflow.
-        if tokens.len() as u64 + u64::from(max_new) > u64::from(n_ctx) {
-            return Err(fatal(format!(
-                "The prompt has {} tokens and the reply may need {max_new}, more than the embedded model's context of {n_ctx}: raise --ctx-size or use the compact strategy.",
-                tokens.len()
-            )));
-        }
-        let threads = thread_count(self.cfg.threads);
-        let params = LlamaContextParams::default()
-            .with_n_ctx(NonZeroU32::new(n_ctx))
-            .with_n_batch(BATCH as u32)
-            .with_n_threads(threads)
-            .with_n_threads_batch(threads);
-        let backend = llama_backend()?;
-        let mut ctx = model.new_context(backend, params).map_err(|e| {
-            fatal(format!(
-                "The embedded model could not make a context of {n_ctx} tokens: {e}."
-            ))
-        })?;
+        self.generate_with_stats(request).map(|(r, _)| r)
+    }
 
-        let mut batch = LlamaBatch::new(BATCH, 1);
-        decode_prompt(&mut ctx, &mut batch, &tokens)?;
+    /// Runs one request to the end (blocking), with what it cost.
+    pub fn generate_with_stats(
+        &self,
+        request: &ChatRequest,
+    ) -> Result<(ChatResponse, GenerationStats), ModelError> {
+        let (tx, rx) = mpsc::channel();
+        self.jobs
+            .send(Job::Generate(Box::new(request.clone()), tx))
+            .map_err(|_| stopped())?;
+        rx.recv().map_err(|_| stopped())?
+    }
 
-        let schema = match &request.format {
-            // The reply schema with this model's bounds, sized so that a reply fits in
-            // `max_tokens`: a reply cut off at the limit is never taken as final.
-            ReplyFormat::JsonSchema { name, .. } if name == REPLY_SCHEMA_NAME => {
-                reply_schema(self.cfg.bounds)
-            }
-            ReplyFormat::JsonSchema { schema, .. } => schema.clone(),
-            // Free text from a tiny model rarely parses: always hold it to the reply shape.
-            _ => reply_schema(self.cfg.bounds),
-        };
-        let mut sampler = constrained_sampler(&loaded.tok_env, schema, request.temperature)?;
-
-        let mut out = Vec::new();
-        let mut generated = 0u32;
-        let mut finish = "length";
-        while generated < max_new {
-            let token = sampler.sample(&ctx, batch.n_tokens() - 1);
-            if model.vocab().is_eog(token) {
-                finish = "stop";
-                break;
-            }
-            out.extend(model.vocab().token_to_piece(token, false, None));
-            decode_one(&mut ctx, &mut batch, token, tokens.len() + generated as usize)?;
-            generated += 1;
-        }
-        Ok(ChatResponse {
-            text: String::from_utf8_lossy(&out).into_owned(),
-            usage: Usage {
-                prompt_tokens: tokens.len() as u64,
-                completion_tokens: u64::from(generated),
-            },
-            usage_estimated: false,
-            finish_reason: Some(finish.into()),
-        })
+    /// Measures prompt and generation speed on `n_prompt` and `n_gen` tokens.
+    pub fn speed(&self, n_prompt: usize, n_gen: usize) -> Result<Speed, ModelError> {
+        let (tx, rx) = mpsc::channel();
+        self.jobs
+            .send(Job::Speed(n_prompt, n_gen, tx))
+            .map_err(|_| stopped())?;
+        rx.recv().map_err(|_| stopped())?
     }
 }
 
-/// The loaded model, also after a generation panicked while holding it: what it guards
-/// (the weights, the template, the tokenizer) is only read, and each generation makes its
-/// own context, so a panic in one must not disable the model for the rest of a run.
-fn lock<T>(loaded: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    loaded.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+/// The model's thread: one job at a time until every handle is dropped.
+fn serve(cfg: &LocalConfig, loaded: &Loaded, inbox: mpsc::Receiver<Job>) {
+    let mut cache: Option<Cached<'_>> = None;
+    for job in inbox {
+        match job {
+            Job::Generate(request, reply) => {
+                let result = guarded(|| generate_in(cfg, loaded, &mut cache, &request));
+                if result.is_err() {
+                    cache = None;
+                }
+                let _ = reply.send(result);
+            }
+            Job::Speed(n_prompt, n_gen, reply) => {
+                let _ = reply.send(guarded(|| speed_in(cfg, loaded, n_prompt, n_gen)));
+            }
+        }
+    }
+}
+
+/// The length of the common prefix of two token lists.
+fn common_prefix(a: &[LlamaToken], b: &[LlamaToken]) -> usize {
+    a.iter().zip(b).take_while(|(x, y)| x == y).count()
+}
+
+fn new_context<'m>(
+    cfg: &LocalConfig,
+    model: &'m LlamaModel,
+    n_ctx: u32,
+) -> Result<LlamaContext<'m>, ModelError> {
+    let threads = thread_count(cfg.threads);
+    let params = LlamaContextParams::default()
+        .with_n_ctx(NonZeroU32::new(n_ctx))
+        .with_n_batch(BATCH as u32)
+        .with_n_threads(threads)
+        .with_n_threads_batch(threads);
+    model.new_context(llama_backend()?, params).map_err(|e| {
+        fatal(format!(
+            "The embedded model could not make a context of {n_ctx} tokens: {e}."
+        ))
+    })
+}
+
+fn generate_in<'m>(
+    cfg: &LocalConfig,
+    loaded: &'m Loaded,
+    cache: &mut Option<Cached<'m>>,
+    request: &ChatRequest,
+) -> Result<(ChatResponse, GenerationStats), ModelError> {
+    let started = Instant::now();
+    let prompt = render_prompt(loaded, request)?;
+    let model = &loaded.model;
+    let tokens = model.vocab().tokenize(prompt.as_bytes(), true, true);
+    let max_new = request.max_tokens.unwrap_or(cfg.max_tokens);
+    let n_ctx = cfg.ctx_size;
+    // In u64: a token limit near u32::MAX must not overflow.
+    if tokens.len() as u64 + u64::from(max_new) > u64::from(n_ctx) {
+        return Err(fatal(format!(
+            "The prompt has {} tokens and the reply may need {max_new}, more than the embedded model's context of {n_ctx}: raise --ctx-size or use the compact strategy.",
+            tokens.len()
+        )));
+    }
+    if tokens.is_empty() {
+        return Err(fatal("The prompt is empty.".into()));
+    }
+    // Reuse the kept context where it holds a prefix of this prompt: drop what follows
+    // and decode only the rest. The cut goes back to a batch boundary, and the previous
+    // reply is decoded again as prompt, so that every position is computed in the same
+    // batch as without the cache: llama.cpp's results depend slightly on the batch a
+    // token is decoded in, and greedy replies must not change with the cache. Where the
+    // cache cannot be cut (a model whose memory cannot drop a tail), it starts afresh.
+    let (mut ctx, mut keep) = match cache.take().filter(|_| cfg.prompt_cache) {
+        Some(Cached { ctx, tokens: held }) => {
+            let keep = common_prefix(&held, &tokens).min(tokens.len() - 1);
+            (ctx, keep / BATCH * BATCH)
+        }
+        None => (new_context(cfg, model, n_ctx)?, 0),
+    };
+    if keep > 0 {
+        let cut = u32::try_from(keep)
+            .ok()
+            .and_then(|k| ctx.clear_kv_cache_seq(Some(0), Some(k), None).ok());
+        if cut != Some(true) {
+            ctx.clear_kv_cache();
+            keep = 0;
+        }
+    } else {
+        ctx.clear_kv_cache();
+    }
+
+    let mut batch = LlamaBatch::new(BATCH, 1);
+    decode_prompt(&mut ctx, &mut batch, &tokens, keep)?;
+
+    let schema = match &request.format {
+        // The reply schema with this model's bounds, sized so that a reply fits in
+        // `max_tokens`: a reply cut off at the limit is never taken as final.
+        ReplyFormat::JsonSchema { name, .. } if name == REPLY_SCHEMA_NAME => reply_schema(cfg.bounds),
+        ReplyFormat::JsonSchema { schema, .. } => schema.clone(),
+        // Free text from a tiny model rarely parses: always hold it to the reply shape.
+        _ => reply_schema(cfg.bounds),
+    };
+    let mut sampler = constrained_sampler(&loaded.tok_env, schema, request.temperature)?;
+
+    let mut out = Vec::new();
+    let mut generated: Vec<LlamaToken> = Vec::new();
+    let mut first_token = None;
+    let mut finish = "length";
+    while generated.len() < max_new as usize {
+        let token = sampler.sample(&ctx, batch.n_tokens() - 1);
+        first_token.get_or_insert_with(|| started.elapsed());
+        if model.vocab().is_eog(token) {
+            finish = "stop";
+            break;
+        }
+        out.extend(model.vocab().token_to_piece(token, false, None));
+        decode_one(&mut ctx, &mut batch, token, tokens.len() + generated.len())?;
+        generated.push(token);
+    }
+    let stats = GenerationStats {
+        prompt_tokens: tokens.len(),
+        decoded_tokens: tokens.len() - keep,
+        time_to_first_token: first_token.unwrap_or_else(|| started.elapsed()),
+        total: started.elapsed(),
+    };
+    let completion_tokens = generated.len() as u64;
+    if cfg.prompt_cache {
+        *cache = Some(Cached { ctx, tokens });
+    }
+    Ok((
+        ChatResponse {
+            text: String::from_utf8_lossy(&out).into_owned(),
+            usage: Usage {
+                prompt_tokens: stats.prompt_tokens as u64,
+                completion_tokens,
+            },
+            usage_estimated: false,
+            finish_reason: Some(finish.into()),
+        },
+        stats,
+    ))
 }
 
 /// llama.cpp's thread count: at least one, and within its `int`.
@@ -304,59 +461,43 @@ pub struct Speed {
     pub constrained_gen_tps: f64,
 }
 
-impl LocalBackend {
-    /// Measures prompt and generation speed on `n_prompt` and `n_gen` tokens.
-    pub fn speed(&self, n_prompt: usize, n_gen: usize) -> Result<Speed, ModelError> {
-        let loaded = lock(&self.loaded);
-        let model = &loaded.model;
-        let backend = llama_backend()?;
-        let threads = thread_count(self.cfg.threads);
-        let context = || {
-            let params = LlamaContextParams::default()
-                .with_n_ctx(NonZeroU32::new((n_prompt + n_gen + 16) as u32))
-                .with_n_batch(BATCH as u32)
-                .with_n_threads(threads)
-                .with_n_threads_batch(threads);
-            model
-                .new_context(backend, params)
-                .map_err(|e| fatal(format!("The speed test could not make a context: {e}.")))
-        };
-        // A prompt of ordinary tokens: a sentence repeated to length.
-        let text = "The robot moves to the kitchen, opens the refrigerator and takes two eggs. "
-            .repeat(n_prompt / 8 + 1);
-        let mut tokens = model.vocab().tokenize(text.as_bytes(), false, false);
-        tokens.truncate(n_prompt);
-        let mut batch = LlamaBatch::new(BATCH, 1);
+fn speed_in(cfg: &LocalConfig, loaded: &Loaded, n_prompt: usize, n_gen: usize) -> Result<Speed, ModelError> {
+    let model = &loaded.model;
+    let n_ctx = (n_prompt + n_gen + 16) as u32;
+    // A prompt of ordinary tokens: a sentence repeated to length.
+    let text = "The robot moves to the kitchen, opens the refrigerator and takes two eggs. "
+        .repeat(n_prompt / 8 + 1);
+    let mut tokens = model.vocab().tokenize(text.as_bytes(), false, false);
+    tokens.truncate(n_prompt);
+    let mut batch = LlamaBatch::new(BATCH, 1);
 
-        let mut ctx = context()?;
-        let t = std::time::Instant::now();
-        decode_prompt(&mut ctx, &mut batch, &tokens)?;
-        let prompt_tps = tokens.len() as f64 / t.elapsed().as_secs_f64();
-        let gen_tps = timed_generation(
-            &mut ctx,
-            &mut batch,
-            &mut LlamaSampler::greedy(),
-            tokens.len(),
-            n_gen,
-        )?;
+    let mut ctx = new_context(cfg, model, n_ctx)?;
+    let t = Instant::now();
+    decode_prompt(&mut ctx, &mut batch, &tokens, 0)?;
+    let prompt_tps = tokens.len() as f64 / t.elapsed().as_secs_f64();
+    let gen_tps = timed_generation(
+        &mut ctx,
+        &mut batch,
+        &mut LlamaSampler::greedy(),
+        tokens.len(),
+        n_gen,
+    )?;
 
-        // Again from the same prompt, with a reply schema loose enough not to end early.
-        let mut ctx = context()?;
-        decode_prompt(&mut ctx, &mut batch, &tokens)?;
-        let bounds = ReplyBounds {
-            max_steps: 64,
-            max_questions: 8,
-            max_len: 400,
-        };
-        let mut constrained = constrained_sampler(&loaded.tok_env, reply_schema(bounds), 0.0)?;
-        let constrained_gen_tps =
-            timed_generation(&mut ctx, &mut batch, &mut constrained, tokens.len(), n_gen)?;
-        Ok(Speed {
-            prompt_tps,
-            gen_tps,
-            constrained_gen_tps,
-        })
-    }
+    // Again from the same prompt, with a reply schema loose enough not to end early.
+    let mut ctx = new_context(cfg, model, n_ctx)?;
+    decode_prompt(&mut ctx, &mut batch, &tokens, 0)?;
+    let bounds = ReplyBounds {
+        max_steps: 64,
+        max_questions: 8,
+        max_len: 400,
+    };
+    let mut constrained = constrained_sampler(&loaded.tok_env, reply_schema(bounds), 0.0)?;
+    let constrained_gen_tps = timed_generation(&mut ctx, &mut batch, &mut constrained, tokens.len(), n_gen)?;
+    Ok(Speed {
+        prompt_tps,
+        gen_tps,
+        constrained_gen_tps,
+    })
 }
 
 /// Generates `n` tokens after position `start` and returns tokens per second.
@@ -367,7 +508,7 @@ fn timed_generation(
     start: usize,
     n: usize,
 ) -> Result<f64, ModelError> {
-    let t = std::time::Instant::now();
+    let t = Instant::now();
     for i in 0..n {
         let token = sampler.sample(ctx, batch.n_tokens() - 1);
         decode_one(ctx, batch, token, start + i)?;
@@ -464,20 +605,14 @@ impl Model for LocalBackend {
 
 #[cfg(test)]
 mod tests {
-    use super::{lock, thread_count};
-    use std::sync::{Arc, Mutex};
+    use super::{common_prefix, guarded, thread_count};
+    use llama_cpp_2::token::LlamaToken;
 
     #[test]
-    fn a_panic_while_generating_does_not_disable_the_model() {
-        let m = Arc::new(Mutex::new(7));
-        let held = m.clone();
-        let _ = std::thread::spawn(move || {
-            let _guard = held.lock().unwrap();
-            panic!("a generation panicked");
-        })
-        .join();
-        assert!(m.is_poisoned());
-        assert_eq!(*lock(&m), 7, "the next generation still gets the model");
+    fn a_panic_while_generating_becomes_an_error() {
+        let r: Result<u8, _> = guarded(|| panic!("a generation panicked"));
+        assert!(r.unwrap_err().message.contains("starts afresh"));
+        assert_eq!(guarded(|| Ok(7)).unwrap(), 7);
     }
 
     #[test]
@@ -485,5 +620,13 @@ mod tests {
         assert_eq!(thread_count(0), 1);
         assert_eq!(thread_count(4), 4);
         assert_eq!(thread_count(u32::MAX), 1024);
+    }
+
+    #[test]
+    fn common_prefixes() {
+        let t = |v: &[i32]| v.iter().map(|&x| LlamaToken(x)).collect::<Vec<_>>();
+        assert_eq!(common_prefix(&t(&[1, 2, 3]), &t(&[1, 2, 4, 5])), 2);
+        assert_eq!(common_prefix(&t(&[]), &t(&[1])), 0);
+        assert_eq!(common_prefix(&t(&[1, 2]), &t(&[1, 2])), 2);
     }
 }

@@ -321,3 +321,61 @@ fn the_setup_script_checks_the_same_hash() {
     );
     assert!(script.contains(rap_local::DEFAULT_MODEL_FILE));
 }
+
+/// The prompt cache: the second request of a chat decodes only what follows the part of
+/// the first it shares (back to a batch boundary), and greedy replies are the same as
+/// without the cache.
+#[test]
+fn the_prompt_cache_decodes_less_and_changes_no_reply() {
+    let path = default_model_path();
+    let load = |cache: bool| {
+        let mut cfg = LocalConfig::new(&path);
+        cfg.prompt_cache = cache;
+        LocalBackend::load(cfg).unwrap()
+    };
+    let (off, on) = (load(false), load(true));
+    // The compact strategy's first request, then the same chat with an answer: the
+    // second prompt starts with the first.
+    let (session, _) = Session::new(SessionConfig {
+        strategy: rap_core::Strategy::Compact,
+        ..SessionConfig::new("Make scrambled egg.")
+    });
+    let rap_core::Action::CallModel(mut first) = session.next_action() else {
+        panic!()
+    };
+    first.max_tokens = Some(48);
+    let mut second = first.clone();
+    let padding = "The robot may use any pan in the kitchen. ".repeat(80);
+    second.messages[0].content.push_str(&padding);
+    let mut third = second.clone();
+    third
+        .messages
+        .push(ChatMessage::new(Role::Assistant, "{\"plan\": []}"));
+    third
+        .messages
+        .push(ChatMessage::new(Role::User, "The eggs are in the fridge."));
+    let mut replies = Vec::new();
+    for m in [&off, &on] {
+        let mut texts = Vec::new();
+        let mut decoded = Vec::new();
+        for req in [&first, &second, &third] {
+            let (r, st) = m.generate_with_stats(req).unwrap();
+            assert_eq!(st.prompt_tokens as u64, r.usage.prompt_tokens);
+            texts.push(r.text);
+            decoded.push((st.prompt_tokens, st.decoded_tokens));
+        }
+        replies.push((texts, decoded));
+    }
+    let (off_texts, off_decoded) = &replies[0];
+    let (on_texts, on_decoded) = &replies[1];
+    assert_eq!(off_texts, on_texts, "greedy replies do not depend on the cache");
+    assert!(off_decoded.iter().all(|(p, d)| p == d), "{off_decoded:?}");
+    // The second prompt shares the first one's start; the third the whole second.
+    let (p2, d2) = on_decoded[1];
+    let (p3, d3) = on_decoded[2];
+    assert!(d2 < p2 && d3 < p3, "{on_decoded:?}");
+    assert!(
+        p3 - d3 >= (on_decoded[1].0 / 512) * 512,
+        "reused up to a batch boundary: {on_decoded:?}"
+    );
+}
