@@ -2,10 +2,14 @@
 //! every request after a fixed delay: requests per second against `--concurrency`, next to
 //! the ideal concurrency / delay.
 //!
-//! `cargo bench -p rap-cli --bench concurrency [-- --delay-ms 200 --trials 4]`
+//! `cargo bench -p rap-cli --bench concurrency [-- --delay-ms 200 --trials 4 | --runs 1000]`
+//! (`--runs N`: enough trials for at least N runs; the shared scenarios make 12 runs a
+//! trial).
 
 use serde_json::{Value, json};
 use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 use wiremock::matchers::method;
 use wiremock::{Mock, MockServer, Request, Respond, ResponseTemplate};
@@ -13,10 +17,13 @@ use wiremock::{Mock, MockServer, Request, Respond, ResponseTemplate};
 const ASK: &str = "a) RAP\n[{\"ACTION\":\"MOVE\",\"OBJECT\":\"kitchen\",\"ROBOT POSITION\":\"living room\",\"GRIPPER_L\":null,\"GRIPPER_R\":null}]\nb) Analysis\nThe place is unknown.\nc) Questions\n1. Where is it kept?\n";
 const DONE: &str = "a) RAP\n[{\"ACTION\":\"MOVE\",\"OBJECT\":\"kitchen\",\"ROBOT POSITION\":\"living room\",\"GRIPPER_L\":null,\"GRIPPER_R\":null}]\nb) Analysis\nnone\nc) Questions\nnone\n";
 
-struct Delayed(Duration);
+/// Answers after the delay and counts requests (the server's own recording would cost
+/// time and memory at a thousand runs).
+struct Delayed(Duration, Arc<AtomicUsize>);
 
 impl Respond for Delayed {
     fn respond(&self, req: &Request) -> ResponseTemplate {
+        self.1.fetch_add(1, Ordering::Relaxed);
         let body: Value = serde_json::from_slice(&req.body).unwrap_or(Value::Null);
         let text = if body["messages"].to_string().contains("MASTER answers") {
             DONE
@@ -42,7 +49,12 @@ fn arg(name: &str, default: u64) -> u64 {
 #[tokio::main]
 async fn main() {
     let delay = Duration::from_millis(arg("--delay-ms", 200));
-    let trials = arg("--trials", 4);
+    let runs_wanted = arg("--runs", 0);
+    let trials = if runs_wanted > 0 {
+        runs_wanted.div_ceil(12)
+    } else {
+        arg("--trials", 4)
+    };
     let scenarios = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/scenarios");
     println!(
         "delay {} ms per request; {} trials of each scenario in ../shared/scenarios",
@@ -53,10 +65,11 @@ async fn main() {
         "{:>11} {:>9} {:>8} {:>10} {:>10} {:>8}",
         "concurrency", "requests", "runs", "requests/s", "ideal/s", "of ideal"
     );
-    for k in [1u32, 2, 4, 8, 16, 32] {
-        let server = MockServer::start().await;
+    for k in [1u32, 2, 4, 8, 16, 32, 64] {
+        let server = MockServer::builder().disable_request_recording().start().await;
+        let count = Arc::new(AtomicUsize::new(0));
         Mock::given(method("POST"))
-            .respond_with(Delayed(delay))
+            .respond_with(Delayed(delay, count.clone()))
             .mount(&server)
             .await;
         let dir = std::env::temp_dir().join(format!("rap-bench-{}-{k}", std::process::id()));
@@ -84,7 +97,7 @@ async fn main() {
             .unwrap();
         let secs = t.elapsed().as_secs_f64();
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let requests = server.received_requests().await.unwrap().len();
+        let requests = count.load(Ordering::Relaxed);
         let runs = 6 * trials * 2;
         let rate = requests as f64 / secs;
         let ideal = f64::from(k) / delay.as_secs_f64();

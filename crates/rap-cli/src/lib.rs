@@ -6,6 +6,7 @@
 pub mod check_cmd;
 pub mod console;
 pub mod log;
+pub mod merge_cmd;
 pub mod model_args;
 pub mod plan_cmd;
 pub mod render;
@@ -38,6 +39,8 @@ pub enum Command {
     Run(Box<run_cmd::RunArgs>),
     /// Report the runs in a results database (JSON, Markdown, HTML).
     Report(ReportArgs),
+    /// Join results databases of the same settings (the shards of one experiment).
+    Merge(merge_cmd::MergeArgs),
     /// Run the world check on a plan: steps that cannot work as written, facts assumed.
     Check(check_cmd::CheckArgs),
 }
@@ -174,6 +177,7 @@ pub fn run() -> i32 {
         Command::Plan(args) => block_on(plan_cmd::plan(*args)),
         Command::Run(args) => block_on(run_cmd::run(*args)),
         Command::Report(args) => report(&args),
+        Command::Merge(args) => merge_cmd::run(&args),
         Command::Check(args) => check_cmd::run(&args),
     }
 }

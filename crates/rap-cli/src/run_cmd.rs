@@ -8,10 +8,10 @@ use crate::{Fail, read_profile};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use rap_core::eval_tasks::{EvalTask, parse_ambik, parse_introplan};
-use rap_core::score::score;
+use rap_core::score::score_with;
 use rap_core::{
     Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Scenario, Session,
-    SessionConfig, Strategy, drive,
+    SessionConfig, SimulatedPerson, Strategy, drive,
 };
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -49,6 +49,10 @@ pub struct RunArgs {
     /// Run again the runs stored as failed.
     #[arg(long)]
     pub retry_failed: bool,
+    /// Do only shard K of N (`--shard 2/3`): every N-th job of the whole experiment, so
+    /// that N processes on N machines share it; join their databases with `rap merge`.
+    #[arg(long, value_name = "K/N", value_parser = parse_shard)]
+    pub shard: Option<(u32, u32)>,
     /// Limits.
     #[command(flatten)]
     pub budget: BudgetArgs,
@@ -61,6 +65,20 @@ pub struct RunArgs {
     /// The model and how to reach it.
     #[command(flatten)]
     pub model: ModelArgs,
+}
+
+/// Reads `K/N` with 1 ≤ K ≤ N.
+fn parse_shard(s: &str) -> Result<(u32, u32), String> {
+    let bad = || format!("'{s}' is not a shard: write K/N with 1 <= K <= N, e.g. 2/3");
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n): (u32, u32) = (
+        k.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if k == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
 }
 
 /// Loads every task the arguments name, `--limit` applied per source.
@@ -130,6 +148,8 @@ pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, Fail> {
 #[derive(Debug, Clone)]
 struct Job {
     task: Arc<EvalTask>,
+    /// The task's simulated person, shared by its jobs.
+    person: Arc<SimulatedPerson>,
     experiment: u8,
     strategy: Strategy,
     trial: u32,
@@ -176,7 +196,7 @@ async fn run_one(
             },
         )
     } else {
-        (s.command.clone(), Box::new(s.person()), budget)
+        (s.command.clone(), Box::new((*job.person).clone()), budget)
     };
     let cfg = SessionConfig {
         command: command.clone(),
@@ -229,7 +249,7 @@ fn fail_outcome(mut o: Outcome, why: String) -> Outcome {
 
 fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log: String) -> RunRecord {
     let task = &job.task;
-    let sc = score(&task.scenario, &outcome);
+    let sc = score_with(&task.scenario, &job.person, &outcome);
     let asked = !outcome.questions.is_empty();
     RunRecord {
         scenario: task.scenario.id.clone(),
@@ -307,7 +327,10 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
         .map(|(k, _)| k)
         .collect();
     let mut jobs = Vec::new();
+    let mut all_jobs = 0u32;
     for task in tasks.into_iter().map(Arc::new) {
+        // Built once per task: compiling its patterns per run was a cost of every run.
+        let person = Arc::new(task.scenario.person());
         for strategy in strategies(&args.strategy) {
             for trial in 1..=args.trials {
                 for experiment in [1u8, 2] {
@@ -316,10 +339,18 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
                     }
                     let job = Job {
                         task: task.clone(),
+                        person: person.clone(),
                         experiment,
                         strategy,
                         trial,
                     };
+                    // The shard is taken from the whole experiment's job list, before
+                    // what is stored is skipped, so every process splits it alike.
+                    let index = all_jobs;
+                    all_jobs += 1;
+                    if args.shard.is_some_and(|(k, n)| index % n != k - 1) {
+                        continue;
+                    }
                     if !skip.contains(&job.key()) {
                         jobs.push(job);
                     }
@@ -327,6 +358,10 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
             }
         }
     }
+    // Experiment 1 first: its runs take several requests one after another, so started
+    // late they would leave the other slots idle at the end (a stable sort keeps the
+    // order within each experiment).
+    jobs.sort_by_key(|j| j.experiment);
     let already = skip.len();
     if jobs.is_empty() {
         eprintln!(

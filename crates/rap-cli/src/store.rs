@@ -256,8 +256,9 @@ impl Store {
         rows.collect::<Result<_, _>>().map_err(|e| e.to_string())
     }
 
-    /// Stores a run; a failed run stored earlier under the same key is replaced.
-    pub fn put(&self, rec: &RunRecord) -> Result<(), String> {
+    /// Stores a run; a failed run stored earlier under the same key is replaced. Says
+    /// whether anything was written (not when a finished run holds the key).
+    pub fn put(&self, rec: &RunRecord) -> Result<bool, String> {
         let json = serde_json::to_string(rec).map_err(|e| e.to_string())?;
         self.conn
             .execute(
@@ -275,7 +276,7 @@ impl Store {
                     json
                 ],
             )
-            .map(|_| ())
+            .map(|n| n > 0)
             .map_err(|e| e.to_string())
     }
 

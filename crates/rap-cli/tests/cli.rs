@@ -1993,7 +1993,11 @@ async fn ask_and_questions_per_round_decide_what_reaches_the_person() {
             .collect();
         assert_eq!(texts, asked, "{extra:?}");
     }
-    for bad in [["--ask", "most"], ["--prompt-cache", "maybe"], ["--importance", "yes"]] {
+    for bad in [
+        ["--ask", "most"],
+        ["--prompt-cache", "maybe"],
+        ["--importance", "yes"],
+    ] {
         let mut a = args(&["plan", "Make tea."]);
         a.extend(args(&bad));
         let out = rap(a, "", vec![]).await;
@@ -2007,4 +2011,95 @@ async fn ask_and_questions_per_round_decide_what_reaches_the_person() {
     )
     .await;
     assert_eq!(out.status.code(), Some(2));
+}
+
+#[tokio::test]
+async fn shards_split_an_experiment_and_merge_joins_them() {
+    let server = content_server(0).await;
+    let dir = temp_dir("shards");
+    let base = format!("{}/v1", server.uri());
+    let run = |db: &Path, extra: &[&str]| {
+        let mut a = args(&["run", &shared_scenarios(), "--limit", "3", "--trials", "2"]);
+        a.extend(args(&[
+            "--db",
+            db.to_str().unwrap(),
+            "--sessions",
+            dir.join("s").to_str().unwrap(),
+        ]));
+        a.extend(args(&["--base-url", &base, "--model", "m", "--retries", "0"]));
+        a.extend(args(extra));
+        a
+    };
+    let whole = dir.join("whole.sqlite");
+    assert!(rap(run(&whole, &[]), "", vec![]).await.status.success());
+    let shards: Vec<PathBuf> = (1..=3).map(|k| dir.join(format!("shard{k}.sqlite"))).collect();
+    for (k, db) in shards.iter().enumerate() {
+        let out = rap(run(db, &["--shard", &format!("{}/3", k + 1)]), "", vec![]).await;
+        assert!(out.status.success(), "{}", stderr(&out));
+    }
+    let key = |r: &Value| {
+        format!(
+            "{}|{}|{}|{}",
+            r["scenario"], r["experiment"], r["strategy"], r["trial"]
+        )
+    };
+    let keys = |db: &Path| {
+        report_json(db)
+            .iter()
+            .map(key)
+            .collect::<std::collections::BTreeSet<_>>()
+    };
+    let parts: Vec<_> = shards.iter().map(|d| keys(d)).collect();
+    assert!(
+        parts.iter().all(|p| !p.is_empty()),
+        "every shard has work: {parts:?}"
+    );
+    assert_eq!(
+        parts.iter().map(|p| p.len()).sum::<usize>(),
+        keys(&whole).len(),
+        "no run in two shards"
+    );
+    let all = dir.join("all.sqlite");
+    let mut a = args(&["merge"]);
+    a.extend(shards.iter().map(|p| p.display().to_string()));
+    a.extend(args(&["-o", all.to_str().unwrap()]));
+    let out = rap(a.clone(), "", vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(
+        keys(&all),
+        keys(&whole),
+        "the merged shards are the whole experiment"
+    );
+    // Merging again doubles nothing.
+    let again = rap(a, "", vec![]).await;
+    assert!(stderr(&again).contains("0 runs added"), "{}", stderr(&again));
+    assert_eq!(report_json(&all).len(), keys(&whole).len());
+    // A database of other settings is refused, before anything is written.
+    let other = dir.join("other.sqlite");
+    assert!(
+        rap(run(&other, &["--max-rounds", "2"]), "", vec![])
+            .await
+            .status
+            .success()
+    );
+    let mixed = dir.join("mixed.sqlite");
+    let out = rap(
+        args(&[
+            "merge",
+            shards[0].to_str().unwrap(),
+            other.to_str().unwrap(),
+            "-o",
+            mixed.to_str().unwrap(),
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("other settings"), "{}", stderr(&out));
+    assert!(!mixed.exists());
+    for bad in ["0/3", "4/3", "x"] {
+        let out = rap(run(&dir.join("bad.sqlite"), &["--shard", bad]), "", vec![]).await;
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+    }
 }

@@ -3,7 +3,7 @@
 
 use crate::plan::Plan;
 use crate::reply::Importance;
-use crate::scenario::{Scenario, pattern};
+use crate::scenario::{Scenario, SimulatedPerson, pattern};
 use crate::session::Outcome;
 use serde::{Deserialize, Serialize};
 
@@ -65,12 +65,17 @@ fn recall(scenario: &Scenario, importance: Importance, reflected: &[String]) -> 
 
 /// Scores a session. A failed session has no final plan, so nothing is reflected.
 pub fn score(scenario: &Scenario, outcome: &Outcome) -> Score {
+    score_with(scenario, &scenario.person(), outcome)
+}
+
+/// [`score`] with the scenario's person already built (a runner builds it once per
+/// scenario, not once per run).
+pub fn score_with(scenario: &Scenario, person: &SimulatedPerson, outcome: &Outcome) -> Score {
     let text = outcome
         .final_plan
         .as_ref()
         .map(Plan::to_json_text)
         .unwrap_or_default();
-    let person = scenario.person();
     let asked_facts: Vec<Vec<&str>> = outcome
         .questions
         .iter()
