@@ -6,9 +6,11 @@
 pub mod anthropic;
 pub mod http;
 pub mod openai;
+pub mod pool;
 pub mod wire;
 
 pub use anthropic::{AnthropicBackend, AnthropicConfig};
+pub use pool::Pool;
 
 use http::{Failure, RetryPolicy, Secret, Target, with_retries};
 use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError};

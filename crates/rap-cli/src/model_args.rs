@@ -27,9 +27,11 @@ pub struct ModelArgs {
     /// Which backend; default: a configured base URL or API key wins, else the embedded model.
     #[arg(long, env = "RAP_BACKEND", value_enum)]
     pub backend: Option<BackendKind>,
-    /// The API root of the server.
-    #[arg(long, env = "RAP_BASE_URL", value_name = "URL")]
-    pub base_url: Option<String>,
+    /// The API root of the server. Repeat it (or separate URLs by commas in
+    /// RAP_BASE_URL) for several servers of one model: each request goes to the least
+    /// busy, and moves on when one does not answer.
+    #[arg(long, env = "RAP_BASE_URL", value_name = "URL", value_delimiter = ',')]
+    pub base_url: Vec<String>,
     /// The model name; default: the server's first model (OpenAI: gpt-4o; Anthropic:
     /// claude-sonnet-4-5).
     #[arg(long, env = "RAP_MODEL")]
@@ -145,13 +147,38 @@ impl ModelArgs {
         }
         let has = |var: &str| key(var).is_some();
         let openai_key = self.api_key_env.as_deref().unwrap_or("OPENAI_API_KEY");
-        if self.base_url.as_deref().is_some_and(|u| !u.trim().is_empty()) || has(openai_key) {
+        if !self.base_urls().is_empty() || has(openai_key) {
             BackendKind::Openai
         } else if has("ANTHROPIC_API_KEY") {
             BackendKind::Anthropic
         } else {
             BackendKind::Local
         }
+    }
+
+    /// The base URLs given, blanks left out.
+    fn base_urls(&self) -> Vec<String> {
+        self.base_url
+            .iter()
+            .map(|u| u.trim().to_string())
+            .filter(|u| !u.is_empty())
+            .collect()
+    }
+
+    /// One backend per base URL (one with none given), pooled when there are several.
+    fn pooled<B: Model + 'static>(
+        &self,
+        make: impl Fn(Option<String>) -> Result<B, Fail>,
+    ) -> Result<Box<dyn Model>, Fail> {
+        let urls = self.base_urls();
+        if urls.len() <= 1 {
+            return Ok(Box::new(make(urls.into_iter().next())?));
+        }
+        let members = urls
+            .into_iter()
+            .map(|u| make(Some(u)).map(|b| Box::new(b) as Box<dyn Model>))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Box::new(rap_backends::Pool::new(members)))
     }
 
     fn retry(&self) -> RetryPolicy {
@@ -171,48 +198,59 @@ impl ModelArgs {
                     .api_key_env
                     .clone()
                     .unwrap_or_else(|| "OPENAI_API_KEY".into());
-                let base_url = self
-                    .base_url
-                    .clone()
-                    .filter(|u| !u.trim().is_empty())
+                let first_url = self
+                    .base_urls()
+                    .into_iter()
+                    .next()
                     .unwrap_or_else(|| OPENAI_URL.to_string());
-                let mut cfg = OpenAiConfig::new(base_url.trim(), self.model.clone().unwrap_or_default());
-                cfg.api_key = key(&key_env);
-                cfg.api_key_env = key_env;
-                cfg.stream = !self.no_stream;
-                cfg.timeout = timeout;
-                cfg.retry = self.retry();
-                let mut backend = OpenAiBackend::new(cfg).map_err(fail)?;
-                if backend.model().trim().is_empty() {
-                    if base_url.trim_end_matches('/') == OPENAI_URL {
-                        backend.set_model("gpt-4o");
+                let config = |url: &str, model: String| {
+                    let mut cfg = OpenAiConfig::new(url, model);
+                    cfg.api_key = key(&key_env);
+                    cfg.api_key_env = key_env.clone();
+                    cfg.stream = !self.no_stream;
+                    cfg.timeout = timeout;
+                    cfg.retry = self.retry();
+                    cfg
+                };
+                // The model: named, OpenAI's default, or the (first) server's first.
+                let mut model = self.model.clone().unwrap_or_default();
+                if model.trim().is_empty() {
+                    if first_url.trim_end_matches('/') == OPENAI_URL {
+                        model = "gpt-4o".into();
                     } else {
-                        let models = backend.list_models().await.map_err(fail)?;
+                        let probe = OpenAiBackend::new(config(&first_url, String::new())).map_err(fail)?;
+                        let models = probe.list_models().await.map_err(fail)?;
                         let first = models.first().ok_or_else(|| {
-                            Fail(2, format!("The server at {base_url} lists no models: choose one with --model (or RAP_MODEL)."))
+                            Fail(2, format!("The server at {first_url} lists no models: choose one with --model (or RAP_MODEL)."))
                         })?;
                         eprintln!("Using model '{first}', the server's first; choose another with --model.");
-                        backend.set_model(first.clone());
+                        model = first.clone();
                     }
                 }
-                Ok(Box::new(backend))
+                self.pooled(|url| {
+                    OpenAiBackend::new(config(url.as_deref().unwrap_or(OPENAI_URL), model.clone()))
+                        .map_err(fail)
+                })
             }
             BackendKind::Anthropic => {
                 let key_env = self
                     .api_key_env
                     .clone()
                     .unwrap_or_else(|| "ANTHROPIC_API_KEY".into());
-                let mut cfg =
-                    AnthropicConfig::new(self.model.clone().unwrap_or_else(|| "claude-sonnet-4-5".into()));
-                if let Some(url) = self.base_url.clone().filter(|u| !u.trim().is_empty()) {
-                    cfg.base_url = url.trim().to_string();
-                }
-                cfg.api_key = key(&key_env);
-                cfg.api_key_env = key_env;
-                cfg.stream = !self.no_stream;
-                cfg.timeout = timeout;
-                cfg.retry = self.retry();
-                Ok(Box::new(AnthropicBackend::new(cfg).map_err(fail)?))
+                self.pooled(|url| {
+                    let mut cfg = AnthropicConfig::new(
+                        self.model.clone().unwrap_or_else(|| "claude-sonnet-4-5".into()),
+                    );
+                    if let Some(url) = url {
+                        cfg.base_url = url;
+                    }
+                    cfg.api_key = key(&key_env);
+                    cfg.api_key_env = key_env.clone();
+                    cfg.stream = !self.no_stream;
+                    cfg.timeout = timeout;
+                    cfg.retry = self.retry();
+                    AnthropicBackend::new(cfg).map_err(fail)
+                })
             }
             BackendKind::Local => {
                 let mut cfg =

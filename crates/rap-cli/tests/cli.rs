@@ -2103,3 +2103,41 @@ async fn shards_split_an_experiment_and_merge_joins_them() {
         assert_eq!(out.status.code(), Some(2), "{bad}");
     }
 }
+
+#[tokio::test]
+async fn several_base_urls_share_the_work_and_a_dead_one_is_passed_over() {
+    let dead = {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        format!("http://127.0.0.1:{}/v1", l.local_addr().unwrap().port())
+    };
+    let sessions = temp_dir("pool");
+    // Both ways of naming them: the flag repeated, and commas in RAP_BASE_URL.
+    for by_env in [false, true] {
+        let (server, _) = fake_server(&[ROUND1, ROUND2], false).await;
+        let (flags, env) = if by_env {
+            (vec![], Some(format!("{dead},{}/v1", server.uri())))
+        } else {
+            (vec!["--base-url", dead.as_str(), "--base-url"], None)
+        };
+        let mut a = args(&[
+            "plan",
+            "Make scrambled egg.",
+            "--json",
+            "--model",
+            "m1",
+            "--retries",
+            "0",
+        ]);
+        a.extend(args(&["--sessions", sessions.to_str().unwrap()]));
+        a.extend(args(&flags));
+        if env.is_none() {
+            a.push(format!("{}/v1", server.uri()));
+        }
+        let vars = env.map(|e| vec![("RAP_BASE_URL", e)]).unwrap_or_default();
+        let out = rap(a, "In the fridge.\n3 minutes\n\n", vars).await;
+        assert!(out.status.success(), "{}", stderr(&out));
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["finished"], "nothing_missing", "{v}");
+        assert!(v["model"].as_str().unwrap().starts_with("2 servers: "), "{v}");
+    }
+}

@@ -620,3 +620,103 @@ fn retry_after_and_backoff() {
         "Retry-After is capped"
     );
 }
+
+/// Answers after a delay and counts what it was sent.
+struct Counted(Arc<AtomicUsize>, u16, Duration);
+
+impl Respond for Counted {
+    fn respond(&self, _: &Request) -> ResponseTemplate {
+        self.0.fetch_add(1, Ordering::SeqCst);
+        let r = ResponseTemplate::new(self.1).set_delay(self.2);
+        if self.1 == 200 {
+            r.set_body_json(completion("ok"))
+        } else {
+            r.set_body_string("{\"error\": {\"message\": \"down\"}}")
+        }
+    }
+}
+
+async fn counted_server(status: u16, delay_ms: u64) -> (MockServer, Arc<AtomicUsize>) {
+    let server = MockServer::start().await;
+    let n = Arc::new(AtomicUsize::new(0));
+    Mock::given(method("POST"))
+        .respond_with(Counted(n.clone(), status, Duration::from_millis(delay_ms)))
+        .mount(&server)
+        .await;
+    (server, n)
+}
+
+fn pool_of(servers: &[&MockServer]) -> rap_backends::Pool {
+    rap_backends::Pool::new(
+        servers
+            .iter()
+            .map(|s| {
+                Box::new(OpenAiBackend::new(config(&format!("{}/v1", s.uri()), false)).unwrap())
+                    as Box<dyn Model>
+            })
+            .collect(),
+    )
+}
+
+#[tokio::test]
+async fn a_pool_spreads_requests_and_fails_over() {
+    // Two live servers: concurrent requests go to both.
+    let (a, na) = counted_server(200, 100).await;
+    let (b, nb) = counted_server(200, 100).await;
+    let pool = Arc::new(pool_of(&[&a, &b]));
+    let req = request();
+    let replies = futures_join(&pool, &req, 8).await;
+    assert!(replies.iter().all(|r| r.as_ref().is_ok_and(|r| r.text == "ok")));
+    let (ca, cb) = (na.load(Ordering::SeqCst), nb.load(Ordering::SeqCst));
+    assert_eq!(ca + cb, 8);
+    assert!(ca >= 3 && cb >= 3, "least loaded first: {ca} and {cb}");
+    assert_eq!(
+        pool.results_key(),
+        pool_of(&[&b, &a]).results_key(),
+        "the order does not matter"
+    );
+
+    // One server down (503): the request moves on, and the next ones skip it.
+    let (down, ndown) = counted_server(503, 0).await;
+    let (up, nup) = counted_server(200, 0).await;
+    let pool = pool_of(&[&down, &up]);
+    assert_eq!(pool.chat(&req).await.unwrap().text, "ok");
+    let tried = ndown.load(Ordering::SeqCst);
+    assert_eq!(tried, 3, "the down server had its own retries first");
+    for _ in 0..3 {
+        assert_eq!(pool.chat(&req).await.unwrap().text, "ok");
+    }
+    assert_eq!(ndown.load(Ordering::SeqCst), tried, "a failed server rests");
+    assert_eq!(nup.load(Ordering::SeqCst), 4);
+
+    // A fault of the request itself (401) is not tried elsewhere.
+    let (denied, _) = counted_server(401, 0).await;
+    let (spare, nspare) = counted_server(200, 0).await;
+    let e = pool_of(&[&denied, &spare]).chat(&req).await.unwrap_err();
+    assert_eq!(e.status, Some(401), "{}", e.message);
+    assert_eq!(nspare.load(Ordering::SeqCst), 0);
+
+    // All down: one error that says so.
+    let (d2, _) = counted_server(503, 0).await;
+    let e = pool_of(&[&down, &d2]).chat(&req).await.unwrap_err();
+    assert!(
+        e.message.starts_with("Every one of the 2 servers failed"),
+        "{}",
+        e.message
+    );
+    assert!(e.retryable);
+}
+
+/// `n` requests at once, each its own task.
+async fn futures_join(
+    pool: &Arc<rap_backends::Pool>,
+    req: &ChatRequest,
+    n: usize,
+) -> Vec<Result<rap_core::ChatResponse, rap_core::ModelError>> {
+    let mut set = tokio::task::JoinSet::new();
+    for _ in 0..n {
+        let (pool, req) = (pool.clone(), req.clone());
+        set.spawn(async move { pool.chat(&req).await });
+    }
+    set.join_all().await
+}
