@@ -65,8 +65,9 @@ pub struct ModelArgs {
     #[arg(long, default_value_t = 8192)]
     pub ctx_size: u32,
     /// The embedded model keeps what it has read between requests and decodes only what
-    /// is new (the next round's prompt starts with this one's); off decodes every prompt
-    /// whole, for comparison.
+    /// is new (the next round's prompt starts with this one's), and keeps each system
+    /// prompt's state in ~/.cache/rap/prompt-state for the next process; off decodes
+    /// every prompt whole, for comparison.
     #[arg(long, default_value = "on", value_parser = ["on", "off"])]
     pub prompt_cache: String,
 }
@@ -260,6 +261,7 @@ impl ModelArgs {
                 }
                 cfg.ctx_size = self.ctx_size.max(512);
                 cfg.prompt_cache = self.prompt_cache == "on";
+                cfg.state_dir = cfg.prompt_cache.then(rap_local::default_state_dir);
                 if self.gguf.is_none() {
                     eprintln!("{}", rap_local::DEFAULT_MODEL_NOTE);
                 }

@@ -1,7 +1,8 @@
 //! The prompt cache of the embedded model: the README's first session (scrambled-egg,
 //! paper strategy, the scenario's simulated person, at most two rounds) with
 //! `--prompt-cache off`, then on from cold, then on again in the same process (warm: the
-//! kept context holds the first session), in one run. Per model request it prints the
+//! kept context holds the first session), then on in a new backend that starts from the
+//! system prompt's state file the cold one saved (as a second `rap plan` does), in one run. Per model request it prints the
 //! prompt tokens, the prompt tokens decoded, the time to the first generated token and the
 //! wall time; the replies must be the same in every mode.
 //!
@@ -59,8 +60,11 @@ fn main() {
     ))
     .expect("the shared scenarios");
     let scenario = Scenario::from_toml(&text).expect("a valid scenario");
+    let state_dir = std::env::temp_dir().join(format!("rap-bench-state-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&state_dir);
     let load = |cache: bool| {
         let mut cfg = LocalConfig::new(&path);
+        cfg.state_dir = Some(state_dir.clone());
         if let Some(t) = arg("--threads").and_then(|t| t.parse().ok()) {
             cfg.threads = t;
         }
@@ -74,10 +78,17 @@ fn main() {
     let on_model = load(true);
     let cold = session(&on_model, &scenario);
     let warm = session(&on_model, &scenario);
+    let fresh = session(&load(true), &scenario);
+    let _ = std::fs::remove_dir_all(&state_dir);
     println!("model: {}", path.display());
     println!("| mode | request | prompt tokens | decoded | first token s | wall s |");
     println!("|---|---|---|---|---|---|");
-    for (mode, runs) in [("off", &off), ("on, cold", &cold), ("on, warm", &warm)] {
+    for (mode, runs) in [
+        ("off", &off),
+        ("on, cold", &cold),
+        ("on, warm", &warm),
+        ("on, new process", &fresh),
+    ] {
         for (i, (st, _)) in runs.iter().enumerate() {
             println!(
                 "| {mode} | {} | {} | {} | {:.2} | {:.2} |",
@@ -93,12 +104,14 @@ fn main() {
         |runs: &[(GenerationStats, String)]| runs.iter().map(|(s, _)| s.total.as_secs_f64()).sum::<f64>();
     let per = |runs: &[(GenerationStats, String)]| total(runs) / runs.len().max(1) as f64;
     println!(
-        "\nwall per request: off {:.2} s, on cold {:.2} s ({:.2} ×), on warm {:.2} s ({:.2} ×)",
+        "\nwall per request: off {:.2} s, on cold {:.2} s ({:.2} ×), on warm {:.2} s ({:.2} ×), new process {:.2} s ({:.2} ×)",
         per(&off),
         per(&cold),
         per(&cold) / per(&off),
         per(&warm),
-        per(&warm) / per(&off)
+        per(&warm) / per(&off),
+        per(&fresh),
+        per(&fresh) / per(&off)
     );
     let same = |a: &[(GenerationStats, String)], b: &[(GenerationStats, String)]| {
         a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.1 == y.1)

@@ -33,15 +33,23 @@ pub const DEFAULT_MODEL_SHA256: &str = "b179c9523d0e6a0f98a330c7562b682750a6f8c8
 pub const DEFAULT_MODEL_NOTE: &str = "Using the bundled SmolLM2-135M model: it runs anywhere but plans poorly. \
 For real plans connect an LLM: --base-url URL (OpenAI-compatible), OPENAI_API_KEY, ANTHROPIC_API_KEY, or --gguf FILE.";
 
-/// Where the set-up keeps the default model: `$RAP_CACHE_DIR`, else
-/// `$XDG_CACHE_HOME/rap`, else `~/.cache/rap`, then `models/<file>`.
-pub fn default_model_path() -> PathBuf {
-    let root = std::env::var_os("RAP_CACHE_DIR")
+/// rap's cache folder: `$RAP_CACHE_DIR`, else `$XDG_CACHE_HOME/rap`, else `~/.cache/rap`.
+pub fn cache_root() -> PathBuf {
+    std::env::var_os("RAP_CACHE_DIR")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("XDG_CACHE_HOME").map(|d| PathBuf::from(d).join("rap")))
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/rap")))
-        .unwrap_or_else(|| PathBuf::from(".cache/rap"));
-    root.join("models").join(DEFAULT_MODEL_FILE)
+        .unwrap_or_else(|| PathBuf::from(".cache/rap"))
+}
+
+/// Where the set-up keeps the default model: `models/<file>` in [`cache_root`].
+pub fn default_model_path() -> PathBuf {
+    cache_root().join("models").join(DEFAULT_MODEL_FILE)
+}
+
+/// Where the prompt cache keeps system prompts' states: `prompt-state` in [`cache_root`].
+pub fn default_state_dir() -> PathBuf {
+    cache_root().join("prompt-state")
 }
 
 /// Settings for the embedded model.
@@ -60,6 +68,9 @@ pub struct LocalConfig {
     /// Keep the context between requests and decode only what follows the longest
     /// prefix it already holds (`--prompt-cache`).
     pub prompt_cache: bool,
+    /// With the prompt cache, a folder for the state of each system prompt read (a
+    /// llama.cpp state file), so that a new process starts where an earlier one was.
+    pub state_dir: Option<PathBuf>,
 }
 
 impl LocalConfig {
@@ -77,6 +88,7 @@ impl LocalConfig {
                 max_len: 80,
             },
             prompt_cache: true,
+            state_dir: None,
         }
     }
 }
@@ -373,13 +385,31 @@ fn generate_in<'m>(
     // batch as without the cache: llama.cpp's results depend slightly on the batch a
     // token is decoded in, and greedy replies must not change with the cache. Where the
     // cache cannot be cut (a model whose memory cannot drop a tail), it starts afresh.
-    let (mut ctx, mut keep) = match cache.take().filter(|_| cfg.prompt_cache) {
-        Some(Cached { ctx, tokens: held }) => {
-            let keep = common_prefix(&held, &tokens).min(tokens.len() - 1);
-            (ctx, keep / BATCH * BATCH)
+    // A new context may start from the state file of this request's system prompt.
+    let state = cfg
+        .state_dir
+        .as_deref()
+        .filter(|_| cfg.prompt_cache)
+        .and_then(|dir| system_state(cfg, loaded, request, &tokens, dir));
+    let (mut ctx, held) = match cache.take().filter(|_| cfg.prompt_cache) {
+        Some(Cached { ctx, tokens: held }) => (ctx, held),
+        None => {
+            let mut ctx = new_context(cfg, model, n_ctx)?;
+            let held = match &state {
+                Some((path, _)) if path.exists() => {
+                    ctx.state_load_file(path, n_ctx as usize).unwrap_or_else(|_| {
+                        // Damaged or from another llama.cpp: made again below.
+                        let _ = std::fs::remove_file(path);
+                        ctx.clear_kv_cache();
+                        Vec::new()
+                    })
+                }
+                _ => Vec::new(),
+            };
+            (ctx, held)
         }
-        None => (new_context(cfg, model, n_ctx)?, 0),
     };
+    let mut keep = common_prefix(&held, &tokens).min(tokens.len() - 1) / BATCH * BATCH;
     if keep > 0 {
         let cut = u32::try_from(keep)
             .ok()
@@ -392,7 +422,22 @@ fn generate_in<'m>(
         ctx.clear_kv_cache();
     }
 
+    let reused = keep;
     let mut batch = LlamaBatch::new(BATCH, 1);
+    // No state file yet for this system prompt: decode up to its end (a batch boundary,
+    // so nothing changes in how the rest is decoded) and save it, then go on.
+    if let Some((path, prefix)) = state.filter(|(path, prefix)| *prefix > keep && !path.exists()) {
+        decode_prompt(&mut ctx, &mut batch, &tokens[..prefix], keep)?;
+        keep = prefix;
+        let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+        let saved = std::fs::create_dir_all(path.parent().unwrap_or(Path::new("."))).is_ok()
+            && ctx.state_save_file(&tmp, &tokens[..prefix]).is_ok()
+            && std::fs::rename(&tmp, &path).is_ok();
+        if !saved {
+            // A read-only or full cache folder costs the next process time, nothing else.
+            let _ = std::fs::remove_file(&tmp);
+        }
+    }
     decode_prompt(&mut ctx, &mut batch, &tokens, keep)?;
 
     let schema = match &request.format {
@@ -422,7 +467,7 @@ fn generate_in<'m>(
     }
     let stats = GenerationStats {
         prompt_tokens: tokens.len(),
-        decoded_tokens: tokens.len() - keep,
+        decoded_tokens: tokens.len() - reused,
         time_to_first_token: first_token.unwrap_or_else(|| started.elapsed()),
         total: started.elapsed(),
     };
@@ -442,6 +487,52 @@ fn generate_in<'m>(
         },
         stats,
     ))
+}
+
+/// The state file for a request's system prompt and how many of the prompt's tokens it
+/// holds: the part of the prompt the system message alone renders to, cut back to a batch
+/// boundary. Named by the model file (name, size, time), the context size and those
+/// tokens, so that a file is only ever loaded for what it holds.
+fn system_state(
+    cfg: &LocalConfig,
+    loaded: &Loaded,
+    request: &ChatRequest,
+    tokens: &[LlamaToken],
+    dir: &Path,
+) -> Option<(PathBuf, usize)> {
+    use std::hash::{Hash, Hasher};
+    let system = request.messages.first().filter(|m| m.role == Role::System)?;
+    let alone = ChatRequest {
+        messages: vec![system.clone()],
+        ..request.clone()
+    };
+    let rendered = render_prompt(loaded, &alone).ok()?;
+    let sys_tokens = loaded.model.vocab().tokenize(rendered.as_bytes(), true, true);
+    let prefix = common_prefix(&sys_tokens, tokens).min(tokens.len().saturating_sub(1)) / BATCH * BATCH;
+    if prefix == 0 {
+        return None;
+    }
+    let meta = std::fs::metadata(&cfg.path).ok()?;
+    let mtime = meta
+        .modified()
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_secs());
+    let mut h = std::hash::DefaultHasher::new();
+    for t in &tokens[..prefix] {
+        t.0.hash(&mut h);
+    }
+    let name = cfg
+        .path
+        .file_stem()
+        .map_or_else(|| "model".into(), |f| f.to_string_lossy().to_string());
+    let file = format!(
+        "{name}-{}-{mtime}-ctx{}-{:016x}.state",
+        meta.len(),
+        cfg.ctx_size,
+        h.finish()
+    );
+    Some((dir.join(file), prefix))
 }
 
 /// llama.cpp's thread count: at least one, and within its `int`.

@@ -379,3 +379,41 @@ fn the_prompt_cache_decodes_less_and_changes_no_reply() {
         "reused up to a batch boundary: {on_decoded:?}"
     );
 }
+
+/// The state file: a second "process" (a new backend on the same folder) starts from the
+/// system prompt an earlier one saved, with the same reply; a damaged file is made again.
+#[test]
+fn a_saved_system_prompt_starts_the_next_process() {
+    let dir = std::env::temp_dir().join(format!("rap-state-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let load = |state: bool| {
+        let mut cfg = LocalConfig::new(default_model_path());
+        cfg.state_dir = state.then(|| dir.clone());
+        LocalBackend::load(cfg).unwrap()
+    };
+    let (session, _) = Session::new(SessionConfig::new("Make scrambled egg."));
+    let rap_core::Action::CallModel(mut req) = session.next_action() else {
+        panic!()
+    };
+    req.max_tokens = Some(32);
+    let (plain, st0) = load(false).generate_with_stats(&req).unwrap();
+    assert_eq!(st0.decoded_tokens, st0.prompt_tokens);
+    let (first, st1) = load(true).generate_with_stats(&req).unwrap();
+    assert_eq!(st1.decoded_tokens, st1.prompt_tokens, "nothing saved yet");
+    let files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let (second, st2) = load(true).generate_with_stats(&req).unwrap();
+    assert!(st2.decoded_tokens < st2.prompt_tokens / 2, "{st2:?}");
+    assert_eq!(plain.text, first.text);
+    assert_eq!(plain.text, second.text, "the saved state changes no reply");
+    // A damaged file: decoded in full, the same reply, and saved again.
+    std::fs::write(&files[0], b"not a state").unwrap();
+    let (third, st3) = load(true).generate_with_stats(&req).unwrap();
+    assert_eq!(st3.decoded_tokens, st3.prompt_tokens);
+    assert_eq!(plain.text, third.text);
+    assert!(std::fs::metadata(&files[0]).unwrap().len() > 1000, "made again");
+    let _ = std::fs::remove_dir_all(&dir);
+}
