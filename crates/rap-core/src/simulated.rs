@@ -114,6 +114,14 @@ fn is(list: &[&str], w: &str) -> bool {
     list.contains(&w)
 }
 
+/// A word that ends a noun phrase: a preposition, an auxiliary, a question word, a
+/// subject, a subordinate marker or a particle.
+fn function_word(w: &str) -> bool {
+    [PREPS, AUX, WH, SUBJECTS, MARKERS, PARTICLES]
+        .iter()
+        .any(|list| is(list, w))
+}
+
 /// The forms a word may stand for: itself and what is left once an inflection is taken
 /// off (plural, past, -ing), so that `carrot` matches "carrots" and `serve` "serving",
 /// but `peel` does not match "peeler" nor `cup` "cupboard".
@@ -833,12 +841,7 @@ fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
         while at < tokens.len() {
             let w = tokens[at].word.as_str();
             let stop = tokens[at].punct
-                || is(PREPS, w)
-                || is(AUX, w)
-                || is(WH, w)
-                || is(SUBJECTS, w)
-                || is(MARKERS, w)
-                || is(PARTICLES, w)
+                || function_word(w)
                 || w == "and"
                 || w == "or"
                 || w == "that"
@@ -868,15 +871,7 @@ fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
             break;
         }
         let w = tokens[next].word.as_str();
-        if tokens[next].punct
-            || is(VERBS, w)
-            || is(AUX, w)
-            || is(WH, w)
-            || is(SUBJECTS, w)
-            || is(PREPS, w)
-            || is(MARKERS, w)
-            || is(PARTICLES, w)
-        {
+        if tokens[next].punct || is(VERBS, w) || function_word(w) {
             break;
         }
         at = next;

@@ -6,6 +6,10 @@ use rap_core::reply::{ReplyBounds, reply_schema};
 use rap_core::{ChatMessage, ChatRequest, Model, ReplyFormat, Role, Session, SessionConfig, parse_reply};
 use rap_local::{LocalBackend, LocalConfig, check_gguf, default_model_path};
 
+/// One generating test at a time: each model runs on all cores, and several at once on
+/// this machine's two slow each other down far more than they gain.
+static GENERATING: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 fn model() -> LocalBackend {
     let path = default_model_path();
     if let Err(e) = check_gguf(&path) {
@@ -22,6 +26,7 @@ fn model() -> LocalBackend {
 
 #[tokio::test]
 async fn a_constrained_reply_always_parses() {
+    let _one = GENERATING.lock().await;
     let m = model();
     // The paper strategy asks for free text; the embedded model still answers in the
     // reply shape, which the parser reads.
@@ -76,6 +81,7 @@ async fn a_constrained_reply_always_parses() {
 
 #[tokio::test]
 async fn an_absurd_token_limit_fails_clearly_and_the_model_keeps_working() {
+    let _one = GENERATING.lock().await;
     let m = model();
     let mut req = ChatRequest {
         messages: vec![ChatMessage::new(Role::User, "Command: Bring me a cup.")],
@@ -327,6 +333,7 @@ fn the_setup_script_checks_the_same_hash() {
 /// without the cache.
 #[test]
 fn the_prompt_cache_decodes_less_and_changes_no_reply() {
+    let _one = GENERATING.blocking_lock();
     let path = default_model_path();
     let load = |cache: bool| {
         let mut cfg = LocalConfig::new(&path);
@@ -384,6 +391,7 @@ fn the_prompt_cache_decodes_less_and_changes_no_reply() {
 /// system prompt an earlier one saved, with the same reply; a damaged file is made again.
 #[test]
 fn a_saved_system_prompt_starts_the_next_process() {
+    let _one = GENERATING.blocking_lock();
     let dir = std::env::temp_dir().join(format!("rap-state-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let load = |state: bool| {
