@@ -433,7 +433,9 @@ fn generate_in<'m>(
         let saved = std::fs::create_dir_all(path.parent().unwrap_or(Path::new("."))).is_ok()
             && ctx.state_save_file(&tmp, &tokens[..prefix]).is_ok()
             && std::fs::rename(&tmp, &path).is_ok();
-        if !saved {
+        if saved {
+            prune_states(path.parent().unwrap_or(Path::new(".")), KEEP_STATES);
+        } else {
             // A read-only or full cache folder costs the next process time, nothing else.
             let _ = std::fs::remove_file(&tmp);
         }
@@ -487,6 +489,27 @@ fn generate_in<'m>(
         },
         stats,
     ))
+}
+
+/// State files kept: one per system prompt (profile, scene, strategy) and model, each as
+/// large as the model's KV cache for that prompt (60 MB for SmolLM2, hundreds for 7B).
+const KEEP_STATES: usize = 8;
+
+/// Removes all but the `keep` most recently written state files of a folder.
+fn prune_states(dir: &Path, keep: usize) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut states: Vec<(std::time::SystemTime, PathBuf)> = entries
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "state"))
+        .filter_map(|p| Some((std::fs::metadata(&p).ok()?.modified().ok()?, p)))
+        .collect();
+    states.sort_by_key(|s| std::cmp::Reverse(s.0));
+    for (_, p) in states.into_iter().skip(keep) {
+        let _ = std::fs::remove_file(p);
+    }
 }
 
 /// The state file for a request's system prompt and how many of the prompt's tokens it
@@ -696,7 +719,7 @@ impl Model for LocalBackend {
 
 #[cfg(test)]
 mod tests {
-    use super::{common_prefix, guarded, thread_count};
+    use super::{common_prefix, guarded, prune_states, thread_count};
     use llama_cpp_2::token::LlamaToken;
 
     #[test]
@@ -711,6 +734,30 @@ mod tests {
         assert_eq!(thread_count(0), 1);
         assert_eq!(thread_count(4), 4);
         assert_eq!(thread_count(u32::MAX), 1024);
+    }
+
+    #[test]
+    fn only_the_newest_state_files_are_kept() {
+        let dir = std::env::temp_dir().join(format!("rap-prune-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let now = std::time::SystemTime::now();
+        for i in 0..5u64 {
+            let p = dir.join(format!("m-{i}.state"));
+            std::fs::write(&p, b"s").unwrap();
+            let f = std::fs::File::options().write(true).open(&p).unwrap();
+            f.set_modified(now - std::time::Duration::from_secs(100 - i))
+                .unwrap();
+        }
+        std::fs::write(dir.join("notes.txt"), b"kept").unwrap();
+        prune_states(&dir, 2);
+        let mut left: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["m-3.state", "m-4.state", "notes.txt"]);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
