@@ -603,7 +603,21 @@ fn strip_lead(mut s: &str) -> &str {
 }
 
 /// What a parenthesis holds.
-fn parenthesis_kind(p: &str) -> &'static str {
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Paren {
+    /// "(where is it)": a question of its own.
+    Question,
+    /// "(for example a spatula)": what a bare "what" asks for.
+    Example,
+    /// "(If there is none, I will ...)": not asked.
+    Statement,
+    /// "(or fork)": part of the sentence.
+    Inline,
+    /// "(round slices, sticks, cubes)": the options its clause lists.
+    Options,
+}
+
+fn parenthesis_kind(p: &str) -> Paren {
     let t = p.trim();
     let words: Vec<String> = tokenize(t).into_iter().map(|t| t.word).collect();
     let w: Vec<&str> = words.iter().map(String::as_str).collect();
@@ -612,22 +626,22 @@ fn parenthesis_kind(p: &str) -> &'static str {
         || w.starts_with(&["if", "so"])
         || w.windows(2).any(|x| is(&["and", "or"], x[0]) && is(WH, x[1]))
     {
-        "question"
+        Paren::Question
     } else if w.starts_with(&["for", "example"])
         || w.starts_with(&["such", "as"])
         || w.first() == Some(&"like")
     {
-        "example"
+        Paren::Example
     } else if w
         .first()
         .is_some_and(|f| is(&["if", "otherwise", "i", "i'll"], f))
         || w.windows(2).any(|x| x == ["i", "will"])
     {
-        "statement"
+        Paren::Statement
     } else if w.first().is_some_and(|f| is(&["or", "and"], f)) {
-        "inline"
+        Paren::Inline
     } else {
-        "options"
+        Paren::Options
     }
 }
 
@@ -682,7 +696,7 @@ fn raw_clauses(question: &str) -> Vec<RawClause> {
                 if depth == 0 {
                     let p = std::mem::take(&mut inner);
                     match parenthesis_kind(&p) {
-                        "question" => {
+                        Paren::Question => {
                             let antecedent = Some(last_phrase(&main)).filter(|a| !a.is_empty());
                             let mut first = true;
                             for s in p.split(['?', ';']) {
@@ -723,14 +737,14 @@ fn raw_clauses(question: &str) -> Vec<RawClause> {
                                 }
                             }
                         }
-                        "example" => examples.push((main.trim_end().len(), p)),
-                        "options" => options.push((main.trim_end().len(), p)),
-                        "inline" => {
+                        Paren::Example => examples.push((main.trim_end().len(), p)),
+                        Paren::Options => options.push((main.trim_end().len(), p)),
+                        Paren::Inline => {
                             main.push(' ');
                             main.push_str(&p);
                             main.push(' ');
                         }
-                        _ => {}
+                        Paren::Statement => {}
                     }
                 }
             }
@@ -1105,9 +1119,9 @@ impl Clause {
         }
     }
 
-    /// The cue text: the clause with the ways people ask put in the words the scenario
-    /// files use ("shall" for "should", "do you keep" for "kept" ...).
-    fn cue_tokens(&self) -> Vec<Token> {
+    /// The text cues are matched in: the clause with the ways people ask put in the words
+    /// the scenario files use ("shall" for "should", "do you keep" for "kept" ...).
+    fn cue_text(&self) -> String {
         let mut t = self.text.clone();
         let has = |p: &str| format!(" {} ", self.text).contains(&format!(" {p} "));
         let mut add = |words: &str| {
@@ -1138,7 +1152,7 @@ impl Clause {
         if has("how long") || has("how much time") {
             add("how long time duration");
         }
-        tokenize(&t)
+        t
     }
 }
 
@@ -1274,12 +1288,7 @@ impl SimulatedPerson {
     }
 
     fn answer_clause(&self, clause: &Clause) -> (Vec<usize>, Vec<String>) {
-        let cue_tokens = clause.cue_tokens();
-        let cue_text: String = cue_tokens
-            .iter()
-            .map(|t| t.word.as_str())
-            .collect::<Vec<_>>()
-            .join(" ");
+        let cue_text = clause.cue_text();
         let cue_tokens = tokenize(&cue_text);
         // (fact, best place, about length, cue length)
         let mut candidates: Vec<(usize, Place, usize, usize)> = Vec::new();
