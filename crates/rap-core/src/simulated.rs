@@ -854,14 +854,21 @@ fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
         let start = at;
         while at < tokens.len() {
             let w = tokens[at].word.as_str();
-            let stop = tokens[at].punct
-                || function_word(w)
-                || w == "and"
-                || w == "or"
-                || w == "that"
-                || (at > start && is(PARTICIPLES, w))
-                || (at > start && is(DETS, w))
-                || (at > start && is(PRONOUNS, w));
+            // "the can", "the watering can": a noun, not the modal, unless a clause goes
+            // on after it ("the plants can be watered").
+            let next = tokens.get(at + 1).map_or("", |t| t.word.as_str());
+            let noun_can = w == "can"
+                && (at > start || at > 0 && is(DETS, &tokens[at - 1].word))
+                && !(next == "be" || is(SUBJECTS, next) || is(PRONOUNS, next) || is(VERBS, next));
+            let stop = !noun_can
+                && (tokens[at].punct
+                    || function_word(w)
+                    || w == "and"
+                    || w == "or"
+                    || w == "that"
+                    || (at > start && is(PARTICIPLES, w))
+                    || (at > start && is(DETS, w))
+                    || (at > start && is(PRONOUNS, w)));
             if stop {
                 break;
             }

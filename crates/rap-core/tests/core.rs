@@ -1005,7 +1005,14 @@ impl Model for ScriptedModel {
 use pollster::block_on;
 
 fn load_scenario(name: &str) -> Scenario {
-    let text = std::fs::read_to_string(shared(&format!("scenarios/{name}.toml"))).expect("shared scenarios");
+    // The person tests' own scenario first, then the shared ones.
+    let own = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("tests/person/{name}.toml"));
+    let path = if own.exists() {
+        own
+    } else {
+        shared(&format!("scenarios/{name}.toml"))
+    };
+    let text = std::fs::read_to_string(path).expect("the scenario file");
     Scenario::from_toml(&text).unwrap()
 }
 
