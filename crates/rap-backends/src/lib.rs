@@ -13,7 +13,7 @@ pub use anthropic::{AnthropicBackend, AnthropicConfig};
 pub use pool::Pool;
 
 use http::{Failure, RetryPolicy, Secret, Target, with_retries};
-use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError};
+use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, TextSink};
 use std::time::Duration;
 
 /// Settings for an OpenAI-compatible server.
@@ -104,19 +104,36 @@ impl OpenAiBackend {
         .await
     }
 
-    async fn once(&self, body: &serde_json::Value, prompt_text: &str) -> Result<ChatResponse, Failure> {
+    async fn once(
+        &self,
+        body: &serde_json::Value,
+        prompt_text: &str,
+        on_text: TextSink<'_>,
+    ) -> Result<ChatResponse, Failure> {
         let url = format!("{}/chat/completions", self.target.base_url);
         let request = self
             .authorised(self.client.post(&url))
             .header(reqwest::header::CONTENT_TYPE, "application/json")
             .body(body.to_string());
         let mut sse = openai::SseCollector::new();
-        match http::send(request, &self.target, self.cfg.timeout, &mut |d| sse.event(d)).await? {
+        let mut on_event = |d: &str| {
+            let before = sse.text().len();
+            sse.event(d);
+            if let Some(piece) = sse.text().get(before..).filter(|p| !p.is_empty()) {
+                on_text(piece);
+            }
+        };
+        match http::send(request, &self.target, self.cfg.timeout, &mut on_event).await? {
             // Some servers stream without saying so in the content type.
-            http::Body::Whole(text) if text.trim_start().starts_with("data:") => sse.push(text.as_bytes()),
+            http::Body::Whole(text) if text.trim_start().starts_with("data:") => {
+                sse.push(text.as_bytes());
+                on_text(sse.text());
+            }
             http::Body::Whole(text) => {
-                return openai::parse_completion(&text, prompt_text)
-                    .map_err(|m| self.target.garbage(&m, false));
+                let reply = openai::parse_completion(&text, prompt_text)
+                    .map_err(|m| self.target.garbage(&m, false))?;
+                on_text(&reply.text);
+                return Ok(reply);
             }
             http::Body::Streamed => {}
         }
@@ -143,10 +160,18 @@ impl Model for OpenAiBackend {
     }
 
     fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        self.chat_streaming(request, &|_| {})
+    }
+
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
         Box::pin(async move {
             let body = openai::request_body(request, &self.cfg.model, self.cfg.stream);
             let prompt_text: String = request.messages.iter().map(|m| m.content.as_str()).collect();
-            with_retries(self.cfg.retry, || self.once(&body, &prompt_text)).await
+            with_retries(self.cfg.retry, || self.once(&body, &prompt_text, on_text)).await
         })
     }
 }

@@ -204,6 +204,11 @@ impl SseCollector {
         }
     }
 
+    /// The reply's text received so far.
+    pub fn text(&self) -> &str {
+        &self.text
+    }
+
     /// Whether the stream said `[DONE]` or gave a finish reason.
     pub fn complete(&self) -> bool {
         self.done || self.finish_reason.is_some()

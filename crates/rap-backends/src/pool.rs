@@ -3,7 +3,7 @@
 //! retry may help (no answer, 5xx, a dropped stream) moves on to the next one. For users
 //! whose LLM runs behind several vLLM (or other) servers on a cluster.
 
-use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError};
+use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, TextSink};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
@@ -102,13 +102,21 @@ impl Model for Pool {
     }
 
     fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        self.chat_streaming(request, &|_| {})
+    }
+
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
         Box::pin(async move {
             let mut last: Option<ModelError> = None;
             for i in self.order() {
                 let m = &self.members[i];
                 m.in_flight.fetch_add(1, Ordering::Relaxed);
                 let _counted = InFlight(&m.in_flight);
-                match m.model.chat(request).await {
+                match m.model.chat_streaming(request, on_text).await {
                     Ok(r) => {
                         m.mark(false);
                         return Ok(r);

@@ -1,5 +1,6 @@
 //! The person at the console: questions on standard error, answers from standard input.
-//! At a terminal each question gets a prompt; piped, one line answers one question.
+//! At a terminal each question gets a prompt; piped, one line answers one question. Also
+//! the line that counts a reply as the model writes it ([`ShowWriting`]).
 
 use crate::render::plan_table;
 use rap_core::{Ask, BoxFuture, Person, QA};
@@ -125,6 +126,56 @@ impl Person for ConsolePerson {
                 answers.push(line);
             }
             answers
+        })
+    }
+}
+
+/// A model whose reply is counted on one terminal line as it is written ("the model is
+/// writing: 1,234 characters"), so that a slow model does not look stuck. The line is
+/// cleared when the reply is complete. Only for a terminal: piped, nothing is shown.
+pub struct ShowWriting<M> {
+    /// The model that writes.
+    pub inner: M,
+}
+
+/// The progress line for `chars` characters written.
+pub fn writing_line(chars: usize) -> String {
+    format!("\r  the model is writing: {chars} characters\x1b[K")
+}
+
+impl<M: std::ops::Deref<Target = dyn rap_core::Model> + Send + Sync> rap_core::Model for ShowWriting<M> {
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+
+    fn results_key(&self) -> String {
+        self.inner.results_key()
+    }
+
+    fn supports_json_schema(&self) -> bool {
+        self.inner.supports_json_schema()
+    }
+
+    fn chat<'a>(
+        &'a self,
+        request: &'a rap_core::ChatRequest,
+    ) -> rap_core::BoxFuture<'a, Result<rap_core::ChatResponse, rap_core::ModelError>> {
+        Box::pin(async move {
+            let chars = std::sync::atomic::AtomicUsize::new(0);
+            let shown = std::sync::atomic::AtomicUsize::new(0);
+            let on_text = |piece: &str| {
+                let n = chars.fetch_add(piece.chars().count(), std::sync::atomic::Ordering::Relaxed)
+                    + piece.chars().count();
+                // Redrawn every 40 characters, not every token.
+                if n / 40 != shown.swap(n, std::sync::atomic::Ordering::Relaxed) / 40 {
+                    eprint!("{}", writing_line(n));
+                }
+            };
+            let reply = self.inner.chat_streaming(request, &on_text).await;
+            if shown.load(std::sync::atomic::Ordering::Relaxed) >= 40 {
+                eprint!("\r\x1b[K");
+            }
+            reply
         })
     }
 }

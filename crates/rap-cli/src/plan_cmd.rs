@@ -229,6 +229,12 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         typed,
     } = task(&args, width)?;
     let backend = args.model.build().await?;
+    // On a terminal the reply is counted as it is written.
+    let backend: Box<dyn Model> = if std::io::stderr().is_terminal() {
+        Box::new(crate::console::ShowWriting { inner: backend })
+    } else {
+        backend
+    };
     let mut log = SessionLog::create(&args.sessions).map_err(|m| Fail(1, m))?;
     let log_path = log.path().display().to_string();
 

@@ -20,7 +20,7 @@ pub mod simulated;
 pub mod stats;
 
 pub use model::{
-    BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage,
+    BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, TextSink, Usage,
 };
 pub use person::{Person, Refuser, drive};
 pub use plan::{Mark, Plan, PlanDiff, Step, align_plans, diff_plans, step_line};

@@ -132,7 +132,25 @@ pub trait Model: Send + Sync {
 
     /// Sends one request and returns the whole reply.
     fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>>;
+
+    /// [`Self::chat`], calling `on_text` with each piece of the reply as the model writes
+    /// it, so that a front-end can show it forming (after a retry the pieces start
+    /// again). Backends that cannot stream give the whole text once, at the end.
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        Box::pin(async move {
+            let reply = self.chat(request).await?;
+            on_text(&reply.text);
+            Ok(reply)
+        })
+    }
 }
+
+/// Where [`Model::chat_streaming`] sends the pieces of a reply.
+pub type TextSink<'a> = &'a (dyn Fn(&str) + Send + Sync);
 
 /// A rough token count for text (about four characters a token), for servers that do not
 /// report usage.

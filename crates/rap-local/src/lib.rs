@@ -16,7 +16,7 @@ use llguidance::api::TopLevelGrammar;
 use llguidance::{Matcher, ParserFactory};
 use rap_core::reply::{ReplyBounds, reply_schema};
 use rap_core::session::REPLY_SCHEMA_NAME;
-use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage};
+use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, TextSink, Usage};
 use std::num::NonZeroU32;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -211,9 +211,12 @@ pub struct GenerationStats {
 
 /// A request to the thread that owns the model.
 enum Job {
+    /// A request, where to send its result, and where to send the reply's pieces as
+    /// they are written (when someone shows them).
     Generate(
         Box<ChatRequest>,
         mpsc::Sender<Result<(ChatResponse, GenerationStats), ModelError>>,
+        Option<tokio::sync::mpsc::UnboundedSender<String>>,
     ),
     Speed(usize, usize, mpsc::Sender<Result<Speed, ModelError>>),
 }
@@ -298,9 +301,17 @@ impl LocalBackend {
         &self,
         request: &ChatRequest,
     ) -> Result<(ChatResponse, GenerationStats), ModelError> {
+        self.generate_piped(request, None)
+    }
+
+    fn generate_piped(
+        &self,
+        request: &ChatRequest,
+        pieces: Option<tokio::sync::mpsc::UnboundedSender<String>>,
+    ) -> Result<(ChatResponse, GenerationStats), ModelError> {
         let (tx, rx) = mpsc::channel();
         self.jobs
-            .send(Job::Generate(Box::new(request.clone()), tx))
+            .send(Job::Generate(Box::new(request.clone()), tx, pieces))
             .map_err(|_| stopped())?;
         rx.recv().map_err(|_| stopped())?
     }
@@ -320,8 +331,13 @@ fn serve(cfg: &LocalConfig, loaded: &Loaded, inbox: mpsc::Receiver<Job>) {
     let mut cache: Option<Cached<'_>> = None;
     for job in inbox {
         match job {
-            Job::Generate(request, reply) => {
-                let result = guarded(|| generate_in(cfg, loaded, &mut cache, &request));
+            Job::Generate(request, reply, pieces) => {
+                let on_piece = |p: &str| {
+                    if let Some(tx) = &pieces {
+                        let _ = tx.send(p.to_string());
+                    }
+                };
+                let result = guarded(|| generate_in(cfg, loaded, &mut cache, &request, &on_piece));
                 if result.is_err() {
                     cache = None;
                 }
@@ -362,6 +378,7 @@ fn generate_in<'m>(
     loaded: &'m Loaded,
     cache: &mut Option<Cached<'m>>,
     request: &ChatRequest,
+    on_piece: &dyn Fn(&str),
 ) -> Result<(ChatResponse, GenerationStats), ModelError> {
     let started = Instant::now();
     let prompt = render_prompt(loaded, request)?;
@@ -455,6 +472,7 @@ fn generate_in<'m>(
     let mut out = Vec::new();
     let mut generated: Vec<LlamaToken> = Vec::new();
     let mut first_token = None;
+    let mut shown = 0usize;
     let mut finish = "length";
     while generated.len() < max_new as usize {
         let token = sampler.sample(&ctx, batch.n_tokens() - 1);
@@ -464,6 +482,11 @@ fn generate_in<'m>(
             break;
         }
         out.extend(model.vocab().token_to_piece(token, false, None));
+        // Shown in whole characters: a token may end inside one (the rest comes next).
+        if let Ok(text) = std::str::from_utf8(&out) {
+            on_piece(&text[shown..]);
+            shown = text.len();
+        }
         decode_one(&mut ctx, &mut batch, token, tokens.len() + generated.len())?;
         generated.push(token);
     }
@@ -712,6 +735,26 @@ impl Model for LocalBackend {
             // Off the async threads, so that the runtime (and Ctrl-C) stay responsive.
             tokio::task::spawn_blocking(move || this.generate(&request))
                 .await
+                .map_err(|e| fatal(format!("The embedded model stopped: {e}.")))?
+        })
+    }
+
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        let this = self.clone();
+        let request = request.clone();
+        Box::pin(async move {
+            let (tx, mut pieces) = tokio::sync::mpsc::unbounded_channel();
+            let job =
+                tokio::task::spawn_blocking(move || this.generate_piped(&request, Some(tx)).map(|(r, _)| r));
+            // The channel closes when the model's thread is done with the request.
+            while let Some(p) = pieces.recv().await {
+                on_text(&p);
+            }
+            job.await
                 .map_err(|e| fatal(format!("The embedded model stopped: {e}.")))?
         })
     }

@@ -91,10 +91,17 @@ async fn an_absurd_token_limit_fails_clearly_and_the_model_keeps_working() {
     };
     let e = m.chat(&req).await.unwrap_err();
     assert!(e.message.contains("raise --ctx-size"), "{}", e.message);
-    // The model is not disabled by the failed call.
+    // The model is not disabled by the failed call; streamed, the pieces make the reply.
     req.max_tokens = Some(64);
-    let r = m.chat(&req).await.unwrap();
+    let pieces = std::sync::Mutex::new(Vec::<String>::new());
+    let r = m
+        .chat_streaming(&req, &|p| pieces.lock().unwrap().push(p.to_string()))
+        .await
+        .unwrap();
     assert!(r.usage.completion_tokens > 0);
+    let pieces = pieces.into_inner().unwrap();
+    assert!(pieces.len() > 1, "{pieces:?}");
+    assert_eq!(pieces.concat(), r.text);
 }
 
 #[test]

@@ -720,3 +720,34 @@ async fn futures_join(
     }
     set.join_all().await
 }
+
+#[tokio::test]
+async fn streamed_pieces_reach_the_caller_as_they_come() {
+    for stream in [true, false] {
+        let server = MockServer::start().await;
+        let body = if stream {
+            ResponseTemplate::new(200)
+                .set_body_raw(sse(&["Hel", "lo, ", "wor", "ld"], true), "text/event-stream")
+        } else {
+            ResponseTemplate::new(200).set_body_json(completion("Hello, world"))
+        };
+        Mock::given(method("POST"))
+            .respond_with(body)
+            .mount(&server)
+            .await;
+        let backend = OpenAiBackend::new(config(&format!("{}/v1", server.uri()), stream)).unwrap();
+        let pieces = std::sync::Mutex::new(Vec::<String>::new());
+        let reply = backend
+            .chat_streaming(&request(), &|p| pieces.lock().unwrap().push(p.to_string()))
+            .await
+            .unwrap();
+        let pieces = pieces.into_inner().unwrap();
+        assert_eq!(reply.text, "Hello, world");
+        assert_eq!(pieces.concat(), reply.text, "{pieces:?}");
+        if stream {
+            assert_eq!(pieces, ["Hel", "lo, ", "wor", "ld"], "one piece an event");
+        } else {
+            assert_eq!(pieces.len(), 1, "a whole reply comes once");
+        }
+    }
+}
