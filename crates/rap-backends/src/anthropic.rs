@@ -2,7 +2,7 @@
 
 use crate::http::{self, Failure, RetryPolicy, Secret, Target, with_retries};
 use crate::wire::{error_message, truncate};
-use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, Usage};
+use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, TextSink, Usage};
 use serde::Deserialize;
 use serde_json::{Value, json};
 use std::time::Duration;
@@ -300,7 +300,7 @@ impl AnthropicBackend {
         }
     }
 
-    async fn once(&self, body: &Value) -> Result<ChatResponse, Failure> {
+    async fn once(&self, body: &Value, on_text: TextSink<'_>) -> Result<ChatResponse, Failure> {
         let mut request = self
             .client
             .post(self.url())
@@ -311,15 +311,26 @@ impl AnthropicBackend {
             request = request.header("x-api-key", k.expose());
         }
         let mut events = EventCollector::new();
-        let body = http::send(request, &self.target, self.cfg.timeout, &mut |d| events.event(d)).await?;
+        let mut on_event = |d: &str| {
+            let before = events.text.len();
+            events.event(d);
+            if let Some(piece) = events.text.get(before..).filter(|p| !p.is_empty()) {
+                on_text(piece);
+            }
+        };
+        let body = http::send(request, &self.target, self.cfg.timeout, &mut on_event).await?;
         match body {
             http::Body::Whole(text)
                 if text.trim_start().starts_with("event:") || text.trim_start().starts_with("data:") =>
             {
                 events.push(text.as_bytes());
+                on_text(&events.text);
             }
             http::Body::Whole(text) => {
-                return parse_message(&text).map_err(|m| self.target.garbage(&m, transient_body(&text)));
+                let reply =
+                    parse_message(&text).map_err(|m| self.target.garbage(&m, transient_body(&text)))?;
+                on_text(&reply.text);
+                return Ok(reply);
             }
             http::Body::Streamed => {}
         }
@@ -349,9 +360,17 @@ impl Model for AnthropicBackend {
     }
 
     fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        self.chat_streaming(request, &|_| {})
+    }
+
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
         Box::pin(async move {
             let body = request_body(request, &self.cfg.model, self.cfg.stream);
-            with_retries(self.cfg.retry, || self.once(&body)).await
+            with_retries(self.cfg.retry, || self.once(&body, on_text)).await
         })
     }
 }

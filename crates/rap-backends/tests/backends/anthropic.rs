@@ -82,12 +82,18 @@ async fn streamed_messages_are_assembled_with_usage() {
         .expect(1)
         .mount(&server)
         .await;
+    let pieces = std::sync::Mutex::new(Vec::<String>::new());
     let reply = AnthropicBackend::new(config(&server.uri(), true))
         .unwrap()
-        .chat(&request())
+        .chat_streaming(&request(), &|p| pieces.lock().unwrap().push(p.to_string()))
         .await
         .unwrap();
     assert_eq!(reply.text, "a) RAP\n[]");
+    assert_eq!(
+        pieces.into_inner().unwrap(),
+        ["a) RAP", "\n[]"],
+        "one piece a text delta"
+    );
     assert_eq!(
         (reply.usage.prompt_tokens, reply.usage.completion_tokens),
         (321, 17)
