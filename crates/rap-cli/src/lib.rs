@@ -5,6 +5,7 @@
 
 pub mod check_cmd;
 pub mod console;
+pub mod export_cmd;
 pub mod log;
 pub mod merge_cmd;
 pub mod model_args;
@@ -31,8 +32,10 @@ pub struct Cli {
 pub enum Command {
     /// Plan a command interactively (or with a scenario's simulated person).
     Plan(Box<plan_cmd::PlanArgs>),
-    /// Print the JSON Schema of a plan.
-    Schema,
+    /// Print the JSON Schema of a plan (or, with --envelope, of `rap export --to json`).
+    Schema(SchemaArgs),
+    /// Write a finished plan as a file robot software loads (BehaviorTree.CPP XML, JSON).
+    Export(export_cmd::ExportArgs),
     /// Print the system prompt the planner sends.
     Prompt(plan_cmd::PromptArgs),
     /// Run Experiments 1 and 2 over scenarios and benchmarks, into a results database.
@@ -43,6 +46,14 @@ pub enum Command {
     Merge(merge_cmd::MergeArgs),
     /// Run the world check on a plan: steps that cannot work as written, facts assumed.
     Check(check_cmd::CheckArgs),
+}
+
+/// Arguments of `rap schema`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SchemaArgs {
+    /// The schema of the envelope `rap export --to json` writes, instead of the plan's.
+    #[arg(long)]
+    pub envelope: bool,
 }
 
 /// Arguments of `rap report`.
@@ -166,13 +177,16 @@ pub fn read_profile(path: Option<&std::path::Path>) -> Result<rap_core::RobotPro
 pub fn run() -> i32 {
     let cli = Cli::parse();
     match cli.command {
-        Command::Schema => {
-            println!(
-                "{}",
-                serde_json::to_string_pretty(&rap_core::plan::plan_schema()).unwrap_or_default()
-            );
+        Command::Schema(args) => {
+            let schema = if args.envelope {
+                rap_export::envelope_schema()
+            } else {
+                rap_core::plan::plan_schema()
+            };
+            println!("{}", serde_json::to_string_pretty(&schema).unwrap_or_default());
             0
         }
+        Command::Export(args) => export_cmd::run(&args),
         Command::Prompt(args) => plan_cmd::print_prompt(&args),
         Command::Plan(args) => block_on(plan_cmd::plan(*args)),
         Command::Run(args) => block_on(run_cmd::run(*args)),

@@ -2141,3 +2141,86 @@ async fn several_base_urls_share_the_work_and_a_dead_one_is_passed_over() {
         assert!(v["model"].as_str().unwrap().starts_with("2 servers: "), "{v}");
     }
 }
+
+#[tokio::test]
+async fn a_finished_session_exports_as_a_behavior_tree_and_an_envelope() {
+    let (server, _) = fake_server(&[ROUND1, ROUND2], false).await;
+    let dir = temp_dir("export");
+    let base = format!("{}/v1", server.uri());
+    let out = rap(
+        args(&[
+            "plan",
+            "Make scrambled egg.",
+            "--json",
+            "--model",
+            "m1",
+            "--base-url",
+            &base,
+        ])
+        .into_iter()
+        .chain(args(&["--sessions", dir.join("s").to_str().unwrap()]))
+        .collect(),
+        "In the fridge.\n3 minutes\n\n",
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let result = dir.join("result.json");
+    std::fs::write(&result, &out.stdout).unwrap();
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let log = v["session_log"].as_str().unwrap().to_string();
+    let steps = v["final_plan"].as_array().unwrap().len();
+    // From the session log and from the --json result: the same tree.
+    let bt = dir.join("plan.xml");
+    let a = rap(
+        args(&["export", &log, "--to", "bt", "-o", bt.to_str().unwrap()]),
+        "",
+        vec![],
+    )
+    .await;
+    assert!(a.status.success(), "{}", stderr(&a));
+    let xml = std::fs::read_to_string(&bt).unwrap();
+    assert!(
+        xml.contains(r#"<root BTCPP_format="4" main_tree_to_execute="RapPlan">"#),
+        "{xml}"
+    );
+    assert_eq!(xml.matches(" name=\"step ").count(), steps);
+    let b = rap(
+        args(&["export", result.to_str().unwrap(), "--to", "bt"]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(String::from_utf8_lossy(&b.stdout), xml);
+    // The envelope, and its schema.
+    let e = rap(args(&["export", &log, "--to", "json"]), "", vec![]).await;
+    let env: Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert_eq!(env["format"], "rap-plan-envelope/1");
+    assert_eq!(env["command"], "Make scrambled egg.");
+    assert_eq!(env["plan"].as_array().unwrap().len(), steps);
+    assert_eq!(env["answers"][0]["answer"], "In the fridge.");
+    assert!(env["time"].as_str().unwrap().ends_with("GMT"));
+    let s = rap(args(&["schema", "--envelope"]), "", vec![]).await;
+    let schema: Value = serde_json::from_slice(&s.stdout).unwrap();
+    assert!(schema["properties"]["answers"].is_object());
+    // What cannot be exported says why, and fails.
+    let junk = dir.join("junk.txt");
+    std::fs::write(&junk, "not a plan").unwrap();
+    let bad = rap(
+        args(&["export", junk.to_str().unwrap(), "--to", "bt"]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(stderr(&bad).contains("cannot be exported"), "{}", stderr(&bad));
+    let none = rap(
+        args(&["export", dir.join("missing.json").to_str().unwrap(), "--to", "bt"]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(none.status.code(), Some(1));
+    let pddl = rap(args(&["export", &log, "--to", "pddl"]), "", vec![]).await;
+    assert_eq!(pddl.status.code(), Some(2), "not built yet: a usage error");
+}

@@ -1,0 +1,252 @@
+//! Exports of a Robot Action Plan for robot software, as pure functions: a
+//! BehaviorTree.CPP v4 tree ([`to_behavior_tree`]) and a JSON envelope
+//! ([`Envelope`]). Reading what to export (a RAP, a `--json` result, a session log) is
+//! [`plan_from_text`].
+
+#![warn(missing_docs)]
+
+use quick_xml::Writer;
+use quick_xml::events::{BytesDecl, BytesEnd, BytesStart, Event};
+use rap_core::Plan;
+use rap_core::plan::CORE_KEYS;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// A name BehaviorTree.CPP accepts for a node ID or a port: letters, digits and `_`,
+/// starting with a letter (`ROBOT POSITION` → `ROBOT_POSITION`, `2nd` → `P_2nd`). `name`
+/// and `ID` are a node's own attributes, so keys of those names become `name_` / `ID_`.
+pub fn bt_name(key: &str) -> String {
+    let mut out: String = key
+        .trim()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    if !out.starts_with(|c: char| c.is_ascii_alphabetic()) {
+        out.insert_str(0, "P_");
+    }
+    if out == "name" || out == "ID" {
+        out.push('_');
+    }
+    out
+}
+
+/// A step value as a port's text: strings as they are, `null` as empty, anything else
+/// as JSON.
+fn port_text(v: Option<&Value>) -> String {
+    match v {
+        None | Some(Value::Null) => String::new(),
+        Some(Value::String(s)) => s.clone(),
+        Some(other) => other.to_string(),
+    }
+}
+
+/// The plan as a BehaviorTree.CPP v4 XML document: one `BehaviorTree` (`tree_id`) whose
+/// `Sequence` holds one action per step (its ACTION as the node ID, every key as an
+/// input port), and a `TreeNodesModel` that declares each action ID with the ports it
+/// is given, so that Groot2 opens the file and BehaviorTree.CPP loads it once the robot
+/// registers those actions. Every attribute is escaped.
+pub fn to_behavior_tree(plan: &Plan, tree_id: &str) -> String {
+    let tree_id = bt_name(tree_id);
+    // Each action ID with the ports its steps use, in first-seen order.
+    let mut models: Vec<(String, Vec<String>)> = Vec::new();
+    let steps: Vec<(String, Vec<(String, String)>)> = plan
+        .steps
+        .iter()
+        .map(|step| {
+            let v = serde_json::to_value(step).unwrap_or(Value::Null);
+            let keys: Vec<String> = CORE_KEYS
+                .iter()
+                .skip(1)
+                .map(|k| k.to_string())
+                .chain(step.extra.keys().cloned())
+                .collect();
+            // Two keys may make one name ("ROBOT POSITION", "ROBOT_POSITION"): the second
+            // gets a number, since an XML element cannot repeat an attribute.
+            let mut ports: Vec<(String, String)> = Vec::new();
+            for k in &keys {
+                let base = bt_name(k);
+                let mut name = base.clone();
+                let mut n = 2;
+                while ports.iter().any(|(p, _)| *p == name) {
+                    name = format!("{base}_{n}");
+                    n += 1;
+                }
+                ports.push((name, port_text(v.get(k))));
+            }
+            let id = bt_name(if step.action.trim().is_empty() {
+                "UNNAMED"
+            } else {
+                &step.action
+            });
+            match models.iter_mut().find(|(m, _)| *m == id) {
+                Some((_, known)) => {
+                    for (p, _) in &ports {
+                        if !known.contains(p) {
+                            known.push(p.clone());
+                        }
+                    }
+                }
+                None => models.push((id.clone(), ports.iter().map(|(p, _)| p.clone()).collect())),
+            }
+            (id, ports)
+        })
+        .collect();
+
+    let mut w = Writer::new_with_indent(Vec::new(), b' ', 2);
+    // Writing to a Vec cannot fail, so the results are not looked at.
+    let _ = w.write_event(Event::Decl(BytesDecl::new("1.0", Some("UTF-8"), None)));
+    let mut root = BytesStart::new("root");
+    root.push_attribute(("BTCPP_format", "4"));
+    root.push_attribute(("main_tree_to_execute", tree_id.as_str()));
+    let _ = w.write_event(Event::Start(root));
+    let mut tree = BytesStart::new("BehaviorTree");
+    tree.push_attribute(("ID", tree_id.as_str()));
+    let _ = w.write_event(Event::Start(tree));
+    let _ = w.write_event(Event::Start(BytesStart::new("Sequence")));
+    for (n, (id, ports)) in steps.iter().enumerate() {
+        let mut node = BytesStart::new(id.as_str());
+        let label = format!("step {}", n + 1);
+        node.push_attribute(("name", label.as_str()));
+        for (p, v) in ports {
+            node.push_attribute((p.as_str(), v.as_str()));
+        }
+        let _ = w.write_event(Event::Empty(node));
+    }
+    let _ = w.write_event(Event::End(BytesEnd::new("Sequence")));
+    let _ = w.write_event(Event::End(BytesEnd::new("BehaviorTree")));
+    let _ = w.write_event(Event::Start(BytesStart::new("TreeNodesModel")));
+    for (id, ports) in &models {
+        let mut action = BytesStart::new("Action");
+        action.push_attribute(("ID", id.as_str()));
+        let _ = w.write_event(Event::Start(action));
+        for p in ports {
+            let mut port = BytesStart::new("input_port");
+            port.push_attribute(("name", p.as_str()));
+            port.push_attribute(("type", "std::string"));
+            let _ = w.write_event(Event::Empty(port));
+        }
+        let _ = w.write_event(Event::End(BytesEnd::new("Action")));
+    }
+    let _ = w.write_event(Event::End(BytesEnd::new("TreeNodesModel")));
+    let _ = w.write_event(Event::End(BytesEnd::new("root")));
+    let mut xml = String::from_utf8(w.into_inner()).unwrap_or_default();
+    xml.push('\n');
+    xml
+}
+
+/// The plan with what a robot's software needs to know about it: the command, what the
+/// person answered, the model and when. `rap schema --envelope` prints its JSON Schema.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Envelope {
+    /// The layout of this object; changes only with a new version number.
+    pub format: String,
+    /// The command the plan is for.
+    pub command: String,
+    /// The plan (as `rap schema` describes it).
+    pub plan: Plan,
+    /// The questions asked and what the person said (`null`: declined).
+    pub answers: Vec<Answer>,
+    /// The model that made the plan, when known.
+    pub model: Option<String>,
+    /// When the session ended, as an HTTP date (`Sun, 13 Dec 2026 21:20:06 GMT`), when
+    /// the file says.
+    pub time: Option<String>,
+}
+
+/// One question and its answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Answer {
+    /// The question.
+    pub question: String,
+    /// The answer, `null` when the person left it to the robot.
+    pub answer: Option<String>,
+}
+
+/// The envelope's format version.
+pub const ENVELOPE_FORMAT: &str = "rap-plan-envelope/1";
+
+/// The JSON Schema of [`Envelope`].
+pub fn envelope_schema() -> Value {
+    serde_json::to_value(schemars::schema_for!(Envelope)).unwrap_or(Value::Null)
+}
+
+/// What a file to export held: the plan, and what else it said about it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Source {
+    /// The plan to export: the final one (or, from a failed session, none).
+    pub plan: Plan,
+    /// The command, when the file says.
+    pub command: Option<String>,
+    /// Questions and answers, when the file has them.
+    pub answers: Vec<Answer>,
+    /// The model, when the file says.
+    pub model: Option<String>,
+    /// When the session ended (a session log's last event), as an HTTP date.
+    pub time: Option<String>,
+}
+
+/// Reads what to export from a file's text: a RAP (a JSON list of steps), a `rap plan
+/// --json` result (its `final_plan`), or a session log (one JSON event a line; its
+/// `finished` event's final plan). A session without a final plan is refused: a plan
+/// the session did not finish is never exported.
+pub fn plan_from_text(text: &str) -> Result<Source, String> {
+    let from_result = |v: &Value, model: Option<String>| -> Result<Source, String> {
+        let plan = v
+            .get("final_plan")
+            .filter(|p| !p.is_null())
+            .ok_or("it holds no final plan (the session did not finish with one)")?;
+        let plan: Plan =
+            serde_json::from_value(plan.clone()).map_err(|e| format!("its final plan is not a RAP: {e}"))?;
+        let answers = v
+            .get("questions")
+            .and_then(Value::as_array)
+            .map(|qs| {
+                qs.iter()
+                    .map(|q| Answer {
+                        question: q
+                            .get("text")
+                            .and_then(Value::as_str)
+                            .unwrap_or_default()
+                            .to_string(),
+                        answer: q.get("answer").and_then(Value::as_str).map(str::to_string),
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        Ok(Source {
+            plan,
+            command: v.get("command").and_then(Value::as_str).map(str::to_string),
+            answers,
+            model: model.or_else(|| v.get("model").and_then(Value::as_str).map(str::to_string)),
+            time: None,
+        })
+    };
+    let trimmed = text.trim_start();
+    if trimmed.starts_with('[') {
+        let plan: Plan = serde_json::from_str(text).map_err(|e| format!("it is not a RAP: {e}"))?;
+        return Ok(Source {
+            plan,
+            command: None,
+            answers: Vec::new(),
+            model: None,
+            time: None,
+        });
+    }
+    if let Ok(v) = serde_json::from_str::<Value>(text) {
+        return from_result(&v, None);
+    }
+    // A session log: the last `finished` event.
+    let finished = text
+        .lines()
+        .rev()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .find(|e| e.get("type").and_then(Value::as_str) == Some("finished"))
+        .ok_or("it is neither a RAP, a `rap plan --json` result nor a finished session log")?;
+    let mut source = from_result(finished.get("outcome").unwrap_or(&Value::Null), None)?;
+    source.time = finished
+        .get("ts_ms")
+        .and_then(Value::as_u64)
+        .map(|ms| httpdate::fmt_http_date(std::time::UNIX_EPOCH + std::time::Duration::from_millis(ms)));
+    Ok(source)
+}

@@ -1,0 +1,184 @@
+//! The exports: the BehaviorTree.CPP tree visits the plan's steps in order with the plan's
+//! values and declares every action it uses; reading RAPs, results and session logs.
+
+use quick_xml::Reader;
+use quick_xml::events::Event;
+use rap_core::Plan;
+use rap_export::{bt_name, envelope_schema, plan_from_text, to_behavior_tree};
+use std::collections::BTreeMap;
+
+const PLAN: &str = r#"[
+ {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+ {"ACTION": "OPEN", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+ {"ACTION": "GRASP", "OBJECT": "eggs <2> & \"fresh\"", "ROBOT POSITION": "kitchen", "GRIPPER_L": "eggs", "GRIPPER_R": null, "AMOUNT": 2},
+ {"ACTION": "put in", "OBJECT": "eggs", "ROBOT POSITION": "stove", "GRIPPER_L": null, "GRIPPER_R": null, "LOCATION": "pan", "name": "x", "2nd try": true},
+ {"ACTION": "OPEN", "OBJECT": "drawer", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "TIME": "3 minutes"}
+]"#;
+
+/// A node of the parsed XML: its tag, attributes and children.
+#[derive(Debug, Default)]
+struct Node {
+    tag: String,
+    attrs: BTreeMap<String, String>,
+    children: Vec<Node>,
+}
+
+fn node(e: &quick_xml::events::BytesStart) -> Node {
+    Node {
+        tag: String::from_utf8(e.name().as_ref().to_vec()).unwrap(),
+        attrs: e
+            .attributes()
+            .map(|a| {
+                let a = a.unwrap();
+                (
+                    String::from_utf8(a.key.as_ref().to_vec()).unwrap(),
+                    a.unescape_value().unwrap().into_owned(),
+                )
+            })
+            .collect(),
+        children: Vec::new(),
+    }
+}
+
+fn parse(xml: &str) -> Node {
+    let mut reader = Reader::from_str(xml);
+    let mut stack = vec![Node::default()];
+    loop {
+        match reader.read_event().expect("well-formed XML") {
+            Event::Start(e) => stack.push(node(&e)),
+            Event::Empty(e) => stack.last_mut().unwrap().children.push(node(&e)),
+            Event::End(_) => {
+                let done = stack.pop().unwrap();
+                stack.last_mut().unwrap().children.push(done);
+            }
+            Event::Eof => break,
+            _ => {}
+        }
+    }
+    assert_eq!(stack.len(), 1, "every element is closed");
+    stack.pop().unwrap().children.pop().expect("a root element")
+}
+
+/// Ticks the main tree as BehaviorTree.CPP would with every action succeeding: the
+/// actions a Sequence visits, in order, with their ports.
+fn tick(root: &Node) -> Vec<(String, BTreeMap<String, String>)> {
+    let main = &root.attrs["main_tree_to_execute"];
+    let tree = root
+        .children
+        .iter()
+        .find(|c| c.tag == "BehaviorTree" && &c.attrs["ID"] == main)
+        .expect("the main tree");
+    fn visit(n: &Node, out: &mut Vec<(String, BTreeMap<String, String>)>) {
+        match n.tag.as_str() {
+            "Sequence" => n.children.iter().for_each(|c| visit(c, out)),
+            _ => {
+                let mut ports = n.attrs.clone();
+                ports.remove("name");
+                out.push((n.tag.clone(), ports));
+            }
+        }
+    }
+    let mut out = Vec::new();
+    tree.children.iter().for_each(|c| visit(c, &mut out));
+    out
+}
+
+#[test]
+fn the_tree_visits_every_step_in_order_with_its_values() {
+    let plan: Plan = serde_json::from_str(PLAN).unwrap();
+    let xml = to_behavior_tree(&plan, "Rap Plan");
+    insta::assert_snapshot!("behavior_tree", xml);
+    let root = parse(&xml);
+    assert_eq!(root.tag, "root");
+    assert_eq!(root.attrs["BTCPP_format"], "4");
+    let visited = tick(&root);
+    assert_eq!(visited.len(), plan.steps.len());
+    for (step, (id, ports)) in plan.steps.iter().zip(&visited) {
+        assert_eq!(id, &bt_name(&step.action));
+        let v = serde_json::to_value(step).unwrap();
+        for (key, value) in v.as_object().unwrap() {
+            if key == "ACTION" {
+                continue;
+            }
+            let want = match value {
+                serde_json::Value::Null => String::new(),
+                serde_json::Value::String(s) => s.clone(),
+                other => other.to_string(),
+            };
+            assert_eq!(ports.get(&bt_name(key)), Some(&want), "{key} of {step:?}");
+        }
+        assert_eq!(ports.len(), v.as_object().unwrap().len() - 1, "no other ports");
+    }
+    // Every action used is declared once, with every port any of its steps uses.
+    let model = root
+        .children
+        .iter()
+        .find(|c| c.tag == "TreeNodesModel")
+        .expect("a TreeNodesModel");
+    for (id, ports) in &visited {
+        let decl: Vec<&Node> = model
+            .children
+            .iter()
+            .filter(|a| a.tag == "Action" && &a.attrs["ID"] == id)
+            .collect();
+        assert_eq!(decl.len(), 1, "{id}");
+        for p in ports.keys() {
+            assert!(
+                decl[0]
+                    .children
+                    .iter()
+                    .any(|c| c.tag == "input_port" && &c.attrs["name"] == p),
+                "{id} declares {p}"
+            );
+        }
+    }
+    // Names BehaviorTree.CPP accepts.
+    assert_eq!(bt_name("ROBOT POSITION"), "ROBOT_POSITION");
+    assert_eq!(bt_name("2nd try"), "P_2nd_try");
+    assert_eq!(bt_name("name"), "name_");
+    assert_eq!(bt_name("put in"), "put_in");
+    // Keys that make the same name stay apart, and the XML stays well-formed.
+    let clash: Plan = serde_json::from_str(
+        r#"[{"ACTION": "MOVE", "OBJECT": "a", "ROBOT POSITION": "b", "GRIPPER_L": null, "GRIPPER_R": null, "ROBOT_POSITION": "c"}]"#,
+    )
+    .unwrap();
+    let visited = tick(&parse(&to_behavior_tree(&clash, "t")));
+    assert_eq!(visited[0].1["ROBOT_POSITION"], "b");
+    assert_eq!(visited[0].1["ROBOT_POSITION_2"], "c");
+}
+
+#[test]
+fn plans_are_read_from_raps_results_and_session_logs() {
+    let rap = plan_from_text(PLAN).unwrap();
+    assert_eq!(rap.plan.steps.len(), 5);
+    let result = format!(
+        r#"{{"command": "Make scrambled egg.", "final_plan": {PLAN}, "model": "m", "questions": [{{"round": 1, "text": "Where?", "answer": "Fridge."}}, {{"round": 1, "text": "Salt?", "answer": null}}]}}"#
+    );
+    let r = plan_from_text(&result).unwrap();
+    assert_eq!(r.command.as_deref(), Some("Make scrambled egg."));
+    assert_eq!(r.model.as_deref(), Some("m"));
+    assert_eq!(r.answers.len(), 2);
+    assert_eq!(r.answers[1].answer, None);
+    let log = format!(
+        "{{\"ts_ms\": 1, \"type\": \"started\"}}\n{{\"ts_ms\": 1797190736817, \"type\": \"finished\", \"outcome\": {{\"command\": \"c\", \"final_plan\": {}}}}}\n",
+        PLAN.replace('\n', "")
+    );
+    let l = plan_from_text(&log).unwrap();
+    assert_eq!(l.plan.steps.len(), 5);
+    assert_eq!(l.time.as_deref(), Some("Sun, 13 Dec 2026 19:38:56 GMT"));
+    // A session that ended without a final plan is not exported.
+    let failed = r#"{"ts_ms": 1, "type": "finished", "outcome": {"command": "c", "final_plan": null, "last_plan": []}}"#;
+    let e = plan_from_text(failed).unwrap_err();
+    assert!(e.contains("no final plan"), "{e}");
+    assert!(plan_from_text("garbage").unwrap_err().contains("neither a RAP"));
+    // The envelope's schema names its fields.
+    let schema = envelope_schema();
+    assert!(schema["properties"]["plan"].is_object(), "{schema}");
+    assert!(
+        schema["required"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|r| r == "command")
+    );
+}
