@@ -359,13 +359,8 @@ enum AnswerForm {
     Other,
 }
 
-fn answer_form(answer: &str) -> AnswerForm {
-    let tokens = tokenize(&answer.to_lowercase());
-    let first = tokens
-        .iter()
-        .map(|t| t.word.as_str())
-        .find(|w| *w != "please")
-        .unwrap_or_default();
+fn answer_form(words: &[&str]) -> AnswerForm {
+    let first = words.iter().copied().find(|w| *w != "please").unwrap_or_default();
     if first == "yes" || first == "no" {
         return AnswerForm::YesNo;
     }
@@ -375,7 +370,6 @@ fn answer_form(answer: &str) -> AnswerForm {
     if first == "use" {
         return AnswerForm::Use;
     }
-    let words: Vec<&str> = tokens.iter().map(|t| t.word.as_str()).collect();
     let locates = words
         .windows(2)
         .any(|w| is(&["is", "are"], w[0]) && is(PREPS, w[1]));
@@ -386,34 +380,30 @@ fn answer_form(answer: &str) -> AnswerForm {
     }
 }
 
-fn has_amount(answer: &str) -> bool {
-    tokenize(&answer.to_lowercase())
+fn has_amount(words: &[&str]) -> bool {
+    words
         .iter()
-        .any(|t| t.word.chars().any(|c| c.is_ascii_digit()) || is(NUMBER_WORDS, &t.word))
+        .any(|w| w.chars().any(|c| c.is_ascii_digit()) || is(NUMBER_WORDS, w))
 }
 
-fn has_duration(answer: &str) -> bool {
-    let words: Vec<String> = tokenize(&answer.to_lowercase())
-        .into_iter()
-        .map(|t| t.word)
-        .collect();
+fn has_duration(words: &[&str]) -> bool {
     words.iter().any(|w| {
         w.starts_with("minute")
             || w.starts_with("second")
             || w.starts_with("hour")
-            || w == "min"
-            || w == "until"
+            || *w == "min"
+            || *w == "until"
     })
 }
 
-/// Whether an answer of this form can answer a clause of this intent.
-fn fits(intent: Intent, form: AnswerForm, answer: &str) -> bool {
+/// Whether a fact's answer can answer a clause of this intent.
+fn fits(intent: Intent, f: &Known) -> bool {
     match intent {
-        Intent::Location => !matches!(form, AnswerForm::YesNo | AnswerForm::Placing),
-        Intent::Destination => !matches!(form, AnswerForm::YesNo | AnswerForm::Where | AnswerForm::Use),
-        Intent::Amount => has_amount(answer),
-        Intent::Duration => has_duration(answer),
-        Intent::Degree => matches!(form, AnswerForm::Other),
+        Intent::Location => !matches!(f.form, AnswerForm::YesNo | AnswerForm::Placing),
+        Intent::Destination => !matches!(f.form, AnswerForm::YesNo | AnswerForm::Where | AnswerForm::Use),
+        Intent::Amount => f.amount,
+        Intent::Duration => f.duration,
+        Intent::Degree => matches!(f.form, AnswerForm::Other),
         Intent::Other => true,
     }
 }
@@ -426,6 +416,14 @@ struct Known {
     cues: Vec<Matcher>,
     answer: String,
     form: AnswerForm,
+    /// Whether the answer gives an amount ("Two carrots.", "A pinch of salt").
+    amount: bool,
+    /// Whether it is only an amount, in three words or fewer ("Two carrots.").
+    only_amount: bool,
+    /// Whether it gives a duration ("for about 3 minutes").
+    duration: bool,
+    /// Word forms of the answer.
+    answer_stems: Vec<Vec<String>>,
     /// Word forms the fact's answer and `about` entries use.
     words: Vec<Vec<String>>,
     /// Whether the answer's object is a pronoun ("Bring it to me"), so that it can be
@@ -1218,25 +1216,30 @@ impl SimulatedPerson {
         let facts: Vec<Known> = facts
             .iter()
             .map(|f| {
-                let mut words = words_of(&f.answer);
+                // The answer read once, for everything the matching asks of it.
+                let tokens = tokenize(&f.answer.to_lowercase());
+                let answer_words: Vec<&str> = tokens.iter().map(|t| t.word.as_str()).collect();
+                let answer_stems: Vec<Vec<String>> = tokens.iter().map(|t| t.stems.clone()).collect();
+                let mut words = answer_stems.clone();
                 for a in &f.about {
                     words.extend(words_of(a));
                 }
-                let answer_words: Vec<String> = tokenize(&f.answer.to_lowercase())
-                    .into_iter()
-                    .map(|t| t.word)
-                    .collect();
                 let pronoun_object = answer_words
                     .iter()
-                    .position(|w| is(PLACING, w) || w == "use" || is(VERBS, w))
+                    .position(|w| is(PLACING, w) || *w == "use" || is(VERBS, w))
                     .and_then(|i| answer_words.get(i + 1))
                     .is_some_and(|o| is(&["it", "them", "they"], o));
+                let amount = has_amount(&answer_words);
                 Known {
                     id: f.id.clone(),
                     about: compile(&f.about),
                     cues: compile(&f.cues),
-                    form: answer_form(&f.answer),
+                    form: answer_form(&answer_words),
+                    amount,
+                    only_amount: amount && f.answer.split_whitespace().count() <= 3,
+                    duration: has_duration(&answer_words),
                     answer: f.answer.clone(),
+                    answer_stems,
                     words,
                     pronoun_object,
                 }
@@ -1335,7 +1338,7 @@ impl SimulatedPerson {
                 }
             }
             let Some((place, about_len)) = best else { continue };
-            if !fits(clause.intent, f.form, &f.answer) {
+            if !fits(clause.intent, f) {
                 continue;
             }
             // A fact named only by the verb or a time word ("put", "after") must be about
@@ -1401,10 +1404,10 @@ impl SimulatedPerson {
                 .collect();
             if let Some(i) = self.facts.iter().position(|f| {
                 matches!(f.form, AnswerForm::Placing | AnswerForm::Other)
-                    && !(has_amount(&f.answer) && f.answer.split_whitespace().count() <= 3)
-                    && tokenize(&f.answer.to_lowercase())
+                    && !f.only_amount
+                    && f.answer_stems
                         .iter()
-                        .any(|t| words.iter().any(|w| same_word(w, &t.stems)))
+                        .any(|a| words.iter().any(|w| same_word(w, a)))
             }) {
                 chosen.push(i);
                 declined.clear();
