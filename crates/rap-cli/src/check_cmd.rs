@@ -39,19 +39,10 @@ pub fn read_plan(text: &str) -> Result<(Plan, Vec<String>), String> {
                 .or_else(|| o.get("last_plan"))
                 .cloned()
                 .ok_or("it is an object without a final_plan (a `rap plan --json` result has one)")?;
-            let answers = o
-                .get("questions")
-                .and_then(Value::as_array)
-                .map(|qs| {
-                    qs.iter()
-                        .filter_map(|q| {
-                            let text = q.get("text").and_then(Value::as_str).unwrap_or_default();
-                            let answer = q.get("answer").and_then(Value::as_str)?;
-                            Some(rap_core::check::told(text, answer))
-                        })
-                        .collect()
-                })
-                .unwrap_or_default();
+            let answers = rap_export::answers_of(&v)
+                .into_iter()
+                .filter_map(|a| Some(rap_core::check::told(&a.question, &a.answer?)))
+                .collect();
             (plan, answers)
         }
         _ => {

@@ -171,6 +171,27 @@ pub fn envelope_schema() -> Value {
     serde_json::to_value(schemars::schema_for!(Envelope)).unwrap_or(Value::Null)
 }
 
+/// The questions of a `rap plan --json` result (or a session's outcome) and what the
+/// person said to each (`None`: declined).
+pub fn answers_of(result: &Value) -> Vec<Answer> {
+    result
+        .get("questions")
+        .and_then(Value::as_array)
+        .map(|qs| {
+            qs.iter()
+                .map(|q| Answer {
+                    question: q
+                        .get("text")
+                        .and_then(Value::as_str)
+                        .unwrap_or_default()
+                        .to_string(),
+                    answer: q.get("answer").and_then(Value::as_str).map(str::to_string),
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 /// What a file to export held: the plan, and what else it said about it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Source {
@@ -198,22 +219,7 @@ pub fn plan_from_text(text: &str) -> Result<Source, String> {
             .ok_or("it holds no final plan (the session did not finish with one)")?;
         let plan: Plan =
             serde_json::from_value(plan.clone()).map_err(|e| format!("its final plan is not a RAP: {e}"))?;
-        let answers = v
-            .get("questions")
-            .and_then(Value::as_array)
-            .map(|qs| {
-                qs.iter()
-                    .map(|q| Answer {
-                        question: q
-                            .get("text")
-                            .and_then(Value::as_str)
-                            .unwrap_or_default()
-                            .to_string(),
-                        answer: q.get("answer").and_then(Value::as_str).map(str::to_string),
-                    })
-                    .collect()
-            })
-            .unwrap_or_default();
+        let answers = answers_of(v);
         Ok(Source {
             plan,
             command: v.get("command").and_then(Value::as_str).map(str::to_string),
