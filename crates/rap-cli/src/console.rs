@@ -161,18 +161,18 @@ impl<M: std::ops::Deref<Target = dyn rap_core::Model> + Send + Sync> rap_core::M
         request: &'a rap_core::ChatRequest,
     ) -> rap_core::BoxFuture<'a, Result<rap_core::ChatResponse, rap_core::ModelError>> {
         Box::pin(async move {
-            let chars = std::sync::atomic::AtomicUsize::new(0);
-            let shown = std::sync::atomic::AtomicUsize::new(0);
+            use std::sync::atomic::{AtomicUsize, Ordering};
+            let chars = AtomicUsize::new(0);
             let on_text = |piece: &str| {
-                let n = chars.fetch_add(piece.chars().count(), std::sync::atomic::Ordering::Relaxed)
-                    + piece.chars().count();
-                // Redrawn every 40 characters, not every token.
-                if n / 40 != shown.swap(n, std::sync::atomic::Ordering::Relaxed) / 40 {
-                    eprint!("{}", writing_line(n));
+                let added = piece.chars().count();
+                let before = chars.fetch_add(added, Ordering::Relaxed);
+                // Redrawn each time the count passes a multiple of 40, not every token.
+                if (before + added) / 40 != before / 40 {
+                    eprint!("{}", writing_line(before + added));
                 }
             };
             let reply = self.inner.chat_streaming(request, &on_text).await;
-            if shown.load(std::sync::atomic::Ordering::Relaxed) >= 40 {
+            if chars.load(Ordering::Relaxed) >= 40 {
                 eprint!("\r\x1b[K");
             }
             reply
