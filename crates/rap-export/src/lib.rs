@@ -8,7 +8,6 @@
 use quick_xml::Writer;
 use quick_xml::events::{BytesDecl, BytesEnd, BytesStart, Event};
 use rap_core::Plan;
-use rap_core::plan::CORE_KEYS;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -33,11 +32,11 @@ pub fn bt_name(key: &str) -> String {
 
 /// A step value as a port's text: strings as they are, `null` as empty, anything else
 /// as JSON.
-fn port_text(v: Option<&Value>) -> String {
+fn port_text(v: &Value) -> String {
     match v {
-        None | Some(Value::Null) => String::new(),
-        Some(Value::String(s)) => s.clone(),
-        Some(other) => other.to_string(),
+        Value::Null => String::new(),
+        Value::String(s) => s.clone(),
+        other => other.to_string(),
     }
 }
 
@@ -54,17 +53,17 @@ pub fn to_behavior_tree(plan: &Plan, tree_id: &str) -> String {
         .steps
         .iter()
         .map(|step| {
+            // The step as the RAP writes it: the core keys, then the extras in order.
             let v = serde_json::to_value(step).unwrap_or(Value::Null);
-            let keys: Vec<String> = CORE_KEYS
-                .iter()
-                .skip(1)
-                .map(|k| k.to_string())
-                .chain(step.extra.keys().cloned())
-                .collect();
+            let fields = v
+                .as_object()
+                .into_iter()
+                .flatten()
+                .filter(|(k, _)| *k != "ACTION");
             // Two keys may make one name ("ROBOT POSITION", "ROBOT_POSITION"): the second
             // gets a number, since an XML element cannot repeat an attribute.
             let mut ports: Vec<(String, String)> = Vec::new();
-            for k in &keys {
+            for (k, value) in fields {
                 let base = bt_name(k);
                 let mut name = base.clone();
                 let mut n = 2;
@@ -72,7 +71,7 @@ pub fn to_behavior_tree(plan: &Plan, tree_id: &str) -> String {
                     name = format!("{base}_{n}");
                     n += 1;
                 }
-                ports.push((name, port_text(v.get(k))));
+                ports.push((name, port_text(value)));
             }
             let id = bt_name(if step.action.trim().is_empty() {
                 "UNNAMED"
