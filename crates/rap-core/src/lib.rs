@@ -30,5 +30,6 @@ pub use reply::{Importance, ParsedReply, Question, parse_reply};
 pub use scenario::{Scenario, SimulatedPerson};
 pub use score::{Score, score, score_with};
 pub use session::{
-    Action, Ask, AskLevel, AskedQuestion, Budget, Event, FinishReason, Outcome, Session, SessionConfig,
+    Action, Ask, AskLevel, AskedQuestion, Budget, Event, FinishReason, Outcome, Review, ReviewDecision,
+    ReviewError, ReviewRecord, Session, SessionConfig,
 };

@@ -225,6 +225,18 @@ pub fn answers_message(answers: &[QA]) -> ChatMessage {
     ChatMessage::new(Role::User, text)
 }
 
+/// The user message sent when the person rejects the final plan, with their reason.
+pub fn rejection_message(strategy: Strategy, reason: &str) -> String {
+    let ask = match strategy {
+        Strategy::Paper => "Write the revised a) RAP, b) Analysis and c) Questions.",
+        Strategy::Compact => "Revise the plan accordingly and reply with the JSON object.",
+    };
+    format!(
+        "MASTER rejected this RAP before the robot ran it. Reason: {}\n\n{ask}",
+        reason.trim()
+    )
+}
+
 /// The user message sent when a reply held no usable plan, saying what was wrong.
 pub fn repair_message(problem: &str) -> ChatMessage {
     ChatMessage::new(

@@ -24,6 +24,10 @@ pub enum Importance {
 /// A question the model wants to ask the person.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Question {
+    /// Which question of the session it is (`r1q2`: round 1, second question), given
+    /// when it is asked; empty in a parsed reply. Answers name questions by it.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub id: String,
     /// The question as the person reads it.
     pub text: String,
     /// How much it matters, when the model said.
@@ -192,6 +196,7 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
         for item in items {
             let q = match item {
                 Value::Object(q) => Question {
+                    id: String::new(),
                     text: find_key(q, &["question", "text", "q"])
                         .map(text_of)
                         .unwrap_or_default(),
@@ -203,6 +208,7 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                     from_check: false,
                 },
                 other => Question {
+                    id: String::new(),
                     text: text_of(other),
                     importance: None,
                     reason: None,
@@ -557,6 +563,7 @@ fn split_questions(text: &str) -> Vec<Question> {
         .map(|text| {
             let (importance, text) = importance_tag(&text);
             Question {
+                id: String::new(),
                 text,
                 importance,
                 reason: None,

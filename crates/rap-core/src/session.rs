@@ -210,6 +210,70 @@ pub struct Outcome {
     /// when the check is on.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub findings: Vec<Finding>,
+    /// The person's review of the final plan, once there was one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub review: Option<ReviewRecord>,
+}
+
+/// What the person decided about a final plan before it leaves for a robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReviewDecision {
+    /// The plan stands as the model made it.
+    Approved,
+    /// The person changed it and agreed to the result.
+    Edited,
+    /// The person rejected it; the reason went back to the model.
+    Rejected,
+}
+
+/// A review as it is logged and reported (`--json`'s `review`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ReviewRecord {
+    /// The decision.
+    pub decision: ReviewDecision,
+    /// The person's edits, one line each ("step 4: OBJECT=pan"), when edited.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub edits: Vec<String>,
+    /// Why, when rejected.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+/// The person's decision on a final plan, as fed to [`Session::on_review`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Review {
+    /// Approve the plan as it is.
+    Approve,
+    /// Replace the plan by the person's edited one; `edits` says what changed.
+    Edit {
+        /// The plan as edited.
+        plan: Plan,
+        /// What changed, one line per edit.
+        edits: Vec<String>,
+    },
+    /// Reject it: the reason goes to the model as one more round.
+    Reject {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Why a review was not taken.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ReviewError {
+    /// There is no final plan to review (the session is still going, or failed).
+    #[error("there is no final plan to review")]
+    NoFinalPlan,
+    /// The plan was already approved or edited.
+    #[error("the plan was already reviewed")]
+    AlreadyReviewed,
+    /// A rejection must say why, for the model to do better.
+    #[error("a rejection needs a reason")]
+    NoReason,
+    /// An edited plan without steps.
+    #[error("the edited plan has no steps")]
+    EmptyPlan,
 }
 
 /// A question dropped before it reached the person.
@@ -266,6 +330,10 @@ pub enum Event {
         usage: Usage,
         /// Whether `usage` is estimated.
         usage_estimated: bool,
+        /// Why the model stopped, when the server said (a replayed session needs it:
+        /// `length` makes the reply cut off).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        finish_reason: Option<String>,
         /// What had to be mended.
         diagnostics: Vec<Diagnostic>,
     },
@@ -312,6 +380,21 @@ pub enum Event {
         round: u32,
         /// Each question with its answer (`None` = declined).
         answers: Vec<QA>,
+    },
+    /// The person reviewed the final plan. An approval or edit is followed by a new
+    /// `finished` event with the reviewed outcome; a rejection by the next round.
+    Reviewed {
+        /// The decision.
+        decision: ReviewDecision,
+        /// The edits, when edited.
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        edits: Vec<String>,
+        /// The edited plan, when edited.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        plan: Option<Plan>,
+        /// Why, when rejected.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        reason: Option<String>,
     },
     /// The session ended.
     Finished {
@@ -478,6 +561,7 @@ impl Session {
             text: response.text.clone(),
             usage: response.usage,
             usage_estimated: response.usage_estimated,
+            finish_reason: response.finish_reason.clone(),
             diagnostics: parsed.diagnostics.clone(),
         }];
         self.history
@@ -674,6 +758,9 @@ impl Session {
                 });
             }
         }
+        for (n, q) in fresh.iter_mut().enumerate() {
+            q.id = format!("r{round}q{}", n + 1);
+        }
         let ask = Ask {
             round,
             plan,
@@ -747,6 +834,7 @@ impl Session {
                         .iter()
                         .any(|q| crate::check::same_subject(&q.text, object, f.rule));
                 (!model_asked).then(|| Question {
+                    id: String::new(),
                     text,
                     importance: Some(Importance::Critical),
                     reason: Some(f.message.clone()),
@@ -858,6 +946,7 @@ impl Session {
             final_analysis: self.last_analysis.clone(),
             questions: self.questions.clone(),
             usage: self.usage,
+            review: None,
             findings: if failure.is_some() {
                 Vec::new()
             } else {
@@ -867,6 +956,177 @@ impl Session {
                     .unwrap_or_default()
             },
         }
+    }
+
+    /// Feeds the person's review of the final plan. Approving or editing ends the
+    /// session again with the reviewed plan (a new `finished` event); rejecting sends the
+    /// reason to the model as one more round, beyond `max_rounds` if need be.
+    pub fn on_review(&mut self, review: Review) -> Result<Vec<Event>, ReviewError> {
+        let State::Done(outcome) = &self.state else {
+            return Err(ReviewError::NoFinalPlan);
+        };
+        if outcome.final_plan.is_none() {
+            return Err(ReviewError::NoFinalPlan);
+        }
+        if outcome
+            .review
+            .as_ref()
+            .is_some_and(|r| r.decision != ReviewDecision::Rejected)
+        {
+            return Err(ReviewError::AlreadyReviewed);
+        }
+        let mut outcome = outcome.clone();
+        let (record, plan) = match review {
+            Review::Approve => (
+                ReviewRecord {
+                    decision: ReviewDecision::Approved,
+                    edits: Vec::new(),
+                    reason: None,
+                },
+                None,
+            ),
+            Review::Edit { plan, edits } => {
+                if plan.steps.is_empty() {
+                    return Err(ReviewError::EmptyPlan);
+                }
+                (
+                    ReviewRecord {
+                        decision: ReviewDecision::Edited,
+                        edits,
+                        reason: None,
+                    },
+                    Some(plan),
+                )
+            }
+            Review::Reject { reason } => {
+                let reason = reason.trim().to_string();
+                if reason.is_empty() {
+                    return Err(ReviewError::NoReason);
+                }
+                let text = prompt::rejection_message(self.cfg.strategy, &reason);
+                match self.cfg.strategy {
+                    Strategy::Paper => self.history.push(ChatMessage::new(Role::User, text)),
+                    Strategy::Compact => {
+                        let ledger: Vec<QA> = self
+                            .questions
+                            .iter()
+                            .map(|q| QA {
+                                question: q.text.clone(),
+                                answer: q.answer.clone(),
+                            })
+                            .collect();
+                        let state = prompt::compact_state_message(
+                            &self.cfg.command,
+                            &ledger,
+                            self.last_plan.as_ref(),
+                        );
+                        self.history = vec![ChatMessage::new(
+                            Role::User,
+                            format!("{}\n\n{text}", state.content),
+                        )];
+                    }
+                }
+                self.attempt = 0;
+                self.cfg.budget.max_rounds = self.cfg.budget.max_rounds.max(self.round + 1);
+                self.state = State::NeedModel;
+                return Ok(vec![Event::Reviewed {
+                    decision: ReviewDecision::Rejected,
+                    edits: Vec::new(),
+                    plan: None,
+                    reason: Some(reason),
+                }]);
+            }
+        };
+        if let Some(plan) = &plan {
+            self.last_plan = Some(plan.clone());
+            outcome.final_plan = Some(plan.clone());
+            outcome.findings = self.check_plan(plan);
+        }
+        let event = Event::Reviewed {
+            decision: record.decision,
+            edits: record.edits.clone(),
+            plan,
+            reason: None,
+        };
+        outcome.review = Some(record);
+        self.state = State::Done(outcome.clone());
+        Ok(vec![event, Event::Finished { outcome }])
+    }
+
+    /// Rebuilds a session from its log's events, as it stood after the last of them:
+    /// every reply, round of answers and review is fed again. The replayed session must
+    /// make the very events that were logged; a log of other settings (command, robot,
+    /// scene, limits) or of a session a front-end ended (stopped, a dead server) is
+    /// refused, saying why. A log cut short after a reply (the process died between
+    /// its events) replays too: the events it lacks are returned, to be logged.
+    pub fn replay(cfg: SessionConfig, logged: &[Event]) -> Result<(Session, Vec<Event>), String> {
+        let (mut session, started) = Session::new(cfg);
+        let mut made = started;
+        for event in logged {
+            let events = match event {
+                Event::Reply {
+                    text,
+                    usage,
+                    usage_estimated,
+                    finish_reason,
+                    ..
+                } => session.on_model_reply(ChatResponse {
+                    text: text.clone(),
+                    usage: *usage,
+                    usage_estimated: *usage_estimated,
+                    finish_reason: finish_reason.clone(),
+                }),
+                Event::Answered { answers, .. } => {
+                    session.on_answers(answers.iter().map(|qa| qa.answer.clone()).collect())
+                }
+                Event::Reviewed {
+                    decision,
+                    edits,
+                    plan,
+                    reason,
+                } => {
+                    let review = match (decision, plan) {
+                        (ReviewDecision::Approved, _) => Review::Approve,
+                        (ReviewDecision::Edited, Some(plan)) => Review::Edit {
+                            plan: plan.clone(),
+                            edits: edits.clone(),
+                        },
+                        (ReviewDecision::Edited, None) => return Err("an edit in the log has no plan".into()),
+                        (ReviewDecision::Rejected, _) => Review::Reject {
+                            reason: reason.clone().unwrap_or_default(),
+                        },
+                    };
+                    session
+                        .on_review(review)
+                        .map_err(|e| format!("a review in the log: {e}"))?
+                }
+                _ => continue,
+            };
+            made.extend(events);
+        }
+        let logged: Vec<&Event> = logged
+            .iter()
+            .filter(|e| !matches!(e, Event::Request { .. }))
+            .collect();
+        if let Some(i) = (0..logged.len()).find(|&i| Some(logged[i]) != made.get(i)) {
+            let what = |e: Option<&Event>| {
+                e.and_then(|e| serde_json::to_value(e).ok())
+                    .and_then(|v| v.get("type").and_then(|t| t.as_str()).map(str::to_string))
+                    .unwrap_or_else(|| "nothing".into())
+            };
+            return Err(if i == 0 {
+                "it was made with other settings (command, strategy, robot profile, scene or limits)".into()
+            } else {
+                format!(
+                    "it does not replay: its event {} is {}, the replay makes {}",
+                    i + 1,
+                    what(logged.get(i).copied()),
+                    what(made.get(i))
+                )
+            });
+        }
+        let missing = made.split_off(logged.len());
+        Ok((session, missing))
     }
 
     fn finish(&mut self, reason: FinishReason) -> Event {

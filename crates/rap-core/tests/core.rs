@@ -731,6 +731,182 @@ fn loop_plans_asks_and_finishes_when_nothing_is_missing() {
     assert_eq!(out.final_plan.unwrap().steps[0].action, "OPEN");
 }
 
+/// A whole session of two rounds with a cut-off reply repaired in round 1, with every
+/// event kept as a log would keep it.
+fn logged_session(cfg: SessionConfig) -> (Session, Vec<Event>) {
+    let (mut s, mut log) = Session::new(cfg);
+    log.push(s.request_event());
+    let mut cut = reply(ROUND_Q);
+    cut.finish_reason = Some("length".into());
+    log.extend(s.on_model_reply(cut));
+    log.push(s.request_event());
+    log.extend(s.on_model_reply(reply(ROUND_Q)));
+    log.extend(s.on_answers(vec![Some("In the fridge.".into())]));
+    log.push(s.request_event());
+    log.extend(s.on_model_reply(reply(ROUND_DONE)));
+    (s, log)
+}
+
+#[test]
+fn a_session_replays_from_its_log_at_every_point() {
+    let cfg = SessionConfig::new("Make scrambled egg.");
+    let (whole, log) = logged_session(cfg.clone());
+    assert!(
+        log.iter().any(|e| matches!(e, Event::Repair { .. })),
+        "the cut-off reply (finish_reason length) was sent back: the log carries why"
+    );
+    // Cut the log after every event: the replay stands where the session stood.
+    let (mut live, _) = Session::new(cfg.clone());
+    let mut upto = vec![log[0].clone()];
+    for e in &log[1..] {
+        upto.push(e.clone());
+        match e {
+            Event::Reply {
+                text,
+                usage,
+                usage_estimated,
+                finish_reason,
+                ..
+            } => {
+                live.on_model_reply(ChatResponse {
+                    text: text.clone(),
+                    usage: *usage,
+                    usage_estimated: *usage_estimated,
+                    finish_reason: finish_reason.clone(),
+                });
+            }
+            Event::Answered { answers, .. } => {
+                live.on_answers(answers.iter().map(|a| a.answer.clone()).collect());
+            }
+            _ => {}
+        }
+        let (replayed, missing) = Session::replay(cfg.clone(), &upto).expect("it replays");
+        assert_eq!(replayed.next_action(), live.next_action(), "after {e:?}");
+        // What a log cut after a reply lacks comes back, to be logged: with it, the log
+        // is the whole log's beginning again.
+        let events = |l: &[Event]| -> Vec<Event> {
+            l.iter()
+                .filter(|e| !matches!(e, Event::Request { .. }))
+                .cloned()
+                .collect()
+        };
+        let mut mended = upto.clone();
+        mended.extend(missing);
+        let mended = events(&mended);
+        assert_eq!(mended[..], events(&log)[..mended.len()], "after {e:?}");
+    }
+    let (replayed, missing) = Session::replay(cfg.clone(), &log).unwrap();
+    assert_eq!(replayed.next_action(), whole.next_action());
+    assert!(missing.is_empty());
+    // The question ids are those of the asked event, again.
+    let Action::AskPerson(ask) = Session::replay(cfg.clone(), &log[..7]).unwrap().0.next_action() else {
+        panic!("waiting after the asked event: {:?}", &log[..7])
+    };
+    assert_eq!(
+        ask.questions.iter().map(|q| q.id.as_str()).collect::<Vec<_>>(),
+        ["r1q1", "r1q2"]
+    );
+
+    // Other settings, or a log that says what the session would not: refused, saying why.
+    let other = SessionConfig {
+        scene: Some("A kitchen.".into()),
+        ..cfg.clone()
+    };
+    let err = Session::replay(other, &log).unwrap_err();
+    assert!(err.contains("other settings"), "{err}");
+    let mut forged = log.clone();
+    if let Some(Event::Plan { analysis, .. }) = forged.iter_mut().find(|e| matches!(e, Event::Plan { .. })) {
+        *analysis = "something else".into();
+    }
+    let err = Session::replay(cfg.clone(), &forged).unwrap_err();
+    assert!(err.contains("does not replay") && err.contains("plan"), "{err}");
+    let (mut stopped, _) = logged_session(cfg.clone());
+    let mut log_stopped = log[..7].to_vec();
+    log_stopped.push(Event::Finished {
+        outcome: Box::new(stopped.snapshot(FinishReason::Interrupted, Some("stopped".into()))),
+    });
+    let _ = &mut stopped;
+    assert!(
+        Session::replay(cfg, &log_stopped).is_err(),
+        "a session a front-end ended is over"
+    );
+}
+
+#[test]
+fn the_review_approves_edits_or_sends_a_rejection_back_as_one_more_round() {
+    let cfg = SessionConfig {
+        budget: Budget {
+            max_rounds: 2,
+            ..Budget::default()
+        },
+        ..SessionConfig::new("Make scrambled egg.")
+    };
+    // Nothing to review before the end.
+    let (mut s, _) = Session::new(cfg.clone());
+    assert_eq!(s.on_review(Review::Approve), Err(ReviewError::NoFinalPlan));
+    s.on_model_reply(reply(ROUND_Q));
+    assert_eq!(s.on_review(Review::Approve), Err(ReviewError::NoFinalPlan));
+
+    // Rejected at max_rounds: one more round, the reason in its message.
+    let (mut s, mut log) = logged_session(cfg.clone());
+    assert_eq!(expect_done(&s).rounds, 2);
+    assert_eq!(
+        s.on_review(Review::Reject { reason: " ".into() }),
+        Err(ReviewError::NoReason)
+    );
+    let ev = s
+        .on_review(Review::Reject {
+            reason: "Use the small pan.".into(),
+        })
+        .unwrap();
+    assert!(
+        matches!(&ev[..], [Event::Reviewed { decision: ReviewDecision::Rejected, reason: Some(r), .. }] if r == "Use the small pan.")
+    );
+    log.extend(ev);
+    let req = expect_call(&s);
+    let last = &req.messages.last().unwrap().content;
+    assert!(
+        last.contains("rejected") && last.contains("Use the small pan."),
+        "{last}"
+    );
+    log.push(s.request_event());
+    log.extend(s.on_model_reply(reply(ROUND_DONE)));
+    let out = expect_done(&s);
+    assert_eq!(out.rounds, 3, "beyond max_rounds");
+    assert_eq!(out.review, None, "the new plan waits for its own review");
+
+    // An edit replaces the plan and is final; a second review is refused.
+    let mut edited = out.final_plan.clone().unwrap();
+    edited.steps[0].object = Some("fridge".into());
+    assert_eq!(
+        s.on_review(Review::Edit {
+            plan: Plan { steps: vec![] },
+            edits: vec![]
+        }),
+        Err(ReviewError::EmptyPlan)
+    );
+    let ev = s
+        .on_review(Review::Edit {
+            plan: edited.clone(),
+            edits: vec!["step 1: OBJECT=fridge".into()],
+        })
+        .unwrap();
+    let Some(Event::Finished { outcome }) = ev.last() else {
+        panic!("{ev:?}")
+    };
+    assert_eq!(outcome.final_plan.as_ref(), Some(&edited));
+    let review = outcome.review.as_ref().unwrap();
+    assert_eq!(review.decision, ReviewDecision::Edited);
+    assert_eq!(review.edits, ["step 1: OBJECT=fridge"]);
+    log.extend(ev);
+    assert_eq!(s.on_review(Review::Approve), Err(ReviewError::AlreadyReviewed));
+    // The whole log, reviews included, replays to the same end.
+    assert_eq!(
+        Session::replay(cfg, &log).unwrap().0.next_action(),
+        s.next_action()
+    );
+}
+
 #[test]
 fn a_question_is_never_asked_twice() {
     let (mut s, _) = Session::new(SessionConfig::new("Make scrambled egg."));
@@ -1112,6 +1288,7 @@ fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
         initial_plan: Some(plan.clone()),
         final_plan: Some(plan),
         last_plan: None,
+        review: None,
         final_analysis: String::new(),
         questions: questions
             .iter()
