@@ -1,7 +1,7 @@
 //! `rap export`: a finished plan (a RAP, a `rap plan --json` result or a session log) as
 //! a file robot software loads.
 
-use rap_export::{ENVELOPE_FORMAT, Envelope, plan_from_text, to_behavior_tree};
+use rap_export::{Format, export, plan_from_text};
 use std::path::PathBuf;
 
 /// Arguments of `rap export`.
@@ -34,20 +34,8 @@ pub fn run(args: &ExportArgs) -> i32 {
             return 1;
         }
     };
-    let out = match args.to.as_str() {
-        "bt" => to_behavior_tree(&source.plan, "RapPlan"),
-        _ => {
-            let envelope = Envelope {
-                format: ENVELOPE_FORMAT.into(),
-                command: source.command.unwrap_or_default(),
-                plan: source.plan,
-                answers: source.answers,
-                model: source.model,
-                time: source.time,
-            };
-            serde_json::to_string_pretty(&envelope).unwrap_or_default() + "\n"
-        }
-    };
+    let format: Format = args.to.parse().unwrap_or(Format::Json);
+    let out = export(source, format);
     match &args.output {
         Some(path) => match std::fs::write(path, out) {
             Ok(()) => 0,

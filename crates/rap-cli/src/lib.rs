@@ -6,13 +6,13 @@
 pub mod check_cmd;
 pub mod console;
 pub mod export_cmd;
-pub mod log;
 pub mod merge_cmd;
 pub mod model_args;
 pub mod plan_cmd;
 pub mod render;
 pub mod report;
 pub mod run_cmd;
+pub mod serve_cmd;
 pub mod store;
 
 use clap::{Parser, Subcommand};
@@ -46,6 +46,8 @@ pub enum Command {
     Merge(merge_cmd::MergeArgs),
     /// Run the world check on a plan: steps that cannot work as written, facts assumed.
     Check(check_cmd::CheckArgs),
+    /// Serve the dialogue as a web page and an HTTP API (sessions survive a restart).
+    Serve(Box<serve_cmd::ServeArgs>),
 }
 
 /// Arguments of `rap schema`.
@@ -193,5 +195,6 @@ pub fn run() -> i32 {
         Command::Report(args) => report(&args),
         Command::Merge(args) => merge_cmd::run(&args),
         Command::Check(args) => check_cmd::run(&args),
+        Command::Serve(args) => block_on(serve_cmd::serve(*args)),
     }
 }

@@ -2,7 +2,6 @@
 //! the person, the session log, and the result.
 
 use crate::console::{ConsolePerson, Typed};
-use crate::log::SessionLog;
 use crate::model_args::{BudgetArgs, ModelArgs};
 use crate::render::outcome_report;
 use crate::{Fail, read_profile};
@@ -10,6 +9,7 @@ use clap::Args;
 use rap_core::{
     Action, Event, FinishReason, Model, Outcome, Person, Scenario, Session, SessionConfig, Strategy, drive,
 };
+use rap_log::SessionLog;
 use serde_json::{Value, json};
 use std::io::IsTerminal;
 use std::path::PathBuf;

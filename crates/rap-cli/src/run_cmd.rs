@@ -1,7 +1,6 @@
 //! `rap run`: Experiments 1 and 2 over scenario folders and benchmark files, concurrent,
 //! stored in SQLite as each run ends, resumable.
 
-use crate::log::SessionLog;
 use crate::model_args::{BudgetArgs, ModelArgs};
 use crate::store::{RunKey, RunRecord, Store};
 use crate::{Fail, read_profile};
@@ -13,6 +12,7 @@ use rap_core::{
     Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Scenario, Session,
     SessionConfig, SimulatedPerson, Strategy, drive,
 };
+use rap_log::SessionLog;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -255,3 +255,60 @@ pub fn plan_from_text(text: &str) -> Result<Source, String> {
         .map(|ms| httpdate::fmt_http_date(std::time::UNIX_EPOCH + std::time::Duration::from_millis(ms)));
     Ok(source)
 }
+
+/// The formats a plan is exported to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// BehaviorTree.CPP v4 XML.
+    Bt,
+    /// The plan in its [`Envelope`].
+    Json,
+}
+
+impl std::str::FromStr for Format {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "bt" => Ok(Format::Bt),
+            "json" => Ok(Format::Json),
+            other => Err(format!("unknown export format {other:?}: use bt or json")),
+        }
+    }
+}
+
+impl Format {
+    /// The file name an export of this format is offered under.
+    pub fn file_name(self) -> &'static str {
+        match self {
+            Format::Bt => "plan.xml",
+            Format::Json => "plan.json",
+        }
+    }
+
+    /// Its media type.
+    pub fn content_type(self) -> &'static str {
+        match self {
+            Format::Bt => "application/xml",
+            Format::Json => "application/json",
+        }
+    }
+}
+
+/// A finished plan written in a format, as `rap export` and the server's download give it.
+pub fn export(source: Source, format: Format) -> String {
+    match format {
+        Format::Bt => to_behavior_tree(&source.plan, "RapPlan"),
+        Format::Json => {
+            let envelope = Envelope {
+                format: ENVELOPE_FORMAT.into(),
+                command: source.command.unwrap_or_default(),
+                plan: source.plan,
+                answers: source.answers,
+                model: source.model,
+                time: source.time,
+            };
+            serde_json::to_string_pretty(&envelope).unwrap_or_default() + "\n"
+        }
+    }
+}

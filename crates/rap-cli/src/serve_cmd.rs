@@ -1,0 +1,88 @@
+//! `rap serve`: the flags of `rap plan` for every session, the token from the
+//! environment, and the server of `rap-serve` until Ctrl-C.
+
+use crate::model_args::{BudgetArgs, ModelArgs};
+use crate::plan_cmd::WorldArgs;
+use crate::{Fail, read_profile};
+use clap::Args;
+use rap_serve::{ServeOptions, Server, Settings};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Arguments of `rap serve`.
+#[derive(Debug, Clone, Args)]
+pub struct ServeArgs {
+    /// Where to listen. Any address but a loopback one needs a token (--token-env).
+    #[arg(long, default_value = "127.0.0.1:8620", value_name = "ADDR:PORT")]
+    pub listen: SocketAddr,
+    /// The environment variable that holds the token every API call must carry
+    /// (`Authorization: Bearer ...`); used when it is set, required away from 127.0.0.1.
+    #[arg(long, default_value = "RAP_TOKEN", value_name = "VAR")]
+    pub token_env: String,
+    /// Most sessions under way at once.
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_sessions: u32,
+    /// Folder for the server's session logs; sessions there are listed and those not over
+    /// resumed when the server starts.
+    #[arg(long, default_value = "sessions/serve", value_name = "DIR")]
+    pub sessions: PathBuf,
+    /// The robot and its world (a request may give its own scene and strategy).
+    #[command(flatten)]
+    pub world: WorldArgs,
+    /// Limits (a request may set max_rounds and max_questions).
+    #[command(flatten)]
+    pub budget: BudgetArgs,
+    /// The model and how to reach it.
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// Runs the server until Ctrl-C. Exit 2 when it may not start as asked (no token away
+/// from the loopback address, a short token).
+pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
+    let token = std::env::var(&args.token_env).ok().filter(|t| !t.is_empty());
+    rap_serve::check_options(&args.listen, token.as_deref()).map_err(|m| Fail(2, m))?;
+    let profile = read_profile(args.world.profile.as_deref())?;
+    let model: Arc<dyn rap_core::Model> = Arc::from(args.model.build().await?);
+    let options = ServeOptions {
+        listen: args.listen,
+        token: token.clone(),
+        sessions_dir: args.sessions.clone(),
+        max_sessions: args.max_sessions as usize,
+        settings: Settings {
+            profile,
+            strategy: args.world.strategy.parse().unwrap_or(rap_core::Strategy::Paper),
+            scene: args.world.scene.clone(),
+            budget: args.budget.budget(),
+            temperature: args.model.temperature,
+            max_tokens: args.model.max_tokens,
+            check: args.budget.check(),
+            paper_importance: args.budget.importance(),
+        },
+    };
+    let described = model.describe();
+    let server = Server::start(model, options).await.map_err(|m| Fail(1, m))?;
+    let shown = if server.addr.ip().is_unspecified() {
+        format!("http://127.0.0.1:{}/", server.addr.port())
+    } else {
+        format!("http://{}/", server.addr)
+    };
+    eprintln!("Planning with {described}.");
+    eprintln!(
+        "rap serve: open {shown}{} (sessions in {}; Ctrl-C stops).",
+        if token.is_some() {
+            format!(" (the page asks for the token in ${})", args.token_env)
+        } else {
+            String::new()
+        },
+        args.sessions.display()
+    );
+    let _ = tokio::signal::ctrl_c().await;
+    eprintln!(
+        "Stopping; sessions not over are resumed by the next rap serve on {}.",
+        args.sessions.display()
+    );
+    server.shutdown().await;
+    Ok(0)
+}

@@ -1,0 +1,343 @@
+// The page of `rap serve`: one session at a time, drawn from the API's view of it and
+// kept current by its event stream. Everything the model wrote is set as text, never
+// as HTML. The token (when the server has one) lives in sessionStorage only.
+"use strict";
+
+const $ = (id) => document.getElementById(id);
+const CORE = ["ACTION", "OBJECT", "ROBOT POSITION", "GRIPPER_L", "GRIPPER_R"];
+let current = null;      // the id of the session shown
+let view = null;         // its last view
+let lastEventId = 0;     // the last event seen, for reconnecting
+let stream = null;       // the AbortController of the open stream
+let declined = new Set(); // question ids left to the robot
+
+function say(text) { $("status").textContent = text; }
+
+function token() { return sessionStorage.getItem("rap-token") || ""; }
+
+async function api(path, options = {}) {
+  const headers = Object.assign({}, options.headers || {});
+  if (token()) headers["Authorization"] = "Bearer " + token();
+  if (options.body !== undefined) headers["Content-Type"] = "application/json";
+  const response = await fetch("/api" + path, Object.assign({}, options, { headers }));
+  if (response.status === 401) { askToken(); throw new Error("This server needs its token."); }
+  if (!response.ok) {
+    let message = response.status + " " + response.statusText;
+    try { message = (await response.json()).error || message; } catch (_) { /* not JSON */ }
+    throw new Error(message);
+  }
+  return response;
+}
+
+function askToken() {
+  $("token-form").hidden = false;
+  $("start").hidden = true;
+  $("session").hidden = true;
+  $("token").focus();
+  say("This server needs its token.");
+}
+
+function cell(row, text, tag = "td") {
+  const c = document.createElement(tag);
+  c.textContent = text === null || text === undefined ? "" : String(text);
+  row.appendChild(c);
+  return c;
+}
+
+function drawPlan(table, plan, marks) {
+  table.replaceChildren();
+  if (!plan) return;
+  const keys = [...CORE];
+  for (const step of plan) for (const k of Object.keys(step)) if (!keys.includes(k)) keys.push(k);
+  const head = table.createTHead().insertRow();
+  cell(head, "#", "th");
+  if (marks) cell(head, "Change", "th");
+  for (const k of keys) cell(head, k, "th");
+  const body = table.createTBody();
+  plan.forEach((step, i) => {
+    const row = body.insertRow();
+    const mark = marks ? marks[i] : null;
+    if (mark === "added" || mark === "changed") row.className = mark;
+    cell(row, i + 1);
+    if (marks) cell(row, mark === "added" ? "+ added" : mark === "changed" ? "~ changed" : "").className = "mark";
+    for (const k of keys) cell(row, step[k] === null ? "—" : step[k]);
+  });
+}
+
+function drawQuestions(questions) {
+  const list = $("questions");
+  const shown = [...list.querySelectorAll("li")].map((li) => li.dataset.id).join(",");
+  if (shown === questions.map((q) => q.id).join(",")) return; // keep what is being typed
+  list.replaceChildren();
+  declined = new Set();
+  for (const q of questions) {
+    const li = document.createElement("li");
+    li.dataset.id = q.id;
+    const label = document.createElement("label");
+    label.htmlFor = "answer-" + q.id;
+    label.textContent = q.text;
+    li.appendChild(label);
+    if (q.importance || q.reason) {
+      const meta = document.createElement("div");
+      meta.className = "meta";
+      meta.textContent = [q.importance, q.reason].filter(Boolean).join(": ");
+      li.appendChild(meta);
+    }
+    const input = document.createElement("input");
+    input.id = "answer-" + q.id;
+    input.autocomplete = "off";
+    li.appendChild(input);
+    const leave = document.createElement("button");
+    leave.type = "button";
+    leave.className = "leave";
+    leave.textContent = "Leave it to the robot";
+    leave.setAttribute("aria-pressed", "false");
+    leave.addEventListener("click", () => {
+      const on = !declined.has(q.id);
+      if (on) declined.add(q.id); else declined.delete(q.id);
+      li.classList.toggle("declined", on);
+      input.disabled = on;
+      leave.setAttribute("aria-pressed", String(on));
+      leave.textContent = on ? "Left to the robot (undo)" : "Leave it to the robot";
+    });
+    li.appendChild(leave);
+    list.appendChild(li);
+  }
+  const first = list.querySelector("input");
+  if (first) first.focus();
+}
+
+function draw(v) {
+  view = v;
+  $("session-title").textContent = v.command;
+  const over = v.state === "finished" || v.state === "failed";
+  $("plan-box").hidden = !v.plan || over;
+  drawPlan($("plan"), v.plan, v.plan_marks);
+  $("plan-title").textContent = v.round > 1 ? `Current plan (round ${v.round}; marked: what the answers changed)` : "Current plan";
+  $("analysis").textContent = v.analysis || "";
+  $("questions-box").hidden = v.state !== "waiting";
+  if (v.state === "waiting") drawQuestions(v.questions);
+  $("conversation-box").hidden = v.answered.length === 0;
+  const convo = $("conversation");
+  convo.replaceChildren();
+  for (const qa of v.answered) {
+    const li = document.createElement("li");
+    const q = document.createElement("div");
+    q.textContent = "Robot: " + qa.question;
+    const a = document.createElement("div");
+    a.textContent = "You: " + (qa.answer === null ? "(left to the robot)" : qa.answer);
+    li.append(q, a);
+    convo.appendChild(li);
+  }
+  const o = v.outcome;
+  $("final-box").hidden = !over;
+  if (over && o) {
+    $("finish-note").textContent = o.final_plan
+      ? `Finished after ${o.rounds} round(s) (${o.finished.replaceAll("_", " ")}); marked: what the final plan adds to the first.`
+      : "No final plan: " + (o.failure || o.finished);
+    drawPlan($("first-plan"), v.initial_plan, null);
+    drawPlan($("final-plan"), o.final_plan || o.last_plan, v.final_marks);
+    $("download-json").hidden = $("download-bt").hidden = !o.final_plan;
+    const reviewed = o.review;
+    $("review-form").hidden = !o.final_plan || !!reviewed;
+    $("review-note").textContent = reviewed ? "Review: " + reviewed.decision + (reviewed.reason ? " (" + reviewed.reason + ")" : "") : "";
+  }
+  $("stop").hidden = over;
+  if (v.state === "waiting") say(`Round ${v.round}: ${v.questions.length} question(s) for you.`);
+  else if (v.state === "running") say(v.round ? `Round ${v.round + 1}: the model is planning…` : "The model is planning…");
+  else if (v.state === "finished") say(o && o.review ? "Finished and reviewed." : "Finished: the final plan is ready for your review.");
+  else say("The session ended without a final plan.");
+}
+
+async function refresh() {
+  if (!current) return;
+  const v = await (await api("/sessions/" + encodeURIComponent(current))).json();
+  draw(v);
+}
+
+// Reads a server-sent event stream from a fetch response (EventSource cannot send the
+// token), calling `onEvent(type, id, data)` for each event.
+async function readEvents(response, onEvent) {
+  const reader = response.body.pipeThrough(new TextDecoderStream()).getReader();
+  let buffer = "";
+  for (;;) {
+    const { value, done } = await reader.read();
+    if (done) return;
+    buffer += value.replace(/\r\n?/g, "\n");
+    let end;
+    while ((end = buffer.indexOf("\n\n")) >= 0) {
+      const block = buffer.slice(0, end);
+      buffer = buffer.slice(end + 2);
+      let type = "message", id = null; const data = [];
+      for (const line of block.split("\n")) {
+        if (line.startsWith(":")) continue;
+        const at = line.indexOf(":");
+        const field = at < 0 ? line : line.slice(0, at);
+        const val = at < 0 ? "" : line.slice(at + 1).replace(/^ /, "");
+        if (field === "event") type = val;
+        else if (field === "id") id = val;
+        else if (field === "data") data.push(val);
+      }
+      if (data.length) onEvent(type, id, data.join("\n"));
+    }
+  }
+}
+
+let refreshing = null;
+function refreshSoon() {
+  if (refreshing) return;
+  refreshing = setTimeout(() => { refreshing = null; refresh().catch((e) => say(e.message)); }, 30);
+}
+
+async function watch(id) {
+  if (stream) stream.abort();
+  current = id;
+  lastEventId = 0;
+  $("writing").textContent = "";
+  $("start").hidden = true;
+  $("session").hidden = false;
+  let delay = 500;
+  for (;;) {
+    if (current !== id) return;
+    const controller = new AbortController();
+    stream = controller;
+    try {
+      await refresh();
+      const over = view && (view.state === "failed" || (view.state === "finished" && view.outcome && view.outcome.review && view.outcome.review.decision !== "rejected"));
+      if (over) return;
+      const headers = { Accept: "text/event-stream" };
+      if (lastEventId) headers["Last-Event-ID"] = String(lastEventId);
+      const response = await api("/sessions/" + encodeURIComponent(id) + "/events", { headers, signal: controller.signal });
+      delay = 500;
+      await readEvents(response, (type, eid, data) => {
+        if (eid) lastEventId = Number(eid);
+        if (type === "delta") {
+          $("writing-box").hidden = false;
+          $("writing").textContent += JSON.parse(data).text;
+          say(`The model is writing: ${$("writing").textContent.length} characters.`);
+          return;
+        }
+        if (type === "request") $("writing").textContent = "";
+        if (type === "plan" || type === "finished") $("writing-box").hidden = true;
+        refreshSoon();
+      });
+      await refresh();
+      // The stream ended: the session's task is done, or the server went away.
+      if (view && (view.state === "finished" || view.state === "failed")) return;
+    } catch (e) {
+      if (controller.signal.aborted) return;
+      say("Connection lost (" + e.message + "); reconnecting…");
+    }
+    await new Promise((r) => setTimeout(r, delay));
+    delay = Math.min(delay * 2, 4000);
+  }
+}
+
+async function listSessions() {
+  const list = await (await api("/sessions")).json();
+  const ul = $("sessions");
+  ul.replaceChildren();
+  for (const s of list) {
+    const li = document.createElement("li");
+    const a = document.createElement("a");
+    a.href = "#" + s.id;
+    a.textContent = s.command;
+    li.append(a, " (" + s.state + ")");
+    ul.appendChild(li);
+  }
+}
+
+async function route() {
+  const id = decodeURIComponent(location.hash.slice(1));
+  if (id) { watch(id); return; }
+  if (stream) stream.abort();
+  current = null;
+  $("session").hidden = true;
+  $("start").hidden = false;
+  await listSessions();
+  say("Ready.");
+  $("command").focus();
+}
+
+async function start() {
+  try {
+    const info = await (await api("/info")).json();
+    $("token-form").hidden = true;
+    $("profile").textContent = info.profile;
+    $("model").textContent = info.model;
+    for (const e of document.querySelectorAll(".profile-name")) e.textContent = info.profile;
+    await route();
+  } catch (e) {
+    if ($("token-form").hidden) {
+      say("The server cannot be reached (" + e.message + "); trying again…");
+      setTimeout(start, 2000);
+    }
+  }
+}
+
+async function download(format) {
+  const response = await api(`/sessions/${encodeURIComponent(current)}/export/${format}`);
+  const url = URL.createObjectURL(await response.blob());
+  const a = document.createElement("a");
+  a.href = url;
+  a.download = format === "bt" ? "plan.xml" : "plan.json";
+  document.body.appendChild(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 1000);
+}
+
+async function review(body) {
+  try {
+    const v = await (await api(`/sessions/${encodeURIComponent(current)}/review`, { method: "POST", body: JSON.stringify(body) })).json();
+    draw(v);
+    if (body.decision === "reject") watch(current);
+  } catch (e) { say(e.message); }
+}
+
+document.addEventListener("DOMContentLoaded", () => {
+  $("token-form").addEventListener("submit", (e) => {
+    e.preventDefault();
+    sessionStorage.setItem("rap-token", $("token").value.trim());
+    $("token").value = "";
+    start();
+  });
+  $("command-form").addEventListener("submit", async (e) => {
+    e.preventDefault();
+    const command = $("command").value.trim();
+    if (!command) return;
+    $("plan-button").disabled = true;
+    try {
+      const { id } = await (await api("/sessions", { method: "POST", body: JSON.stringify({ command }) })).json();
+      $("command").value = "";
+      location.hash = id;
+    } catch (err) { say(err.message); }
+    $("plan-button").disabled = false;
+  });
+  $("answers-form").addEventListener("submit", async (e) => {
+    e.preventDefault();
+    const answers = view.questions.map((q) => {
+      const text = $("answer-" + q.id).value.trim();
+      return { question_id: q.id, answer: declined.has(q.id) || !text ? null : text };
+    });
+    $("send-answers").disabled = true;
+    try {
+      draw(await (await api(`/sessions/${encodeURIComponent(current)}/answers`, { method: "POST", body: JSON.stringify({ answers }) })).json());
+    } catch (err) { say(err.message); }
+    $("send-answers").disabled = false;
+  });
+  $("approve").addEventListener("click", () => review({ decision: "approve" }));
+  $("reject").addEventListener("click", () => {
+    const reason = $("reject-reason").value.trim();
+    if (!reason) { say("Say why you reject the plan."); $("reject-reason").focus(); return; }
+    review({ decision: "reject", reason });
+  });
+  $("download-json").addEventListener("click", () => download("json").catch((e) => say(e.message)));
+  $("download-bt").addEventListener("click", () => download("bt").catch((e) => say(e.message)));
+  $("stop").addEventListener("click", async () => {
+    try { draw(await (await api(`/sessions/${encodeURIComponent(current)}`, { method: "DELETE" })).json()); } catch (e) { say(e.message); }
+  });
+  $("back").addEventListener("click", (e) => { e.preventDefault(); location.hash = ""; route(); });
+  window.addEventListener("hashchange", route);
+  start();
+});

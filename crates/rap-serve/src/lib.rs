@@ -1,0 +1,123 @@
+//! `rap serve`: the planning dialogue as an HTTP API (JSON, server-sent events) and one
+//! web page compiled into the binary, as another front-end of the core's session.
+//!
+//! - [`live`]: the sessions: a task each, the log on disk as the source of truth,
+//!   resumed after a restart.
+//! - [`api`]: routes, the token, errors, the event stream.
+
+#![warn(missing_docs)]
+
+pub mod api;
+pub mod live;
+
+pub use live::{NewSession, Sessions, Settings, State};
+
+use rap_core::Model;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// How a server is set up.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// Where to listen.
+    pub listen: SocketAddr,
+    /// The token API calls must carry; required unless `listen` is a loopback address.
+    pub token: Option<String>,
+    /// The folder of session logs.
+    pub sessions_dir: PathBuf,
+    /// Most sessions under way at once.
+    pub max_sessions: usize,
+    /// What sessions start from.
+    pub settings: Settings,
+}
+
+/// The shortest token taken: anything shorter is guessed.
+pub const MIN_TOKEN: usize = 16;
+
+/// Whether a server may start with these options: away from the loopback address it
+/// needs a token, and a token must not be trivially short.
+pub fn check_options(listen: &SocketAddr, token: Option<&str>) -> Result<(), String> {
+    match token {
+        Some(t) if t.chars().count() < MIN_TOKEN => Err(format!(
+            "The token is shorter than {MIN_TOKEN} characters; use a long random one (e.g. openssl rand -hex 24)."
+        )),
+        None if !listen.ip().is_loopback() => Err(format!(
+            "Listening on {listen} lets anyone who can reach this machine plan with your model: \
+             set a token in the environment and name it with --token-env (e.g. RAP_TOKEN=$(openssl rand -hex 24))."
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// A server that is listening.
+pub struct Server {
+    /// The address it listens on (with the port the system gave, for port 0).
+    pub addr: SocketAddr,
+    /// Its sessions.
+    pub sessions: Arc<Sessions>,
+    task: tokio::task::JoinHandle<()>,
+    stop: Arc<tokio::sync::Notify>,
+}
+
+impl Server {
+    /// Loads the sessions folder (resuming what was not over), binds and starts serving.
+    pub async fn start(model: Arc<dyn Model>, options: ServeOptions) -> Result<Server, String> {
+        check_options(&options.listen, options.token.as_deref())?;
+        let sessions = Sessions::load(
+            model,
+            options.settings,
+            &options.sessions_dir,
+            options.max_sessions,
+        )?;
+        let listener = tokio::net::TcpListener::bind(options.listen)
+            .await
+            .map_err(|e| format!("Cannot listen on {}: {e}.", options.listen))?;
+        let addr = listener
+            .local_addr()
+            .map_err(|e| format!("Cannot listen on {}: {e}.", options.listen))?;
+        let app = api::router(api::AppState {
+            sessions: sessions.clone(),
+            token: options.token.map(Into::into),
+        });
+        let stop = Arc::new(tokio::sync::Notify::new());
+        let signal = stop.clone();
+        let task = tokio::spawn(async move {
+            // Errors of single connections are the client's; the listener only fails
+            // with the process.
+            let _ = axum::serve(listener, app)
+                .with_graceful_shutdown(async move { signal.notified().await })
+                .await;
+        });
+        Ok(Server {
+            addr,
+            sessions,
+            task,
+            stop,
+        })
+    }
+
+    /// Stops listening and ends every session's task, leaving the logs as they are, as a
+    /// server that goes down does: a new server on the same folder resumes them. Event
+    /// streams end and idle connections close, so that clients reconnect to whatever
+    /// listens next; returns once the address is free.
+    pub async fn shutdown(mut self) {
+        self.sessions.shutdown();
+        self.stop.notify_one();
+        let task = &mut self.task;
+        if tokio::time::timeout(std::time::Duration::from_secs(5), &mut *task)
+            .await
+            .is_err()
+        {
+            task.abort();
+            let _ = task.await;
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.task.abort();
+        self.sessions.shutdown();
+    }
+}

@@ -1,0 +1,809 @@
+//! The sessions a server holds. Each is a task that drives the core's session with the
+//! model and a person who answers over HTTP; its log on disk is the source of truth
+//! (events are written there first, then broadcast to whoever watches), so that a
+//! restarted server lists every session and resumes those that were not over.
+
+use rap_core::{
+    Ask, BoxFuture, Budget, ChatRequest, ChatResponse, Event, FinishReason, Mark, Model, ModelError, Outcome,
+    Person, Plan, Question, Review, ReviewError, RobotProfile, Session, SessionConfig, Strategy, diff_plans,
+    drive,
+};
+use rap_log::{SessionLog, read_log};
+use serde::Serialize;
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, MutexGuard};
+use tokio::sync::{broadcast, mpsc, oneshot};
+use tokio::task::AbortHandle;
+
+/// What every session of a server starts from: the flags of `rap serve`.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    /// The robot.
+    pub profile: RobotProfile,
+    /// The strategy, unless a request names one.
+    pub strategy: Strategy,
+    /// The scene, unless a request gives one.
+    pub scene: Option<String>,
+    /// The limits; a request may lower or raise rounds and questions.
+    pub budget: Budget,
+    /// Sampling temperature.
+    pub temperature: f32,
+    /// Most tokens per reply.
+    pub max_tokens: Option<u32>,
+    /// Whether the world check runs.
+    pub check: bool,
+    /// Whether the paper prompt asks for importance.
+    pub paper_importance: bool,
+}
+
+/// What a session's watchers get: its logged events (numbered as the lines of its log)
+/// and the pieces of the model's reply as it is written.
+#[derive(Debug, Clone)]
+pub enum Msg {
+    /// An event, exactly as its log line.
+    Event {
+        /// Its number: its line in the log, from 1.
+        seq: u64,
+        /// Its `type`.
+        kind: &'static str,
+        /// The log line.
+        line: Arc<str>,
+    },
+    /// A piece of the reply being written.
+    Delta {
+        /// The text.
+        text: Arc<str>,
+    },
+    /// The session's task ended: no more events until it is resumed.
+    Closed,
+}
+
+/// Where a session stands, as the API reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum State {
+    /// The model is at work.
+    Running,
+    /// Waiting for the person's answers.
+    Waiting,
+    /// Over, with a final plan.
+    Finished,
+    /// Over without one (failed or stopped).
+    Failed,
+}
+
+/// What the API shows of a session, kept up to date from its events.
+#[derive(Debug, Clone)]
+struct View {
+    command: String,
+    profile: String,
+    state: State,
+    plans: Vec<Plan>,
+    analysis: String,
+    waiting: Vec<Question>,
+    answered: Vec<Value>,
+    outcome: Option<Outcome>,
+    log_error: Option<String>,
+}
+
+impl View {
+    fn new() -> View {
+        View {
+            command: String::new(),
+            profile: String::new(),
+            state: State::Running,
+            plans: Vec::new(),
+            analysis: String::new(),
+            waiting: Vec::new(),
+            answered: Vec::new(),
+            outcome: None,
+            log_error: None,
+        }
+    }
+
+    fn apply(&mut self, event: &Event) {
+        match event {
+            Event::Started { command, profile, .. } => {
+                self.command = command.clone();
+                self.profile = profile.clone();
+            }
+            Event::Request { .. } => self.state = State::Running,
+            Event::Plan { plan, analysis, .. } => {
+                self.plans.push(plan.clone());
+                self.analysis = analysis.clone();
+            }
+            Event::Asked { questions, .. } => {
+                self.waiting = questions.clone();
+                self.state = State::Waiting;
+            }
+            Event::Answered { round, answers } => {
+                for (q, qa) in self.waiting.iter().zip(answers) {
+                    self.answered.push(json!({
+                        "round": round, "id": q.id, "question": qa.question, "answer": qa.answer,
+                    }));
+                }
+                self.waiting.clear();
+                self.state = State::Running;
+            }
+            Event::Reviewed { decision, .. } => {
+                if *decision == rap_core::ReviewDecision::Rejected {
+                    self.outcome = None;
+                    self.state = State::Running;
+                }
+            }
+            Event::Finished { outcome } => {
+                self.waiting.clear();
+                self.state = if outcome.final_plan.is_some() {
+                    State::Finished
+                } else {
+                    State::Failed
+                };
+                if let Some(plan) = &outcome.final_plan
+                    && self.plans.last() != Some(plan)
+                {
+                    self.plans.push(plan.clone());
+                }
+                self.outcome = Some((**outcome).clone());
+            }
+            Event::Reply { .. } | Event::Repair { .. } | Event::Skipped { .. } => {}
+        }
+    }
+}
+
+/// The answers handed to a waiting session, and where its task waits for them.
+#[derive(Default)]
+struct Control {
+    answer: Option<oneshot::Sender<Vec<Option<String>>>>,
+    /// Answers that came before the task asked for them (between the `asked` event and
+    /// the person being called).
+    early: Option<Vec<Option<String>>>,
+    review: Option<mpsc::Sender<ReviewMsg>>,
+    stop: Option<oneshot::Sender<()>>,
+    task: Option<AbortHandle>,
+}
+
+type ReviewMsg = (Review, oneshot::Sender<Result<(), ReviewError>>);
+
+struct Inner {
+    log: SessionLog,
+    seq: u64,
+    view: View,
+    control: Control,
+}
+
+/// One session of the server.
+pub struct Live {
+    /// The session's id (its log's name).
+    pub id: String,
+    path: PathBuf,
+    inner: Mutex<Inner>,
+    tx: broadcast::Sender<Msg>,
+}
+
+/// Why an API call on a session was refused, with the status it maps to.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Refusal {
+    /// 404.
+    NotFound(String),
+    /// 409: not in the state the call needs.
+    Conflict(String),
+    /// 422: the request names what is not there or says what cannot be.
+    Invalid(String),
+    /// 429: too many sessions at once.
+    Busy(String),
+    /// 500: the disk failed.
+    Internal(String),
+}
+
+impl Live {
+    fn lock(&self) -> MutexGuard<'_, Inner> {
+        // A panic elsewhere while holding the lock leaves a view that is still whole.
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn new(log: SessionLog, seq: u64, view: View) -> Arc<Live> {
+        let (tx, _) = broadcast::channel(1024);
+        Arc::new(Live {
+            id: log.id(),
+            path: log.path().to_path_buf(),
+            inner: Mutex::new(Inner {
+                log,
+                seq,
+                view,
+                control: Control::default(),
+            }),
+            tx,
+        })
+    }
+
+    /// Writes an event to the log, updates the view and tells the watchers.
+    fn record(&self, event: &Event) {
+        let mut inner = self.lock();
+        let line = inner.log.write(event);
+        if let Some(e) = inner.log.error() {
+            inner.view.log_error = Some(e.to_string());
+        }
+        inner.seq += 1;
+        inner.view.apply(event);
+        let _ = self.tx.send(Msg::Event {
+            seq: inner.seq,
+            kind: kind_of(event),
+            line: line.into(),
+        });
+    }
+
+    fn delta(&self, text: &str) {
+        let _ = self.tx.send(Msg::Delta { text: text.into() });
+    }
+
+    /// The log's lines as they are on disk and a receiver of what comes after them, taken
+    /// together so that nothing falls between; and whether more can come.
+    pub fn subscribe(&self) -> Result<(Vec<String>, broadcast::Receiver<Msg>, bool), Refusal> {
+        let inner = self.lock();
+        let contents = read_log(&self.path).map_err(Refusal::Internal)?;
+        Ok((contents.lines, self.tx.subscribe(), inner.control.task.is_some()))
+    }
+
+    /// The session log as it is on disk.
+    pub fn log_text(&self) -> Result<String, String> {
+        std::fs::read_to_string(&self.path)
+            .map_err(|e| format!("The session log {} cannot be read: {e}.", self.path.display()))
+    }
+
+    /// The session as the API shows it.
+    pub fn view(&self) -> Value {
+        let inner = self.lock();
+        let v = &inner.view;
+        let plan = v.plans.last();
+        let marks = |before: Option<&Plan>, after: Option<&Plan>| -> Value {
+            match (before, after) {
+                (Some(b), Some(a)) => json!(diff_plans(b, a).after.iter().map(mark_name).collect::<Vec<_>>()),
+                _ => Value::Null,
+            }
+        };
+        let n = v.plans.len();
+        json!({
+            "id": self.id,
+            "command": v.command,
+            "profile": v.profile,
+            "state": v.state,
+            "round": n,
+            "plan": plan,
+            // Against the previous round's plan: what the last answers changed.
+            "plan_marks": marks(n.checked_sub(2).and_then(|i| v.plans.get(i)), plan),
+            "initial_plan": v.plans.first(),
+            // The final plan against the first, as the paper's figures show them.
+            "final_marks": v.outcome.as_ref().and_then(|o| o.final_plan.as_ref())
+                .map(|f| marks(v.plans.first(), Some(f))).unwrap_or(Value::Null),
+            "analysis": v.analysis,
+            "questions": v.waiting.iter().map(|q| json!({
+                "id": q.id, "text": q.text, "importance": q.importance, "reason": q.reason,
+            })).collect::<Vec<_>>(),
+            "answered": v.answered,
+            "outcome": v.outcome,
+            "events": inner.seq,
+            "log_error": v.log_error,
+        })
+    }
+
+    /// A short line for the list of sessions.
+    pub fn summary(&self) -> Value {
+        let inner = self.lock();
+        let v = &inner.view;
+        json!({
+            "id": self.id,
+            "command": v.command,
+            "state": v.state,
+            "round": v.plans.len(),
+            "questions_waiting": v.waiting.len(),
+        })
+    }
+
+    /// Hands the person's answers to a waiting session: `(question_id, answer)`, any
+    /// question left out is declined.
+    pub fn answer(&self, answers: &[(String, Option<String>)]) -> Result<(), Refusal> {
+        let mut inner = self.lock();
+        if inner.view.state != State::Waiting || inner.control.task.is_none() {
+            return Err(Refusal::Conflict(format!(
+                "The session is not waiting for answers (it is {}).",
+                state_name(inner.view.state)
+            )));
+        }
+        let ids: Vec<&str> = inner.view.waiting.iter().map(|q| q.id.as_str()).collect();
+        let mut ordered = vec![None; ids.len()];
+        let mut seen = Vec::new();
+        for (id, answer) in answers {
+            let Some(i) = ids.iter().position(|q| q == id) else {
+                return Err(Refusal::Invalid(format!(
+                    "There is no waiting question {id:?}; the questions are {}.",
+                    ids.join(", ")
+                )));
+            };
+            if seen.contains(&i) {
+                return Err(Refusal::Invalid(format!(
+                    "The question {id:?} is answered twice."
+                )));
+            }
+            seen.push(i);
+            ordered[i] = answer.clone().filter(|a| !a.trim().is_empty());
+        }
+        match inner.control.answer.take() {
+            Some(tx) => {
+                let _ = tx.send(ordered);
+            }
+            None => inner.control.early = Some(ordered),
+        }
+        // Shown at once; the `answered` event follows.
+        inner.view.state = State::Running;
+        Ok(())
+    }
+
+    /// Passes the person's review to the session and waits for it to be taken.
+    pub async fn review(&self, review: Review) -> Result<(), Refusal> {
+        let sender = {
+            let inner = self.lock();
+            if inner.view.state != State::Finished {
+                return Err(Refusal::Conflict(format!(
+                    "There is no final plan to review (the session is {}).",
+                    state_name(inner.view.state)
+                )));
+            }
+            inner.control.review.clone()
+        };
+        let Some(sender) = sender else {
+            return Err(Refusal::Conflict("The plan was already reviewed.".into()));
+        };
+        let (tx, rx) = oneshot::channel();
+        sender
+            .send((review, tx))
+            .await
+            .map_err(|_| Refusal::Conflict("The plan was already reviewed.".into()))?;
+        match rx.await {
+            Ok(Ok(())) => Ok(()),
+            Ok(Err(e @ (ReviewError::NoReason | ReviewError::EmptyPlan))) => {
+                Err(Refusal::Invalid(capital(&e)))
+            }
+            Ok(Err(e)) => Err(Refusal::Conflict(capital(&e))),
+            Err(_) => Err(Refusal::Conflict(
+                "The session stopped before the review was taken.".into(),
+            )),
+        }
+    }
+
+    /// Stops a session that is running or waiting; returns once it has stopped.
+    pub async fn stop(&self) -> Result<(), Refusal> {
+        let mut rx = self.tx.subscribe();
+        {
+            let mut inner = self.lock();
+            let over = matches!(inner.view.state, State::Finished | State::Failed);
+            match inner.control.stop.take() {
+                Some(stop) if !over => {
+                    let _ = stop.send(());
+                }
+                other => {
+                    inner.control.stop = other;
+                    return Err(Refusal::Conflict(format!(
+                        "The session is already over (it is {}).",
+                        state_name(inner.view.state)
+                    )));
+                }
+            }
+        }
+        loop {
+            match rx.recv().await {
+                Ok(Msg::Closed) | Err(broadcast::error::RecvError::Closed) => return Ok(()),
+                _ => {}
+            }
+        }
+    }
+
+    fn closed(&self) {
+        let mut inner = self.lock();
+        inner.control = Control::default();
+        let _ = self.tx.send(Msg::Closed);
+    }
+}
+
+fn capital(e: &ReviewError) -> String {
+    let s = e.to_string();
+    let mut c = s.chars();
+    c.next()
+        .map(|f| f.to_uppercase().chain(c).collect::<String>() + ".")
+        .unwrap_or_default()
+}
+
+fn state_name(s: State) -> &'static str {
+    match s {
+        State::Running => "running",
+        State::Waiting => "waiting",
+        State::Finished => "finished",
+        State::Failed => "failed",
+    }
+}
+
+fn mark_name(m: &Mark) -> &'static str {
+    match m {
+        Mark::Same => "same",
+        Mark::Changed => "changed",
+        Mark::Added => "added",
+        Mark::Removed => "removed",
+    }
+}
+
+/// An event's `type`, as in the log.
+pub fn kind_of(event: &Event) -> &'static str {
+    match event {
+        Event::Started { .. } => "started",
+        Event::Request { .. } => "request",
+        Event::Reply { .. } => "reply",
+        Event::Repair { .. } => "repair",
+        Event::Plan { .. } => "plan",
+        Event::Skipped { .. } => "skipped",
+        Event::Asked { .. } => "asked",
+        Event::Answered { .. } => "answered",
+        Event::Reviewed { .. } => "reviewed",
+        Event::Finished { .. } => "finished",
+    }
+}
+
+/// A new session as an API client asks for it.
+#[derive(Debug, Clone, Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NewSession {
+    /// The command for the robot.
+    pub command: String,
+    /// What the robot knows is there; default: the server's scene.
+    #[serde(default)]
+    pub scene: Option<String>,
+    /// `paper` or `compact`; default: the server's.
+    #[serde(default)]
+    pub strategy: Option<String>,
+    /// Most plans; default: the server's.
+    #[serde(default)]
+    pub max_rounds: Option<u32>,
+    /// Most questions; default: the server's.
+    #[serde(default)]
+    pub max_questions: Option<u32>,
+}
+
+/// The longest command a request may carry; commands are a sentence or two.
+const MAX_COMMAND: usize = 2_000;
+
+/// Every session of one server.
+pub struct Sessions {
+    model: Arc<dyn Model>,
+    settings: Settings,
+    dir: PathBuf,
+    max_active: usize,
+    map: Mutex<BTreeMap<String, Arc<Live>>>,
+}
+
+impl Sessions {
+    /// The sessions in `dir`: each log there is listed, and the sessions that were not
+    /// over are resumed (replayed from their logs; one that no longer replays, because
+    /// the settings changed, is marked failed, saying why).
+    pub fn load(
+        model: Arc<dyn Model>,
+        settings: Settings,
+        dir: &Path,
+        max_active: usize,
+    ) -> Result<Arc<Self>, String> {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("The sessions folder {} cannot be created: {e}.", dir.display()))?;
+        let sessions = Arc::new(Sessions {
+            model,
+            settings,
+            dir: dir.to_path_buf(),
+            max_active: max_active.max(1),
+            map: Mutex::new(BTreeMap::new()),
+        });
+        let entries = std::fs::read_dir(dir)
+            .map_err(|e| format!("The sessions folder {} cannot be read: {e}.", dir.display()))?;
+        let mut paths: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "jsonl"))
+            .collect();
+        paths.sort();
+        for path in paths {
+            let Ok(contents) = read_log(&path) else { continue };
+            if !matches!(contents.events.first(), Some(Event::Started { .. })) {
+                continue;
+            }
+            let Ok(log) = SessionLog::append(&path) else {
+                continue;
+            };
+            let mut view = View::new();
+            for e in &contents.events {
+                view.apply(e);
+            }
+            let live = Live::new(log, contents.lines.len() as u64, view);
+            sessions.lock().insert(live.id.clone(), live.clone());
+            // Running and waiting sessions go on; a finished one is resumed only when a
+            // review comes (`ready_for_review`), a failed one is over.
+            let state = live.lock().view.state;
+            if matches!(state, State::Running | State::Waiting)
+                && let Err(why) = sessions.resume(&live, &contents.events)
+            {
+                let (session, _) = Session::new(sessions.config(&contents.events[0]));
+                let why = format!("it cannot be resumed: {why}");
+                live.record(&Event::Finished {
+                    outcome: Box::new(session.snapshot(FinishReason::Failed, Some(why))),
+                });
+            }
+        }
+        Ok(sessions)
+    }
+
+    fn lock(&self) -> MutexGuard<'_, BTreeMap<String, Arc<Live>>> {
+        self.map.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The model's description, as the page shows it.
+    pub fn model_name(&self) -> String {
+        self.model.describe()
+    }
+
+    /// The server's settings.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The session with this id.
+    pub fn get(&self, id: &str) -> Option<Arc<Live>> {
+        self.lock().get(id).cloned()
+    }
+
+    /// Every session, the newest first.
+    pub fn list(&self) -> Vec<Arc<Live>> {
+        self.lock().values().rev().cloned().collect()
+    }
+
+    /// The configuration a session of this server starts from, given its `started` event.
+    fn config(&self, started: &Event) -> SessionConfig {
+        let s = &self.settings;
+        let mut cfg = SessionConfig {
+            profile: s.profile.clone(),
+            strategy: s.strategy,
+            scene: s.scene.clone(),
+            budget: s.budget,
+            temperature: s.temperature,
+            max_tokens: s.max_tokens,
+            json_schema: self.model.supports_json_schema(),
+            check: s.check,
+            paper_importance: s.paper_importance,
+            ..SessionConfig::new("")
+        };
+        if let Event::Started {
+            command,
+            strategy,
+            scene,
+            budget,
+            ..
+        } = started
+        {
+            cfg.command = command.clone();
+            cfg.strategy = *strategy;
+            cfg.scene = scene.clone();
+            cfg.budget = *budget;
+        }
+        cfg
+    }
+
+    /// Starts a session; it runs at once.
+    pub fn start(self: &Arc<Self>, req: NewSession) -> Result<Arc<Live>, Refusal> {
+        let command = req.command.trim();
+        if command.is_empty() {
+            return Err(Refusal::Invalid(
+                "The command is empty: say what the robot should do, e.g. \"Make scrambled egg.\".".into(),
+            ));
+        }
+        if command.chars().count() > MAX_COMMAND {
+            return Err(Refusal::Invalid(format!(
+                "The command is longer than {MAX_COMMAND} characters."
+            )));
+        }
+        let s = &self.settings;
+        let strategy = match req.strategy.as_deref() {
+            None => s.strategy,
+            Some(name) => name
+                .parse()
+                .map_err(|_| Refusal::Invalid(format!("Unknown strategy {name:?}: use paper or compact.")))?,
+        };
+        let mut budget = s.budget;
+        if let Some(r) = req.max_rounds {
+            if r == 0 {
+                return Err(Refusal::Invalid("max_rounds must be at least 1.".into()));
+            }
+            budget.max_rounds = r.min(50);
+        }
+        if let Some(q) = req.max_questions {
+            budget.max_questions = Some(q);
+        }
+        let active = self
+            .list()
+            .iter()
+            .filter(|l| {
+                let inner = l.lock();
+                inner.control.task.is_some() && matches!(inner.view.state, State::Running | State::Waiting)
+            })
+            .count();
+        if active >= self.max_active {
+            return Err(Refusal::Busy(format!(
+                "{active} sessions are under way, as many as this server takes (--max-sessions); finish or stop one first."
+            )));
+        }
+        let cfg = SessionConfig {
+            command: command.to_string(),
+            strategy,
+            profile: s.profile.clone(),
+            scene: req
+                .scene
+                .filter(|t| !t.trim().is_empty())
+                .or_else(|| s.scene.clone()),
+            budget,
+            temperature: s.temperature,
+            max_tokens: s.max_tokens,
+            json_schema: self.model.supports_json_schema(),
+            check: s.check,
+            paper_importance: s.paper_importance,
+        };
+        let log = SessionLog::create(&self.dir).map_err(Refusal::Internal)?;
+        let (session, started) = Session::new(cfg);
+        let live = Live::new(log, 0, View::new());
+        for e in &started {
+            live.record(e);
+        }
+        self.lock().insert(live.id.clone(), live.clone());
+        self.spawn(&live, session);
+        Ok(live)
+    }
+
+    /// Replays a session from its log and runs it on from there.
+    fn resume(self: &Arc<Self>, live: &Arc<Live>, events: &[Event]) -> Result<(), String> {
+        let cfg = self.config(&events[0]);
+        let (session, missing) = Session::replay(cfg, events)?;
+        for e in &missing {
+            live.record(e);
+        }
+        self.spawn(live, session);
+        Ok(())
+    }
+
+    /// Resumes a finished session that is not yet reviewed, so that it can take a
+    /// review (after a restart, such sessions wait without a task).
+    pub fn ready_for_review(self: &Arc<Self>, live: &Arc<Live>) -> Result<(), Refusal> {
+        {
+            let inner = live.lock();
+            if inner.control.task.is_some() {
+                return Ok(());
+            }
+            let reviewed = inner.view.outcome.as_ref().and_then(|o| o.review.as_ref());
+            if reviewed.is_some_and(|r| r.decision != rap_core::ReviewDecision::Rejected) {
+                return Err(Refusal::Conflict("The plan was already reviewed.".into()));
+            }
+        }
+        let contents = read_log(&live.path).map_err(Refusal::Internal)?;
+        self.resume(live, &contents.events)
+            .map_err(|why| Refusal::Conflict(format!("The session cannot be resumed: {why}.")))
+    }
+
+    fn spawn(self: &Arc<Self>, live: &Arc<Live>, session: Session) {
+        let (stop_tx, stop_rx) = oneshot::channel();
+        let (review_tx, review_rx) = mpsc::channel(1);
+        let mut inner = live.lock();
+        inner.control.stop = Some(stop_tx);
+        inner.control.review = Some(review_tx);
+        let task = tokio::spawn(run(self.model.clone(), live.clone(), session, stop_rx, review_rx));
+        inner.control.task = Some(task.abort_handle());
+    }
+
+    /// Ends every session's task without a word in its log, as a server that goes down
+    /// does: a new server resumes them.
+    pub fn shutdown(&self) {
+        for live in self.list() {
+            let task = live.lock().control.task.take();
+            if let Some(task) = task {
+                task.abort();
+                live.closed();
+            }
+        }
+    }
+}
+
+/// A session's task: the loop to its end, then, with a final plan, the person's review
+/// (a rejection starts the loop again), until it is over or stopped.
+async fn run(
+    model: Arc<dyn Model>,
+    live: Arc<Live>,
+    mut session: Session,
+    mut stop: oneshot::Receiver<()>,
+    mut reviews: mpsc::Receiver<ReviewMsg>,
+) {
+    let streamed = Streamed {
+        inner: model.as_ref(),
+        live: &live,
+    };
+    let mut person = WebPerson { live: live.clone() };
+    loop {
+        let mut on_event = |e: &Event| live.record(e);
+        let outcome = tokio::select! {
+            outcome = drive(&mut session, &streamed, &mut person, &mut on_event) => outcome,
+            _ = &mut stop => {
+                let outcome = session.snapshot(FinishReason::Interrupted, Some("stopped by the person".into()));
+                live.record(&Event::Finished { outcome: Box::new(outcome) });
+                break;
+            }
+        };
+        if outcome.final_plan.is_none() || outcome.review.is_some() {
+            break;
+        }
+        let msg = tokio::select! {
+            msg = reviews.recv() => msg,
+            _ = &mut stop => break,
+        };
+        let Some((review, reply)) = msg else { break };
+        match session.on_review(review) {
+            Ok(events) => {
+                for e in &events {
+                    live.record(e);
+                }
+                let _ = reply.send(Ok(()));
+            }
+            Err(e) => {
+                let _ = reply.send(Err(e));
+            }
+        }
+    }
+    live.closed();
+}
+
+/// The model, with each piece of its reply passed to the session's watchers.
+struct Streamed<'a> {
+    inner: &'a dyn Model,
+    live: &'a Live,
+}
+
+impl Model for Streamed<'_> {
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+
+    fn supports_json_schema(&self) -> bool {
+        self.inner.supports_json_schema()
+    }
+
+    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        Box::pin(async move {
+            let sink = |text: &str| self.live.delta(text);
+            self.inner.chat_streaming(request, &sink).await
+        })
+    }
+}
+
+/// The person behind the page or API client: answers arrive by [`Live::answer`].
+struct WebPerson {
+    live: Arc<Live>,
+}
+
+impl Person for WebPerson {
+    fn answer<'a>(&'a mut self, _ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
+        Box::pin(async move {
+            let rx = {
+                let mut inner = self.live.lock();
+                if let Some(early) = inner.control.early.take() {
+                    return early;
+                }
+                let (tx, rx) = oneshot::channel();
+                inner.control.answer = Some(tx);
+                rx
+            };
+            match rx.await {
+                Ok(answers) => answers,
+                // Dropped only when the task ends; it is being stopped.
+                Err(_) => std::future::pending().await,
+            }
+        })
+    }
+}

@@ -1,0 +1,867 @@
+//! `rap serve` end to end: the API with a fake model (every endpoint and error status,
+//! reconnects with Last-Event-ID, a restart mid-session, two sessions at once, the
+//! token), and the page in a real headless Chromium.
+
+use rap_core::{
+    BoxFuture, Budget, ChatRequest, ChatResponse, Model, ModelError, RobotProfile, Role, Strategy, TextSink,
+    Usage,
+};
+use rap_serve::{ServeOptions, Server, Settings};
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::Semaphore;
+
+/// The real replies of a capable model to the scrambled-egg command (paper strategy),
+/// round by round: `../shared/data/replies/`.
+fn egg_replies() -> Vec<String> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../shared/data/replies/capable-model-replies.jsonl"
+    );
+    let text = std::fs::read_to_string(path).expect("the shared replies are there");
+    let mut rounds: Vec<(usize, String)> = text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|v| v["scenario"] == "scrambled-egg" && v["experiment"] == 1 && v["strategy"] == "paper")
+        .map(|v| {
+            (
+                v["messages"].as_array().map_or(0, Vec::len),
+                v["reply"].as_str().unwrap_or_default().to_string(),
+            )
+        })
+        .collect();
+    rounds.sort();
+    rounds.into_iter().map(|(_, r)| r).collect()
+}
+
+/// A model that answers the n-th request of a session (by the replies it holds so far)
+/// with the n-th scripted reply, written in pieces; a command with "slow" in it waits
+/// for a permit first, so that a test holds it at work.
+struct Scripted {
+    replies: Vec<String>,
+    gate: Arc<Semaphore>,
+}
+
+impl Scripted {
+    fn new(replies: Vec<String>) -> Arc<Scripted> {
+        Arc::new(Scripted {
+            replies,
+            gate: Arc::new(Semaphore::new(0)),
+        })
+    }
+
+    fn reply_for(&self, request: &ChatRequest) -> String {
+        let n = request
+            .messages
+            .iter()
+            .filter(|m| m.role == Role::Assistant)
+            .count();
+        self.replies[n.min(self.replies.len() - 1)].clone()
+    }
+}
+
+impl Model for Scripted {
+    fn describe(&self) -> String {
+        "scripted test model".into()
+    }
+
+    fn supports_json_schema(&self) -> bool {
+        false
+    }
+
+    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        self.chat_streaming(request, &|_| {})
+    }
+
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        Box::pin(async move {
+            let command = request
+                .messages
+                .get(1)
+                .map(|m| m.content.clone())
+                .unwrap_or_default();
+            if command.contains("slow") {
+                self.gate.acquire().await.expect("gate open").forget();
+            }
+            let text = self.reply_for(request);
+            for piece in text.split_inclusive('\n') {
+                on_text(piece);
+            }
+            Ok(ChatResponse {
+                text,
+                usage: Usage {
+                    prompt_tokens: 100,
+                    completion_tokens: 50,
+                },
+                usage_estimated: false,
+                finish_reason: Some("stop".into()),
+            })
+        })
+    }
+}
+
+fn settings() -> Settings {
+    Settings {
+        profile: RobotProfile::paper(),
+        strategy: Strategy::Paper,
+        scene: None,
+        budget: Budget {
+            questions_per_round: Some(3),
+            ..Budget::default()
+        },
+        temperature: 0.0,
+        max_tokens: None,
+        check: false,
+        paper_importance: false,
+    }
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rap-serve-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+async fn start(model: Arc<dyn Model>, dir: &Path, listen: &str, token: Option<&str>, max: usize) -> Server {
+    Server::start(
+        model,
+        ServeOptions {
+            listen: listen.parse().unwrap(),
+            token: token.map(str::to_string),
+            sessions_dir: dir.to_path_buf(),
+            max_sessions: max,
+            settings: settings(),
+        },
+    )
+    .await
+    .expect("the server starts")
+}
+
+/// An API client for one server.
+struct Api {
+    base: String,
+    http: reqwest::Client,
+    token: Option<String>,
+}
+
+impl Api {
+    fn new(addr: SocketAddr, token: Option<&str>) -> Api {
+        Api {
+            base: format!("http://{addr}"),
+            http: reqwest::Client::new(),
+            token: token.map(str::to_string),
+        }
+    }
+
+    fn req(&self, method: reqwest::Method, path: &str) -> reqwest::RequestBuilder {
+        let r = self.http.request(method, format!("{}{path}", self.base));
+        match &self.token {
+            Some(t) => r.bearer_auth(t),
+            None => r,
+        }
+    }
+
+    async fn get(&self, path: &str) -> (StatusCode, Value) {
+        let r = self.req(reqwest::Method::GET, path).send().await.unwrap();
+        (r.status(), json_of(r).await)
+    }
+
+    async fn post(&self, path: &str, body: Value) -> (StatusCode, Value) {
+        let r = self
+            .req(reqwest::Method::POST, path)
+            .header("content-type", "application/json")
+            .body(body.to_string())
+            .send()
+            .await
+            .unwrap();
+        (r.status(), json_of(r).await)
+    }
+
+    async fn delete(&self, path: &str) -> (StatusCode, Value) {
+        let r = self.req(reqwest::Method::DELETE, path).send().await.unwrap();
+        (r.status(), json_of(r).await)
+    }
+
+    async fn new_session(&self, command: &str) -> String {
+        let (status, body) = self.post("/api/sessions", json!({ "command": command })).await;
+        assert_eq!(status, StatusCode::CREATED, "{body}");
+        body["id"].as_str().unwrap().to_string()
+    }
+
+    /// Polls a session until its state is one of `states`.
+    async fn until(&self, id: &str, states: &[&str]) -> Value {
+        for _ in 0..400 {
+            let (_, v) = self.get(&format!("/api/sessions/{id}")).await;
+            if states.contains(&v["state"].as_str().unwrap_or_default()) {
+                return v;
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
+        }
+        panic!("session {id} never reached {states:?}");
+    }
+}
+
+async fn json_of(r: reqwest::Response) -> Value {
+    serde_json::from_slice(&r.bytes().await.unwrap()).unwrap_or(Value::Null)
+}
+
+/// One server-sent event.
+#[derive(Debug, Clone)]
+struct Sse {
+    event: String,
+    id: Option<u64>,
+    data: String,
+}
+
+/// Reads an event stream until `stop` says so (or it ends), within 20 s.
+async fn read_events(
+    api: &Api,
+    id: &str,
+    last: Option<u64>,
+    stop: impl Fn(&Sse) -> bool,
+) -> (Vec<Sse>, Option<reqwest::header::HeaderMap>) {
+    let mut r = api.req(reqwest::Method::GET, &format!("/api/sessions/{id}/events"));
+    if let Some(last) = last {
+        r = r.header("Last-Event-ID", last.to_string());
+    }
+    let mut response = r.send().await.unwrap();
+    assert_eq!(response.status(), StatusCode::OK);
+    let headers = response.headers().clone();
+    let mut buffer = String::new();
+    let mut events = Vec::new();
+    let read = async {
+        while let Some(chunk) = response.chunk().await.unwrap() {
+            buffer.push_str(&String::from_utf8_lossy(&chunk));
+            while let Some(end) = buffer.find("\n\n") {
+                let block: String = buffer.drain(..end + 2).collect();
+                let mut e = Sse {
+                    event: "message".into(),
+                    id: None,
+                    data: String::new(),
+                };
+                for line in block.lines() {
+                    if let Some(v) = line.strip_prefix("event: ") {
+                        e.event = v.into();
+                    } else if let Some(v) = line.strip_prefix("id: ") {
+                        e.id = v.parse().ok();
+                    } else if let Some(v) = line.strip_prefix("data: ") {
+                        e.data.push_str(v);
+                    }
+                }
+                if e.data.is_empty() {
+                    continue; // a keep-alive comment
+                }
+                let done = stop(&e);
+                events.push(e);
+                if done {
+                    return;
+                }
+            }
+        }
+    };
+    tokio::time::timeout(Duration::from_secs(20), read)
+        .await
+        .expect("the events came in time");
+    (events, Some(headers))
+}
+
+fn log_lines(dir: &Path, id: &str) -> Vec<String> {
+    std::fs::read_to_string(dir.join(format!("{id}.jsonl")))
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_through_the_api_from_command_to_reviewed_plan() {
+    let dir = temp_dir("api");
+    let replies = egg_replies();
+    let model = Scripted::new(vec![replies[0].clone(), replies[2].clone()]);
+    let server = start(model.clone(), &dir, "127.0.0.1:0", None, 4).await;
+    let api = Api::new(server.addr, None);
+
+    // The model waits ("slow") until the stream is open: the pieces of its reply are
+    // not logged, so only a watcher at the time sees them.
+    let id = api.new_session("Make scrambled egg slowly.").await;
+    // The stream: every logged event with its line as id, and the reply in pieces.
+    let (events, headers) = read_events(&api, &id, None, |e| {
+        if e.event == "request" {
+            model.gate.add_permits(1);
+        }
+        e.event == "asked"
+    })
+    .await;
+    let headers = headers.unwrap();
+    assert_eq!(headers["content-type"], "text/event-stream");
+    let ids: Vec<u64> = events.iter().filter_map(|e| e.id).collect();
+    assert_eq!(
+        ids,
+        (1..=ids.len() as u64).collect::<Vec<_>>(),
+        "ids are the log's lines"
+    );
+    let deltas: String = events
+        .iter()
+        .filter(|e| e.event == "delta")
+        .map(|e| {
+            serde_json::from_str::<Value>(&e.data).unwrap()["text"]
+                .as_str()
+                .unwrap()
+                .to_string()
+        })
+        .collect();
+    assert_eq!(
+        deltas, replies[0],
+        "the reply reaches the stream as it is written"
+    );
+    assert!(
+        events
+            .iter()
+            .filter(|e| e.event == "delta")
+            .all(|e| e.id.is_none())
+    );
+    let lines = log_lines(&dir, &id);
+    for e in events.iter().filter(|e| e.id.is_some()) {
+        assert_eq!(
+            e.data,
+            lines[e.id.unwrap() as usize - 1],
+            "the same JSON as the log"
+        );
+        assert_eq!(
+            serde_json::from_str::<Value>(&e.data).unwrap()["type"],
+            e.event.as_str()
+        );
+    }
+
+    let v = api.until(&id, &["waiting"]).await;
+    assert_eq!(v["command"], "Make scrambled egg slowly.");
+    assert_eq!(v["profile"], RobotProfile::paper().name);
+    let qids: Vec<&str> = v["questions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|q| q["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(qids, ["r1q1", "r1q2", "r1q3"]);
+    let asked: Value =
+        serde_json::from_str(&events.iter().rfind(|e| e.event == "asked").unwrap().data).unwrap();
+    assert_eq!(asked["questions"][1]["id"], "r1q2", "the ids of the asked event");
+    assert!(v["plan"].as_array().unwrap().len() > 3);
+
+    // Wrong answers are refused and change nothing.
+    let url = format!("/api/sessions/{id}/answers");
+    let (s, body) = api
+        .post(&url, json!({"answers": [{"question_id": "r9q9", "answer": "x"}]}))
+        .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(body["error"].as_str().unwrap().contains("r9q9"), "{body}");
+    let (s, _) = api
+        .post(&url, json!({"answers": [{"question_id": "r1q1", "answer": "2"}, {"question_id": "r1q1", "answer": "3"}]}))
+        .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+    let (s, _) = api.post(&url, json!({"answer": []})).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "an unknown field");
+
+    let (s, v) = api
+        .post(
+            &url,
+            json!({"answers": [
+                {"question_id": "r1q1", "answer": "Two eggs."},
+                {"question_id": "r1q2", "answer": "In the refrigerator."},
+                {"question_id": "r1q3", "answer": null},
+            ]}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    model.gate.add_permits(1);
+    let v = api.until(&id, &["finished"]).await;
+    assert_eq!(v["answered"][0]["answer"], "Two eggs.");
+    assert_eq!(v["answered"][2]["answer"], Value::Null, "left to the robot");
+    let outcome = &v["outcome"];
+    assert_eq!(outcome["finished"], "nothing_missing");
+    assert!(outcome["final_plan"].is_array());
+    let marks = v["final_marks"].as_array().unwrap();
+    assert_eq!(marks.len(), outcome["final_plan"].as_array().unwrap().len());
+    assert!(
+        marks.iter().any(|m| m == "added"),
+        "the final plan adds steps: {marks:?}"
+    );
+    assert_eq!(v["questions"], json!([]));
+
+    let (s, _) = api.post(&url, json!({"answers": []})).await;
+    assert_eq!(s, StatusCode::CONFLICT, "not waiting any more");
+    let (s, _) = api.delete(&format!("/api/sessions/{id}")).await;
+    assert_eq!(s, StatusCode::CONFLICT, "a finished session cannot be stopped");
+
+    // The review gate.
+    let review = format!("/api/sessions/{id}/review");
+    let (s, _) = api.post(&review, json!({"decision": "maybe"})).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+    let (s, _) = api
+        .post(&review, json!({"decision": "reject", "reason": "  "}))
+        .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "a rejection says why");
+    let (s, _) = api.post(&review, json!({"decision": "edit", "plan": []})).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "an empty edited plan");
+    let (s, v) = api.post(&review, json!({"decision": "approve"})).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["outcome"]["review"]["decision"], "approved");
+    let (s, _) = api.post(&review, json!({"decision": "approve"})).await;
+    assert_eq!(s, StatusCode::CONFLICT, "reviewed once");
+    let lines = log_lines(&dir, &id);
+    let types: Vec<String> = lines
+        .iter()
+        .map(|l| {
+            serde_json::from_str::<Value>(l).unwrap()["type"]
+                .as_str()
+                .unwrap()
+                .to_string()
+        })
+        .collect();
+    assert_eq!(types[types.len() - 2..], ["reviewed", "finished"]);
+
+    // Exports of the final plan, from the log.
+    let r = api
+        .req(reqwest::Method::GET, &format!("/api/sessions/{id}/export/bt"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    assert!(
+        r.headers()["content-disposition"]
+            .to_str()
+            .unwrap()
+            .contains("plan.xml")
+    );
+    assert!(r.text().await.unwrap().contains(r#"BTCPP_format="4""#));
+    let (s, env) = api.get(&format!("/api/sessions/{id}/export/json")).await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(env["command"], "Make scrambled egg slowly.");
+    assert_eq!(env["answers"][1]["answer"], "In the refrigerator.");
+    let (s, _) = api.get(&format!("/api/sessions/{id}/export/pdf")).await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+
+    let (s, list) = api.get("/api/sessions").await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(list[0]["id"], id.as_str());
+    assert_eq!(list[0]["state"], "finished");
+    let (s, body) = api.get("/api/sessions/nope").await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+    assert!(body["error"].is_string());
+    let (s, _) = api.get("/api/nothing").await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+
+    // The stream of a session that is over: everything, then the end.
+    let (events, _) = read_events(&api, &id, None, |_| false).await;
+    assert_eq!(events.len(), lines.len());
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_openapi_document_names_every_route() {
+    let dir = temp_dir("openapi");
+    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", None, 4).await;
+    let api = Api::new(server.addr, None);
+    let (s, doc) = api.get("/api/openapi.json").await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(doc["openapi"], "3.1.0");
+    let paths = doc["paths"].as_object().unwrap();
+    for (path, methods) in [
+        ("/api/sessions", &["get", "post"][..]),
+        ("/api/sessions/{id}", &["get", "delete"]),
+        ("/api/sessions/{id}/events", &["get"]),
+        ("/api/sessions/{id}/answers", &["post"]),
+        ("/api/sessions/{id}/review", &["post"]),
+        ("/api/sessions/{id}/export/{format}", &["get"]),
+        ("/api/info", &["get"]),
+    ] {
+        for m in methods {
+            assert!(paths[path][m].is_object(), "{m} {path} is documented");
+        }
+    }
+    let source = include_str!("../src/api.rs");
+    let routes = source.matches(".route(\"").count();
+    assert_eq!(
+        routes,
+        3 + paths.len(),
+        "the page's three routes, plus one per documented path"
+    );
+    let (s, info) = api.get("/api/info").await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(info["model"], "scripted test model");
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_reconnect_with_last_event_id_gets_what_it_missed() {
+    let dir = temp_dir("reconnect");
+    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", None, 4).await;
+    let api = Api::new(server.addr, None);
+    let id = api.new_session("Make scrambled egg.").await;
+    // The client saw the first three events and lost its connection.
+    let (first, _) = read_events(&api, &id, None, |e| e.id == Some(3)).await;
+    assert_eq!(first.iter().filter_map(|e| e.id).next_back(), Some(3));
+    api.until(&id, &["waiting"]).await;
+    let (rest, _) = read_events(&api, &id, Some(3), |e| e.event == "asked").await;
+    let lines = log_lines(&dir, &id);
+    let ids: Vec<u64> = rest.iter().filter_map(|e| e.id).collect();
+    assert_eq!(
+        ids,
+        (4..=lines.len() as u64).collect::<Vec<_>>(),
+        "from 4 on, nothing twice"
+    );
+    for e in &rest {
+        assert_eq!(e.data, lines[e.id.unwrap() as usize - 1]);
+    }
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
+    let dir = temp_dir("restart");
+    let replies = egg_replies();
+    let model = Scripted::new(vec![replies[0].clone(), replies[2].clone()]);
+    let server = start(model.clone(), &dir, "127.0.0.1:0", None, 4).await;
+    let api = Api::new(server.addr, None);
+    let done = api.new_session("Make scrambled egg.").await;
+    api.until(&done, &["waiting"]).await;
+    let (_, d) = api
+        .post(&format!("/api/sessions/{done}/answers"), json!({"answers": []}))
+        .await;
+    assert_eq!(d["state"], "running");
+    api.until(&done, &["finished"]).await;
+    let waiting = api.new_session("Make scrambled egg, please.").await;
+    let before = api.until(&waiting, &["waiting"]).await;
+    server.shutdown().await;
+    assert!(
+        reqwest::get(format!(
+            "http://{}/api/sessions",
+            api.base.trim_start_matches("http://")
+        ))
+        .await
+        .is_err(),
+        "the first server is gone"
+    );
+
+    let server = start(model, &dir, "127.0.0.1:0", None, 4).await;
+    let api = Api::new(server.addr, None);
+    let (_, list) = api.get("/api/sessions").await;
+    let states: Vec<(String, String)> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            (
+                s["id"].as_str().unwrap().into(),
+                s["state"].as_str().unwrap().into(),
+            )
+        })
+        .collect();
+    assert!(states.contains(&(done.clone(), "finished".into())), "{states:?}");
+    assert!(
+        states.contains(&(waiting.clone(), "waiting".into())),
+        "{states:?}"
+    );
+    let after = api.until(&waiting, &["waiting"]).await;
+    assert_eq!(
+        after["questions"], before["questions"],
+        "the same questions, the same ids"
+    );
+    assert_eq!(after["plan"], before["plan"]);
+    let (s, v) = api
+        .post(
+            &format!("/api/sessions/{waiting}/answers"),
+            json!({"answers": [{"question_id": "r1q1", "answer": "Three."}]}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let v = api.until(&waiting, &["finished"]).await;
+    assert_eq!(v["outcome"]["questions"][0]["answer"], "Three.");
+    let lines = log_lines(&dir, &waiting);
+    assert_eq!(
+        lines.iter().filter(|l| l.contains(r#""type":"started""#)).count(),
+        1,
+        "one session, resumed"
+    );
+    // A finished session reviewed after the restart.
+    let (s, v) = api
+        .post(
+            &format!("/api/sessions/{done}/review"),
+            json!({"decision": "approve"}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["outcome"]["review"]["decision"], "approved");
+    server.shutdown().await;
+
+    // A server whose settings no longer fit a session's log marks it failed, saying why.
+    let replay_dir = temp_dir("restart-changed");
+    let server = start(Scripted::new(egg_replies()), &replay_dir, "127.0.0.1:0", None, 4).await;
+    let api = Api::new(server.addr, None);
+    let id = api.new_session("Make scrambled egg.").await;
+    api.until(&id, &["waiting"]).await;
+    server.shutdown().await;
+    let mut other = settings();
+    other.profile.name = "another robot".into();
+    other.profile.capabilities.push("It can fly.".into());
+    let server = Server::start(
+        Scripted::new(egg_replies()),
+        ServeOptions {
+            listen: "127.0.0.1:0".parse().unwrap(),
+            token: None,
+            sessions_dir: replay_dir.clone(),
+            max_sessions: 4,
+            settings: other,
+        },
+    )
+    .await
+    .unwrap();
+    let api = Api::new(server.addr, None);
+    let (_, v) = api.get(&format!("/api/sessions/{id}")).await;
+    assert_eq!(v["state"], "failed");
+    assert!(
+        v["outcome"]["failure"]
+            .as_str()
+            .unwrap()
+            .contains("cannot be resumed"),
+        "{}",
+        v["outcome"]
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_sessions_at_once_and_a_slow_model_blocks_neither_the_other_nor_a_stop() {
+    let dir = temp_dir("two");
+    let model = Scripted::new(egg_replies());
+    let server = start(model.clone(), &dir, "127.0.0.1:0", None, 2).await;
+    let api = Api::new(server.addr, None);
+    let slow = api.new_session("Make scrambled egg slowly.").await;
+    let quick = api.new_session("Make scrambled egg.").await;
+    // The slow one's model is held; the other goes on to its questions.
+    let v = api.until(&quick, &["waiting"]).await;
+    assert_eq!(v["round"], 1);
+    let (_, s) = api.get(&format!("/api/sessions/{slow}")).await;
+    assert_eq!(s["state"], "running");
+    // Two under way: a third is refused.
+    let (status, body) = api.post("/api/sessions", json!({"command": "Make tea."})).await;
+    assert_eq!(status, StatusCode::TOO_MANY_REQUESTS, "{body}");
+    // Stopping the held one.
+    let (status, v) = api.delete(&format!("/api/sessions/{slow}")).await;
+    assert_eq!(status, StatusCode::OK, "{v}");
+    assert_eq!(v["state"], "failed");
+    assert_eq!(v["outcome"]["finished"], "interrupted");
+    let last = log_lines(&dir, &slow).pop().unwrap();
+    assert!(
+        last.contains(r#""type":"finished""#) && last.contains("interrupted"),
+        "{last}"
+    );
+    let (status, _) = api.delete(&format!("/api/sessions/{slow}")).await;
+    assert_eq!(status, StatusCode::CONFLICT);
+    // With one stopped, a new session is taken again.
+    let (status, _) = api.post("/api/sessions", json!({"command": "Make tea."})).await;
+    assert_eq!(status, StatusCode::CREATED);
+    model.gate.add_permits(10);
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rejected_plan_goes_back_to_the_model_and_an_edit_replaces_it() {
+    let dir = temp_dir("review");
+    let replies = egg_replies();
+    let model = Scripted::new(vec![replies[2].clone()]);
+    let server = start(model, &dir, "127.0.0.1:0", None, 4).await;
+    let api = Api::new(server.addr, None);
+    let id = api.new_session("Make scrambled egg.").await;
+    let v = api.until(&id, &["finished"]).await;
+    assert_eq!(v["round"], 1);
+    let review = format!("/api/sessions/{id}/review");
+    let (s, v) = api
+        .post(
+            &review,
+            json!({"decision": "reject", "reason": "Use the small pan."}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let v = api.until(&id, &["finished"]).await;
+    assert_eq!(v["outcome"]["rounds"], 2, "one more round");
+    assert!(
+        v["outcome"]["review"].is_null(),
+        "the new plan waits for its own review"
+    );
+    let lines = log_lines(&dir, &id);
+    let request: Value = lines
+        .iter()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .rfind(|e| e["type"] == "request")
+        .unwrap();
+    assert!(
+        request["message"]["content"]
+            .as_str()
+            .unwrap()
+            .contains("Use the small pan.")
+    );
+    let mut plan = v["outcome"]["final_plan"].clone();
+    plan[0]["OBJECT"] = json!("kitchen door");
+    let (s, v) = api
+        .post(
+            &review,
+            json!({"decision": "edit", "plan": plan, "edits": ["step 1: OBJECT=kitchen door"]}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["outcome"]["review"]["decision"], "edited");
+    assert_eq!(v["outcome"]["final_plan"][0]["OBJECT"], "kitchen door");
+    let (s, env) = api.get(&format!("/api/sessions/{id}/export/json")).await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(
+        env["plan"][0]["OBJECT"], "kitchen door",
+        "the export is the edited plan"
+    );
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_token_guards_every_api_call_and_bad_requests_get_one_sentence() {
+    assert!(rap_serve::check_options(&"0.0.0.0:8620".parse().unwrap(), None).is_err());
+    assert!(rap_serve::check_options(&"0.0.0.0:8620".parse().unwrap(), Some("short")).is_err());
+    assert!(rap_serve::check_options(&"0.0.0.0:8620".parse().unwrap(), Some("0123456789abcdef0123")).is_ok());
+    assert!(rap_serve::check_options(&"127.0.0.1:8620".parse().unwrap(), None).is_ok());
+
+    let dir = temp_dir("token");
+    let token = "s3cret-token-0123456789";
+    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", Some(token), 4).await;
+    let anonymous = Api::new(server.addr, None);
+    let wrong = Api::new(server.addr, Some("s3cret-token-0123456780"));
+    let api = Api::new(server.addr, Some(token));
+    for who in [&anonymous, &wrong] {
+        let r = who
+            .req(reqwest::Method::GET, "/api/sessions")
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), StatusCode::UNAUTHORIZED);
+        assert_eq!(r.headers()["www-authenticate"], "Bearer");
+        let (s, _) = who.post("/api/sessions", json!({"command": "Make tea."})).await;
+        assert_eq!(s, StatusCode::UNAUTHORIZED);
+    }
+    let id = api.new_session("Make scrambled egg.").await;
+    let r = anonymous
+        .req(reqwest::Method::GET, &format!("/api/sessions/{id}/events"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::UNAUTHORIZED, "the event stream too");
+    let (events, _) = read_events(&api, &id, None, |e| e.event == "started").await;
+    assert_eq!(events[0].event, "started");
+    // The page itself loads (it asks for the token), and never holds it.
+    let page = reqwest::get(format!("http://{}/", server.addr)).await.unwrap();
+    assert_eq!(page.status(), StatusCode::OK);
+    assert!(
+        page.headers()["content-security-policy"]
+            .to_str()
+            .unwrap()
+            .contains("script-src 'self'")
+    );
+    let html = page.text().await.unwrap();
+    assert!(!html.contains(token));
+    for line in log_lines(&dir, &id) {
+        assert!(!line.contains(token), "no token in the log");
+    }
+
+    // With a token, any Host is fine (the token is the guard).
+    let r = api
+        .req(reqwest::Method::GET, "/api/sessions")
+        .header("host", "robot.lab.example")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+
+    // Bad bodies: one sentence each, the right status.
+    let send = |body: &'static str, content_type: &'static str| {
+        api.req(reqwest::Method::POST, "/api/sessions")
+            .header("content-type", content_type)
+            .body(body)
+            .send()
+    };
+    for (body, ct, status) in [
+        (
+            "{\"command\": \"\"}",
+            "application/json",
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
+        (
+            "{\"command\": \"   \"}",
+            "application/json",
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
+        ("{\"command\": ", "application/json", StatusCode::BAD_REQUEST),
+        (
+            "command=tea",
+            "application/x-www-form-urlencoded",
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        ),
+        (
+            "{\"command\": \"Tea.\", \"robot\": 1}",
+            "application/json",
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
+        (
+            "{\"command\": \"Tea.\", \"strategy\": \"magic\"}",
+            "application/json",
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
+        (
+            "{\"command\": \"Tea.\", \"max_rounds\": 0}",
+            "application/json",
+            StatusCode::UNPROCESSABLE_ENTITY,
+        ),
+    ] {
+        let r = send(body, ct).await.unwrap();
+        assert_eq!(r.status(), status, "{body}");
+        let v = json_of(r).await;
+        let msg = v["error"].as_str().unwrap();
+        assert!(msg.ends_with('.') && !msg.contains('\n'), "one sentence: {msg}");
+    }
+    let huge = format!("{{\"command\": \"{}\"}}", "a".repeat(300 * 1024));
+    let r = api
+        .req(reqwest::Method::POST, "/api/sessions")
+        .header("content-type", "application/json")
+        .body(huge)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::PAYLOAD_TOO_LARGE);
+    let long = json!({"command": "a".repeat(2_001)});
+    let (s, _) = api.post("/api/sessions", long).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+    server.shutdown().await;
+
+    // Without a token, a request for another host name (DNS rebinding) is refused.
+    let dir = temp_dir("host");
+    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", None, 4).await;
+    let api = Api::new(server.addr, None);
+    let r = api
+        .req(reqwest::Method::GET, "/api/sessions")
+        .header("host", "attacker.example:8620")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::MISDIRECTED_REQUEST);
+    let (s, _) = api.get("/api/sessions").await;
+    assert_eq!(s, StatusCode::OK, "127.0.0.1 itself is fine");
+    server.shutdown().await;
+}
+
+#[path = "serve/browser.rs"]
+mod browser;

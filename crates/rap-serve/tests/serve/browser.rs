@@ -1,0 +1,280 @@
+//! The page in a real headless Chromium, driven through chromedriver: a person plans
+//! "Make scrambled egg.", answers two questions and leaves one to the robot, the server
+//! restarts in between, and the final plan shows the steps it added. Chromium and
+//! chromedriver are Debian's `chromium` and `chromium-driver` (`.ci/run` installs them);
+//! `CHROMIUM` and `CHROMEDRIVER` name others.
+
+use super::*;
+use fantoccini::{Client, ClientBuilder, Locator};
+use std::process::{Child, Command, Stdio};
+
+/// A program from its environment variable or the PATH, or a failure that says how to
+/// get it.
+fn program(var: &str, names: &[&str]) -> PathBuf {
+    if let Some(p) = std::env::var_os(var) {
+        return PathBuf::from(p);
+    }
+    let path = std::env::var_os("PATH").unwrap_or_default();
+    for dir in std::env::split_paths(&path) {
+        for name in names {
+            let p = dir.join(name);
+            if p.is_file() {
+                return p;
+            }
+        }
+    }
+    panic!(
+        "{} is not installed: run `bash .ci/run` (it installs Debian's chromium and chromium-driver) or set {var}",
+        names[0]
+    );
+}
+
+/// chromedriver, killed when dropped.
+struct Driver {
+    child: Child,
+    port: u16,
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+async fn browser(profile_dir: &Path) -> (Client, Driver) {
+    let chromium = program("CHROMIUM", &["chromium", "chromium-browser", "google-chrome"]);
+    let driver = program("CHROMEDRIVER", &["chromedriver"]);
+    let port = free_port();
+    let child = Command::new(driver)
+        .arg(format!("--port={port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("chromedriver starts");
+    let driver = Driver { child, port };
+    let status = format!("http://127.0.0.1:{}/status", driver.port);
+    for _ in 0..100 {
+        if reqwest::get(&status).await.is_ok() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let mut caps = serde_json::Map::new();
+    caps.insert("browserName".into(), json!("chrome"));
+    caps.insert(
+        "goog:chromeOptions".into(),
+        json!({
+            "binary": chromium,
+            "args": [
+                "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                "--window-size=1200,1500",
+                format!("--user-data-dir={}", profile_dir.display()),
+            ],
+        }),
+    );
+    let client = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+        .capabilities(caps)
+        .connect(&format!("http://127.0.0.1:{}", driver.port))
+        .await
+        .expect("a Chromium session");
+    (client, driver)
+}
+
+/// Waits until a script's condition holds in the page.
+async fn until(client: &Client, condition: &str) {
+    let script = format!("return !!({condition});");
+    for _ in 0..300 {
+        if client
+            .execute(&script, vec![])
+            .await
+            .ok()
+            .and_then(|v| v.as_bool())
+            == Some(true)
+        {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let status = client
+        .execute("return document.getElementById('status').textContent", vec![])
+        .await
+        .unwrap_or_default();
+    panic!("the page never showed {condition} (status: {status})");
+}
+
+async fn eval(client: &Client, expr: &str) -> Value {
+    client.execute(&format!("return {expr};"), vec![]).await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_person_plans_in_the_browser_across_a_server_restart() {
+    let dir = temp_dir("browser");
+    let replies = egg_replies();
+    // The final reply names a step with markup in it: it must show as text.
+    let last = replies[2].replacen(
+        r#""NOTE": "keep the plate level""#,
+        r#""NOTE": "keep the plate <b id=\"injected\">level</b>""#,
+        1,
+    );
+    assert_ne!(last, replies[2]);
+    let model = Scripted::new(vec![replies[0].clone(), last]);
+    let server = start(model.clone(), &dir, "127.0.0.1:0", None, 4).await;
+    let addr = server.addr;
+    let (client, _driver) = browser(&dir.join("chromium-profile")).await;
+
+    client.goto(&format!("http://{addr}/")).await.unwrap();
+    // The keyboard alone: the command box has the focus, Enter submits.
+    until(
+        &client,
+        "document.activeElement && document.activeElement.id === 'command'",
+    )
+    .await;
+    let profile = eval(&client, "document.querySelector('.profile-name').textContent").await;
+    assert_eq!(profile, RobotProfile::paper().name.as_str());
+    let input = client.active_element().await.unwrap();
+    input.send_keys("Make scrambled egg.\u{E007}").await.unwrap();
+
+    until(&client, "document.querySelectorAll('#questions li').length === 3 && !document.getElementById('questions-box').hidden").await;
+    let rows = eval(&client, "document.querySelectorAll('#plan tbody tr').length").await;
+    assert!(rows.as_u64().unwrap() > 3, "the first plan is shown: {rows}");
+    assert_eq!(
+        eval(&client, "document.getElementById('status').getAttribute('role')").await,
+        "status"
+    );
+    client
+        .find(Locator::Css("#answer-r1q1"))
+        .await
+        .unwrap()
+        .send_keys("Two eggs.")
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("#answer-r1q2"))
+        .await
+        .unwrap()
+        .send_keys("In the refrigerator.")
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("li[data-id='r1q3'] button.leave"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+
+    // The server goes down and comes back on the same address; the page finds it again
+    // and keeps what was typed.
+    server.shutdown().await;
+    until(
+        &client,
+        "document.getElementById('status').textContent.includes('reconnecting')",
+    )
+    .await;
+    let server = start(model, &dir, &addr.to_string(), None, 4).await;
+    until(
+        &client,
+        "document.getElementById('status').textContent.includes('question(s) for you')",
+    )
+    .await;
+    assert_eq!(
+        eval(&client, "document.getElementById('answer-r1q1').value").await,
+        "Two eggs."
+    );
+    client
+        .find(Locator::Css("#send-answers"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+
+    until(&client, "!document.getElementById('final-box').hidden && document.querySelectorAll('#final-plan tr.added').length > 0").await;
+    let status = eval(&client, "document.getElementById('status').textContent").await;
+    assert!(status.as_str().unwrap().starts_with("Finished"), "{status}");
+    let convo = eval(&client, "document.getElementById('conversation').textContent").await;
+    let convo = convo.as_str().unwrap();
+    assert!(
+        convo.contains("You: Two eggs.") && convo.contains("(left to the robot)"),
+        "{convo}"
+    );
+    let first = eval(
+        &client,
+        "document.querySelectorAll('#first-plan tbody tr').length",
+    )
+    .await;
+    assert!(first.as_u64().unwrap() > 3, "the first plan beside the final one");
+    assert_eq!(
+        eval(&client, "document.getElementById('injected')").await,
+        Value::Null,
+        "no markup from the model"
+    );
+    let cells = eval(&client, "document.getElementById('final-plan').textContent").await;
+    assert!(cells.as_str().unwrap().contains("<b id=\"injected\">level</b>"));
+
+    // What the page sent is what the log holds.
+    let list = Api::new(server.addr, None).get("/api/sessions").await.1;
+    let id = list[0]["id"].as_str().unwrap().to_string();
+    let answered = log_lines(&dir, &id)
+        .into_iter()
+        .map(|l| serde_json::from_str::<Value>(&l).unwrap())
+        .find(|e| e["type"] == "answered")
+        .unwrap();
+    assert_eq!(answered["answers"][0]["answer"], "Two eggs.");
+    assert_eq!(answered["answers"][2]["answer"], Value::Null);
+
+    let png = client.screenshot().await.unwrap();
+    let shot = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("rap-serve-final.png");
+    std::fs::write(&shot, &png).unwrap();
+    assert!(png.starts_with(b"\x89PNG"), "a screenshot in {}", shot.display());
+
+    // Approving from the page.
+    client
+        .find(Locator::Css("#approve"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(
+        &client,
+        "document.getElementById('review-note').textContent.includes('approved')",
+    )
+    .await;
+    server.shutdown().await;
+
+    // A server with a token: the page asks once and keeps it for the tab only.
+    let token = "page-token-0123456789abcdef";
+    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", Some(token), 4).await;
+    client.goto(&format!("http://{}/", server.addr)).await.unwrap();
+    until(&client, "!document.getElementById('token-form').hidden").await;
+    client
+        .find(Locator::Css("#token"))
+        .await
+        .unwrap()
+        .send_keys(&format!("{token}\u{E007}"))
+        .await
+        .unwrap();
+    until(
+        &client,
+        "!document.getElementById('start').hidden && document.querySelectorAll('#sessions li').length >= 1",
+    )
+    .await;
+    assert_eq!(eval(&client, "sessionStorage.getItem('rap-token')").await, token);
+    assert_eq!(
+        eval(&client, "localStorage.length + document.cookie.length").await,
+        0
+    );
+    server.shutdown().await;
+    client.close().await.unwrap();
+}
