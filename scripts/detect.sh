@@ -59,3 +59,12 @@ has_ca_bundle() {
   done
   return 1
 }
+
+# True when the browser tests of `rap serve` can run: Chromium and its WebDriver, from
+# CHROMIUM and CHROMEDRIVER when set, else on PATH under Debian's names.
+has_browser() {
+  local browser="${CHROMIUM:-}" driver="${CHROMEDRIVER:-}"
+  [ -n "$browser" ] || browser="$(command -v chromium || command -v chromium-browser || true)"
+  [ -n "$driver" ] || driver="$(command -v chromedriver || true)"
+  [ -n "$browser" ] && [ -x "$browser" ] && [ -n "$driver" ] && [ -x "$driver" ]
+}

@@ -2224,3 +2224,151 @@ async fn a_finished_session_exports_as_a_behavior_tree_and_an_envelope() {
     let pddl = rap(args(&["export", &log, "--to", "pddl"]), "", vec![]).await;
     assert_eq!(pddl.status.code(), Some(2), "not built yet: a usage error");
 }
+
+/// `rap serve` as a user runs it: the printed address, a session planned through the
+/// API with the model of their choice, Ctrl-C; and the refusals to start.
+#[tokio::test]
+async fn rap_serve_plans_with_the_chosen_model_and_refuses_to_listen_openly_without_a_token() {
+    let (server, bodies) = fake_server(&[ROUND1, ROUND2], true).await;
+    let dir = temp_dir("serve");
+    let base = format!("{}/v1", server.uri());
+    let secret = "sk-test-serve-0123456789";
+    let mut child = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .args([
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--base-url",
+            &base,
+            "--model",
+            "fake-llm",
+        ])
+        .arg("--sessions")
+        .arg(&dir)
+        .env("OPENAI_API_KEY", secret)
+        .env_remove("RAP_TOKEN")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let err_pipe = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        use std::io::BufRead;
+        for line in std::io::BufReader::new(err_pipe).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let mut said = Vec::new();
+    let url = loop {
+        let line = rx
+            .recv_timeout(std::time::Duration::from_secs(30))
+            .expect("rap serve says where it listens");
+        said.push(line.clone());
+        if let Some(rest) = line.split("open ").nth(1) {
+            break rest.split_whitespace().next().unwrap().to_string();
+        }
+    };
+    assert!(
+        url.starts_with("http://127.0.0.1:") && url.ends_with('/'),
+        "{url}"
+    );
+    let http = reqwest::Client::new();
+    let send = |r: reqwest::RequestBuilder, body: Option<Value>| async move {
+        let r = match body {
+            Some(b) => r.header("content-type", "application/json").body(b.to_string()),
+            None => r,
+        };
+        let r = r.send().await.unwrap();
+        let status = r.status().as_u16();
+        let v: Value = serde_json::from_slice(&r.bytes().await.unwrap()).unwrap_or(Value::Null);
+        (status, v)
+    };
+    let (s, info) = send(http.get(format!("{url}api/info")), None).await;
+    assert_eq!(s, 200);
+    assert!(info["model"].as_str().unwrap().contains("fake-llm"), "{info}");
+    let (s, v) = send(
+        http.post(format!("{url}api/sessions")),
+        Some(json!({"command": "Make scrambled egg."})),
+    )
+    .await;
+    assert_eq!(s, 201, "{v}");
+    let id = v["id"].as_str().unwrap().to_string();
+    let until = |state: &'static str| {
+        let http = http.clone();
+        let url = format!("{url}api/sessions/{id}");
+        async move {
+            for _ in 0..400 {
+                let v: Value =
+                    serde_json::from_slice(&http.get(&url).send().await.unwrap().bytes().await.unwrap())
+                        .unwrap();
+                if v["state"] == state {
+                    return v;
+                }
+                tokio::time::sleep(std::time::Duration::from_millis(25)).await;
+            }
+            panic!("never {state}");
+        }
+    };
+    let v = until("waiting").await;
+    assert_eq!(v["questions"].as_array().unwrap().len(), 3);
+    let (s, _) = send(
+        http.post(format!("{url}api/sessions/{id}/answers")),
+        Some(json!({"answers": [{"question_id": "r1q1", "answer": "In the refrigerator."}]})),
+    )
+    .await;
+    assert_eq!(s, 200);
+    let v = until("finished").await;
+    assert_valid_plan(&v["outcome"]["final_plan"]);
+    assert_eq!(
+        bodies.lock().unwrap().len(),
+        2,
+        "two requests to the chosen model"
+    );
+    let log = std::fs::read_to_string(dir.join(format!("{id}.jsonl"))).unwrap();
+    assert!(
+        !log.contains(secret) && !info.to_string().contains(secret),
+        "no key in the log or the page"
+    );
+    // Ctrl-C stops it cleanly.
+    let _ = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(0));
+    while let Ok(line) = rx.recv_timeout(std::time::Duration::from_secs(5)) {
+        said.push(line);
+    }
+    assert!(
+        said.iter().any(|l| l.contains("resumed by the next rap serve")),
+        "{said:?}"
+    );
+
+    // Away from the loopback address it needs a token, and a real one.
+    for (token, why) in [(None, "--token-env"), (Some("short"), "shorter than")] {
+        let mut env = vec![];
+        if let Some(t) = token {
+            env.push(("RAP_TOKEN", t.to_string()));
+        }
+        let out = rap(
+            args(&[
+                "serve",
+                "--listen",
+                "0.0.0.0:0",
+                "--base-url",
+                &base,
+                "--sessions",
+                dir.to_str().unwrap(),
+            ]),
+            "",
+            env,
+        )
+        .await;
+        assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+        let err = stderr(&out);
+        assert!(
+            err.starts_with("error: ") && err.contains(why) && err.lines().count() == 1,
+            "{err}"
+        );
+    }
+}

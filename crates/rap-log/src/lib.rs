@@ -120,9 +120,10 @@ pub fn id_of(path: &Path) -> String {
 /// What [`read_log`] found in a log.
 #[derive(Debug, Clone, Default)]
 pub struct LogContents {
-    /// Every line that holds an event, as written (the event's JSON with `ts_ms`).
+    /// Every line that holds an event, as written (the event's JSON with `ts_ms`): a
+    /// JSON object with a `type`. Their positions (from 1) number the events.
     pub lines: Vec<String>,
-    /// The events of those lines, in order.
+    /// The events of those lines that this version reads, in order.
     pub events: Vec<Event>,
     /// Lines that hold no event (a line cut short by a crash, a foreign line): skipped.
     pub skipped: usize,
@@ -140,15 +141,40 @@ pub fn read_log(path: &Path) -> Result<LogContents, String> {
 pub fn parse_log(text: &str) -> LogContents {
     let mut out = LogContents::default();
     for line in text.lines().filter(|l| !l.trim().is_empty()) {
-        match serde_json::from_str::<Event>(line) {
-            Ok(event) => {
-                out.lines.push(line.to_string());
-                out.events.push(event);
-            }
-            Err(_) => out.skipped += 1,
+        if kind_of_line(line).is_none() {
+            out.skipped += 1;
+            continue;
+        }
+        out.lines.push(line.to_string());
+        if let Ok(event) = serde_json::from_str::<Event>(line) {
+            out.events.push(event);
         }
     }
     out
+}
+
+/// The event lines of a log with their `type`s, numbered as [`read_log`] numbers them,
+/// without reading the events themselves (for a reader that passes them on).
+pub fn read_lines(path: &Path) -> Result<Vec<(String, String)>, String> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| format!("The session log {} cannot be read: {e}.", path.display()))?;
+    Ok(text
+        .lines()
+        .filter_map(|l| kind_of_line(l).map(|k| (k, l.to_string())))
+        .collect())
+}
+
+/// The `type` of an event line: a JSON object with a string `type`, read without
+/// building the rest.
+fn kind_of_line(line: &str) -> Option<String> {
+    #[derive(serde::Deserialize)]
+    struct Kind<'a> {
+        #[serde(rename = "type", borrow)]
+        kind: std::borrow::Cow<'a, str>,
+    }
+    serde_json::from_str::<Kind>(line)
+        .ok()
+        .map(|k| k.kind.into_owned())
 }
 
 fn now_ms() -> u64 {

@@ -368,7 +368,7 @@ async fn events(State(state): State<AppState>, Path(id): Path<String>, headers: 
         .and_then(|v| v.to_str().ok())
         .and_then(|v| v.trim().parse().ok())
         .unwrap_or(0);
-    let (lines, rx, alive) = match live.subscribe() {
+    let crate::live::Subscription { lines, rx, alive } = match live.subscribe() {
         Ok(s) => s,
         Err(r) => return r.into_response(),
     };
@@ -377,7 +377,7 @@ async fn events(State(state): State<AppState>, Path(id): Path<String>, headers: 
         .into_iter()
         .enumerate()
         .skip(after.min(logged) as usize)
-        .map(|(i, line)| Ok(logged_event(i as u64 + 1, &kind_in(&line), &line)))
+        .map(|(i, (kind, line))| Ok(logged_event(i as u64 + 1, &kind, &line)))
         .collect();
     let live_part = follow(rx, logged, alive);
     let stream = stream::iter(replay).chain(live_part);
@@ -395,13 +395,6 @@ use futures_util::StreamExt;
 
 fn logged_event(seq: u64, kind: &str, line: &str) -> SseEvent {
     SseEvent::default().id(seq.to_string()).event(kind).data(line)
-}
-
-fn kind_in(line: &str) -> String {
-    serde_json::from_str::<Value>(line)
-        .ok()
-        .and_then(|v| v.get("type").and_then(Value::as_str).map(str::to_string))
-        .unwrap_or_else(|| "event".into())
 }
 
 fn follow(

@@ -85,6 +85,11 @@ impl Server {
         let task = tokio::spawn(async move {
             // Errors of single connections are the client's; the listener only fails
             // with the process.
+            // Without TCP_NODELAY a streamed event waits for the client's delayed ACK of
+            // the previous write (40 ms on Linux): the page would see the reply in jerks.
+            let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
+                let _ = tcp.set_nodelay(true);
+            });
             let _ = axum::serve(listener, app)
                 .with_graceful_shutdown(async move { signal.notified().await })
                 .await;

@@ -13,6 +13,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio::task::AbortHandle;
@@ -58,6 +59,16 @@ pub enum Msg {
     },
     /// The session's task ended: no more events until it is resumed.
     Closed,
+}
+
+/// What a new watcher of a session gets.
+pub struct Subscription {
+    /// The log's event lines with their types, as on disk.
+    pub lines: Vec<(String, String)>,
+    /// What comes after them.
+    pub rx: broadcast::Receiver<Msg>,
+    /// Whether more can come (the session has a task).
+    pub alive: bool,
 }
 
 /// Where a session stands, as the API reports it.
@@ -180,6 +191,8 @@ pub struct Live {
     path: PathBuf,
     inner: Mutex<Inner>,
     tx: broadcast::Sender<Msg>,
+    /// The server's count of sessions under way (running or waiting), kept by `record`.
+    active: Arc<AtomicUsize>,
 }
 
 /// Why an API call on a session was refused, with the status it maps to.
@@ -203,9 +216,13 @@ impl Live {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    fn new(log: SessionLog, seq: u64, view: View) -> Arc<Live> {
+    fn new(log: SessionLog, seq: u64, view: View, active: Arc<AtomicUsize>) -> Arc<Live> {
         let (tx, _) = broadcast::channel(1024);
+        if under_way(view.state) {
+            active.fetch_add(1, Ordering::Relaxed);
+        }
         Arc::new(Live {
+            active,
             id: log.id(),
             path: log.path().to_path_buf(),
             inner: Mutex::new(Inner {
@@ -226,7 +243,17 @@ impl Live {
             inner.view.log_error = Some(e.to_string());
         }
         inner.seq += 1;
+        let before = under_way(inner.view.state);
         inner.view.apply(event);
+        match (before, under_way(inner.view.state)) {
+            (true, false) => {
+                self.active.fetch_sub(1, Ordering::Relaxed);
+            }
+            (false, true) => {
+                self.active.fetch_add(1, Ordering::Relaxed);
+            }
+            _ => {}
+        }
         let _ = self.tx.send(Msg::Event {
             seq: inner.seq,
             kind: kind_of(event),
@@ -239,11 +266,15 @@ impl Live {
     }
 
     /// The log's lines as they are on disk and a receiver of what comes after them, taken
-    /// together so that nothing falls between; and whether more can come.
-    pub fn subscribe(&self) -> Result<(Vec<String>, broadcast::Receiver<Msg>, bool), Refusal> {
+    /// together so that nothing falls between.
+    pub fn subscribe(&self) -> Result<Subscription, Refusal> {
         let inner = self.lock();
-        let contents = read_log(&self.path).map_err(Refusal::Internal)?;
-        Ok((contents.lines, self.tx.subscribe(), inner.control.task.is_some()))
+        let lines = rap_log::read_lines(&self.path).map_err(Refusal::Internal)?;
+        Ok(Subscription {
+            lines,
+            rx: self.tx.subscribe(),
+            alive: inner.control.task.is_some(),
+        })
     }
 
     /// The session log as it is on disk.
@@ -406,6 +437,12 @@ impl Live {
     }
 }
 
+/// Whether a session in this state counts against `--max-sessions`: a finished one that
+/// waits for a review does not.
+fn under_way(s: State) -> bool {
+    matches!(s, State::Running | State::Waiting)
+}
+
 fn capital(e: &ReviewError) -> String {
     let s = e.to_string();
     let mut c = s.chars();
@@ -477,6 +514,7 @@ pub struct Sessions {
     settings: Settings,
     dir: PathBuf,
     max_active: usize,
+    active: Arc<AtomicUsize>,
     map: Mutex<BTreeMap<String, Arc<Live>>>,
 }
 
@@ -497,6 +535,7 @@ impl Sessions {
             settings,
             dir: dir.to_path_buf(),
             max_active: max_active.max(1),
+            active: Arc::new(AtomicUsize::new(0)),
             map: Mutex::new(BTreeMap::new()),
         });
         let entries = std::fs::read_dir(dir)
@@ -518,7 +557,7 @@ impl Sessions {
             for e in &contents.events {
                 view.apply(e);
             }
-            let live = Live::new(log, contents.lines.len() as u64, view);
+            let live = Live::new(log, contents.lines.len() as u64, view, sessions.active.clone());
             sessions.lock().insert(live.id.clone(), live.clone());
             // Running and waiting sessions go on; a finished one is resumed only when a
             // review comes (`ready_for_review`), a failed one is over.
@@ -621,14 +660,10 @@ impl Sessions {
         if let Some(q) = req.max_questions {
             budget.max_questions = Some(q);
         }
-        let active = self
-            .list()
-            .iter()
-            .filter(|l| {
-                let inner = l.lock();
-                inner.control.task.is_some() && matches!(inner.view.state, State::Running | State::Waiting)
-            })
-            .count();
+        // The check and the new session under one lock: two requests at once cannot both
+        // take the last place.
+        let mut map = self.lock();
+        let active = self.active.load(Ordering::Relaxed);
         if active >= self.max_active {
             return Err(Refusal::Busy(format!(
                 "{active} sessions are under way, as many as this server takes (--max-sessions); finish or stop one first."
@@ -651,11 +686,12 @@ impl Sessions {
         };
         let log = SessionLog::create(&self.dir).map_err(Refusal::Internal)?;
         let (session, started) = Session::new(cfg);
-        let live = Live::new(log, 0, View::new());
+        let live = Live::new(log, 0, View::new(), self.active.clone());
+        map.insert(live.id.clone(), live.clone());
+        drop(map);
         for e in &started {
             live.record(e);
         }
-        self.lock().insert(live.id.clone(), live.clone());
         self.spawn(&live, session);
         Ok(live)
     }

@@ -116,6 +116,57 @@ async fn eval(client: &Client, expr: &str) -> Value {
     client.execute(&format!("return {expr};"), vec![]).await.unwrap()
 }
 
+/// `has_browser` of `scripts/detect.sh`, which decides whether `.ci/run` installs them.
+#[test]
+fn the_set_up_finds_chromium_and_its_driver_as_the_tests_do() {
+    use std::os::unix::fs::PermissionsExt;
+    let root = temp_dir("has-browser");
+    let lib = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/detect.sh");
+    let bash = program("BASH", &["bash"]);
+    let detect = |path: &Path, env: &[(&str, &Path)]| -> bool {
+        let mut c = Command::new(&bash);
+        c.args(["-c", &format!(". '{lib}' && has_browser")])
+            .env_clear()
+            .env("PATH", path);
+        for (k, v) in env {
+            c.env(k, v);
+        }
+        c.status().unwrap().success()
+    };
+    let tool = |dir: &Path, name: &str| {
+        std::fs::create_dir_all(dir).unwrap();
+        let p = dir.join(name);
+        std::fs::write(&p, "#!/bin/sh\n").unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+        p
+    };
+    let none = root.join("none");
+    std::fs::create_dir_all(&none).unwrap();
+    assert!(!detect(&none, &[]), "a fresh machine has neither");
+    let only_browser = root.join("only-browser");
+    tool(&only_browser, "chromium");
+    assert!(!detect(&only_browser, &[]), "chromium without chromium-driver");
+    let both = root.join("both");
+    tool(&both, "chromium");
+    tool(&both, "chromedriver");
+    assert!(detect(&both, &[]));
+    let ubuntu = root.join("ubuntu");
+    tool(&ubuntu, "chromium-browser");
+    tool(&ubuntu, "chromedriver");
+    assert!(detect(&ubuntu, &[]), "the other name of the browser");
+    let elsewhere = root.join("elsewhere");
+    let b = tool(&elsewhere, "my-chrome");
+    let d = tool(&elsewhere, "my-driver");
+    assert!(
+        detect(&none, &[("CHROMIUM", &b), ("CHROMEDRIVER", &d)]),
+        "the variables name them"
+    );
+    assert!(!detect(
+        &none,
+        &[("CHROMIUM", &b), ("CHROMEDRIVER", &none.join("missing"))]
+    ));
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_person_plans_in_the_browser_across_a_server_restart() {
     let dir = temp_dir("browser");
