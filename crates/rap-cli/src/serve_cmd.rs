@@ -60,6 +60,7 @@ pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
             check: args.budget.check(),
             paper_importance: args.budget.importance(),
         },
+        call_limit: rap_serve::CALL_LIMIT,
     };
     let described = model.describe();
     let server = Server::start(model, options).await.map_err(|m| Fail(1, m))?;

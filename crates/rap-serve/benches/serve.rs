@@ -87,6 +87,7 @@ async fn server(model: Arc<Fake>, dir: &std::path::Path) -> Server {
             sessions_dir: dir.to_path_buf(),
             max_sessions: 100_000,
             settings: settings(),
+            call_limit: rap_serve::CALL_LIMIT,
         },
     )
     .await

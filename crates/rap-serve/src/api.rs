@@ -27,6 +27,8 @@ pub struct AppState {
     pub sessions: Arc<Sessions>,
     /// The token every API call must carry, when one is set.
     pub token: Option<Arc<str>>,
+    /// How long a call other than the event stream may take.
+    pub call_limit: Duration,
 }
 
 /// The largest request body taken: answers and edited plans are a few kilobytes.
@@ -44,6 +46,7 @@ pub fn router(state: AppState) -> Router {
         .route("/sessions/{id}/review", axum::routing::post(review))
         .route("/sessions/{id}/export/{format}", get(export))
         .fallback(|| async { refuse(StatusCode::NOT_FOUND, "There is no such API path.") })
+        .layer(middleware::from_fn_with_state(state.clone(), time_limit))
         .layer(middleware::from_fn_with_state(state.clone(), authorize));
     Router::new()
         .route("/", get(page))
@@ -83,6 +86,25 @@ fn bad_body(e: JsonRejection) -> Response {
         status,
         format!("The request body cannot be read: {}.", e.body_text()),
     )
+}
+
+/// How long a call may take, its body included (a client that sends a body byte by
+/// byte holds a task no longer than this); the event stream is exempt, it is meant to
+/// last.
+async fn time_limit(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    if request.uri().path().ends_with("/events") {
+        return next.run(request).await;
+    }
+    match tokio::time::timeout(state.call_limit, next.run(request)).await {
+        Ok(r) => r,
+        Err(_) => refuse(
+            StatusCode::REQUEST_TIMEOUT,
+            format!(
+                "The request took longer than {:.1} s.",
+                state.call_limit.as_secs_f64()
+            ),
+        ),
+    }
 }
 
 /// Every API call carries the token, when one is set (compared in constant time).

@@ -30,7 +30,12 @@ pub struct ServeOptions {
     pub max_sessions: usize,
     /// What sessions start from.
     pub settings: Settings,
+    /// How long an API call other than the event stream may take, body included.
+    pub call_limit: std::time::Duration,
 }
+
+/// The default of [`ServeOptions::call_limit`].
+pub const CALL_LIMIT: std::time::Duration = std::time::Duration::from_secs(30);
 
 /// The shortest token taken: anything shorter is guessed.
 pub const MIN_TOKEN: usize = 16;
@@ -79,6 +84,7 @@ impl Server {
         let app = api::router(api::AppState {
             sessions: sessions.clone(),
             token: options.token.map(Into::into),
+            call_limit: options.call_limit,
         });
         let stop = Arc::new(tokio::sync::Notify::new());
         let signal = stop.clone();

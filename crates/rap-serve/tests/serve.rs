@@ -140,6 +140,7 @@ async fn start(model: Arc<dyn Model>, dir: &Path, listen: &str, token: Option<&s
             sessions_dir: dir.to_path_buf(),
             max_sessions: max,
             settings: settings(),
+            call_limit: rap_serve::CALL_LIMIT,
         },
     )
     .await
@@ -621,6 +622,7 @@ async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
             sessions_dir: replay_dir.clone(),
             max_sessions: 4,
             settings: other,
+            call_limit: rap_serve::CALL_LIMIT,
         },
     )
     .await
@@ -860,6 +862,40 @@ async fn the_token_guards_every_api_call_and_bad_requests_get_one_sentence() {
     assert_eq!(r.status(), StatusCode::MISDIRECTED_REQUEST);
     let (s, _) = api.get("/api/sessions").await;
     assert_eq!(s, StatusCode::OK, "127.0.0.1 itself is fine");
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_sends_its_body_slowly_is_cut_off() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let dir = temp_dir("slow-body");
+    let server = Server::start(
+        Scripted::new(egg_replies()),
+        ServeOptions {
+            listen: "127.0.0.1:0".parse().unwrap(),
+            token: None,
+            sessions_dir: dir.clone(),
+            max_sessions: 4,
+            settings: settings(),
+            call_limit: Duration::from_millis(300),
+        },
+    )
+    .await
+    .unwrap();
+    let mut tcp = tokio::net::TcpStream::connect(server.addr).await.unwrap();
+    let head = format!(
+        "POST /api/sessions HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{{\"command\""
+    );
+    tcp.write_all(head.as_bytes()).await.unwrap();
+    let mut reply = Vec::new();
+    let read = tokio::time::timeout(Duration::from_secs(10), tcp.read_to_end(&mut reply)).await;
+    assert!(read.is_ok(), "the server answers instead of waiting for the rest");
+    let reply = String::from_utf8_lossy(&reply);
+    assert!(reply.starts_with("HTTP/1.1 408"), "{reply}");
+    assert!(reply.contains("longer than 0.3 s"), "{reply}");
+    // Nothing was started.
+    let (_, list) = Api::new(server.addr, None).get("/api/sessions").await;
+    assert_eq!(list, json!([]));
     server.shutdown().await;
 }
 

@@ -289,6 +289,17 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
     std::fs::write(&shot, &png).unwrap();
     assert!(png.starts_with(b"\x89PNG"), "a screenshot in {}", shot.display());
 
+    // On a phone's width the page fits; wide tables scroll in their own box.
+    client.set_window_size(390, 844).await.unwrap();
+    until(&client, "window.innerWidth <= 400").await;
+    let fits = eval(
+        &client,
+        "document.documentElement.scrollWidth <= window.innerWidth",
+    )
+    .await;
+    assert_eq!(fits, true, "no sideways scrolling of the page on a phone");
+    client.set_window_size(1200, 1500).await.unwrap();
+
     // Approving from the page.
     client
         .find(Locator::Css("#approve"))
