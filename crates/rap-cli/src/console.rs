@@ -39,7 +39,7 @@ pub const MAX_ANSWER_CHARS: usize = 2000;
 /// One line from standard input, read off the async runtime so that Ctrl-C still
 /// reaches the session while the person types. `None` at end of input. Bytes that are
 /// not UTF-8 become U+FFFD rather than ending the input.
-async fn read_line() -> Option<String> {
+pub(crate) async fn read_line() -> Option<String> {
     tokio::task::spawn_blocking(|| {
         use std::io::BufRead;
         let mut bytes = Vec::new();

@@ -11,6 +11,7 @@ pub mod model_args;
 pub mod plan_cmd;
 pub mod render;
 pub mod report;
+pub mod review;
 pub mod run_cmd;
 pub mod serve_cmd;
 pub mod store;

@@ -63,6 +63,28 @@ pub struct PlanArgs {
     /// Print one JSON object with the result on standard output.
     #[arg(long)]
     pub json: bool,
+    /// Review the final plan before it leaves: approve, edit (`e 4`), delete, insert or
+    /// reject it with a reason (one more round). At a terminal this is the default when
+    /// --export is given; piped, the commands are read line by line after the answers.
+    #[arg(long, conflicts_with = "yes")]
+    pub review: bool,
+    /// Approve the final plan without a review (for scripts that export).
+    #[arg(long)]
+    pub yes: bool,
+    /// Write the approved plan: `bt:plan.xml`, `json:plan.json` (repeat for several).
+    #[arg(long, value_name = "FORMAT:PATH", value_parser = parse_export)]
+    pub export: Vec<(rap_export::Format, PathBuf)>,
+}
+
+/// `FORMAT:PATH` of `--export`.
+fn parse_export(s: &str) -> Result<(rap_export::Format, PathBuf), String> {
+    let (format, path) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?} is not FORMAT:PATH (e.g. bt:plan.xml)"))?;
+    if path.is_empty() {
+        return Err(format!("{s:?} names no file"));
+    }
+    Ok((format.parse()?, PathBuf::from(path)))
 }
 
 fn strategy(world: &WorldArgs) -> Strategy {
@@ -221,6 +243,15 @@ pub async fn plan(args: PlanArgs) -> Result<i32, Fail> {
 
 async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     let width = terminal_width();
+    let interactive = std::io::stdin().is_terminal();
+    // Nothing leaves unapproved: decided before the model is asked anything.
+    let review = args.review || (interactive && !args.export.is_empty() && !args.yes);
+    if !args.export.is_empty() && !review && !args.yes {
+        return Err(Fail(
+            2,
+            "--export writes an approved plan only: add --review (the review commands are read from standard input) or --yes.".into(),
+        ));
+    }
     let profile = read_profile(args.world.profile.as_deref())?;
     let Task {
         command,
@@ -256,43 +287,138 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     }
     eprintln!("Planning with {}.", backend.describe());
 
-    let mut on_event = |e: &Event| {
-        log.write(e);
-        progress(e);
-    };
-    let outcome = tokio::select! {
-        outcome = drive(&mut session, backend.as_ref(), person.as_mut(), &mut on_event) => Some(outcome),
-        _ = tokio::signal::ctrl_c() => None,
-    };
-    let outcome = match outcome {
+    let mut outcome = match rounds(&mut session, backend.as_ref(), person.as_mut(), &mut log).await {
         Some(o) => o,
         None => {
-            // Answers typed in the interrupted round are logged too: nothing typed is lost.
-            if let (Some(typed), Action::AskPerson(ask)) = (&typed, session.next_action()) {
-                let answers = typed.lock().map(|t| t.clone()).unwrap_or_default();
-                if !answers.is_empty() {
-                    log.write(&Event::Answered {
-                        round: ask.round,
-                        answers,
-                    });
-                }
-            }
-            let o = session.snapshot(FinishReason::Interrupted, Some("interrupted by Ctrl-C".into()));
-            log.write(&Event::Finished {
-                outcome: Box::new(o.clone()),
-            });
-            if args.json {
-                println!("{}", result_json(&o, &log_path, &backend.describe()));
-            }
-            eprintln!("\nInterrupted; everything so far is in {log_path}.");
-            return Ok(130);
+            return Ok(interrupted(
+                &session,
+                &mut log,
+                typed.as_ref(),
+                &args,
+                backend.as_ref(),
+            ));
         }
     };
+    // The review gate: a rejection is one more round, then the new plan is reviewed.
+    let mut approved = false;
+    while outcome.final_plan.is_some() && (review || args.yes) {
+        let decision = if args.yes {
+            Some(rap_core::Review::Approve)
+        } else {
+            crate::review::at_console(&outcome, interactive, width).await
+        };
+        let Some(decision) = decision else {
+            eprintln!(
+                "The plan was not approved{}.",
+                if args.export.is_empty() {
+                    ""
+                } else {
+                    ": nothing is exported"
+                }
+            );
+            break;
+        };
+        let rejected = matches!(decision, rap_core::Review::Reject { .. });
+        match session.on_review(decision) {
+            Ok(events) => events.iter().for_each(|e| {
+                log.write(e);
+            }),
+            Err(e) => return Err(Fail(1, format!("The review was not taken: {e}."))),
+        }
+        if !rejected {
+            if let Action::Done(o) = session.next_action() {
+                outcome = *o;
+            }
+            approved = true;
+            break;
+        }
+        eprintln!("Rejected; asking the model again.");
+        outcome = match rounds(&mut session, backend.as_ref(), person.as_mut(), &mut log).await {
+            Some(o) => o,
+            None => {
+                return Ok(interrupted(
+                    &session,
+                    &mut log,
+                    typed.as_ref(),
+                    &args,
+                    backend.as_ref(),
+                ));
+            }
+        };
+    }
     if let Some(err) = log.error() {
         eprintln!("warning: {err}");
     }
     print_outcome(&outcome, &log_path, backend.as_ref(), args.json, width);
-    Ok(if outcome.final_plan.is_some() { 0 } else { 1 })
+    if approved {
+        let result = result_json(&outcome, &log_path, &backend.describe()).to_string();
+        for (format, path) in &args.export {
+            let source = rap_export::plan_from_text(&result)
+                .map_err(|why| Fail(1, format!("The plan cannot be exported: {why}.")))?;
+            std::fs::write(path, rap_export::export(source, *format)).map_err(|e| {
+                Fail(
+                    1,
+                    format!("The export {} cannot be written: {e}.", path.display()),
+                )
+            })?;
+            eprintln!("Wrote {}.", path.display());
+        }
+    }
+    let reviewed_as_asked = approved || !(review || args.yes);
+    Ok(if outcome.final_plan.is_some() && reviewed_as_asked {
+        0
+    } else {
+        1
+    })
+}
+
+/// Runs the session's rounds to their end, logging and showing each event; `None` when
+/// Ctrl-C came first.
+async fn rounds(
+    session: &mut Session,
+    backend: &dyn Model,
+    person: &mut dyn Person,
+    log: &mut SessionLog,
+) -> Option<Outcome> {
+    let mut on_event = |e: &Event| {
+        log.write(e);
+        progress(e);
+    };
+    tokio::select! {
+        outcome = drive(session, backend, person, &mut on_event) => Some(outcome),
+        _ = tokio::signal::ctrl_c() => None,
+    }
+}
+
+/// After Ctrl-C: the answers typed in the round and the interrupted finish are logged, and
+/// the exit code is 130.
+fn interrupted(
+    session: &Session,
+    log: &mut SessionLog,
+    typed: Option<&Typed>,
+    args: &PlanArgs,
+    backend: &dyn Model,
+) -> i32 {
+    let log_path = log.path().display().to_string();
+    // Answers typed in the interrupted round are logged too: nothing typed is lost.
+    if let (Some(typed), Action::AskPerson(ask)) = (typed, session.next_action()) {
+        let answers = typed.lock().map(|t| t.clone()).unwrap_or_default();
+        if !answers.is_empty() {
+            log.write(&Event::Answered {
+                round: ask.round,
+                answers,
+            });
+        }
+    }
+    let o = session.snapshot(FinishReason::Interrupted, Some("interrupted by Ctrl-C".into()));
+    log.write(&Event::Finished {
+        outcome: Box::new(o.clone()),
+    });
+    if args.json {
+        println!("{}", result_json(&o, &log_path, &backend.describe()));
+    }
+    eprintln!("\nInterrupted; everything so far is in {log_path}.");
+    130
 }
 
 fn print_outcome(outcome: &Outcome, log_path: &str, backend: &dyn Model, json: bool, width: Option<u16>) {

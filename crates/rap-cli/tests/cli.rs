@@ -2372,3 +2372,146 @@ async fn rap_serve_plans_with_the_chosen_model_and_refuses_to_listen_openly_with
         );
     }
 }
+
+/// The review gate of `rap plan`, piped: edit, delete and approve, then the exports; a
+/// rejection is one more round; without a review nothing is exported.
+#[tokio::test]
+async fn the_review_gate_edits_rejects_and_guards_the_exports() {
+    let (server, bodies) = fake_server(&[ROUND1, ROUND2, ROUND2], true).await;
+    let dir = temp_dir("review");
+    let base = format!("{}/v1", server.uri());
+    let sessions = dir.join("sessions");
+    let (bt, js) = (dir.join("plan.xml"), dir.join("plan.json"));
+    let plan = |extra: &[&str]| {
+        let mut a = args(&["plan", "Make scrambled egg.", "--json", "--base-url", &base]);
+        a.extend(args(&["--sessions", sessions.to_str().unwrap()]));
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    // Answers, then: edit step 2 (a new key, a changed value), delete step 1, approve.
+    let out = rap(
+        plan(&[
+            "--review",
+            "--export",
+            &format!("bt:{}", bt.display()),
+            "--export",
+            &format!("json:{}", js.display()),
+        ]),
+        "In the fridge.\n3 minutes\n\nx 1\ne 2\nOBJECT=fridge\nNOTE=close it after\n\nd 1\na\n",
+        vec![],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["review"]["decision"], "edited");
+    assert_eq!(
+        v["review"]["edits"],
+        json!([
+            "step 2: OBJECT=fridge, NOTE=close it after",
+            "step 1 deleted: MOVE kitchen @ living room"
+        ])
+    );
+    assert_eq!(v["final_plan"][0]["OBJECT"], "fridge");
+    assert_eq!(v["final_plan"][0]["NOTE"], "close it after");
+    assert_eq!(v["final_plan"].as_array().unwrap().len(), 4);
+    assert_valid_plan(&v["final_plan"]);
+    assert!(stderr(&out).contains("unknown command \"x\""), "{}", stderr(&out));
+    let xml = std::fs::read_to_string(&bt).unwrap();
+    assert!(
+        xml.contains(r#"OBJECT="fridge""#) && xml.contains(r#"NOTE="close it after""#),
+        "{xml}"
+    );
+    let env: Value = serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+    assert_eq!(env["plan"], v["final_plan"], "the export is the reviewed plan");
+    let events: Vec<Value> = std::fs::read_to_string(v["session_log"].as_str().unwrap())
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let reviewed: Vec<&Value> = events.iter().filter(|e| e["type"] == "reviewed").collect();
+    assert_eq!(reviewed.len(), 1);
+    assert_eq!(reviewed[0]["decision"], "edited");
+    assert_eq!(events.last().unwrap()["outcome"]["review"]["decision"], "edited");
+
+    // Rejected: the reason goes to the model as one more round, then approved.
+    std::fs::remove_file(&bt).unwrap();
+    bodies.lock().unwrap().clear();
+    let (server2, bodies2) = fake_server(&[ROUND1, ROUND2, ROUND2], true).await;
+    let base2 = format!("{}/v1", server2.uri());
+    let mut a = plan(&["--review", "--export", &format!("bt:{}", bt.display())]);
+    let i = a.iter().position(|x| *x == base).unwrap();
+    a[i] = base2;
+    let out = rap(a, "fridge\n3\n\nr use the small pan\na\n", vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["rounds"], 3);
+    assert_eq!(v["review"]["decision"], "approved");
+    let bodies2 = bodies2.lock().unwrap();
+    assert_eq!(bodies2.len(), 3);
+    let last = bodies2[2]["messages"].as_array().unwrap().last().unwrap()["content"].to_string();
+    assert!(last.contains("use the small pan"), "{last}");
+    assert!(bt.exists());
+
+    // Input ends before a decision: not approved, nothing written, exit 1.
+    std::fs::remove_file(&bt).unwrap();
+    let (server3, _) = fake_server(&[ROUND1, ROUND2], true).await;
+    let mut a = plan(&["--review", "--export", &format!("bt:{}", bt.display())]);
+    let i = a.iter().position(|x| *x == base).unwrap();
+    a[i] = format!("{}/v1", server3.uri());
+    let out = rap(a, "fridge\n3\n\ns\n", vec![]).await;
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("not approved: nothing is exported"),
+        "{}",
+        stderr(&out)
+    );
+    assert!(!bt.exists());
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["review"].is_null() && v["final_plan"].is_array());
+
+    // Piped, --export without --review or --yes is refused before anything happens.
+    let before = std::fs::read_dir(&sessions).unwrap().count();
+    let out = rap(
+        args(&[
+            "plan",
+            "Make tea.",
+            "--base-url",
+            "http://127.0.0.1:9",
+            "--export",
+            "bt:x.xml",
+            "--sessions",
+        ])
+        .into_iter()
+        .chain([sessions.display().to_string()])
+        .collect(),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("--review") && stderr(&out).contains("--yes"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(
+        std::fs::read_dir(&sessions).unwrap().count(),
+        before,
+        "no session was started"
+    );
+    let out = rap(args(&["plan", "Make tea.", "--export", "pdf:x"]), "", vec![]).await;
+    assert_eq!(out.status.code(), Some(2), "an unknown format: {}", stderr(&out));
+
+    // --yes approves for a script.
+    let (server4, _) = fake_server(&[ROUND2], true).await;
+    let mut a = plan(&["--yes", "--export", &format!("json:{}", js.display())]);
+    let i = a.iter().position(|x| *x == base).unwrap();
+    a[i] = format!("{}/v1", server4.uri());
+    std::fs::remove_file(&js).unwrap();
+    let out = rap(a, "", vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["review"]["decision"], "approved");
+    assert!(js.exists());
+    drop(server);
+}

@@ -49,6 +49,45 @@ impl Step {
             other => self.extra.get(other).and_then(value_text),
         }
     }
+
+    /// Sets a key by its RAP name; `None` makes a core key `null` and removes an extra
+    /// key. A new extra key goes after the others. `ACTION` cannot be emptied.
+    pub fn set(&mut self, key: &str, value: Option<String>) -> Result<(), String> {
+        let value = value.map(|v| v.trim().to_string()).filter(|v| !v.is_empty());
+        match key {
+            "ACTION" => match value {
+                Some(v) => self.action = v,
+                None => return Err("ACTION cannot be empty".into()),
+            },
+            "OBJECT" => self.object = value,
+            "ROBOT POSITION" => self.robot_position = value,
+            "GRIPPER_L" => self.gripper_l = value,
+            "GRIPPER_R" => self.gripper_r = value,
+            "" => return Err("a key is missing before '='".into()),
+            other => match value {
+                Some(v) => {
+                    self.extra.insert(other.to_string(), Value::String(v));
+                }
+                None => {
+                    self.extra.shift_remove(other);
+                }
+            },
+        }
+        Ok(())
+    }
+
+    /// Every key of the step with its value as text (`None` for null), core keys first.
+    pub fn pairs(&self) -> Vec<(String, Option<String>)> {
+        CORE_KEYS
+            .iter()
+            .map(|k| k.to_string())
+            .chain(self.extra.keys().cloned())
+            .map(|k| {
+                let v = self.get(&k);
+                (k, v)
+            })
+            .collect()
+    }
 }
 
 /// A whole plan: the steps in order. Serialises as a bare JSON array, as the paper's RAP.
