@@ -2446,9 +2446,12 @@ async fn the_review_gate_edits_rejects_and_guards_the_exports() {
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["rounds"], 3);
     assert_eq!(v["review"]["decision"], "approved");
-    let bodies2 = bodies2.lock().unwrap();
-    assert_eq!(bodies2.len(), 3);
-    let last = bodies2[2]["messages"].as_array().unwrap().last().unwrap()["content"].to_string();
+    let third = {
+        let bodies2 = bodies2.lock().unwrap();
+        assert_eq!(bodies2.len(), 3);
+        bodies2[2].clone()
+    };
+    let last = third["messages"].as_array().unwrap().last().unwrap()["content"].to_string();
     assert!(last.contains("use the small pan"), "{last}");
     assert!(bt.exists());
 
