@@ -68,3 +68,9 @@ has_browser() {
   [ -n "$driver" ] || driver="$(command -v chromedriver || true)"
   [ -n "$browser" ] && [ -x "$browser" ] && [ -n "$driver" ] && [ -x "$driver" ]
 }
+
+# True when the PDDL plan validator (PyPI's pddl-pyvalidator, module pyval) can be
+# imported from the folder it was installed into with pip --target.
+has_pyval() {
+  [ -d "$1" ] && PYTHONPATH="$1" python3 -c "import pyval.cli" >/dev/null 2>&1
+}

@@ -1,7 +1,7 @@
 //! `rap export`: a finished plan (a RAP, a `rap plan --json` result or a session log) as
-//! a file robot software loads.
+//! files robot software loads.
 
-use rap_export::{Format, export, plan_from_text};
+use rap_export::{Format, export, plan_from_text, write_export};
 use std::path::PathBuf;
 
 /// Arguments of `rap export`.
@@ -10,43 +10,51 @@ pub struct ExportArgs {
     /// A RAP (JSON list), a `rap plan --json` result, or a session log (.jsonl).
     pub file: PathBuf,
     /// `bt`: BehaviorTree.CPP v4 XML; `json`: the plan in an envelope with the command,
-    /// the answers and the model (`rap schema --envelope` describes it).
-    #[arg(long = "to", value_parser = ["bt", "json"])]
+    /// the answers and the model (`rap schema --envelope` describes it); `pddl`: a
+    /// domain, a problem and the plan (needs -o FOLDER).
+    #[arg(long = "to", value_parser = ["bt", "json", "pddl"])]
     pub to: String,
-    /// Write here instead of standard output.
-    #[arg(short = 'o', long = "output", value_name = "FILE")]
+    /// Write here instead of standard output: a file, or for `pddl` a folder that gets
+    /// domain.pddl, problem.pddl and plan.pddl.
+    #[arg(short = 'o', long = "output", value_name = "FILE|DIR")]
     pub output: Option<PathBuf>,
+    /// The robot profile whose vocabulary gives PDDL's actions their kinds.
+    #[arg(long, value_name = "FILE")]
+    pub profile: Option<PathBuf>,
 }
 
-/// Writes the export; exit 1 when the file cannot be read or holds no finished plan.
+/// Writes the export; exit 1 when the file cannot be read or holds no finished plan,
+/// 2 for bad usage.
 pub fn run(args: &ExportArgs) -> i32 {
-    let text = match std::fs::read_to_string(&args.file) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("error: {} cannot be read: {e}.", args.file.display());
-            return 1;
+    match export_file(args) {
+        Ok(()) => 0,
+        Err(crate::Fail(code, msg)) => {
+            eprintln!("error: {msg}");
+            code
         }
-    };
-    let source = match plan_from_text(&text) {
-        Ok(s) => s,
-        Err(why) => {
-            eprintln!("error: {} cannot be exported: {why}.", args.file.display());
-            return 1;
-        }
-    };
-    let format: Format = args.to.parse().unwrap_or(Format::Json);
-    let out = export(source, format);
+    }
+}
+
+fn export_file(args: &ExportArgs) -> Result<(), crate::Fail> {
+    let format: Format = args.to.parse().map_err(|e| crate::Fail(2, format!("{e}.")))?;
+    if format.is_folder() && args.output.is_none() {
+        return Err(crate::Fail(
+            2,
+            "--to pddl writes three files: name their folder with -o DIR.".into(),
+        ));
+    }
+    let vocab = crate::read_profile(args.profile.as_deref())?.vocabulary;
+    let text = std::fs::read_to_string(&args.file)
+        .map_err(|e| crate::Fail(1, format!("{} cannot be read: {e}.", args.file.display())))?;
+    let source = plan_from_text(&text)
+        .map_err(|why| crate::Fail(1, format!("{} cannot be exported: {why}.", args.file.display())))?;
     match &args.output {
-        Some(path) => match std::fs::write(path, out) {
-            Ok(()) => 0,
-            Err(e) => {
-                eprintln!("error: {} cannot be written: {e}.", path.display());
-                1
-            }
-        },
+        Some(path) => write_export(source, format, &vocab, path).map_err(|m| crate::Fail(1, m)),
         None => {
-            print!("{out}");
-            0
+            for (_, text) in export(source, format, &vocab) {
+                print!("{text}");
+            }
+            Ok(())
         }
     }
 }

@@ -71,7 +71,8 @@ pub struct PlanArgs {
     /// Approve the final plan without a review (for scripts that export).
     #[arg(long)]
     pub yes: bool,
-    /// Write the approved plan: `bt:plan.xml`, `json:plan.json` (repeat for several).
+    /// Write the approved plan: `bt:plan.xml`, `json:plan.json`, `pddl:FOLDER` (repeat
+    /// for several).
     #[arg(long, value_name = "FORMAT:PATH", value_parser = parse_export)]
     pub export: Vec<(rap_export::Format, PathBuf)>,
 }
@@ -253,6 +254,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         ));
     }
     let profile = read_profile(args.world.profile.as_deref())?;
+    let vocab = profile.vocabulary.clone();
     let Task {
         command,
         scene,
@@ -355,12 +357,8 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         for (format, path) in &args.export {
             let source = rap_export::plan_from_text(&result)
                 .map_err(|why| Fail(1, format!("The plan cannot be exported: {why}.")))?;
-            std::fs::write(path, rap_export::export(source, *format)).map_err(|e| {
-                Fail(
-                    1,
-                    format!("The export {} cannot be written: {e}.", path.display()),
-                )
-            })?;
+            rap_export::write_export(source, *format, &vocab, path)
+                .map_err(|m| Fail(1, format!("The export failed: {m}")))?;
             eprintln!("Wrote {}.", path.display());
         }
     }

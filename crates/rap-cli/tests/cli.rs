@@ -2221,8 +2221,30 @@ async fn a_finished_session_exports_as_a_behavior_tree_and_an_envelope() {
     )
     .await;
     assert_eq!(none.status.code(), Some(1));
+    // PDDL: three files in a folder; without one, a usage error.
     let pddl = rap(args(&["export", &log, "--to", "pddl"]), "", vec![]).await;
-    assert_eq!(pddl.status.code(), Some(2), "not built yet: a usage error");
+    assert_eq!(pddl.status.code(), Some(2), "{}", stderr(&pddl));
+    assert!(stderr(&pddl).contains("-o DIR"), "{}", stderr(&pddl));
+    let folder = dir.join("pddl");
+    let pddl = rap(
+        args(&["export", &log, "--to", "pddl", "-o", folder.to_str().unwrap()]),
+        "",
+        vec![],
+    )
+    .await;
+    assert!(pddl.status.success(), "{}", stderr(&pddl));
+    let plan_pddl = std::fs::read_to_string(folder.join("plan.pddl")).unwrap();
+    assert_eq!(plan_pddl.lines().count(), steps);
+    assert!(
+        std::fs::read_to_string(folder.join("domain.pddl"))
+            .unwrap()
+            .contains("(define (domain rap-plan)")
+    );
+    assert!(
+        std::fs::read_to_string(folder.join("problem.pddl"))
+            .unwrap()
+            .contains("(:domain rap-plan)")
+    );
 }
 
 /// `rap serve` as a user runs it: the printed address, a session planned through the

@@ -1,13 +1,17 @@
 //! Exports of a Robot Action Plan for robot software, as pure functions: a
-//! BehaviorTree.CPP v4 tree ([`to_behavior_tree`]) and a JSON envelope
-//! ([`Envelope`]). Reading what to export (a RAP, a `--json` result, a session log) is
+//! BehaviorTree.CPP v4 tree ([`to_behavior_tree`]), PDDL ([`to_pddl`]) and a JSON
+//! envelope ([`Envelope`]). Reading what to export (a RAP, a `--json` result, a session log) is
 //! [`plan_from_text`].
 
 #![warn(missing_docs)]
 
+pub mod pddl;
+
+pub use pddl::{PddlFiles, to_pddl};
 use quick_xml::Writer;
 use quick_xml::events::{BytesDecl, BytesEnd, BytesStart, Event};
 use rap_core::Plan;
+use rap_core::check::Vocabulary;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -263,6 +267,8 @@ pub enum Format {
     Bt,
     /// The plan in its [`Envelope`].
     Json,
+    /// PDDL: a domain, a problem and the plan, three files.
+    Pddl,
 }
 
 impl std::str::FromStr for Format {
@@ -272,33 +278,34 @@ impl std::str::FromStr for Format {
         match s {
             "bt" => Ok(Format::Bt),
             "json" => Ok(Format::Json),
-            other => Err(format!("unknown export format {other:?}: use bt or json")),
+            "pddl" => Ok(Format::Pddl),
+            other => Err(format!("unknown export format {other:?}: use bt, json or pddl")),
         }
     }
 }
 
 impl Format {
-    /// The file name an export of this format is offered under.
-    pub fn file_name(self) -> &'static str {
-        match self {
-            Format::Bt => "plan.xml",
-            Format::Json => "plan.json",
-        }
-    }
-
-    /// Its media type.
+    /// Its media type, for a single-file format.
     pub fn content_type(self) -> &'static str {
         match self {
             Format::Bt => "application/xml",
             Format::Json => "application/json",
+            Format::Pddl => "text/plain",
         }
+    }
+
+    /// Whether it is written as a folder of files.
+    pub fn is_folder(self) -> bool {
+        self == Format::Pddl
     }
 }
 
-/// A finished plan written in a format, as `rap export` and the server's download give it.
-pub fn export(source: Source, format: Format) -> String {
+/// A finished plan written in a format: each file's name and text (one for `bt` and
+/// `json`; `domain.pddl`, `problem.pddl` and `plan.pddl` for `pddl`). `vocab` gives
+/// PDDL's actions their kinds (the robot profile's vocabulary).
+pub fn export(source: Source, format: Format, vocab: &Vocabulary) -> Vec<(&'static str, String)> {
     match format {
-        Format::Bt => to_behavior_tree(&source.plan, "RapPlan"),
+        Format::Bt => vec![("plan.xml", to_behavior_tree(&source.plan, "RapPlan"))],
         Format::Json => {
             let envelope = Envelope {
                 format: ENVELOPE_FORMAT.into(),
@@ -308,7 +315,39 @@ pub fn export(source: Source, format: Format) -> String {
                 model: source.model,
                 time: source.time,
             };
-            serde_json::to_string_pretty(&envelope).unwrap_or_default() + "\n"
+            vec![(
+                "plan.json",
+                serde_json::to_string_pretty(&envelope).unwrap_or_default() + "\n",
+            )]
+        }
+        Format::Pddl => {
+            let files = to_pddl(&source.plan, vocab, "plan");
+            vec![
+                ("domain.pddl", files.domain),
+                ("problem.pddl", files.problem),
+                ("plan.pddl", files.plan),
+            ]
         }
     }
+}
+
+/// Writes an export: a file for one-file formats, a folder (made if needed) for `pddl`.
+pub fn write_export(
+    source: Source,
+    format: Format,
+    vocab: &Vocabulary,
+    out: &std::path::Path,
+) -> Result<(), String> {
+    let files = export(source, format, vocab);
+    if format.is_folder() {
+        std::fs::create_dir_all(out)
+            .map_err(|e| format!("The folder {} cannot be made: {e}.", out.display()))?;
+        for (name, text) in files {
+            let path = out.join(name);
+            std::fs::write(&path, text).map_err(|e| format!("{} cannot be written: {e}.", path.display()))?;
+        }
+        return Ok(());
+    }
+    let text: String = files.into_iter().map(|(_, t)| t).collect();
+    std::fs::write(out, text).map_err(|e| format!("{} cannot be written: {e}.", out.display()))
 }

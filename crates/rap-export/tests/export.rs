@@ -182,3 +182,127 @@ fn plans_are_read_from_raps_results_and_session_logs() {
             .any(|r| r == "command")
     );
 }
+
+// ---- PDDL ----------------------------------------------------------------------------
+
+/// The folder test-deps.sh installs the PDDL validator into (`RAP_PYVAL_DIR` names
+/// another), or a failure that says how to get it.
+fn pyval_dir() -> std::path::PathBuf {
+    if let Some(d) = std::env::var_os("RAP_PYVAL_DIR") {
+        return d.into();
+    }
+    let cache = std::env::var_os("RAP_CACHE_DIR")
+        .map(std::path::PathBuf::from)
+        .or_else(|| std::env::var_os("XDG_CACHE_HOME").map(|x| std::path::PathBuf::from(x).join("rap")))
+        .unwrap_or_else(|| std::path::PathBuf::from(std::env::var_os("HOME").unwrap()).join(".cache/rap"));
+    let dir = cache.join("pyval");
+    assert!(
+        dir.join("pyval").is_dir(),
+        "the PDDL validator is not in {}: run `bash scripts/test-deps.sh` (or `bash .ci/run`)",
+        dir.display()
+    );
+    dir
+}
+
+/// Writes the three files and runs the validator on them: whether the plan is valid,
+/// and what it said.
+fn validate(plan: &Plan, name: &str) -> (bool, String) {
+    let files = rap_export::to_pddl(plan, &rap_core::check::Vocabulary::default(), name);
+    let dir = std::env::temp_dir().join(format!("rap-pddl-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (f, text) in [
+        ("domain.pddl", &files.domain),
+        ("problem.pddl", &files.problem),
+        ("plan.pddl", &files.plan),
+    ] {
+        std::fs::write(dir.join(f), text).unwrap();
+    }
+    let out = std::process::Command::new("python3")
+        .args(["-m", "pyval.cli"])
+        .args(["domain.pddl", "problem.pddl", "plan.pddl"].map(|f| dir.join(f)))
+        .env("PYTHONPATH", pyval_dir())
+        .output()
+        .expect("python3 runs");
+    let said = String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    assert!(!said.contains("SYNTAX_ERROR"), "the files parse:\n{said}");
+    (out.status.success(), said)
+}
+
+/// The last plan of the capable model's scrambled-egg session (48 steps).
+fn capable_final_plan() -> Plan {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../shared/data/replies/capable-model-replies.jsonl"
+    );
+    let mut rounds: Vec<(usize, String)> = std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .filter(|v| v["scenario"] == "scrambled-egg" && v["experiment"] == 1 && v["strategy"] == "paper")
+        .map(|v| {
+            (
+                v["messages"].as_array().unwrap().len(),
+                v["reply"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    rounds.sort();
+    rap_core::parse_reply(&rounds.last().unwrap().1).plan.unwrap()
+}
+
+#[test]
+fn pddl_of_a_real_plan_validates_and_a_broken_one_does_not() {
+    let plan = capable_final_plan();
+    assert!(plan.steps.len() > 40);
+    let (valid, said) = validate(&plan, "scrambled-egg");
+    assert!(valid, "{said}");
+    assert!(
+        said.contains(&format!("Plan length: {} actions", plan.steps.len())),
+        "{said}"
+    );
+
+    // Putting down what no hand holds.
+    let mut broken = plan.clone();
+    let first_place = broken.steps.iter().position(|s| s.action == "PLACE").unwrap();
+    broken.steps[first_place].object = Some("teapot".into());
+    let (valid, said) = validate(&broken, "not-held");
+    assert!(!valid && said.contains("PRECONDITION FAILURE"), "{said}");
+
+    // Taking a third thing with both hands full.
+    let small: Plan = serde_json::from_str(
+        r#"[{"ACTION":"GRASP","OBJECT":"cup","ROBOT POSITION":"kitchen","GRIPPER_L":"cup","GRIPPER_R":null},
+            {"ACTION":"GRASP","OBJECT":"plate","ROBOT POSITION":"kitchen","GRIPPER_L":"cup","GRIPPER_R":"plate"},
+            {"ACTION":"GRASP","OBJECT":"spoon","ROBOT POSITION":"kitchen","GRIPPER_L":"cup","GRIPPER_R":"spoon"}]"#,
+    )
+    .unwrap();
+    let (valid, said) = validate(&small, "full-hands");
+    assert!(!valid && said.contains("hand-free"), "{said}");
+    let (valid, said) = validate(
+        &Plan {
+            steps: small.steps[..2].to_vec(),
+        },
+        "two-hands",
+    );
+    assert!(valid, "{said}");
+}
+
+#[test]
+fn pddl_files_name_every_thing_once_and_keep_the_plan_order() {
+    let plan: Plan = serde_json::from_str(PLAN).unwrap();
+    let files = rap_export::to_pddl(&plan, &rap_core::check::Vocabulary::default(), "Eggs & more");
+    insta::assert_snapshot!("pddl_domain", files.domain);
+    insta::assert_snapshot!("pddl_problem", files.problem);
+    insta::assert_snapshot!("pddl_plan", files.plan);
+    assert_eq!(files.plan.lines().count(), plan.steps.len(), "one line a step");
+    let (valid, said) = validate(&plan, "snapshot-plan");
+    assert!(valid, "{said}");
+    for (text, name) in [
+        ("eggs <2> & \"fresh\"", "eggs-2-fresh"),
+        ("2 eggs", "x-2-eggs"),
+        ("  ", "none"),
+        ("and", "and-thing"),
+        ("ROBOT POSITION", "robot-position"),
+    ] {
+        assert_eq!(rap_export::pddl::pddl_name(text), name);
+    }
+}

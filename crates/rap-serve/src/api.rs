@@ -365,13 +365,21 @@ async fn export(State(state): State<AppState>, Path((id, format)): Path<(String,
         Ok(s) => s,
         Err(r) => return r.into_response(),
     };
-    let disposition = format!("attachment; filename=\"{}\"", format.file_name());
+    if format.is_folder() {
+        return refuse(
+            StatusCode::NOT_FOUND,
+            "PDDL is three files: use rap export --to pddl on the session log.",
+        );
+    }
+    let vocab = &state.sessions.settings().profile.vocabulary;
+    let (name, text) = rap_export::export(source, format, vocab).remove(0);
+    let disposition = format!("attachment; filename=\"{name}\"");
     (
         [
             (header::CONTENT_TYPE, format.content_type().to_string()),
             (header::CONTENT_DISPOSITION, disposition),
         ],
-        rap_export::export(source, format),
+        text,
     )
         .into_response()
 }
