@@ -306,3 +306,21 @@ fn pddl_files_name_every_thing_once_and_keep_the_plan_order() {
         assert_eq!(rap_export::pddl::pddl_name(text), name);
     }
 }
+
+/// `has_pyval` of `scripts/detect.sh`, which decides whether test-deps.sh installs it.
+#[test]
+fn the_set_up_finds_the_validator_where_it_installs_it() {
+    let lib = concat!(env!("CARGO_MANIFEST_DIR"), "/../../scripts/detect.sh");
+    let detect = |dir: &std::path::Path| {
+        std::process::Command::new("bash")
+            .args(["-c", &format!(". '{lib}' && has_pyval '{}'", dir.display())])
+            .status()
+            .unwrap()
+            .success()
+    };
+    let empty = std::env::temp_dir().join(format!("rap-no-pyval-{}", std::process::id()));
+    std::fs::create_dir_all(empty.join("pyval")).unwrap();
+    assert!(!detect(&empty), "a folder named pyval is not the validator");
+    assert!(!detect(&empty.join("missing")));
+    assert!(detect(&pyval_dir()));
+}
