@@ -12,6 +12,7 @@ pub mod plan_cmd;
 pub mod render;
 pub mod report;
 pub mod review;
+pub mod ros_cmd;
 pub mod run_cmd;
 pub mod serve_cmd;
 pub mod store;
@@ -49,6 +50,8 @@ pub enum Command {
     Check(check_cmd::CheckArgs),
     /// Serve the dialogue as a web page and an HTTP API (sessions survive a restart).
     Serve(Box<serve_cmd::ServeArgs>),
+    /// Bridge to ROS over rosbridge: commands and answers from topics, plans to one.
+    Ros(Box<ros_cmd::RosArgs>),
 }
 
 /// Arguments of `rap schema`.
@@ -197,5 +200,6 @@ pub fn run() -> i32 {
         Command::Merge(args) => merge_cmd::run(&args),
         Command::Check(args) => check_cmd::run(&args),
         Command::Serve(args) => block_on(serve_cmd::serve(*args)),
+        Command::Ros(args) => block_on(ros_cmd::ros(*args)),
     }
 }

@@ -71,6 +71,13 @@ pub struct PlanArgs {
     /// Approve the final plan without a review (for scripts that export).
     #[arg(long)]
     pub yes: bool,
+    /// Publish the approved plan (and its envelope on TOPIC/envelope) over rosbridge,
+    /// as std_msgs/msg/String JSON text.
+    #[arg(long, value_name = "ws://HOST:9090")]
+    pub publish: Option<String>,
+    /// The topic --publish publishes on.
+    #[arg(long, default_value = "/rap/plan", requires = "publish")]
+    pub topic: String,
     /// Write the approved plan: `bt:plan.xml`, `json:plan.json`, `pddl:FOLDER` (repeat
     /// for several).
     #[arg(long, value_name = "FORMAT:PATH", value_parser = parse_export)]
@@ -246,12 +253,16 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     let width = terminal_width();
     let interactive = std::io::stdin().is_terminal();
     // Nothing leaves unapproved: decided before the model is asked anything.
-    let review = args.review || (interactive && !args.export.is_empty() && !args.yes);
-    if !args.export.is_empty() && !review && !args.yes {
+    let leaves = !args.export.is_empty() || args.publish.is_some();
+    let review = args.review || (interactive && leaves && !args.yes);
+    if leaves && !review && !args.yes {
         return Err(Fail(
             2,
-            "--export writes an approved plan only: add --review (the review commands are read from standard input) or --yes.".into(),
+            "--export and --publish send an approved plan only: add --review (the review commands are read from standard input) or --yes.".into(),
         ));
+    }
+    if let Some(url) = &args.publish {
+        crate::ros_cmd::check_url(url)?;
     }
     let profile = read_profile(args.world.profile.as_deref())?;
     let vocab = profile.vocabulary.clone();
@@ -312,10 +323,10 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         let Some(decision) = decision else {
             eprintln!(
                 "The plan was not approved{}.",
-                if args.export.is_empty() {
-                    ""
+                if leaves {
+                    ": nothing is exported or published"
                 } else {
-                    ": nothing is exported"
+                    ""
                 }
             );
             break;
@@ -360,6 +371,22 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
             rap_export::write_export(source, *format, &vocab, path)
                 .map_err(|m| Fail(1, format!("The export failed: {m}")))?;
             eprintln!("Wrote {}.", path.display());
+        }
+        if let Some(url) = &args.publish {
+            let plan = outcome
+                .final_plan
+                .as_ref()
+                .map(|p| p.to_json_text())
+                .unwrap_or_default();
+            let envelope = rap_ros::bridge::envelope(&outcome, &backend.describe());
+            let messages = [
+                (args.topic.clone(), plan),
+                (format!("{}/envelope", args.topic), envelope),
+            ];
+            rap_ros::publish_once(url, &messages)
+                .await
+                .map_err(|why| Fail(1, format!("The plan was not published: {why}.")))?;
+            eprintln!("Published the plan on {} via {url}.", args.topic);
         }
     }
     let reviewed_as_asked = approved || !(review || args.yes);

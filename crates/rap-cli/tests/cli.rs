@@ -2540,3 +2540,84 @@ async fn the_review_gate_edits_rejects_and_guards_the_exports() {
     assert!(js.exists());
     drop(server);
 }
+
+/// A rosbridge on 127.0.0.1 that records every op it is sent.
+async fn fake_rosbridge() -> (String, std::sync::Arc<Mutex<Vec<Value>>>) {
+    use futures_util::StreamExt;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let url = format!("ws://{}", listener.local_addr().unwrap());
+    let seen = std::sync::Arc::new(Mutex::new(Vec::new()));
+    let s = seen.clone();
+    tokio::spawn(async move {
+        while let Ok((tcp, _)) = listener.accept().await {
+            let mut ws = tokio_tungstenite::accept_async(tcp).await.unwrap();
+            while let Some(Ok(m)) = ws.next().await {
+                if let Ok(t) = m.to_text()
+                    && let Ok(v) = serde_json::from_str::<Value>(t)
+                {
+                    s.lock().unwrap().push(v);
+                }
+            }
+        }
+    });
+    (url, seen)
+}
+
+/// `rap plan --publish`: the approved plan and its envelope over rosbridge; a dead
+/// rosbridge is one sentence and exit 1; a bad address a usage error.
+#[tokio::test]
+async fn rap_plan_publishes_the_approved_plan_over_rosbridge() {
+    let (server, _) = fake_server(&[ROUND2], true).await;
+    let (url, seen) = fake_rosbridge().await;
+    let dir = temp_dir("publish");
+    let base = format!("{}/v1", server.uri());
+    let run = |publish: String| {
+        args(&[
+            "plan",
+            "Make scrambled egg.",
+            "--yes",
+            "--base-url",
+            &base,
+            "--publish",
+            &publish,
+            "--topic",
+            "/robot/plan",
+        ])
+        .into_iter()
+        .chain(["--sessions".to_string(), dir.display().to_string()])
+        .collect::<Vec<_>>()
+    };
+    let out = rap(run(url.clone()), "", vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let ops = seen.lock().unwrap().clone();
+    let published: Vec<&Value> = ops.iter().filter(|v| v["op"] == "publish").collect();
+    assert_eq!(published.len(), 2, "{ops:?}");
+    assert_eq!(published[0]["topic"], "/robot/plan");
+    let plan: Value = serde_json::from_str(published[0]["msg"]["data"].as_str().unwrap()).unwrap();
+    assert_valid_plan(&plan);
+    assert_eq!(published[1]["topic"], "/robot/plan/envelope");
+    let env: Value = serde_json::from_str(published[1]["msg"]["data"].as_str().unwrap()).unwrap();
+    assert_eq!(env["command"], "Make scrambled egg.");
+    assert!(
+        ops.iter()
+            .any(|v| v["op"] == "advertise" && v["type"] == "std_msgs/msg/String")
+    );
+
+    let dead = {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        format!("ws://{}", l.local_addr().unwrap())
+    };
+    let (server2, _) = fake_server(&[ROUND2], true).await;
+    let mut a = run(dead);
+    let i = a.iter().position(|x| *x == base).unwrap();
+    a[i] = format!("{}/v1", server2.uri());
+    let out = rap(a, "", vec![]).await;
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr(&out);
+    assert!(
+        err.contains("was not published") && err.contains("cannot be reached"),
+        "{err}"
+    );
+    let out = rap(run("http://robot:9090".into()), "", vec![]).await;
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+}

@@ -1,0 +1,112 @@
+//! `rap ros`: the bridge of `rap-ros` with the settings of `rap plan`, until Ctrl-C.
+
+use crate::model_args::{BudgetArgs, ModelArgs};
+use crate::plan_cmd::WorldArgs;
+use crate::{Fail, read_profile};
+use clap::Args;
+use rap_core::SessionConfig;
+use rap_ros::{BridgeConfig, Topics};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Arguments of `rap ros`.
+#[derive(Debug, Clone, Args)]
+pub struct RosArgs {
+    /// rosbridge's WebSocket (`roslaunch rosbridge_server rosbridge_websocket.launch` or
+    /// `ros2 launch rosbridge_server rosbridge_websocket_launch.xml`; port 9090).
+    #[arg(long, value_name = "ws://HOST:9090")]
+    pub rosbridge: String,
+    /// The topics' prefix: PREFIX/command, /question, /answer, /status, /plan, /review.
+    #[arg(long, default_value = "/rap", value_name = "PREFIX")]
+    pub prefix: String,
+    /// Approve every final plan without a message on PREFIX/review.
+    #[arg(long)]
+    pub yes: bool,
+    /// Folder for the session logs.
+    #[arg(long, default_value = "sessions/ros", value_name = "DIR")]
+    pub sessions: PathBuf,
+    /// The robot and its world.
+    #[command(flatten)]
+    pub world: WorldArgs,
+    /// Limits.
+    #[command(flatten)]
+    pub budget: BudgetArgs,
+    /// The model and how to reach it.
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// Checks a rosbridge address: `ws://` or `wss://` with a host.
+pub fn check_url(url: &str) -> Result<(), Fail> {
+    let rest = url
+        .strip_prefix("ws://")
+        .or_else(|| url.strip_prefix("wss://"))
+        .ok_or_else(|| {
+            Fail(
+                2,
+                format!("{url:?} is not a rosbridge address: use ws://HOST:9090."),
+            )
+        })?;
+    if rest.trim_matches('/').is_empty() {
+        return Err(Fail(2, format!("{url:?} names no host: use ws://HOST:9090.")));
+    }
+    Ok(())
+}
+
+/// Runs the bridge until Ctrl-C.
+pub async fn ros(args: RosArgs) -> Result<i32, Fail> {
+    check_url(&args.rosbridge)?;
+    let prefix = args.prefix.trim_end_matches('/');
+    if !prefix.starts_with('/') {
+        return Err(Fail(
+            2,
+            format!("The topic prefix {prefix:?} must start with '/'."),
+        ));
+    }
+    let profile = read_profile(args.world.profile.as_deref())?;
+    let model: Arc<dyn rap_core::Model> = Arc::from(args.model.build().await?);
+    let topic = |name: &str| format!("{prefix}/{name}");
+    let cfg = BridgeConfig {
+        url: args.rosbridge.clone(),
+        topics: Topics {
+            command: topic("command"),
+            question: topic("question"),
+            answer: topic("answer"),
+            status: topic("status"),
+            plan: topic("plan"),
+            review: topic("review"),
+        },
+        sessions_dir: args.sessions.clone(),
+        session: SessionConfig {
+            strategy: args.world.strategy.parse().unwrap_or(rap_core::Strategy::Paper),
+            profile,
+            scene: args.world.scene.clone(),
+            budget: args.budget.budget(),
+            temperature: args.model.temperature,
+            max_tokens: args.model.max_tokens,
+            json_schema: model.supports_json_schema(),
+            check: args.budget.check(),
+            paper_importance: args.budget.importance(),
+            ..SessionConfig::new("")
+        },
+        yes: args.yes,
+    };
+    eprintln!("Planning with {}.", model.describe());
+    eprintln!(
+        "rap ros: commands on {prefix}/command, answers on {prefix}/answer, reviews on {prefix}/review{}; via {} (Ctrl-C stops).",
+        if args.yes {
+            " (plans approved without one)"
+        } else {
+            ""
+        },
+        args.rosbridge
+    );
+    let bridge = rap_ros::bridge::run(model, cfg, |o| {
+        eprintln!("Session done: {:?} ({}).", o.command, o.finished.as_str())
+    });
+    tokio::select! {
+        _ = bridge => {}
+        _ = tokio::signal::ctrl_c() => eprintln!("Stopping."),
+    }
+    Ok(0)
+}

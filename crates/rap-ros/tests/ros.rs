@@ -1,0 +1,387 @@
+//! rap and ROS through a fake rosbridge on 127.0.0.1 that speaks the v2 protocol: it
+//! records every op, publishes commands, answers and reviews to its subscribers, and
+//! drops the connection once in the middle of a session.
+
+use futures_util::{SinkExt, StreamExt};
+use rap_core::{
+    BoxFuture, ChatRequest, ChatResponse, Model, ModelError, Outcome, Role, SessionConfig, Usage,
+};
+use rap_ros::{BridgeConfig, Topics};
+use serde_json::{Value, json};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::mpsc;
+use tokio_tungstenite::tungstenite::Message;
+
+const ROUND1: &str = r#"a) RAP
+```json
+[
+  {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "FIND", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}
+]
+```
+b) Analysis
+Where the eggs are, how many and how long to cook them is not known.
+c) Questions
+1. Where are the eggs kept?
+2. How many eggs should I use?
+3. How long should I cook the eggs?
+"#;
+
+const ROUND2: &str = r#"a) RAP
+```json
+[
+  {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "OPEN", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "FIND", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}
+]
+```
+b) Analysis
+none
+c) Questions
+none
+"#;
+
+/// Replies by round: the first reply of a session asks, any later one is final.
+struct Scripted;
+
+impl Model for Scripted {
+    fn describe(&self) -> String {
+        "scripted".into()
+    }
+    fn supports_json_schema(&self) -> bool {
+        false
+    }
+    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        Box::pin(async move {
+            let n = request
+                .messages
+                .iter()
+                .filter(|m| m.role == Role::Assistant)
+                .count();
+            Ok(ChatResponse {
+                text: if n == 0 { ROUND1 } else { ROUND2 }.into(),
+                usage: Usage::default(),
+                usage_estimated: false,
+                finish_reason: Some("stop".into()),
+            })
+        })
+    }
+}
+
+/// A rosbridge on 127.0.0.1: records `(connection, op)`, sends to the current
+/// connection, and can drop it.
+#[derive(Clone)]
+struct FakeRosbridge {
+    url: String,
+    seen: Arc<Mutex<Vec<(usize, Value)>>>,
+    current: Arc<Mutex<Option<mpsc::UnboundedSender<Option<String>>>>>,
+}
+
+impl FakeRosbridge {
+    async fn start() -> FakeRosbridge {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let fake = FakeRosbridge {
+            url: format!("ws://{}", listener.local_addr().unwrap()),
+            seen: Arc::default(),
+            current: Arc::default(),
+        };
+        let f = fake.clone();
+        tokio::spawn(async move {
+            let mut n = 0;
+            while let Ok((tcp, _)) = listener.accept().await {
+                n += 1;
+                let Ok(ws) = tokio_tungstenite::accept_async(tcp).await else {
+                    continue;
+                };
+                let (mut sink, mut stream) = ws.split();
+                let (tx, mut rx) = mpsc::unbounded_channel::<Option<String>>();
+                *f.current.lock().unwrap() = Some(tx);
+                let seen = f.seen.clone();
+                let conn = n;
+                tokio::spawn(async move {
+                    loop {
+                        tokio::select! {
+                            m = stream.next() => match m {
+                                Some(Ok(Message::Text(t))) => {
+                                    seen.lock().unwrap().push((conn, serde_json::from_str(&t).unwrap()));
+                                }
+                                Some(Ok(_)) => {}
+                                _ => return,
+                            },
+                            out = rx.recv() => match out {
+                                Some(Some(text)) => { let _ = sink.send(Message::text(text)).await; }
+                                // Dropped without a close handshake, as a crash does.
+                                _ => return,
+                            },
+                        }
+                    }
+                });
+            }
+        });
+        fake
+    }
+
+    /// Publishes to the client, as rosbridge does for a topic it subscribed to.
+    fn publish(&self, topic: &str, data: &str) {
+        let subscribed = self
+            .seen
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|(_, v)| v["op"] == "subscribe" && v["topic"] == topic);
+        assert!(subscribed, "the client subscribed to {topic}");
+        let msg = json!({"op": "publish", "topic": topic, "msg": {"data": data}}).to_string();
+        let tx = self.current.lock().unwrap().clone().unwrap();
+        tx.send(Some(msg)).unwrap();
+    }
+
+    fn drop_connection(&self) {
+        if let Some(tx) = self.current.lock().unwrap().take() {
+            let _ = tx.send(None);
+        }
+    }
+
+    /// What was published on a topic so far, as data.
+    fn published(&self, topic: &str) -> Vec<String> {
+        self.seen
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(_, v)| v["op"] == "publish" && v["topic"] == topic)
+            .map(|(_, v)| v["msg"]["data"].as_str().unwrap().to_string())
+            .collect()
+    }
+
+    fn ops(&self, conn: usize) -> Vec<(String, String)> {
+        self.seen
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(c, _)| *c == conn)
+            .map(|(_, v)| {
+                (
+                    v["op"].as_str().unwrap().to_string(),
+                    v["topic"].as_str().unwrap_or("").to_string(),
+                )
+            })
+            .collect()
+    }
+
+    async fn until(&self, what: &str, cond: impl Fn(&FakeRosbridge) -> bool) {
+        for _ in 0..400 {
+            if cond(self) {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
+        }
+        panic!("never: {what}; seen {:?}", self.seen.lock().unwrap());
+    }
+}
+
+fn statuses(fake: &FakeRosbridge) -> Vec<Value> {
+    fake.published("/rap/status")
+        .iter()
+        .map(|s| serde_json::from_str(s).unwrap())
+        .collect()
+}
+
+fn config(url: &str, name: &str, yes: bool) -> BridgeConfig {
+    let dir = std::env::temp_dir().join(format!("rap-ros-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    BridgeConfig {
+        url: url.to_string(),
+        topics: Topics::default(),
+        sessions_dir: dir,
+        session: SessionConfig::new(""),
+        yes,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_whole_session_over_rosbridge_survives_a_dropped_connection() {
+    let fake = FakeRosbridge::start().await;
+    let (done_tx, mut done) = mpsc::unbounded_channel::<Outcome>();
+    let cfg = config(&fake.url, "session", false);
+    let dir = cfg.sessions_dir.clone();
+    let bridge = tokio::spawn(rap_ros::bridge::run(Arc::new(Scripted), cfg, move |o| {
+        let _ = done_tx.send(o.clone());
+    }));
+    fake.until("advertised and subscribed", |f| f.ops(1).len() >= 7)
+        .await;
+    let first = fake.ops(1);
+    for topic in ["/rap/question", "/rap/status", "/rap/plan", "/rap/plan/envelope"] {
+        assert!(first.contains(&("advertise".into(), topic.into())), "{first:?}");
+    }
+    for topic in ["/rap/command", "/rap/answer", "/rap/review"] {
+        assert!(first.contains(&("subscribe".into(), topic.into())), "{first:?}");
+    }
+    let types: Vec<Value> = fake
+        .seen
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, v)| v["op"] == "advertise")
+        .map(|(_, v)| v["type"].clone())
+        .collect();
+    assert!(types.iter().all(|t| t == "std_msgs/msg/String"));
+
+    fake.publish("/rap/command", "Make scrambled egg.");
+    fake.until("three questions", |f| f.published("/rap/question").len() == 3)
+        .await;
+    let questions: Vec<Value> = fake
+        .published("/rap/question")
+        .iter()
+        .map(|q| serde_json::from_str(q).unwrap())
+        .collect();
+    assert_eq!(questions[0]["id"], "r1q1");
+    assert_eq!(questions[1]["text"], "How many eggs should I use?");
+    assert!(questions[0]["session"].as_str().unwrap().len() > 10);
+
+    // rosbridge restarts: the bridge comes back, subscribes again, and the session goes on.
+    fake.drop_connection();
+    fake.until("a second connection that subscribed again", |f| {
+        f.ops(2).contains(&("subscribe".into(), "/rap/answer".into()))
+    })
+    .await;
+    fake.publish("/rap/answer", r#"{"question_id": "r1q2", "answer": "Two."}"#);
+    fake.publish("/rap/answer", r#"{"question_id": "r7q7", "answer": "?"}"#);
+    fake.publish("/rap/answer", "In the refrigerator.");
+    fake.publish("/rap/answer", r#"{"question_id": "r1q3", "answer": null}"#);
+    fake.until("the review is asked for", |f| {
+        statuses(f).iter().any(|s| s["state"] == "review")
+    })
+    .await;
+    assert!(
+        fake.published("/rap/plan").is_empty(),
+        "nothing before the approval"
+    );
+    fake.publish("/rap/review", "reject");
+    fake.publish("/rap/review", "approve");
+    fake.until("the plan", |f| !f.published("/rap/plan").is_empty())
+        .await;
+
+    let plan: Value = serde_json::from_str(&fake.published("/rap/plan")[0]).unwrap();
+    assert_eq!(plan[1]["ACTION"], "OPEN");
+    let envelope: Value = serde_json::from_str(&fake.published("/rap/plan/envelope")[0]).unwrap();
+    assert_eq!(envelope["command"], "Make scrambled egg.");
+    assert_eq!(
+        envelope["answers"][0]["answer"], "In the refrigerator.",
+        "plain text answers the first open question"
+    );
+    assert_eq!(envelope["answers"][1]["answer"], "Two.");
+    assert_eq!(envelope["answers"][2]["answer"], Value::Null);
+    let outcome = tokio::time::timeout(Duration::from_secs(5), done.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        outcome.review.unwrap().decision,
+        rap_core::ReviewDecision::Approved
+    );
+
+    let st = statuses(&fake);
+    assert_eq!(st[0]["state"], "queued");
+    assert!(st.iter().any(|s| s["state"] == "waiting" && s["questions"] == 3));
+    assert!(
+        st.iter()
+            .any(|s| s["state"] == "error" && s["message"].as_str().unwrap().contains("r7q7"))
+    );
+    assert!(
+        st.iter()
+            .any(|s| s["state"] == "error" && s["message"].as_str().unwrap().contains("reason"))
+    );
+    assert!(st.iter().any(|s| s["state"] == "finished"));
+    // The session log on disk, as rap plan writes it.
+    let logs: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+    assert_eq!(logs.len(), 1);
+    let log = std::fs::read_to_string(logs[0].as_ref().unwrap().path()).unwrap();
+    assert!(log.contains(r#""type":"reviewed""#));
+    bridge.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn commands_wait_their_turn_and_yes_publishes_each_plan() {
+    let fake = FakeRosbridge::start().await;
+    let (done_tx, mut done) = mpsc::unbounded_channel::<Outcome>();
+    let bridge = tokio::spawn(rap_ros::bridge::run(
+        Arc::new(Scripted),
+        config(&fake.url, "queue", true),
+        move |o| {
+            let _ = done_tx.send(o.clone());
+        },
+    ));
+    fake.until("subscribed", |f| f.ops(1).len() >= 7).await;
+    fake.publish("/rap/command", "Make scrambled egg.");
+    fake.publish("/rap/command", "   ");
+    fake.publish("/rap/command", "Make tea.");
+    fake.until("the first session's questions", |f| {
+        f.published("/rap/question").len() == 3
+    })
+    .await;
+    let st = statuses(&fake);
+    assert!(
+        st.iter()
+            .any(|s| s["state"] == "queued" && s["number"] == 2 && s["command"] == "Make tea.")
+    );
+    assert!(
+        st.iter()
+            .any(|s| s["state"] == "error" && s["message"].as_str().unwrap().contains("empty"))
+    );
+    // The second session has not started: only the first asked.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(fake.published("/rap/question").len(), 3);
+    for _ in 0..3 {
+        fake.publish("/rap/answer", "");
+    }
+    let first = tokio::time::timeout(Duration::from_secs(5), done.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(first.command, "Make scrambled egg.");
+    fake.until("the second session's questions", |f| {
+        f.published("/rap/question").len() == 6
+    })
+    .await;
+    for _ in 0..3 {
+        fake.publish("/rap/answer", "");
+    }
+    let second = tokio::time::timeout(Duration::from_secs(5), done.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(second.command, "Make tea.");
+    fake.until("both plans", |f| f.published("/rap/plan").len() == 2)
+        .await;
+    bridge.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn publish_once_advertises_publishes_and_says_when_rosbridge_is_not_there() {
+    let fake = FakeRosbridge::start().await;
+    let msgs = vec![
+        ("/rap/plan".to_string(), "[1]".to_string()),
+        ("/rap/plan/envelope".to_string(), "{}".to_string()),
+    ];
+    rap_ros::publish_once(&fake.url, &msgs).await.unwrap();
+    fake.until("all of it", |f| f.ops(1).len() == 6).await;
+    assert_eq!(
+        fake.ops(1),
+        [
+            ("advertise", "/rap/plan"),
+            ("advertise", "/rap/plan/envelope"),
+            ("publish", "/rap/plan"),
+            ("publish", "/rap/plan/envelope"),
+            ("unadvertise", "/rap/plan"),
+            ("unadvertise", "/rap/plan/envelope"),
+        ]
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+    );
+    assert_eq!(fake.published("/rap/plan"), ["[1]"]);
+    let dead = {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        format!("ws://{}", l.local_addr().unwrap())
+    };
+    let err = rap_ros::publish_once(&dead, &msgs).await.unwrap_err();
+    assert!(err.contains("cannot be reached"), "{err}");
+}
