@@ -352,7 +352,7 @@ fn transient_body(text: &str) -> bool {
 
 impl Model for AnthropicBackend {
     fn describe(&self) -> String {
-        format!("anthropic '{}' at {}", self.cfg.model, self.target.base_url)
+        format!("anthropic '{}' at {}", self.cfg.model, self.target.shown_url())
     }
 
     fn supports_json_schema(&self) -> bool {

@@ -108,17 +108,30 @@ pub struct Failure {
 impl Target {
     /// Removes the key from text a server sent back (some echo it in 401 bodies).
     pub fn scrub(&self, text: &str) -> String {
+        // A base URL may carry credentials of its own (user:password@, ?api-key=).
+        let shown = self.shown_url();
+        let text = if shown != self.base_url {
+            text.replace(&self.base_url, &shown)
+        } else {
+            text.to_string()
+        };
         match &self.key {
             Some(k) if !k.expose().is_empty() => text.replace(k.expose(), "***"),
-            _ => text.to_string(),
+            _ => text,
         }
+    }
+
+    /// The base URL as it may be shown (logs, pages, errors): without the user
+    /// information or the query it may carry.
+    pub fn shown_url(&self) -> String {
+        redact_url(&self.base_url)
     }
 
     /// The error for an HTTP status other than success.
     pub fn status_error(&self, status: u16, body: &str, retry_after: Option<Duration>) -> Failure {
         let body = self.scrub(body);
         let detail = crate::wire::error_message(&body);
-        let base = &self.base_url;
+        let base = &self.shown_url();
         let message = match status {
             401 | 403 => match &self.key {
                 None => format!(
@@ -157,7 +170,7 @@ impl Target {
 
     /// The error for a request that got no HTTP answer at all.
     pub fn transport_error(&self, err: &reqwest::Error, timeout: Duration) -> Failure {
-        let base = &self.base_url;
+        let base = &self.shown_url();
         let message = if err.is_timeout() {
             format!(
                 "The {} at {base} did not answer within {} s.",
@@ -195,7 +208,7 @@ impl Target {
                 message: format!(
                     "The {} at {} sent a reply that is not a chat completion: {}",
                     self.what,
-                    self.base_url,
+                    self.shown_url(),
                     self.scrub(what)
                 ),
                 status: Some(200),
@@ -317,7 +330,8 @@ pub fn broke_off(target: &Target) -> Failure {
     let mut f = target.garbage("the stream ended early", true);
     f.error.message = format!(
         "The connection to the {} at {} broke off before the reply was complete.",
-        target.what, target.base_url
+        target.what,
+        target.shown_url()
     );
     f
 }
@@ -335,4 +349,53 @@ pub fn client(timeout: Duration) -> Result<reqwest::Client, ModelError> {
             body: None,
             retryable: false,
         })
+}
+
+/// A URL without what it may carry that is secret: `user:password@` becomes `***@`, a
+/// query becomes `?***`.
+pub fn redact_url(url: &str) -> String {
+    let (scheme, rest) = match url.split_once("://") {
+        Some((s, r)) => (format!("{s}://"), r),
+        None => (String::new(), url),
+    };
+    let (authority, path) = match rest.find('/') {
+        Some(i) => rest.split_at(i),
+        None => (rest, ""),
+    };
+    let authority = match authority.rsplit_once('@') {
+        Some((_, host)) => format!("***@{host}"),
+        None => authority.to_string(),
+    };
+    let path = match path.split_once('?') {
+        Some((p, _)) => format!("{p}?***"),
+        None => path.to_string(),
+    };
+    let authority = match authority.split_once('?') {
+        Some((a, _)) => format!("{a}?***"),
+        None => authority,
+    };
+    format!("{scheme}{authority}{path}")
+}
+
+#[cfg(test)]
+mod redact_tests {
+    use super::redact_url;
+
+    #[test]
+    fn urls_lose_their_credentials() {
+        assert_eq!(
+            redact_url("https://api.openai.com/v1"),
+            "https://api.openai.com/v1"
+        );
+        assert_eq!(
+            redact_url("http://user:pa55@gpu:8000/v1"),
+            "http://***@gpu:8000/v1"
+        );
+        assert_eq!(
+            redact_url("https://x.azure.com/v1?api-key=s3cret"),
+            "https://x.azure.com/v1?***"
+        );
+        assert_eq!(redact_url("http://u:p@h?k=v"), "http://***@h?***");
+        assert_eq!(redact_url("localhost:11434"), "localhost:11434");
+    }
 }

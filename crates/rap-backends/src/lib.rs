@@ -151,7 +151,8 @@ impl Model for OpenAiBackend {
     fn describe(&self) -> String {
         format!(
             "openai-compatible '{}' at {}",
-            self.cfg.model, self.target.base_url
+            self.cfg.model,
+            self.target.shown_url()
         )
     }
 

@@ -2143,7 +2143,7 @@ async fn several_base_urls_share_the_work_and_a_dead_one_is_passed_over() {
 }
 
 #[tokio::test]
-async fn a_finished_session_exports_as_a_behavior_tree_and_an_envelope() {
+async fn a_finished_session_exports_as_a_behavior_tree_an_envelope_and_pddl() {
     let (server, _) = fake_server(&[ROUND1, ROUND2], false).await;
     let dir = temp_dir("export");
     let base = format!("{}/v1", server.uri());

@@ -751,3 +751,26 @@ async fn streamed_pieces_reach_the_caller_as_they_come() {
         }
     }
 }
+
+#[tokio::test]
+async fn credentials_in_the_base_url_never_show() {
+    // A dead server at a URL with a user, a password and a key in its query.
+    let dead = {
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        l.local_addr().unwrap()
+    };
+    let base = format!("http://alice:pa55word@{dead}/v1");
+    let backend = OpenAiBackend::new(config(&base, false)).unwrap();
+    let described = backend.describe();
+    assert!(
+        !described.contains("pa55word") && described.contains("***@"),
+        "{described}"
+    );
+    let err = backend.chat(&request()).await.unwrap_err();
+    assert!(!err.message.contains("pa55word"), "{}", err.message);
+    assert!(
+        err.message.contains(&dead.to_string()),
+        "it still says where: {}",
+        err.message
+    );
+}
