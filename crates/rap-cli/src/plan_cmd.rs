@@ -99,6 +99,29 @@ fn strategy(world: &WorldArgs) -> Strategy {
     world.strategy.parse().unwrap_or(Strategy::Paper)
 }
 
+/// What every session of `rap plan`, `rap serve` and `rap ros` starts from, from their
+/// shared flags (the command is left empty).
+pub fn session_template(
+    world: &WorldArgs,
+    budget: &BudgetArgs,
+    model: &ModelArgs,
+    profile: rap_core::RobotProfile,
+    json_schema: bool,
+) -> SessionConfig {
+    SessionConfig {
+        command: String::new(),
+        strategy: strategy(world),
+        profile,
+        scene: world.scene.clone(),
+        budget: budget.budget(),
+        temperature: model.temperature,
+        max_tokens: model.max_tokens,
+        json_schema,
+        check: budget.check(),
+        paper_importance: budget.importance(),
+    }
+}
+
 /// `rap prompt`: prints the system prompt for the given world.
 pub fn print_prompt(args: &PromptArgs) -> i32 {
     match read_profile(args.world.profile.as_deref()) {
@@ -284,15 +307,14 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
 
     let cfg = SessionConfig {
         command,
-        strategy: strategy(&args.world),
-        profile,
         scene,
-        budget: args.budget.budget(),
-        temperature: args.model.temperature,
-        max_tokens: args.model.max_tokens,
-        json_schema: backend.supports_json_schema(),
-        check: args.budget.check(),
-        paper_importance: args.budget.importance(),
+        ..session_template(
+            &args.world,
+            &args.budget,
+            &args.model,
+            profile,
+            backend.supports_json_schema(),
+        )
     };
     let (mut session, started) = Session::new(cfg);
     for e in &started {
@@ -300,9 +322,11 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     }
     eprintln!("Planning with {}.", backend.describe());
 
-    let mut outcome = match rounds(&mut session, backend.as_ref(), person.as_mut(), &mut log).await {
-        Some(o) => o,
-        None => {
+    // The rounds, then the review gate: a rejection is one more round, then the new
+    // plan is reviewed.
+    let mut approved = false;
+    let outcome = loop {
+        let Some(outcome) = rounds(&mut session, backend.as_ref(), person.as_mut(), &mut log).await else {
             return Ok(interrupted(
                 &session,
                 &mut log,
@@ -310,26 +334,23 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
                 &args,
                 backend.as_ref(),
             ));
+        };
+        if outcome.final_plan.is_none() || !(review || args.yes) {
+            break outcome;
         }
-    };
-    // The review gate: a rejection is one more round, then the new plan is reviewed.
-    let mut approved = false;
-    while outcome.final_plan.is_some() && (review || args.yes) {
         let decision = if args.yes {
             Some(rap_core::Review::Approve)
         } else {
             crate::review::at_console(&outcome, interactive, width).await
         };
         let Some(decision) = decision else {
-            eprintln!(
-                "The plan was not approved{}.",
-                if leaves {
-                    ": nothing is exported or published"
-                } else {
-                    ""
-                }
-            );
-            break;
+            let nothing = if leaves {
+                ": nothing is exported or published"
+            } else {
+                ""
+            };
+            eprintln!("The plan was not approved{nothing}.");
+            break outcome;
         };
         let rejected = matches!(decision, rap_core::Review::Reject { .. });
         match session.on_review(decision) {
@@ -339,26 +360,14 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
             Err(e) => return Err(Fail(1, format!("The review was not taken: {e}."))),
         }
         if !rejected {
-            if let Action::Done(o) = session.next_action() {
-                outcome = *o;
-            }
             approved = true;
-            break;
+            break match session.next_action() {
+                Action::Done(o) => *o,
+                _ => outcome,
+            };
         }
         eprintln!("Rejected; asking the model again.");
-        outcome = match rounds(&mut session, backend.as_ref(), person.as_mut(), &mut log).await {
-            Some(o) => o,
-            None => {
-                return Ok(interrupted(
-                    &session,
-                    &mut log,
-                    typed.as_ref(),
-                    &args,
-                    backend.as_ref(),
-                ));
-            }
-        };
-    }
+    };
     if let Some(err) = log.error() {
         eprintln!("warning: {err}");
     }

@@ -4,7 +4,6 @@ use crate::model_args::{BudgetArgs, ModelArgs};
 use crate::plan_cmd::WorldArgs;
 use crate::{Fail, read_profile};
 use clap::Args;
-use rap_core::SessionConfig;
 use rap_ros::{BridgeConfig, Topics};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -77,18 +76,13 @@ pub async fn ros(args: RosArgs) -> Result<i32, Fail> {
             review: topic("review"),
         },
         sessions_dir: args.sessions.clone(),
-        session: SessionConfig {
-            strategy: args.world.strategy.parse().unwrap_or(rap_core::Strategy::Paper),
+        session: crate::plan_cmd::session_template(
+            &args.world,
+            &args.budget,
+            &args.model,
             profile,
-            scene: args.world.scene.clone(),
-            budget: args.budget.budget(),
-            temperature: args.model.temperature,
-            max_tokens: args.model.max_tokens,
-            json_schema: model.supports_json_schema(),
-            check: args.budget.check(),
-            paper_importance: args.budget.importance(),
-            ..SessionConfig::new("")
-        },
+            model.supports_json_schema(),
+        ),
         yes: args.yes,
     };
     eprintln!("Planning with {}.", model.describe());

@@ -5,7 +5,7 @@ use crate::model_args::{BudgetArgs, ModelArgs};
 use crate::plan_cmd::WorldArgs;
 use crate::{Fail, read_profile};
 use clap::Args;
-use rap_serve::{ServeOptions, Server, Settings};
+use rap_serve::{ServeOptions, Server};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -50,16 +50,13 @@ pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
         token: token.clone(),
         sessions_dir: args.sessions.clone(),
         max_sessions: args.max_sessions as usize,
-        settings: Settings {
+        template: crate::plan_cmd::session_template(
+            &args.world,
+            &args.budget,
+            &args.model,
             profile,
-            strategy: args.world.strategy.parse().unwrap_or(rap_core::Strategy::Paper),
-            scene: args.world.scene.clone(),
-            budget: args.budget.budget(),
-            temperature: args.model.temperature,
-            max_tokens: args.model.max_tokens,
-            check: args.budget.check(),
-            paper_importance: args.budget.importance(),
-        },
+            model.supports_json_schema(),
+        ),
         call_limit: rap_serve::CALL_LIMIT,
     };
     let described = model.describe();

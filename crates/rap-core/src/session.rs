@@ -900,15 +900,7 @@ impl Session {
             }
             Strategy::Compact => {
                 // No replay: the next round sees the command, the ledger and the last plan.
-                let mut ledger: Vec<QA> = self
-                    .questions
-                    .iter()
-                    .map(|q| QA {
-                        question: q.text.clone(),
-                        answer: q.answer.clone(),
-                    })
-                    .collect();
-                ledger.extend(settled(&self.settled_all));
+                let ledger = self.ledger();
                 self.history = vec![prompt::compact_state_message(
                     &self.cfg.command,
                     &ledger,
@@ -956,6 +948,20 @@ impl Session {
                     .unwrap_or_default()
             },
         }
+    }
+
+    /// What the person has said, for the compact prompt: every question with its answer,
+    /// then those left to the model's defaults, as declined.
+    fn ledger(&self) -> Vec<QA> {
+        let answered = self.questions.iter().map(|q| QA {
+            question: q.text.clone(),
+            answer: q.answer.clone(),
+        });
+        let settled = self.settled_all.iter().map(|t| QA {
+            question: t.clone(),
+            answer: None,
+        });
+        answered.chain(settled).collect()
     }
 
     /// Feeds the person's review of the final plan. Approving or editing ends the
@@ -1007,14 +1013,7 @@ impl Session {
                 match self.cfg.strategy {
                     Strategy::Paper => self.history.push(ChatMessage::new(Role::User, text)),
                     Strategy::Compact => {
-                        let ledger: Vec<QA> = self
-                            .questions
-                            .iter()
-                            .map(|q| QA {
-                                question: q.text.clone(),
-                                answer: q.answer.clone(),
-                            })
-                            .collect();
+                        let ledger = self.ledger();
                         let state = prompt::compact_state_message(
                             &self.cfg.command,
                             &ledger,

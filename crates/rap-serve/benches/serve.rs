@@ -7,10 +7,10 @@
 //! `cargo bench -p rap-serve --bench serve [-- --sessions 1000 --concurrency 16 --tokens 300]`
 
 use rap_core::{
-    BoxFuture, Budget, ChatRequest, ChatResponse, Model, ModelError, Refuser, RobotProfile, Session,
-    SessionConfig, Strategy, TextSink, Usage, drive,
+    BoxFuture, ChatRequest, ChatResponse, Model, ModelError, Refuser, Session, SessionConfig, TextSink,
+    Usage, drive,
 };
-use rap_serve::{ServeOptions, Server, Settings};
+use rap_serve::{ServeOptions, Server};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::Semaphore;
@@ -65,17 +65,8 @@ fn arg(name: &str, default: usize) -> usize {
         .unwrap_or(default)
 }
 
-fn settings() -> Settings {
-    Settings {
-        profile: RobotProfile::paper(),
-        strategy: Strategy::Paper,
-        scene: None,
-        budget: Budget::default(),
-        temperature: 0.0,
-        max_tokens: None,
-        check: false,
-        paper_importance: false,
-    }
+fn settings() -> SessionConfig {
+    SessionConfig::new("")
 }
 
 async fn server(model: Arc<Fake>, dir: &std::path::Path) -> Server {
@@ -86,7 +77,7 @@ async fn server(model: Arc<Fake>, dir: &std::path::Path) -> Server {
             token: None,
             sessions_dir: dir.to_path_buf(),
             max_sessions: 100_000,
-            settings: settings(),
+            template: settings(),
             call_limit: rap_serve::CALL_LIMIT,
         },
     )
@@ -115,7 +106,8 @@ async fn follow(http: &reqwest::Client, url: &str, mut each: impl FnMut(&str, In
     }
 }
 
-async fn one_session(http: &reqwest::Client, base: &str) {
+/// Starts a session; its id.
+async fn start_session(http: &reqwest::Client, base: &str) -> String {
     let r = http
         .post(format!("{base}/api/sessions"))
         .header("content-type", "application/json")
@@ -124,7 +116,11 @@ async fn one_session(http: &reqwest::Client, base: &str) {
         .await
         .unwrap();
     let v: serde_json::Value = serde_json::from_slice(&r.bytes().await.unwrap()).unwrap();
-    let id = v["id"].as_str().expect("a session id").to_string();
+    v["id"].as_str().expect("a session id").to_string()
+}
+
+async fn one_session(http: &reqwest::Client, base: &str) {
+    let id = start_session(http, base).await;
     follow(http, &format!("{base}/api/sessions/{id}/events"), |_, _| {}).await;
 }
 
@@ -200,15 +196,7 @@ async fn main() {
     });
     let srv = server(model.clone(), &root.join("latency")).await;
     let base = format!("http://{}", srv.addr);
-    let r = http
-        .post(format!("{base}/api/sessions"))
-        .header("content-type", "application/json")
-        .body(r#"{"command": "Make scrambled egg."}"#)
-        .send()
-        .await
-        .unwrap();
-    let v: serde_json::Value = serde_json::from_slice(&r.bytes().await.unwrap()).unwrap();
-    let id = v["id"].as_str().unwrap().to_string();
+    let id = start_session(&http, &base).await;
     let mut got: Vec<(usize, Instant)> = Vec::new();
     follow(&http, &format!("{base}/api/sessions/{id}/events"), |data, at| {
         if let Ok(v) = serde_json::from_str::<serde_json::Value>(data)

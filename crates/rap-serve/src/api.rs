@@ -194,7 +194,7 @@ async fn openapi() -> Response {
 }
 
 async fn info(State(state): State<AppState>) -> Json<Value> {
-    let s = state.sessions.settings();
+    let s = state.sessions.template();
     Json(json!({
         "version": env!("CARGO_PKG_VERSION"),
         "profile": s.profile.name,
@@ -209,6 +209,18 @@ fn find(state: &AppState, id: &str) -> Result<Arc<Live>, Refusal> {
         .sessions
         .get(id)
         .ok_or_else(|| Refusal::NotFound(format!("There is no session {id:?}.")))
+}
+
+/// The session a call names and its body, or the response that says what is wrong
+/// (the session first: an unknown session is 404 whatever the body).
+fn session_and_body<T>(
+    state: &AppState,
+    id: &str,
+    body: Result<Json<T>, JsonRejection>,
+) -> Result<(Arc<Live>, T), Response> {
+    let live = find(state, id).map_err(IntoResponse::into_response)?;
+    let Json(body) = body.map_err(bad_body)?;
+    Ok((live, body))
 }
 
 async fn list(State(state): State<AppState>) -> Json<Value> {
@@ -266,13 +278,9 @@ async fn answers(
     Path(id): Path<String>,
     body: Result<Json<Answers>, JsonRejection>,
 ) -> Response {
-    let live = match find(&state, &id) {
-        Ok(l) => l,
-        Err(r) => return r.into_response(),
-    };
-    let Json(body) = match body {
-        Ok(b) => b,
-        Err(e) => return bad_body(e),
+    let (live, body) = match session_and_body(&state, &id, body) {
+        Ok(x) => x,
+        Err(r) => return r,
     };
     let items: Vec<(String, Option<String>)> = body
         .answers
@@ -304,13 +312,9 @@ async fn review(
     Path(id): Path<String>,
     body: Result<Json<ReviewBody>, JsonRejection>,
 ) -> Response {
-    let live = match find(&state, &id) {
-        Ok(l) => l,
-        Err(r) => return r.into_response(),
-    };
-    let Json(body) = match body {
-        Ok(b) => b,
-        Err(e) => return bad_body(e),
+    let (live, body) = match session_and_body(&state, &id, body) {
+        Ok(x) => x,
+        Err(r) => return r,
     };
     let review = match (body.decision.as_str(), body.plan) {
         ("approve", None) => Review::Approve,
@@ -371,7 +375,7 @@ async fn export(State(state): State<AppState>, Path((id, format)): Path<(String,
             "PDDL is three files: use rap export --to pddl on the session log.",
         );
     }
-    let vocab = &state.sessions.settings().profile.vocabulary;
+    let vocab = &state.sessions.template().profile.vocabulary;
     let (name, text) = rap_export::export(source, format, vocab).remove(0);
     let disposition = format!("attachment; filename=\"{name}\"");
     (

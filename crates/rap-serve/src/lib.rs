@@ -10,7 +10,7 @@
 pub mod api;
 pub mod live;
 
-pub use live::{NewSession, Sessions, Settings, State};
+pub use live::{NewSession, Sessions, State};
 
 use rap_core::Model;
 use std::net::SocketAddr;
@@ -28,8 +28,9 @@ pub struct ServeOptions {
     pub sessions_dir: PathBuf,
     /// Most sessions under way at once.
     pub max_sessions: usize,
-    /// What sessions start from.
-    pub settings: Settings,
+    /// What every session starts from (robot, strategy, scene, limits, sampling, check):
+    /// a request gives the command and may change strategy, scene and limits.
+    pub template: rap_core::SessionConfig,
     /// How long an API call other than the event stream may take, body included.
     pub call_limit: std::time::Duration,
 }
@@ -71,7 +72,7 @@ impl Server {
         check_options(&options.listen, options.token.as_deref())?;
         let sessions = Sessions::load(
             model,
-            options.settings,
+            options.template,
             &options.sessions_dir,
             options.max_sessions,
         )?;

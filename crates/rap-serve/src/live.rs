@@ -4,9 +4,8 @@
 //! restarted server lists every session and resumes those that were not over.
 
 use rap_core::{
-    Ask, BoxFuture, Budget, ChatRequest, ChatResponse, Event, FinishReason, Mark, Model, ModelError, Outcome,
-    Person, Plan, Question, Review, ReviewError, RobotProfile, Session, SessionConfig, Strategy, diff_plans,
-    drive,
+    Ask, BoxFuture, ChatRequest, ChatResponse, Event, FinishReason, Mark, Model, ModelError, Outcome, Person,
+    Plan, Question, Review, ReviewError, Session, SessionConfig, diff_plans, drive,
 };
 use rap_log::{SessionLog, read_log};
 use serde::Serialize;
@@ -17,27 +16,6 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio::task::AbortHandle;
-
-/// What every session of a server starts from: the flags of `rap serve`.
-#[derive(Debug, Clone)]
-pub struct Settings {
-    /// The robot.
-    pub profile: RobotProfile,
-    /// The strategy, unless a request names one.
-    pub strategy: Strategy,
-    /// The scene, unless a request gives one.
-    pub scene: Option<String>,
-    /// The limits; a request may lower or raise rounds and questions.
-    pub budget: Budget,
-    /// Sampling temperature.
-    pub temperature: f32,
-    /// Most tokens per reply.
-    pub max_tokens: Option<u32>,
-    /// Whether the world check runs.
-    pub check: bool,
-    /// Whether the paper prompt asks for importance.
-    pub paper_importance: bool,
-}
 
 /// What a session's watchers get: its logged events (numbered as the lines of its log)
 /// and the pieces of the model's reply as it is written.
@@ -511,7 +489,7 @@ const MAX_COMMAND: usize = 2_000;
 /// Every session of one server.
 pub struct Sessions {
     model: Arc<dyn Model>,
-    settings: Settings,
+    template: SessionConfig,
     dir: PathBuf,
     max_active: usize,
     active: Arc<AtomicUsize>,
@@ -524,15 +502,18 @@ impl Sessions {
     /// the settings changed, is marked failed, saying why).
     pub fn load(
         model: Arc<dyn Model>,
-        settings: Settings,
+        template: SessionConfig,
         dir: &Path,
         max_active: usize,
     ) -> Result<Arc<Self>, String> {
         std::fs::create_dir_all(dir)
             .map_err(|e| format!("The sessions folder {} cannot be created: {e}.", dir.display()))?;
         let sessions = Arc::new(Sessions {
+            template: SessionConfig {
+                json_schema: model.supports_json_schema(),
+                ..template
+            },
             model,
-            settings,
             dir: dir.to_path_buf(),
             max_active: max_active.max(1),
             active: Arc::new(AtomicUsize::new(0)),
@@ -584,9 +565,9 @@ impl Sessions {
         self.model.describe()
     }
 
-    /// The server's settings.
-    pub fn settings(&self) -> &Settings {
-        &self.settings
+    /// What every session starts from (the command aside).
+    pub fn template(&self) -> &SessionConfig {
+        &self.template
     }
 
     /// The session with this id.
@@ -601,19 +582,7 @@ impl Sessions {
 
     /// The configuration a session of this server starts from, given its `started` event.
     fn config(&self, started: &Event) -> SessionConfig {
-        let s = &self.settings;
-        let mut cfg = SessionConfig {
-            profile: s.profile.clone(),
-            strategy: s.strategy,
-            scene: s.scene.clone(),
-            budget: s.budget,
-            temperature: s.temperature,
-            max_tokens: s.max_tokens,
-            json_schema: self.model.supports_json_schema(),
-            check: s.check,
-            paper_importance: s.paper_importance,
-            ..SessionConfig::new("")
-        };
+        let mut cfg = self.template.clone();
         if let Event::Started {
             command,
             strategy,
@@ -643,7 +612,7 @@ impl Sessions {
                 "The command is longer than {MAX_COMMAND} characters."
             )));
         }
-        let s = &self.settings;
+        let s = &self.template;
         let strategy = match req.strategy.as_deref() {
             None => s.strategy,
             Some(name) => name
@@ -672,17 +641,12 @@ impl Sessions {
         let cfg = SessionConfig {
             command: command.to_string(),
             strategy,
-            profile: s.profile.clone(),
             scene: req
                 .scene
                 .filter(|t| !t.trim().is_empty())
                 .or_else(|| s.scene.clone()),
             budget,
-            temperature: s.temperature,
-            max_tokens: s.max_tokens,
-            json_schema: self.model.supports_json_schema(),
-            check: s.check,
-            paper_importance: s.paper_importance,
+            ..s.clone()
         };
         let log = SessionLog::create(&self.dir).map_err(Refusal::Internal)?;
         let (session, started) = Session::new(cfg);

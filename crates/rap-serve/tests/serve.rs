@@ -3,10 +3,10 @@
 //! token), and the page in a real headless Chromium.
 
 use rap_core::{
-    BoxFuture, Budget, ChatRequest, ChatResponse, Model, ModelError, RobotProfile, Role, Strategy, TextSink,
-    Usage,
+    BoxFuture, Budget, ChatRequest, ChatResponse, Model, ModelError, RobotProfile, Role, SessionConfig,
+    TextSink, Usage,
 };
-use rap_serve::{ServeOptions, Server, Settings};
+use rap_serve::{ServeOptions, Server};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use std::net::SocketAddr;
@@ -108,19 +108,13 @@ impl Model for Scripted {
     }
 }
 
-fn settings() -> Settings {
-    Settings {
-        profile: RobotProfile::paper(),
-        strategy: Strategy::Paper,
-        scene: None,
+fn settings() -> SessionConfig {
+    SessionConfig {
         budget: Budget {
             questions_per_round: Some(3),
             ..Budget::default()
         },
-        temperature: 0.0,
-        max_tokens: None,
-        check: false,
-        paper_importance: false,
+        ..SessionConfig::new("")
     }
 }
 
@@ -139,7 +133,7 @@ async fn start(model: Arc<dyn Model>, dir: &Path, listen: &str, token: Option<&s
             token: token.map(str::to_string),
             sessions_dir: dir.to_path_buf(),
             max_sessions: max,
-            settings: settings(),
+            template: settings(),
             call_limit: rap_serve::CALL_LIMIT,
         },
     )
@@ -621,7 +615,7 @@ async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
             token: None,
             sessions_dir: replay_dir.clone(),
             max_sessions: 4,
-            settings: other,
+            template: other,
             call_limit: rap_serve::CALL_LIMIT,
         },
     )
@@ -876,7 +870,7 @@ async fn a_client_that_sends_its_body_slowly_is_cut_off() {
             token: None,
             sessions_dir: dir.clone(),
             max_sessions: 4,
-            settings: settings(),
+            template: settings(),
             call_limit: Duration::from_millis(300),
         },
     )
