@@ -225,7 +225,7 @@ fn session_and_body<T>(
 
 async fn list(State(state): State<AppState>) -> Json<Value> {
     Json(Value::Array(
-        state.sessions.list().iter().map(|l| l.summary()).collect(),
+        state.sessions.list().iter().map(|l| l.view()).collect(),
     ))
 }
 

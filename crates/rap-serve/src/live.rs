@@ -297,19 +297,6 @@ impl Live {
         })
     }
 
-    /// A short line for the list of sessions.
-    pub fn summary(&self) -> Value {
-        let inner = self.lock();
-        let v = &inner.view;
-        json!({
-            "id": self.id,
-            "command": v.command,
-            "state": v.state,
-            "round": v.plans.len(),
-            "questions_waiting": v.waiting.len(),
-        })
-    }
-
     /// Hands the person's answers to a waiting session: `(question_id, answer)`, any
     /// question left out is declined.
     pub fn answer(&self, answers: &[(String, Option<String>)]) -> Result<(), Refusal> {

@@ -449,6 +449,8 @@ async fn a_session_through_the_api_from_command_to_reviewed_plan() {
     assert_eq!(s, StatusCode::OK);
     assert_eq!(list[0]["id"], id.as_str());
     assert_eq!(list[0]["state"], "finished");
+    let (_, one) = api.get(&format!("/api/sessions/{id}")).await;
+    assert_eq!(list[0], one, "each listed as it is shown alone");
     let (s, body) = api.get("/api/sessions/nope").await;
     assert_eq!(s, StatusCode::NOT_FOUND);
     assert!(body["error"].is_string());
