@@ -88,19 +88,7 @@ impl Server {
             call_limit: options.call_limit,
         });
         let stop = Arc::new(tokio::sync::Notify::new());
-        let signal = stop.clone();
-        let task = tokio::spawn(async move {
-            // Errors of single connections are the client's; the listener only fails
-            // with the process.
-            // Without TCP_NODELAY a streamed event waits for the client's delayed ACK of
-            // the previous write (40 ms on Linux): the page would see the reply in jerks.
-            let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
-                let _ = tcp.set_nodelay(true);
-            });
-            let _ = axum::serve(listener, app)
-                .with_graceful_shutdown(async move { signal.notified().await })
-                .await;
-        });
+        let task = tokio::spawn(accept(listener, app, stop.clone(), options.call_limit));
         Ok(Server {
             addr,
             sessions,
@@ -110,9 +98,9 @@ impl Server {
     }
 
     /// Stops listening and ends every session's task, leaving the logs as they are, as a
-    /// server that goes down does: a new server on the same folder resumes them. Event
-    /// streams end and idle connections close, so that clients reconnect to whatever
-    /// listens next; returns once the address is free.
+    /// server that goes down does: a new server on the same folder resumes them. Every
+    /// connection closes, so that clients reconnect to whatever listens next; returns
+    /// once the address is free.
     pub async fn shutdown(mut self) {
         self.sessions.shutdown();
         self.stop.notify_one();
@@ -132,4 +120,37 @@ impl Drop for Server {
         self.task.abort();
         self.sessions.shutdown();
     }
+}
+
+/// Accepts connections until told to stop, then closes them all. Each connection gets
+/// TCP_NODELAY (without it a streamed piece waits for the client's delayed ACK of the
+/// previous write, 40 ms on Linux) and a limit on reading a request's headers, which
+/// `axum::serve` does not set: a client that sends them byte by byte is cut off.
+async fn accept(
+    listener: tokio::net::TcpListener,
+    app: axum::Router,
+    stop: Arc<tokio::sync::Notify>,
+    header_limit: std::time::Duration,
+) {
+    use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+    let mut connections = tokio::task::JoinSet::new();
+    loop {
+        tokio::select! {
+            accepted = listener.accept() => {
+                // A failed accept (out of descriptors, a reset) is the client's or passes.
+                let Ok((tcp, _)) = accepted else { continue };
+                let _ = tcp.set_nodelay(true);
+                let service = hyper_util::service::TowerToHyperService::new(app.clone());
+                connections.spawn(async move {
+                    let mut builder = hyper_util::server::conn::auto::Builder::new(TokioExecutor::new());
+                    builder.http1().timer(TokioTimer::new()).header_read_timeout(header_limit);
+                    let _ = builder.serve_connection_with_upgrades(TokioIo::new(tcp), service).await;
+                });
+            }
+            _ = stop.notified() => break,
+        }
+        while connections.try_join_next().is_some() {}
+    }
+    drop(listener);
+    connections.shutdown().await;
 }

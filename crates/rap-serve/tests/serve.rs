@@ -862,7 +862,7 @@ async fn the_token_guards_every_api_call_and_bad_requests_get_one_sentence() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_client_that_sends_its_body_slowly_is_cut_off() {
+async fn a_client_that_sends_its_body_or_headers_slowly_is_cut_off() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let dir = temp_dir("slow-body");
     let server = Server::start(
@@ -890,6 +890,18 @@ async fn a_client_that_sends_its_body_slowly_is_cut_off() {
     // Nothing was started.
     let (_, list) = Api::new(server.addr, None).get("/api/sessions").await;
     assert_eq!(list, json!([]));
+    // Headers sent slowly (slow-loris): the connection is closed, not held.
+    let mut tcp = tokio::net::TcpStream::connect(server.addr).await.unwrap();
+    tcp.write_all(b"GET /api/sessions HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+        .await
+        .unwrap();
+    let mut rest = Vec::new();
+    let closed = tokio::time::timeout(Duration::from_secs(10), tcp.read_to_end(&mut rest)).await;
+    assert!(
+        closed.is_ok(),
+        "the server closes a connection whose headers do not come"
+    );
+    assert!(!String::from_utf8_lossy(&rest).contains("200 OK"));
     server.shutdown().await;
 }
 
