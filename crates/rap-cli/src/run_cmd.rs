@@ -7,10 +7,9 @@ use crate::{Fail, read_profile};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use rap_core::eval_tasks::{EvalTask, parse_ambik, parse_introplan};
-use rap_core::score::score_with;
 use rap_core::{
-    Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Scenario, Session,
-    SessionConfig, SimulatedPerson, Strategy, drive,
+    Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Scenario, Scorer, Session,
+    SessionConfig, Strategy, drive,
 };
 use rap_log::SessionLog;
 use std::collections::HashSet;
@@ -148,8 +147,8 @@ pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, Fail> {
 #[derive(Debug, Clone)]
 struct Job {
     task: Arc<EvalTask>,
-    /// The task's simulated person, shared by its jobs.
-    person: Arc<SimulatedPerson>,
+    /// The task's scorer and simulated person, shared by its jobs.
+    scorer: Arc<Scorer>,
     experiment: u8,
     strategy: Strategy,
     trial: u32,
@@ -196,7 +195,7 @@ async fn run_one(
             },
         )
     } else {
-        (s.command.clone(), Box::new((*job.person).clone()), budget)
+        (s.command.clone(), Box::new(job.scorer.person().clone()), budget)
     };
     let cfg = SessionConfig {
         command: command.clone(),
@@ -249,7 +248,7 @@ fn fail_outcome(mut o: Outcome, why: String) -> Outcome {
 
 fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log: String) -> RunRecord {
     let task = &job.task;
-    let sc = score_with(&task.scenario, &job.person, &outcome);
+    let sc = job.scorer.score(&outcome);
     let asked = !outcome.questions.is_empty();
     RunRecord {
         scenario: task.scenario.id.clone(),
@@ -330,7 +329,7 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
     let mut all_jobs = 0u32;
     for task in tasks.into_iter().map(Arc::new) {
         // Built once per task: compiling its patterns per run was a cost of every run.
-        let person = Arc::new(task.scenario.person());
+        let scorer = Arc::new(Scorer::new(&task.scenario));
         for strategy in strategies(&args.strategy) {
             for trial in 1..=args.trials {
                 for experiment in [1u8, 2] {
@@ -339,7 +338,7 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
                     }
                     let job = Job {
                         task: task.clone(),
-                        person: person.clone(),
+                        scorer: scorer.clone(),
                         experiment,
                         strategy,
                         trial,

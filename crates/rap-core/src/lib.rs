@@ -28,7 +28,7 @@ pub use profile::RobotProfile;
 pub use prompt::{QA, Strategy};
 pub use reply::{Importance, ParsedReply, Question, parse_reply};
 pub use scenario::{Scenario, SimulatedPerson};
-pub use score::{Score, score, score_with};
+pub use score::{Score, Scorer, score};
 pub use session::{
     Action, Ask, AskLevel, AskedQuestion, Budget, Event, FinishReason, Outcome, Review, ReviewDecision,
     ReviewError, ReviewRecord, Session, SessionConfig,

@@ -5,6 +5,7 @@ use crate::plan::Plan;
 use crate::reply::Importance;
 use crate::scenario::{Scenario, SimulatedPerson, pattern};
 use crate::session::Outcome;
+use regex::Regex;
 use serde::{Deserialize, Serialize};
 
 /// The figures of one session.
@@ -40,12 +41,13 @@ pub struct Score {
 }
 
 /// Whether every evidence pattern of a fact matches the plan text. A fact with no
-/// evidence cannot be checked and counts as not reflected.
-fn reflected(evidence: &[String], text: &str) -> bool {
+/// evidence cannot be checked and counts as not reflected; a pattern that does not
+/// compile never matches.
+fn reflected(evidence: &[Option<Regex>], text: &str) -> bool {
     !evidence.is_empty()
         && evidence
             .iter()
-            .all(|p| pattern(p).is_ok_and(|r| r.is_match(text)))
+            .all(|r| r.as_ref().is_some_and(|r| r.is_match(text)))
 }
 
 /// The share of facts of one importance among the reflected ones (`None` when the
@@ -65,12 +67,46 @@ fn recall(scenario: &Scenario, importance: Importance, reflected: &[String]) -> 
 
 /// Scores a session. A failed session has no final plan, so nothing is reflected.
 pub fn score(scenario: &Scenario, outcome: &Outcome) -> Score {
-    score_with(scenario, &scenario.person(), outcome)
+    Scorer::new(scenario).score(outcome)
 }
 
-/// [`score`] with the scenario's person already built (a runner builds it once per
-/// scenario, not once per run).
-pub fn score_with(scenario: &Scenario, person: &SimulatedPerson, outcome: &Outcome) -> Score {
+/// A scenario made ready to score many sessions: its simulated person built and its
+/// patterns compiled once (a runner scores every run of a scenario with one; compiling
+/// them per run was most of a run's own cost).
+#[derive(Debug, Clone)]
+pub struct Scorer {
+    scenario: Scenario,
+    person: SimulatedPerson,
+    /// Each fact's evidence patterns, in the order of the scenario's facts.
+    evidence: Vec<Vec<Option<Regex>>>,
+    out_of_scope: Vec<Option<Regex>>,
+}
+
+impl Scorer {
+    /// Builds the person and compiles the patterns of a scenario.
+    pub fn new(scenario: &Scenario) -> Scorer {
+        let compile = |ps: &[String]| ps.iter().map(|p| pattern(p).ok()).collect::<Vec<_>>();
+        Scorer {
+            person: scenario.person(),
+            evidence: scenario.facts.iter().map(|f| compile(&f.evidence)).collect(),
+            out_of_scope: compile(&scenario.out_of_scope),
+            scenario: scenario.clone(),
+        }
+    }
+
+    /// The scenario's simulated person.
+    pub fn person(&self) -> &SimulatedPerson {
+        &self.person
+    }
+
+    /// Scores a session of this scenario.
+    pub fn score(&self, outcome: &Outcome) -> Score {
+        score_with(self, outcome)
+    }
+}
+
+fn score_with(scorer: &Scorer, outcome: &Outcome) -> Score {
+    let (scenario, person) = (&scorer.scenario, &scorer.person);
     let text = outcome
         .final_plan
         .as_ref()
@@ -110,16 +146,17 @@ pub fn score_with(scenario: &Scenario, person: &SimulatedPerson, outcome: &Outco
         })
         .count();
     let leap = !text.is_empty()
-        && scenario
+        && scorer
             .out_of_scope
             .iter()
-            .any(|p| pattern(p).is_ok_and(|r| r.is_match(&text)));
+            .any(|r| r.as_ref().is_some_and(|r| r.is_match(&text)));
     // Each fact's evidence is matched once; the recalls are shares of this list.
     let reflected: Vec<String> = scenario
         .facts
         .iter()
-        .filter(|f| reflected(&f.evidence, &text))
-        .map(|f| f.id.clone())
+        .zip(&scorer.evidence)
+        .filter(|(_, evidence)| reflected(evidence, &text))
+        .map(|(f, _)| f.id.clone())
         .collect();
     Score {
         questions: outcome.questions.len(),
