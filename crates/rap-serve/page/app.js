@@ -137,8 +137,9 @@ function draw(v) {
       : "No final plan: " + (o.failure || o.finished);
     drawPlan($("first-plan"), v.initial_plan, null);
     drawPlan($("final-plan"), o.final_plan || o.last_plan, v.final_marks);
-    $("download-json").hidden = $("download-bt").hidden = !o.final_plan;
     const reviewed = o.review;
+    // Nothing leaves for a robot before the person approves it.
+    $("download-json").hidden = $("download-bt").hidden = !(o.final_plan && reviewed && reviewed.decision !== "rejected");
     $("review-form").hidden = !o.final_plan || !!reviewed;
     $("review-note").textContent = reviewed ? "Review: " + reviewed.decision + (reviewed.reason ? " (" + reviewed.reason + ")" : "") : "";
   }

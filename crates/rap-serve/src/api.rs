@@ -352,7 +352,7 @@ async fn review(
 }
 
 /// The final plan as a download (`bt` or `json`), made from the session log on disk as
-/// `rap export` makes it; a session without a final plan has none.
+/// `rap export` makes it, once the person approved (or edited) it.
 async fn export(State(state): State<AppState>, Path((id, format)): Path<(String, String)>) -> Response {
     let live = match find(&state, &id) {
         Ok(l) => l,
@@ -362,6 +362,11 @@ async fn export(State(state): State<AppState>, Path((id, format)): Path<(String,
         Ok(f) => f,
         Err(why) => return refuse(StatusCode::NOT_FOUND, format!("There is no such export: {why}.")),
     };
+    // The review gate: nothing leaves for a robot unapproved.
+    if !live.approved() {
+        return Refusal::Conflict("The plan is not approved: review it first (POST .../review).".into())
+            .into_response();
+    }
     let source = match live.log_text().map_err(Refusal::Internal).and_then(|text| {
         rap_export::plan_from_text(&text)
             .map_err(|why| Refusal::Conflict(format!("The session cannot be exported: {why}.")))

@@ -255,6 +255,13 @@ impl Live {
         })
     }
 
+    /// Whether the final plan was approved or edited by the person.
+    pub fn approved(&self) -> bool {
+        let inner = self.lock();
+        let review = inner.view.outcome.as_ref().and_then(|o| o.review.as_ref());
+        review.is_some_and(|r| r.decision != rap_core::ReviewDecision::Rejected)
+    }
+
     /// The session log as it is on disk.
     pub fn log_text(&self) -> Result<String, String> {
         std::fs::read_to_string(&self.path)

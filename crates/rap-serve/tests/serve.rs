@@ -397,7 +397,10 @@ async fn a_session_through_the_api_from_command_to_reviewed_plan() {
     let (s, _) = api.delete(&format!("/api/sessions/{id}")).await;
     assert_eq!(s, StatusCode::CONFLICT, "a finished session cannot be stopped");
 
-    // The review gate.
+    // The review gate: no export before it.
+    let (s, body) = api.get(&format!("/api/sessions/{id}/export/bt")).await;
+    assert_eq!(s, StatusCode::CONFLICT, "{body}");
+    assert!(body["error"].as_str().unwrap().contains("not approved"));
     let review = format!("/api/sessions/{id}/review");
     let (s, _) = api.post(&review, json!({"decision": "maybe"})).await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);

@@ -300,7 +300,11 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
     assert_eq!(fits, true, "no sideways scrolling of the page on a phone");
     client.set_window_size(1200, 1500).await.unwrap();
 
-    // Approving from the page.
+    // Approving from the page; only then are the downloads offered.
+    assert_eq!(
+        eval(&client, "document.getElementById('download-bt').hidden").await,
+        true
+    );
     client
         .find(Locator::Css("#approve"))
         .await
@@ -313,6 +317,7 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
         "document.getElementById('review-note').textContent.includes('approved')",
     )
     .await;
+    until(&client, "!document.getElementById('download-bt').hidden").await;
     server.shutdown().await;
 
     // A server with a token: the page asks once and keeps it for the tab only.
