@@ -50,6 +50,7 @@ fn main() {
             Some(b) => rap_local::Speed {
                 prompt_tps: b.prompt_tps.max(s.prompt_tps),
                 gen_tps: b.gen_tps.max(s.gen_tps),
+                empty_gen_tps: b.empty_gen_tps.max(s.empty_gen_tps),
                 constrained_gen_tps: b.constrained_gen_tps.max(s.constrained_gen_tps),
             },
         });
@@ -58,9 +59,16 @@ fn main() {
     println!("model: {}", path.display());
     println!("threads: {threads}; load {load_s:.2} s; best of {reps}");
     println!("pp512: {:.1} tokens/s", b.prompt_tps);
-    println!("tg128: {:.1} tokens/s (greedy, unconstrained)", b.gen_tps);
     println!(
-        "tg128 with the reply schema (llguidance): {:.1} tokens/s",
+        "tg128: {:.1} tokens/s from an empty context (as llama-bench's tg128), greedy",
+        b.empty_gen_tps
+    );
+    println!(
+        "pg512,128 generation: {:.1} tokens/s after the 512-token prompt, greedy",
+        b.gen_tps
+    );
+    println!(
+        "pg512,128 generation with the reply schema (llguidance): {:.1} tokens/s",
         b.constrained_gen_tps
     );
     if let Some(m) = peak_rss_mib() {

@@ -592,8 +592,12 @@ fn thread_count(threads: u32) -> i32 {
 pub struct Speed {
     /// Prompt tokens per second.
     pub prompt_tps: f64,
-    /// Generated tokens per second (greedy, unconstrained).
+    /// Generated tokens per second (greedy, unconstrained), after the prompt: what a
+    /// reply costs, and `llama-bench -pg` measures.
     pub gen_tps: f64,
+    /// The same from an empty context (one token of prompt), as `llama-bench`'s `tg`
+    /// test runs: attention over few positions, so faster than after a prompt.
+    pub empty_gen_tps: f64,
     /// Generated tokens per second with the reply schema enforced by llguidance.
     pub constrained_gen_tps: f64,
 }
@@ -620,6 +624,11 @@ fn speed_in(cfg: &LocalConfig, loaded: &Loaded, n_prompt: usize, n_gen: usize) -
         n_gen,
     )?;
 
+    // From an empty context, as llama-bench's tg test.
+    let mut ctx = new_context(cfg, model, n_ctx)?;
+    decode_prompt(&mut ctx, &mut batch, &tokens[..1], 0)?;
+    let empty_gen_tps = timed_generation(&mut ctx, &mut batch, &mut LlamaSampler::greedy(), 1, n_gen)?;
+
     // Again from the same prompt, with a reply schema loose enough not to end early.
     let mut ctx = new_context(cfg, model, n_ctx)?;
     decode_prompt(&mut ctx, &mut batch, &tokens, 0)?;
@@ -633,6 +642,7 @@ fn speed_in(cfg: &LocalConfig, loaded: &Loaded, n_prompt: usize, n_gen: usize) -
     Ok(Speed {
         prompt_tps,
         gen_tps,
+        empty_gen_tps,
         constrained_gen_tps,
     })
 }
