@@ -324,7 +324,6 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
 
     // The rounds, then the review gate: a rejection is one more round, then the new
     // plan is reviewed.
-    let mut approved = false;
     let outcome = loop {
         let Some(outcome) = rounds(&mut session, backend.as_ref(), person.as_mut(), &mut log).await else {
             return Ok(interrupted(
@@ -360,7 +359,6 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
             Err(e) => return Err(Fail(1, format!("The review was not taken: {e}."))),
         }
         if !rejected {
-            approved = true;
             break match session.next_action() {
                 Action::Done(o) => *o,
                 _ => outcome,
@@ -372,22 +370,19 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         eprintln!("warning: {err}");
     }
     print_outcome(&outcome, &log_path, backend.as_ref(), args.json, width);
-    if approved {
+    let approved = outcome.approved();
+    if approved && (!args.export.is_empty() || args.publish.is_some()) {
         let result = result_json(&outcome, &log_path, &backend.describe()).to_string();
+        let source = rap_export::plan_from_text(&result)
+            .map_err(|why| Fail(1, format!("The plan cannot be exported: {why}.")))?;
         for (format, path) in &args.export {
-            let source = rap_export::plan_from_text(&result)
-                .map_err(|why| Fail(1, format!("The plan cannot be exported: {why}.")))?;
-            rap_export::write_export(source, *format, &vocab, path)
+            rap_export::write_export(source.clone(), *format, &vocab, path)
                 .map_err(|m| Fail(1, format!("The export failed: {m}")))?;
             eprintln!("Wrote {}.", path.display());
         }
         if let Some(url) = &args.publish {
-            let plan = outcome
-                .final_plan
-                .as_ref()
-                .map(|p| p.to_json_text())
-                .unwrap_or_default();
-            let envelope = rap_ros::bridge::envelope(&outcome, &backend.describe());
+            let plan = source.plan.to_json_text();
+            let (_, envelope) = rap_export::export(source, rap_export::Format::Json, &vocab).remove(0);
             let messages = [
                 (args.topic.clone(), plan),
                 (format!("{}/envelope", args.topic), envelope),

@@ -41,6 +41,18 @@ pub struct Question {
     pub from_check: bool,
 }
 
+/// The position of the question with this id among the questions asked, or the sentence
+/// that says there is none (for front-ends that take answers by id).
+pub fn question_index(questions: &[Question], id: &str) -> Result<usize, String> {
+    questions.iter().position(|q| q.id == id).ok_or_else(|| {
+        let ids: Vec<&str> = questions.iter().map(|q| q.id.as_str()).collect();
+        format!(
+            "There is no waiting question {id:?}; the questions are {}.",
+            ids.join(", ")
+        )
+    })
+}
+
 /// Something in a reply that had to be mended, guessed or left out.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Diagnostic {

@@ -215,6 +215,18 @@ pub struct Outcome {
     pub review: Option<ReviewRecord>,
 }
 
+impl Outcome {
+    /// Whether the person approved the final plan (as it was, or edited): only then may
+    /// it leave for a robot.
+    pub fn approved(&self) -> bool {
+        self.final_plan.is_some()
+            && self
+                .review
+                .as_ref()
+                .is_some_and(|r| r.decision != ReviewDecision::Rejected)
+    }
+}
+
 /// What the person decided about a final plan before it leaves for a robot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -401,6 +413,24 @@ pub enum Event {
         /// The result.
         outcome: Box<Outcome>,
     },
+}
+
+impl Event {
+    /// Its `type`, as the log and the event stream name it.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Event::Started { .. } => "started",
+            Event::Request { .. } => "request",
+            Event::Reply { .. } => "reply",
+            Event::Repair { .. } => "repair",
+            Event::Plan { .. } => "plan",
+            Event::Skipped { .. } => "skipped",
+            Event::Asked { .. } => "asked",
+            Event::Answered { .. } => "answered",
+            Event::Reviewed { .. } => "reviewed",
+            Event::Finished { .. } => "finished",
+        }
+    }
 }
 
 /// What the session needs next.
@@ -974,11 +1004,7 @@ impl Session {
         if outcome.final_plan.is_none() {
             return Err(ReviewError::NoFinalPlan);
         }
-        if outcome
-            .review
-            .as_ref()
-            .is_some_and(|r| r.decision != ReviewDecision::Rejected)
-        {
+        if outcome.approved() {
             return Err(ReviewError::AlreadyReviewed);
         }
         let mut outcome = outcome.clone();
@@ -1108,11 +1134,7 @@ impl Session {
             .filter(|e| !matches!(e, Event::Request { .. }))
             .collect();
         if let Some(i) = (0..logged.len()).find(|&i| Some(logged[i]) != made.get(i)) {
-            let what = |e: Option<&Event>| {
-                e.and_then(|e| serde_json::to_value(e).ok())
-                    .and_then(|v| v.get("type").and_then(|t| t.as_str()).map(str::to_string))
-                    .unwrap_or_else(|| "nothing".into())
-            };
+            let what = |e: Option<&Event>| e.map_or("nothing", Event::kind);
             return Err(if i == 0 {
                 "it was made with other settings (command, strategy, robot profile, scene or limits)".into()
             } else {

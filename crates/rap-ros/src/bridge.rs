@@ -7,6 +7,7 @@
 
 use crate::link::{Link, LinkSender};
 use crate::protocol::{AnswerMsg, answer_msg, review_msg};
+use rap_core::reply::question_index;
 use rap_core::{Ask, BoxFuture, Event, Model, Outcome, Person, Review, Session, SessionConfig, drive};
 use rap_log::SessionLog;
 use serde_json::{Value, json};
@@ -162,8 +163,7 @@ impl Person for RosPerson<'_> {
                 });
                 self.out.send(&self.question_topic, &msg.to_string());
             }
-            let ids: Vec<&str> = ask.questions.iter().map(|q| q.id.as_str()).collect();
-            let mut answers: Vec<Option<Option<String>>> = vec![None; ids.len()];
+            let mut answers: Vec<Option<Option<String>>> = vec![None; ask.questions.len()];
             while answers.iter().any(Option::is_none) {
                 let Some(data) = self.answers.recv().await else {
                     break;
@@ -176,15 +176,11 @@ impl Person for RosPerson<'_> {
                     }
                     AnswerMsg::ById(items) => {
                         for (id, a) in items {
-                            match ids.iter().position(|q| *q == id) {
-                                Some(i) => answers[i] = Some(a),
-                                None => {
-                                    self.out
-                                        .status(json!({
-                                            "session": self.session, "state": "error",
-                                            "message": format!("There is no waiting question {id:?}; the questions are {}.", ids.join(", ")),
-                                        }))
-                                }
+                            match question_index(&ask.questions, &id) {
+                                Ok(i) => answers[i] = Some(a),
+                                Err(message) => self.out.status(json!({
+                                    "session": self.session, "state": "error", "message": message,
+                                })),
                             }
                         }
                     }
@@ -198,7 +194,7 @@ impl Person for RosPerson<'_> {
 /// A short status message for an event.
 fn status_of(session: &str, e: &Event) -> Value {
     let v = serde_json::to_value(e).unwrap_or(Value::Null);
-    let mut s = json!({"session": session, "event": v.get("type"), "round": v.get("round")});
+    let mut s = json!({"session": session, "event": e.kind(), "round": v.get("round")});
     match e {
         Event::Plan {
             plan,
@@ -293,9 +289,7 @@ async fn session(
             break *o;
         }
     };
-    if let (Some(plan), Some(review)) = (&outcome.final_plan, &outcome.review)
-        && review.decision != rap_core::ReviewDecision::Rejected
-    {
+    if let Some(plan) = outcome.final_plan.as_ref().filter(|_| outcome.approved()) {
         out.send(&cfg.topics.plan, &plan.to_json_text());
         out.send(
             &format!("{}/envelope", cfg.topics.plan),

@@ -3,9 +3,10 @@
 //! (events are written there first, then broadcast to whoever watches), so that a
 //! restarted server lists every session and resumes those that were not over.
 
+use rap_core::reply::question_index;
 use rap_core::{
-    Ask, BoxFuture, ChatRequest, ChatResponse, Event, FinishReason, Mark, Model, ModelError, Outcome, Person,
-    Plan, Question, Review, ReviewError, Session, SessionConfig, diff_plans, drive,
+    Ask, BoxFuture, ChatRequest, ChatResponse, Event, FinishReason, Model, ModelError, Outcome, Person, Plan,
+    Question, Review, ReviewError, Session, SessionConfig, diff_plans, drive,
 };
 use rap_log::{SessionLog, read_log};
 use serde::Serialize;
@@ -234,7 +235,7 @@ impl Live {
         }
         let _ = self.tx.send(Msg::Event {
             seq: inner.seq,
-            kind: kind_of(event),
+            kind: event.kind(),
             line: line.into(),
         });
     }
@@ -257,9 +258,7 @@ impl Live {
 
     /// Whether the final plan was approved or edited by the person.
     pub fn approved(&self) -> bool {
-        let inner = self.lock();
-        let review = inner.view.outcome.as_ref().and_then(|o| o.review.as_ref());
-        review.is_some_and(|r| r.decision != rap_core::ReviewDecision::Rejected)
+        self.lock().view.outcome.as_ref().is_some_and(Outcome::approved)
     }
 
     /// The session log as it is on disk.
@@ -275,7 +274,7 @@ impl Live {
         let plan = v.plans.last();
         let marks = |before: Option<&Plan>, after: Option<&Plan>| -> Value {
             match (before, after) {
-                (Some(b), Some(a)) => json!(diff_plans(b, a).after.iter().map(mark_name).collect::<Vec<_>>()),
+                (Some(b), Some(a)) => json!(diff_plans(b, a).after),
                 _ => Value::Null,
             }
         };
@@ -314,16 +313,10 @@ impl Live {
                 state_name(inner.view.state)
             )));
         }
-        let ids: Vec<&str> = inner.view.waiting.iter().map(|q| q.id.as_str()).collect();
-        let mut ordered = vec![None; ids.len()];
+        let mut ordered = vec![None; inner.view.waiting.len()];
         let mut seen = Vec::new();
         for (id, answer) in answers {
-            let Some(i) = ids.iter().position(|q| q == id) else {
-                return Err(Refusal::Invalid(format!(
-                    "There is no waiting question {id:?}; the questions are {}.",
-                    ids.join(", ")
-                )));
-            };
+            let i = question_index(&inner.view.waiting, id).map_err(Refusal::Invalid)?;
             if seen.contains(&i) {
                 return Err(Refusal::Invalid(format!(
                     "The question {id:?} is answered twice."
@@ -429,31 +422,6 @@ fn state_name(s: State) -> &'static str {
         State::Waiting => "waiting",
         State::Finished => "finished",
         State::Failed => "failed",
-    }
-}
-
-fn mark_name(m: &Mark) -> &'static str {
-    match m {
-        Mark::Same => "same",
-        Mark::Changed => "changed",
-        Mark::Added => "added",
-        Mark::Removed => "removed",
-    }
-}
-
-/// An event's `type`, as in the log.
-pub fn kind_of(event: &Event) -> &'static str {
-    match event {
-        Event::Started { .. } => "started",
-        Event::Request { .. } => "request",
-        Event::Reply { .. } => "reply",
-        Event::Repair { .. } => "repair",
-        Event::Plan { .. } => "plan",
-        Event::Skipped { .. } => "skipped",
-        Event::Asked { .. } => "asked",
-        Event::Answered { .. } => "answered",
-        Event::Reviewed { .. } => "reviewed",
-        Event::Finished { .. } => "finished",
     }
 }
 
@@ -673,8 +641,7 @@ impl Sessions {
             if inner.control.task.is_some() {
                 return Ok(());
             }
-            let reviewed = inner.view.outcome.as_ref().and_then(|o| o.review.as_ref());
-            if reviewed.is_some_and(|r| r.decision != rap_core::ReviewDecision::Rejected) {
+            if inner.view.outcome.as_ref().is_some_and(Outcome::approved) {
                 return Err(Refusal::Conflict("The plan was already reviewed.".into()));
             }
         }
