@@ -132,9 +132,13 @@ pub struct LogContents {
 /// Reads a session log. A line that is not an event (the last one, half written when
 /// the process died) is skipped and counted, never an error: what is whole is kept.
 pub fn read_log(path: &Path) -> Result<LogContents, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("The session log {} cannot be read: {e}.", path.display()))?;
-    Ok(parse_log(&text))
+    Ok(parse_log(&read_text(path)?))
+}
+
+/// A session log's text as it is on disk, or the sentence that says why it cannot be read.
+pub fn read_text(path: &Path) -> Result<String, String> {
+    std::fs::read_to_string(path)
+        .map_err(|e| format!("The session log {} cannot be read: {e}.", path.display()))
 }
 
 /// [`read_log`] on text already read.
@@ -156,9 +160,7 @@ pub fn parse_log(text: &str) -> LogContents {
 /// The event lines of a log with their `type`s, numbered as [`read_log`] numbers them,
 /// without reading the events themselves (for a reader that passes them on).
 pub fn read_lines(path: &Path) -> Result<Vec<(String, String)>, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("The session log {} cannot be read: {e}.", path.display()))?;
-    Ok(text
+    Ok(read_text(path)?
         .lines()
         .filter_map(|l| kind_of_line(l).map(|k| (k, l.to_string())))
         .collect())

@@ -263,8 +263,7 @@ impl Live {
 
     /// The session log as it is on disk.
     pub fn log_text(&self) -> Result<String, String> {
-        std::fs::read_to_string(&self.path)
-            .map_err(|e| format!("The session log {} cannot be read: {e}.", self.path.display()))
+        rap_log::read_text(&self.path)
     }
 
     /// The session as the API shows it.
