@@ -2,14 +2,22 @@
 //! paper strategy, the scenario's simulated person, at most two rounds) with
 //! `--prompt-cache off`, then on from cold, then on again in the same process (warm: the
 //! kept context holds the first session), then on in a new backend that starts from the
-//! system prompt's state file the cold one saved (as a second `rap plan` does), in one run. Per model request it prints the
-//! prompt tokens, the prompt tokens decoded, the time to the first generated token and the
-//! wall time; the replies must be the same in every mode.
+//! system prompt's state file the cold one saved (as a second `rap plan` does), and once
+//! more so with a person who reads the questions for longer than the model takes to
+//! settle its reply (a second `rap plan` at a terminal), in one run. Per model request it
+//! prints the prompt tokens, those the kept context lacked (new), those decoded, the time to the first generated
+//! token, the wall time, and (last mode) what the settle after it decoded while the
+//! person read; the replies, and the logits each began from, must be the same in every
+//! mode.
 //!
 //! `cargo bench -p rap-local --bench prompt_cache [-- --gguf FILE --threads N]`
 
 use rap_core::{Action, Scenario, Session, SessionConfig};
-use rap_local::{GenerationStats, LocalBackend, LocalConfig, default_model_path};
+use rap_local::{GenerationStats, LocalBackend, LocalConfig, Settle, default_model_path};
+
+/// One model request of a session: its stats, its reply, and the settle after it (when
+/// the person waited for it).
+type Request = (GenerationStats, String, Option<Settle>);
 
 fn arg(name: &str) -> Option<String> {
     let args: Vec<String> = std::env::args().collect();
@@ -18,8 +26,9 @@ fn arg(name: &str) -> Option<String> {
         .and_then(|i| args.get(i + 1).cloned())
 }
 
-/// One session to the end: the stats and the text of every model request.
-fn session(model: &LocalBackend, scenario: &Scenario) -> Vec<(GenerationStats, String)> {
+/// One session to the end: every model request. A person who `reads` answers once the
+/// model has settled its reply.
+fn session(model: &LocalBackend, scenario: &Scenario, reads: bool) -> Vec<Request> {
     let person = scenario.person();
     let cfg = SessionConfig {
         budget: rap_core::Budget {
@@ -35,7 +44,8 @@ fn session(model: &LocalBackend, scenario: &Scenario) -> Vec<(GenerationStats, S
         match s.next_action() {
             Action::CallModel(req) => match model.generate_with_stats(&req) {
                 Ok((reply, stats)) => {
-                    out.push((stats, reply.text.clone()));
+                    let settle = reads.then(|| model.settled().expect("the model runs"));
+                    out.push((stats, reply.text.clone(), settle));
                     s.on_model_reply(reply);
                 }
                 Err(e) => {
@@ -74,59 +84,69 @@ fn main() {
             std::process::exit(1);
         })
     };
-    let off = session(&load(false), &scenario);
+    let off = session(&load(false), &scenario, false);
     let on_model = load(true);
-    let cold = session(&on_model, &scenario);
-    let warm = session(&on_model, &scenario);
-    let fresh = session(&load(true), &scenario);
+    let cold = session(&on_model, &scenario, false);
+    let warm = session(&on_model, &scenario, false);
+    // Gone, as the first `rap plan` would be, before the next starts: else its thread
+    // settles its last reply while the next one works.
+    drop(on_model);
+    let fresh = session(&load(true), &scenario, false);
+    let reading = session(&load(true), &scenario, true);
     let _ = std::fs::remove_dir_all(&state_dir);
     println!("model: {}", path.display());
-    println!("| mode | request | prompt tokens | decoded | first token s | wall s |");
-    println!("|---|---|---|---|---|---|");
-    for (mode, runs) in [
+    println!(
+        "| mode | request | prompt tokens | new | decoded | first token s | wall s | settled after, tokens in s |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    let modes = [
         ("off", &off),
         ("on, cold", &cold),
         ("on, warm", &warm),
         ("on, new process", &fresh),
-    ] {
-        for (i, (st, _)) in runs.iter().enumerate() {
+        ("on, new process, the person reads", &reading),
+    ];
+    for (mode, runs) in modes {
+        for (i, (st, _, settle)) in runs.iter().enumerate() {
             println!(
-                "| {mode} | {} | {} | {} | {:.2} | {:.2} |",
+                "| {mode} | {} | {} | {} | {} | {:.2} | {:.2} | {} |",
                 i + 1,
                 st.prompt_tokens,
+                st.new_tokens,
                 st.decoded_tokens,
                 st.time_to_first_token.as_secs_f64(),
-                st.total.as_secs_f64()
+                st.total.as_secs_f64(),
+                settle.map_or("".into(), |s| format!(
+                    "{} in {:.2}",
+                    s.tokens,
+                    s.time.as_secs_f64()
+                ))
             );
         }
     }
-    let total =
-        |runs: &[(GenerationStats, String)]| runs.iter().map(|(s, _)| s.total.as_secs_f64()).sum::<f64>();
-    let per = |runs: &[(GenerationStats, String)]| total(runs) / runs.len().max(1) as f64;
-    println!(
-        "\nwall per request: off {:.2} s, on cold {:.2} s ({:.2} ×), on warm {:.2} s ({:.2} ×), new process {:.2} s ({:.2} ×)",
-        per(&off),
-        per(&cold),
-        per(&cold) / per(&off),
-        per(&warm),
-        per(&warm) / per(&off),
-        per(&fresh),
-        per(&fresh) / per(&off)
-    );
-    let same = |a: &[(GenerationStats, String)], b: &[(GenerationStats, String)]| {
-        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.1 == y.1)
+    let per = |runs: &[Request]| {
+        runs.iter().map(|r| r.0.total.as_secs_f64()).sum::<f64>() / runs.len().max(1) as f64
     };
-    for (i, (a, b)) in off.iter().zip(&cold).enumerate() {
-        if a.1 != b.1 {
-            println!("request {}: the replies differ (off / on cold)", i + 1);
+    print!("\nwall per request: off {:.2} s", per(&off));
+    for (mode, runs) in &modes[1..] {
+        print!(", {mode} {:.2} s ({:.2} ×)", per(runs), per(runs) / per(&off));
+    }
+    println!();
+    let mut same = true;
+    for (mode, runs) in &modes[1..] {
+        for (i, (a, b)) in off.iter().zip(runs.iter()).enumerate() {
+            if a.1 != b.1 || a.0.logits_fingerprint != b.0.logits_fingerprint {
+                println!(
+                    "request {}: the replies or their logits differ (off / {mode})",
+                    i + 1
+                );
+                same = false;
+            }
         }
+        same &= off.len() == runs.len();
     }
     println!(
-        "replies the same with the cache off and on: {}",
-        if same(&off, &cold) && same(&off, &warm) {
-            "yes"
-        } else {
-            "NO"
-        }
+        "replies and logits the same with the cache off and on: {}",
+        if same { "yes" } else { "NO" }
     );
 }

@@ -16,7 +16,9 @@ use llguidance::api::TopLevelGrammar;
 use llguidance::{Matcher, ParserFactory};
 use rap_core::reply::{ReplyBounds, reply_schema};
 use rap_core::session::REPLY_SCHEMA_NAME;
-use rap_core::{BoxFuture, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, TextSink, Usage};
+use rap_core::{
+    BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, TextSink, Usage,
+};
 use std::num::NonZeroU32;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -143,27 +145,79 @@ pub fn check_gguf(path: &Path) -> Result<(), ModelError> {
 
 const BATCH: usize = 512;
 
-/// Feeds `tokens[from..]` to the context in batches at their positions (the context
-/// already holds `tokens[..from]`); logits only for the last token.
+/// The fewest tokens a prompt batch holds wherever the prompt allows. llama.cpp computes
+/// a batch of one token (as when writing a reply), and with flash attention a batch of
+/// fewer than 64, along other kernel paths than larger batches, with slightly different
+/// numbers; a batch of 64 to 512 gives a position the same bits whatever else the batch
+/// holds and wherever it starts (measured on the default model, flash attention on and
+/// off). So every prompt, with the cache or without, is decoded in batches of at least
+/// this many tokens, and a reply's entries are made again in such batches before the
+/// next prompt reuses them: the cache then changes no reply.
+const MIN_BATCH: usize = 64;
+
+/// The batches of a settle: smaller than a prompt's, so that a request that comes
+/// meanwhile waits less (about a second on this project's machine), large enough to
+/// decode near a prompt's speed.
+const SETTLE_BATCH: usize = 4 * MIN_BATCH;
+
+/// How long the model waits after a reply before it settles it: a program that answers
+/// (a simulated person, the world check's repair) sends its next request sooner, and
+/// that request decodes the reply itself; a person takes longer.
+const SETTLE_AFTER: Duration = Duration::from_millis(50);
+
+/// The next batch of `left` tokens still to decode, at most `max` (at least
+/// `2 * MIN_BATCH`): the whole rest if it fits, else `max`, less what the last batch
+/// would lack of `MIN_BATCH`.
+fn next_batch(left: usize, max: usize) -> usize {
+    if left <= max {
+        left
+    } else if left - max < MIN_BATCH {
+        left - MIN_BATCH
+    } else {
+        max
+    }
+}
+
+/// Where decoding a prompt of `len` tokens starts when the context holds the first
+/// `held` of them: at least `MIN_BATCH` tokens are decoded (all of a shorter prompt).
+fn decode_start(held: usize, len: usize) -> usize {
+    held.min(len.saturating_sub(MIN_BATCH))
+}
+
+/// Feeds `tokens[from..]` to the context in batches of `MIN_BATCH..=BATCH` tokens at
+/// their positions (the context already holds `tokens[..from]`, and `from` came from
+/// [`decode_start`]); logits only for the last token.
 fn decode_prompt(
     ctx: &mut LlamaContext<'_>,
     batch: &mut LlamaBatch,
     tokens: &[LlamaToken],
     from: usize,
 ) -> Result<(), ModelError> {
-    let last = tokens.len().saturating_sub(1);
-    for (chunk_i, chunk) in tokens[from..].chunks(BATCH).enumerate() {
-        batch.clear();
-        for (j, tok) in chunk.iter().enumerate() {
-            let pos = from + chunk_i * BATCH + j;
-            batch
-                .add(*tok, pos as i32, &[0], pos == last)
-                .map_err(|e| fatal(format!("The embedded model's batch failed: {e}.")))?;
-        }
-        ctx.decode(batch)
-            .map_err(|e| fatal(format!("The embedded model failed on the prompt: {e}.")))?;
+    let mut at = from;
+    while at < tokens.len() {
+        let n = next_batch(tokens.len() - at, BATCH);
+        decode_batch(ctx, batch, &tokens[at..at + n], at, at + n == tokens.len())?;
+        at += n;
     }
     Ok(())
+}
+
+/// Feeds `tokens` at positions `from..` as one batch; logits for the last one if asked.
+fn decode_batch(
+    ctx: &mut LlamaContext<'_>,
+    batch: &mut LlamaBatch,
+    tokens: &[LlamaToken],
+    from: usize,
+    logits: bool,
+) -> Result<(), ModelError> {
+    batch.clear();
+    for (j, tok) in tokens.iter().enumerate() {
+        batch
+            .add(*tok, (from + j) as i32, &[0], logits && j + 1 == tokens.len())
+            .map_err(|e| fatal(format!("The embedded model's batch failed: {e}.")))?;
+    }
+    ctx.decode(batch)
+        .map_err(|e| fatal(format!("The embedded model failed on the prompt: {e}.")))
 }
 
 /// Feeds one generated token at position `pos`.
@@ -187,12 +241,51 @@ struct Loaded {
     tok_env: llguidance::toktrie::TokEnv,
 }
 
-/// The context kept between requests, and the prompt tokens its KV cache holds
-/// (positions `0..tokens.len()`, each decoded in a batch that starts at a multiple of
-/// `BATCH`).
+/// The context kept between requests: its KV cache holds `tokens` at positions
+/// `0..tokens.len()`, each made in a batch of at least `MIN_BATCH` (or with all of a
+/// shorter prompt). A reply's entries, made one at a time as it was written, are never
+/// kept. After a reply `tokens` is the start of `next`, the next prompt of the chat as far
+/// as it is known (this prompt and the reply, as the next request renders them), which
+/// the settle goes on decoding.
 struct Cached<'m> {
     ctx: LlamaContext<'m>,
     tokens: Vec<LlamaToken>,
+    next: Vec<LlamaToken>,
+}
+
+impl Cached<'_> {
+    /// Decodes the next batch of `next` that the context lacks, and says how many tokens
+    /// that was (0: nothing left).
+    fn settle_step(&mut self, batch: &mut LlamaBatch) -> Result<usize, ModelError> {
+        let at = self.tokens.len();
+        if at >= self.next.len() {
+            return Ok(0);
+        }
+        let n = next_batch(self.next.len() - at, SETTLE_BATCH);
+        decode_batch(&mut self.ctx, batch, &self.next[at..at + n], at, false)?;
+        self.tokens.extend_from_slice(&self.next[at..at + n]);
+        Ok(n)
+    }
+
+    /// Whether a settle has work left.
+    fn unsettled(&self) -> bool {
+        self.tokens.len() < self.next.len()
+    }
+}
+
+/// Drops what the context holds from position `keep` on; false (and the context
+/// emptied) where its memory cannot drop a tail.
+fn cut(ctx: &mut LlamaContext<'_>, keep: usize) -> bool {
+    if keep > 0 {
+        let done = u32::try_from(keep)
+            .ok()
+            .and_then(|k| ctx.clear_kv_cache_seq(Some(0), Some(k), None).ok());
+        if done == Some(true) {
+            return true;
+        }
+    }
+    ctx.clear_kv_cache();
+    keep == 0
 }
 
 /// What one generation cost, beyond the usage a server would report.
@@ -201,12 +294,18 @@ pub struct GenerationStats {
     /// Tokens in the prompt.
     pub prompt_tokens: usize,
     /// Prompt tokens decoded: all of them without the prompt cache, else those after the
-    /// prefix the kept context already held.
+    /// prefix the kept context already held, and at least a batch of `MIN_BATCH` (64).
     pub decoded_tokens: usize,
+    /// Prompt tokens the kept context did not hold: the least a request could decode.
+    pub new_tokens: usize,
     /// From the request to the first generated token (prompt decoding included).
     pub time_to_first_token: Duration,
     /// From the request to the end of the reply.
     pub total: Duration,
+    /// A hash of the bits of the logits the first token was chosen from: equal where two
+    /// runs computed the same numbers for the prompt (what the prompt cache must keep),
+    /// which the same reply alone does not show.
+    pub logits_fingerprint: u64,
 }
 
 /// A request to the thread that owns the model.
@@ -219,6 +318,18 @@ enum Job {
         Option<tokio::sync::mpsc::UnboundedSender<String>>,
     ),
     Speed(usize, usize, mpsc::Sender<Result<Speed, ModelError>>),
+    /// Answered once the last reply is settled, with what settling it took.
+    Settled(mpsc::Sender<Settle>),
+}
+
+/// What making the last reply's entries again as a prompt took (see [`LocalBackend::settled`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Settle {
+    /// Tokens decoded: the reply's, and the prompt's tail that a short reply needs to
+    /// fill a batch.
+    pub tokens: usize,
+    /// The time it took, from the end of the reply (the wait before it included).
+    pub time: Duration,
 }
 
 /// A GGUF model loaded in this process. The model and its kept context live on one
@@ -316,6 +427,18 @@ impl LocalBackend {
         rx.recv().map_err(|_| stopped())?
     }
 
+    /// Waits until the model has settled its last reply, and says what that took. After
+    /// a reply the model's thread, while no request comes, decodes the reply again as a
+    /// prompt would (while a person reads the questions), so that the next round, whose
+    /// prompt holds that reply, decodes only what is new; a request that comes first
+    /// stops it, and decodes the rest itself. Benchmarks call this to stand for a person
+    /// slower than the settle.
+    pub fn settled(&self) -> Result<Settle, ModelError> {
+        let (tx, rx) = mpsc::channel();
+        self.jobs.send(Job::Settled(tx)).map_err(|_| stopped())?;
+        rx.recv().map_err(|_| stopped())
+    }
+
     /// Measures prompt and generation speed on `n_prompt` and `n_gen` tokens.
     pub fn speed(&self, n_prompt: usize, n_gen: usize) -> Result<Speed, ModelError> {
         let (tx, rx) = mpsc::channel();
@@ -326,10 +449,12 @@ impl LocalBackend {
     }
 }
 
-/// The model's thread: one job at a time until every handle is dropped.
+/// The model's thread: one job at a time until every handle is dropped, settling the
+/// last reply between them.
 fn serve(cfg: &LocalConfig, loaded: &Loaded, inbox: mpsc::Receiver<Job>) {
     let mut cache: Option<Cached<'_>> = None;
-    for job in inbox {
+    let mut last = Settle::default();
+    while let Some(job) = next_job(&inbox, &mut cache, &mut last) {
         match job {
             Job::Generate(request, reply, pieces) => {
                 let on_piece = |p: &str| {
@@ -341,13 +466,66 @@ fn serve(cfg: &LocalConfig, loaded: &Loaded, inbox: mpsc::Receiver<Job>) {
                 if result.is_err() {
                     cache = None;
                 }
+                last = Settle::default();
                 let _ = reply.send(result);
             }
             Job::Speed(n_prompt, n_gen, reply) => {
                 let _ = reply.send(guarded(|| speed_in(cfg, loaded, n_prompt, n_gen)));
             }
+            Job::Settled(reply) => {
+                let _ = reply.send(last);
+            }
         }
     }
+}
+
+/// The next job; while none comes (after `SETTLE_AFTER`), the last reply is settled a
+/// batch at a time. A `Settled` job waits for the settle's end rather than stopping it.
+/// None once every handle is dropped.
+fn next_job(inbox: &mpsc::Receiver<Job>, cache: &mut Option<Cached<'_>>, last: &mut Settle) -> Option<Job> {
+    use mpsc::{RecvTimeoutError, TryRecvError};
+    if !cache.as_ref().is_some_and(Cached::unsettled) {
+        return inbox.recv().ok();
+    }
+    let started = Instant::now();
+    let mut waiting = Vec::new();
+    match inbox.recv_timeout(SETTLE_AFTER) {
+        Ok(Job::Settled(tx)) => waiting.push(tx),
+        Ok(job) => return Some(job),
+        Err(RecvTimeoutError::Disconnected) => return None,
+        Err(RecvTimeoutError::Timeout) => {}
+    }
+    let mut batch = LlamaBatch::new(SETTLE_BATCH, 1);
+    loop {
+        match inbox.try_recv() {
+            Ok(Job::Settled(tx)) => waiting.push(tx),
+            // Met again by the next `next_job`, after the request.
+            Ok(job) => {
+                for tx in waiting {
+                    let _ = tx.send(*last);
+                }
+                return Some(job);
+            }
+            Err(TryRecvError::Disconnected) => return None,
+            Err(TryRecvError::Empty) => {}
+        }
+        let Some(c) = cache.as_mut() else { break };
+        match guarded(|| c.settle_step(&mut batch)) {
+            Ok(0) => break,
+            Ok(n) => {
+                last.tokens += n;
+                last.time = started.elapsed();
+            }
+            Err(_) => {
+                *cache = None;
+                break;
+            }
+        }
+    }
+    for tx in waiting {
+        let _ = tx.send(*last);
+    }
+    inbox.recv().ok()
 }
 
 /// The length of the common prefix of two token lists.
@@ -397,19 +575,20 @@ fn generate_in<'m>(
         return Err(fatal("The prompt is empty.".into()));
     }
     // Reuse the kept context where it holds a prefix of this prompt: drop what follows
-    // and decode only the rest. The cut goes back to a batch boundary, and the previous
-    // reply is decoded again as prompt, so that every position is computed in the same
-    // batch as without the cache: llama.cpp's results depend slightly on the batch a
-    // token is decoded in, and greedy replies must not change with the cache. Where the
-    // cache cannot be cut (a model whose memory cannot drop a tail), it starts afresh.
-    // A new context may start from the state file of this request's system prompt.
+    // and decode only the rest, at least `MIN_BATCH` tokens of it, so that every position
+    // is computed as without the cache (see `MIN_BATCH`). The last reply's entries are
+    // reused only once settled; where the cache cannot be cut (a model whose memory
+    // cannot drop a tail), it starts afresh. A new context may start from the state file
+    // of this request's system prompt.
     let state = cfg
         .state_dir
         .as_deref()
         .filter(|_| cfg.prompt_cache)
         .and_then(|dir| system_state(cfg, loaded, request, &tokens, dir));
     let (mut ctx, held) = match cache.take().filter(|_| cfg.prompt_cache) {
-        Some(Cached { ctx, tokens: held }) => (ctx, held),
+        Some(Cached {
+            ctx, tokens: held, ..
+        }) => (ctx, held),
         None => {
             let mut ctx = new_context(cfg, model, n_ctx)?;
             let held = match &state {
@@ -426,24 +605,28 @@ fn generate_in<'m>(
             (ctx, held)
         }
     };
-    let mut keep = common_prefix(&held, &tokens).min(tokens.len() - 1) / BATCH * BATCH;
-    if keep > 0 {
-        let cut = u32::try_from(keep)
-            .ok()
-            .and_then(|k| ctx.clear_kv_cache_seq(Some(0), Some(k), None).ok());
-        if cut != Some(true) {
-            ctx.clear_kv_cache();
-            keep = 0;
-        }
-    } else {
-        ctx.clear_kv_cache();
+    let mut shared = common_prefix(&held, &tokens);
+    let mut keep = decode_start(shared, tokens.len());
+    if !cut(&mut ctx, keep) {
+        (keep, shared) = (0, 0);
     }
 
+    // No state file yet for this system prompt: decode up to its end and save it, then
+    // go on; its batches too hold at least `MIN_BATCH` tokens.
+    let save = state.filter(|(path, prefix)| *prefix > keep && !path.exists());
+    if let Some((_, prefix)) = &save {
+        let from = decode_start(keep, *prefix);
+        if from < keep {
+            if cut(&mut ctx, from) {
+                keep = from;
+            } else {
+                (keep, shared) = (0, 0);
+            }
+        }
+    }
     let reused = keep;
     let mut batch = LlamaBatch::new(BATCH, 1);
-    // No state file yet for this system prompt: decode up to its end (a batch boundary,
-    // so nothing changes in how the rest is decoded) and save it, then go on.
-    if let Some((path, prefix)) = state.filter(|(path, prefix)| *prefix > keep && !path.exists()) {
+    if let Some((path, prefix)) = save {
         decode_prompt(&mut ctx, &mut batch, &tokens[..prefix], keep)?;
         keep = prefix;
         let tmp = path.with_extension(format!("tmp{}", std::process::id()));
@@ -458,6 +641,14 @@ fn generate_in<'m>(
         }
     }
     decode_prompt(&mut ctx, &mut batch, &tokens, keep)?;
+    let logits_fingerprint = {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::hash::DefaultHasher::new();
+        for x in ctx.get_logits_ith(batch.n_tokens() - 1) {
+            x.to_bits().hash(&mut h);
+        }
+        h.finish()
+    };
 
     let schema = match &request.format {
         // The reply schema with this model's bounds, sized so that a reply fits in
@@ -493,16 +684,37 @@ fn generate_in<'m>(
     let stats = GenerationStats {
         prompt_tokens: tokens.len(),
         decoded_tokens: tokens.len() - reused,
+        new_tokens: tokens.len() - shared,
         time_to_first_token: first_token.unwrap_or_else(|| started.elapsed()),
         total: started.elapsed(),
+        logits_fingerprint,
     };
     let completion_tokens = generated.len() as u64;
+    let text = String::from_utf8_lossy(&out).into_owned();
     if cfg.prompt_cache {
-        *cache = Some(Cached { ctx, tokens });
+        // Drop the reply's entries, and the prompt's tail that the next prompt does not
+        // share or needs to fill its first batch; what the chat's next prompt starts
+        // with is left for the settle.
+        let mut chat = request.clone();
+        chat.messages
+            .push(ChatMessage::new(Role::Assistant, text.clone()));
+        let next = render(loaded, &chat, false)
+            .map(|p| model.vocab().tokenize(p.as_bytes(), true, true))
+            .unwrap_or_default();
+        let mut tokens = tokens;
+        let start = if next.is_empty() {
+            tokens.len()
+        } else {
+            decode_start(common_prefix(&tokens, &next), next.len())
+        };
+        if cut(&mut ctx, start) {
+            tokens.truncate(start);
+            *cache = Some(Cached { ctx, tokens, next });
+        }
     }
     Ok((
         ChatResponse {
-            text: String::from_utf8_lossy(&out).into_owned(),
+            text,
             usage: Usage {
                 prompt_tokens: stats.prompt_tokens as u64,
                 completion_tokens,
@@ -536,8 +748,8 @@ fn prune_states(dir: &Path, keep: usize) {
 }
 
 /// The state file for a request's system prompt and how many of the prompt's tokens it
-/// holds: the part of the prompt the system message alone renders to, cut back to a batch
-/// boundary. Named by the model file (name, size, time), the context size and those
+/// holds: the part of the prompt the system message alone renders to, less what the rest
+/// needs to fill a batch of `MIN_BATCH`. Named by the model file (name, size, time), the context size and those
 /// tokens, so that a file is only ever loaded for what it holds.
 fn system_state(
     cfg: &LocalConfig,
@@ -554,7 +766,7 @@ fn system_state(
     };
     let rendered = render_prompt(loaded, &alone).ok()?;
     let sys_tokens = loaded.model.vocab().tokenize(rendered.as_bytes(), true, true);
-    let prefix = common_prefix(&sys_tokens, tokens).min(tokens.len().saturating_sub(1)) / BATCH * BATCH;
+    let prefix = decode_start(common_prefix(&sys_tokens, tokens), tokens.len());
     if prefix == 0 {
         return None;
     }
@@ -666,6 +878,12 @@ fn timed_generation(
 /// The chat in the model's own template (read from the GGUF), or a plain layout when it
 /// has none.
 fn render_prompt(loaded: &Loaded, request: &ChatRequest) -> Result<String, ModelError> {
+    render(loaded, request, true)
+}
+
+/// The chat as the model reads it: with the assistant's turn begun (`reply_next`), or
+/// ending in the last message (to know how a reply will be read in the next prompt).
+fn render(loaded: &Loaded, request: &ChatRequest, reply_next: bool) -> Result<String, ModelError> {
     let role = |r: Role| match r {
         Role::System => "system",
         Role::User => "user",
@@ -678,7 +896,7 @@ fn render_prompt(loaded: &Loaded, request: &ChatRequest) -> Result<String, Model
             .map(|m| LlamaChatMessage::new(role(m.role).into(), m.content.replace('\0', "")))
             .collect();
         let chat = chat.map_err(|e| fatal(format!("A message could not be passed to the model: {e}.")))?;
-        if let Ok(p) = loaded.model.apply_chat_template(tmpl, &chat, true) {
+        if let Ok(p) = loaded.model.apply_chat_template(tmpl, &chat, reply_next) {
             return Ok(p);
         }
     }
@@ -686,7 +904,9 @@ fn render_prompt(loaded: &Loaded, request: &ChatRequest) -> Result<String, Model
     for m in &request.messages {
         p.push_str(&format!("### {}\n{}\n\n", role(m.role), m.content));
     }
-    p.push_str("### assistant\n");
+    if reply_next {
+        p.push_str("### assistant\n");
+    }
     Ok(p)
 }
 
@@ -772,8 +992,51 @@ impl Model for LocalBackend {
 
 #[cfg(test)]
 mod tests {
-    use super::{common_prefix, guarded, prune_states, thread_count};
+    use super::{
+        BATCH, MIN_BATCH, SETTLE_BATCH, common_prefix, decode_start, guarded, next_batch, prune_states,
+        thread_count,
+    };
     use llama_cpp_2::token::LlamaToken;
+
+    /// The batches a run of `n` tokens is cut into.
+    fn batches(n: usize, max: usize) -> Vec<usize> {
+        let mut out = Vec::new();
+        let mut left = n;
+        while left > 0 {
+            let b = next_batch(left, max);
+            out.push(b);
+            left -= b;
+        }
+        out
+    }
+
+    #[test]
+    fn every_batch_holds_at_least_the_minimum() {
+        assert_eq!(batches(1030, BATCH), [512, 454, 64]);
+        assert_eq!(batches(1024, BATCH), [512, 512]);
+        assert_eq!(batches(600, BATCH), [512, 88]);
+        assert_eq!(batches(40, BATCH), [40], "a short prompt is one batch");
+        assert_eq!(batches(257, SETTLE_BATCH), [193, 64]);
+        for max in [BATCH, SETTLE_BATCH] {
+            for n in MIN_BATCH..3000 {
+                let b = batches(n, max);
+                assert_eq!(b.iter().sum::<usize>(), n);
+                assert!(b.iter().all(|&x| (MIN_BATCH..=max).contains(&x)), "{n}: {b:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_cached_prompt_still_decodes_a_whole_batch() {
+        assert_eq!(decode_start(1000, 3000), 1000);
+        assert_eq!(decode_start(2990, 3000), 3000 - MIN_BATCH);
+        assert_eq!(
+            decode_start(3000, 3000),
+            3000 - MIN_BATCH,
+            "the same prompt again"
+        );
+        assert_eq!(decode_start(30, 40), 0, "all of a short prompt");
+    }
 
     #[test]
     fn a_panic_while_generating_becomes_an_error() {

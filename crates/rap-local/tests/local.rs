@@ -336,20 +336,16 @@ fn the_setup_script_checks_the_same_hash() {
 }
 
 /// The prompt cache: the second request of a chat decodes only what follows the part of
-/// the first it shares (back to a batch boundary), and greedy replies are the same as
-/// without the cache.
+/// the first it shares; the third, which holds the second's reply, decodes only its new
+/// message once the reply is settled (a person slower than the settle), and the reply
+/// again when it comes at once. Greedy replies are the same in every case as without the
+/// cache.
 #[test]
 fn the_prompt_cache_decodes_less_and_changes_no_reply() {
     let _one = GENERATING.blocking_lock();
     let path = default_model_path();
-    let load = |cache: bool| {
-        let mut cfg = LocalConfig::new(&path);
-        cfg.prompt_cache = cache;
-        LocalBackend::load(cfg).unwrap()
-    };
-    let (off, on) = (load(false), load(true));
-    // The compact strategy's first request, then the same chat with an answer: the
-    // second prompt starts with the first.
+    // The compact strategy's first request, then the same with a longer system prompt
+    // that starts as the first's, then that chat with its real reply and an answer.
     let (session, _) = Session::new(SessionConfig {
         strategy: rap_core::Strategy::Compact,
         ..SessionConfig::new("Make scrambled egg.")
@@ -361,36 +357,74 @@ fn the_prompt_cache_decodes_less_and_changes_no_reply() {
     let mut second = first.clone();
     let padding = "The robot may use any pan in the kitchen. ".repeat(80);
     second.messages[0].content.push_str(&padding);
-    let mut third = second.clone();
-    third
-        .messages
-        .push(ChatMessage::new(Role::Assistant, "{\"plan\": []}"));
-    third
-        .messages
-        .push(ChatMessage::new(Role::User, "The eggs are in the fridge."));
-    let mut replies = Vec::new();
-    for m in [&off, &on] {
-        let mut texts = Vec::new();
+    // A reply longer than a batch, so that the third request could reuse its entries.
+    second.max_tokens = Some(160);
+    let third = |reply: &str| {
+        let mut third = second.clone();
+        third.messages.push(ChatMessage::new(Role::Assistant, reply));
+        third
+            .messages
+            .push(ChatMessage::new(Role::User, "The eggs are in the fridge."));
+        third
+    };
+    // (cache, the person waits for the settle)
+    let mut runs = Vec::new();
+    for (cache, waits) in [(false, false), (true, false), (true, true)] {
+        let mut cfg = LocalConfig::new(&path);
+        cfg.prompt_cache = cache;
+        let m = LocalBackend::load(cfg).unwrap();
+        let mut texts: Vec<String> = Vec::new();
         let mut decoded = Vec::new();
-        for req in [&first, &second, &third] {
-            let (r, st) = m.generate_with_stats(req).unwrap();
+        let mut settles = Vec::new();
+        let mut numbers = Vec::new();
+        let mut new = Vec::new();
+        for i in 0..3 {
+            let req = match i {
+                0 => first.clone(),
+                1 => second.clone(),
+                _ => third(&texts[1]),
+            };
+            let (r, st) = m.generate_with_stats(&req).unwrap();
             assert_eq!(st.prompt_tokens as u64, r.usage.prompt_tokens);
+            decoded.push((
+                st.prompt_tokens,
+                st.decoded_tokens,
+                r.usage.completion_tokens as usize,
+            ));
+            numbers.push(st.logits_fingerprint);
+            new.push(st.new_tokens);
+            assert!(st.new_tokens <= st.decoded_tokens, "{st:?}");
             texts.push(r.text);
-            decoded.push((st.prompt_tokens, st.decoded_tokens));
+            if waits {
+                settles.push(m.settled().unwrap());
+            }
         }
-        replies.push((texts, decoded));
+        runs.push((texts, decoded, settles, numbers, new));
     }
-    let (off_texts, off_decoded) = &replies[0];
-    let (on_texts, on_decoded) = &replies[1];
-    assert_eq!(off_texts, on_texts, "greedy replies do not depend on the cache");
-    assert!(off_decoded.iter().all(|(p, d)| p == d), "{off_decoded:?}");
-    // The second prompt shares the first one's start; the third the whole second.
-    let (p2, d2) = on_decoded[1];
-    let (p3, d3) = on_decoded[2];
-    assert!(d2 < p2 && d3 < p3, "{on_decoded:?}");
+    let (off_texts, off_decoded, _, off_numbers, _) = &runs[0];
+    assert!(off_decoded.iter().all(|(p, d, _)| p == d), "{off_decoded:?}");
+    for (texts, decoded, _, numbers, _) in &runs[1..] {
+        assert_eq!(off_texts, texts, "greedy replies do not depend on the cache");
+        // Not only the same reply: the same bits in the logits each reply began from.
+        assert_eq!(off_numbers, numbers, "{decoded:?}");
+        let (p2, d2, _) = decoded[1];
+        assert!(d2 < p2 - 500, "the second shares the first's start: {decoded:?}");
+    }
+    // After the settle: only the new message (less than a batch, so a batch of 64).
+    let settle = runs[2].2[1];
+    let waited = runs[2].1[2].1;
+    assert_eq!(waited, 64, "{:?}", runs[2]);
+    assert!(runs[2].4[2] < 64, "what was new: {:?}", runs[2].4);
     assert!(
-        p3 - d3 >= (on_decoded[1].0 / 512) * 512,
-        "reused up to a batch boundary: {on_decoded:?}"
+        settle.tokens >= 100,
+        "the reply, read as the next prompt reads it: {settle:?}"
+    );
+    // At once: the third decodes the reply itself, with the new message.
+    let at_once = runs[1].1[2].1;
+    assert!(
+        at_once > settle.tokens && at_once <= settle.tokens + 64,
+        "{:?}",
+        runs[1]
     );
 }
 
