@@ -11,11 +11,11 @@ use rap_core::{
     Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Scenario, Scorer, Session,
     SessionConfig, Strategy, drive,
 };
-use rap_log::SessionLog;
+use rap_log::{SessionLog, event_line};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use tokio::sync::{Semaphore, mpsc};
 
 /// Arguments of `rap run`.
@@ -211,25 +211,43 @@ async fn run_one(
     };
     let started = Instant::now();
     let (mut session, first) = Session::new(cfg);
-    let mut log = SessionLog::create(&args.sessions);
-    let log_path = log
-        .as_ref()
-        .map(|l| l.path().display().to_string())
-        .unwrap_or_default();
-    if let Ok(l) = log.as_mut() {
-        for e in &first {
-            l.write(e);
+    // The log is written on a blocking thread: a write or file creation that waits for
+    // the disk (ext4 commits its journal every few seconds) must not hold up the runtime's
+    // workers and with them every run in flight (at 64 at a time it cost 4 % of the
+    // throughput in some runs). Lines are made here, when the events happen.
+    let (lines, inbox) = std::sync::mpsc::channel::<String>();
+    let dir = args.sessions.clone();
+    let writer = tokio::task::spawn_blocking(move || {
+        let mut log = SessionLog::create(&dir)?;
+        for line in inbox {
+            log.write_line(&line);
         }
+        Ok((log.path().display().to_string(), log.error().map(str::to_string)))
+    });
+    for e in &first {
+        let _ = lines.send(event_line(e));
     }
     let mut on_event = |e: &Event| {
-        if let Ok(l) = log.as_mut() {
-            l.write(e);
-        }
+        let _ = lines.send(event_line(e));
     };
     let mut outcome = drive(&mut session, model.as_ref(), person.as_mut(), &mut on_event).await;
-    if let Err(why) = &log {
-        outcome = fail_outcome(outcome, why.clone());
-    }
+    drop(lines);
+    let log_path = match writer.await {
+        Ok(Ok((path, None))) => path,
+        // A run whose log is not whole (a full disk) is not taken as done.
+        Ok(Ok((path, Some(why)))) => {
+            outcome = fail_outcome(outcome, why);
+            path
+        }
+        Ok(Err(why)) => {
+            outcome = fail_outcome(outcome, why);
+            String::new()
+        }
+        Err(e) => {
+            outcome = fail_outcome(outcome, format!("The session log's writer failed: {e}."));
+            String::new()
+        }
+    };
     record(
         &job,
         &command,
@@ -386,7 +404,7 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
     let args = Arc::new(args);
     let limit = Arc::new(Semaphore::new(args.concurrency as usize));
     let (tx, mut rx) = mpsc::unbounded_channel::<RunRecord>();
-    for job in jobs {
+    for (i, job) in jobs.into_iter().enumerate() {
         let (model, profile, args, limit, tx) = (
             model.clone(),
             profile.clone(),
@@ -394,10 +412,18 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
             limit.clone(),
             tx.clone(),
         );
+        // The first wave starts a millisecond apart rather than all at once: the server
+        // sees a stream instead of a burst, and the replies come back spread out, so
+        // that handling one does not wait for handling the others (at 64 a burst cost
+        // several percent of the throughput). The last of 64 starts 63 ms late.
+        let first_wave = i < args.concurrency as usize;
         tokio::spawn(async move {
             let Ok(_permit) = limit.acquire_owned().await else {
                 return;
             };
+            if first_wave {
+                tokio::time::sleep(Duration::from_millis(i as u64)).await;
+            }
             let rec = run_one(job, model, profile, budget, args).await;
             let _ = tx.send(rec);
         });

@@ -260,22 +260,25 @@ impl Store {
     /// whether anything was written (not when a finished run holds the key).
     pub fn put(&self, rec: &RunRecord) -> Result<bool, String> {
         let json = serde_json::to_string(rec).map_err(|e| e.to_string())?;
+        // Prepared once per connection: preparing was a quarter of storing a run.
         self.conn
-            .execute(
+            .prepare_cached(
                 "INSERT INTO runs (scenario, experiment, strategy, trial, status, record)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6)
                  ON CONFLICT (scenario, experiment, strategy, trial) DO UPDATE
                  SET status = excluded.status, record = excluded.record, stored_at = unixepoch()
                  WHERE runs.status = 'failed'",
-                params![
+            )
+            .and_then(|mut stmt| {
+                stmt.execute(params![
                     rec.scenario,
                     rec.experiment,
                     rec.strategy,
                     rec.trial,
                     rec.status,
                     json
-                ],
-            )
+                ])
+            })
             .map(|n| n > 0)
             .map_err(|e| e.to_string())
     }

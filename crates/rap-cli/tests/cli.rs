@@ -1060,6 +1060,48 @@ fn report_json(db: &Path) -> Vec<Value> {
     serde_json::from_slice::<Vec<Value>>(&out.stdout).unwrap()
 }
 
+/// `rap run` whose sessions folder cannot be made: every run is stored as failed with the
+/// reason (the logs are written on a thread of their own, and its failure still reaches
+/// the run), and the exit code says so.
+#[tokio::test]
+async fn runs_whose_log_cannot_be_written_fail_with_the_reason() {
+    let server = content_server(0).await;
+    let dir = temp_dir("runlog");
+    let file = dir.join("a-file");
+    std::fs::write(&file, "x").unwrap();
+    let db = dir.join("results.sqlite");
+    let out = rap(
+        args(&[
+            "run",
+            &shared_scenarios(),
+            "--limit",
+            "1",
+            "--db",
+            db.to_str().unwrap(),
+            "--sessions",
+            file.join("s").to_str().unwrap(),
+            "--base-url",
+            &format!("{}/v1", server.uri()),
+            "--model",
+            "m",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let runs = report_json(&db);
+    assert!(!runs.is_empty());
+    for r in &runs {
+        assert_eq!(r["status"], "failed", "{r}");
+        let why = r["failure"].as_str().unwrap();
+        assert!(
+            why.contains("The sessions folder") && why.contains("cannot be created"),
+            "{why}"
+        );
+    }
+}
+
 #[tokio::test]
 async fn experiments_run_concurrently_store_failures_and_resume() {
     let server = content_server(0).await;

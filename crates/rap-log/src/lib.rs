@@ -11,6 +11,17 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
+/// One event as its log line (without the newline): the time it was logged in
+/// milliseconds since 1970 (`ts_ms`), then the event's fields.
+pub fn event_line(event: &Event) -> String {
+    let mut line = Map::new();
+    line.insert("ts_ms".into(), Value::from(now_ms()));
+    if let Ok(Value::Object(fields)) = serde_json::to_value(event) {
+        line.extend(fields);
+    }
+    Value::Object(line).to_string()
+}
+
 /// An open session log.
 #[derive(Debug)]
 pub struct SessionLog {
@@ -80,12 +91,16 @@ impl SessionLog {
     /// newline), so that a front-end can pass on exactly what was logged. The first
     /// failure is kept for [`Self::error`]; later events are still tried.
     pub fn write(&mut self, event: &Event) -> String {
-        let mut line = Map::new();
-        line.insert("ts_ms".into(), Value::from(now_ms()));
-        if let Ok(Value::Object(fields)) = serde_json::to_value(event) {
-            line.extend(fields);
-        }
-        let mut text = Value::Object(line).to_string();
+        let line = event_line(event);
+        self.write_line(&line);
+        line
+    }
+
+    /// Appends a line made by [`event_line`] (made where the event happened, written
+    /// here: `rap run` writes its logs on a thread of their own) and flushes it.
+    pub fn write_line(&mut self, line: &str) {
+        let mut text = String::with_capacity(line.len() + 1);
+        text.push_str(line);
         text.push('\n');
         // One write per line: a reader never sees half an event unless the disk is full.
         if let Err(e) = self
@@ -100,8 +115,6 @@ impl SessionLog {
                 )
             });
         }
-        text.pop();
-        text
     }
 
     /// The first write failure, if any.
