@@ -293,10 +293,11 @@ impl AnthropicBackend {
     fn url(&self) -> String {
         // Accept a base with or without the `/v1` part.
         let base = &self.target.base_url;
-        if base.ends_with("/v1") {
-            format!("{base}/messages")
+        let at = base.split('?').next().unwrap_or(base).trim_end_matches('/');
+        if at.ends_with("/v1") {
+            crate::http::endpoint(base, "messages")
         } else {
-            format!("{base}/v1/messages")
+            crate::http::endpoint(base, "v1/messages")
         }
     }
 

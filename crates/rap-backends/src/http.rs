@@ -110,11 +110,15 @@ impl Target {
     pub fn scrub(&self, text: &str) -> String {
         // A base URL may carry credentials of its own (user:password@, ?api-key=).
         let shown = self.shown_url();
-        let text = if shown != self.base_url {
+        let mut text = if shown != self.base_url {
             text.replace(&self.base_url, &shown)
         } else {
             text.to_string()
         };
+        // Request URLs carry the base's query after their own path.
+        if let Some(q) = query_of(&self.base_url) {
+            text = text.replace(q, "***");
+        }
         match &self.key {
             Some(k) if !k.expose().is_empty() => text.replace(k.expose(), "***"),
             _ => text,
@@ -351,6 +355,22 @@ pub fn client(timeout: Duration) -> Result<reqwest::Client, ModelError> {
         })
 }
 
+/// The URL of `path` under a base URL: the path goes before the base's query, which is
+/// kept (Azure OpenAI's `?api-version=`, a key in `?api-key=`), and a `/` at the base's
+/// end is dropped.
+pub fn endpoint(base: &str, path: &str) -> String {
+    let (at, query) = match base.find('?') {
+        Some(i) => base.split_at(i),
+        None => (base, ""),
+    };
+    format!("{}/{path}{query}", at.trim_end_matches('/'))
+}
+
+/// The query of a URL (after `?`), if it has one.
+fn query_of(url: &str) -> Option<&str> {
+    url.split_once('?').map(|(_, q)| q).filter(|q| !q.is_empty())
+}
+
 /// A URL without what it may carry that is secret: `user:password@` becomes `***@`, a
 /// query becomes `?***`.
 pub fn redact_url(url: &str) -> String {
@@ -379,7 +399,38 @@ pub fn redact_url(url: &str) -> String {
 
 #[cfg(test)]
 mod redact_tests {
-    use super::redact_url;
+    use super::{Target, endpoint, redact_url};
+
+    #[test]
+    fn endpoints_keep_the_base_query() {
+        assert_eq!(
+            endpoint("http://h:8000/v1", "chat/completions"),
+            "http://h:8000/v1/chat/completions"
+        );
+        assert_eq!(endpoint("http://h:8000/v1/", "models"), "http://h:8000/v1/models");
+        assert_eq!(
+            endpoint(
+                "https://x.openai.azure.com/openai/deployments/d?api-version=2024-10-21",
+                "chat/completions"
+            ),
+            "https://x.openai.azure.com/openai/deployments/d/chat/completions?api-version=2024-10-21"
+        );
+        assert_eq!(endpoint("http://h/v1/?k=v", "models"), "http://h/v1/models?k=v");
+    }
+
+    #[test]
+    fn a_query_is_scrubbed_from_request_urls_too() {
+        let t = Target {
+            what: "OpenAI-compatible server",
+            base_url: "https://x.azure.com/d?api-key=s3cret".into(),
+            model: "m".into(),
+            key_env: "K".into(),
+            key: None,
+        };
+        let said =
+            t.scrub("error sending request for url (https://x.azure.com/d/chat/completions?api-key=s3cret)");
+        assert!(!said.contains("s3cret"), "{said}");
+    }
 
     #[test]
     fn urls_lose_their_credentials() {

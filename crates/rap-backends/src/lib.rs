@@ -93,7 +93,7 @@ impl OpenAiBackend {
 
     /// The models the server offers (`GET /models`).
     pub async fn list_models(&self) -> Result<Vec<String>, ModelError> {
-        let url = format!("{}/models", self.target.base_url);
+        let url = http::endpoint(&self.target.base_url, "models");
         with_retries(self.cfg.retry, || async {
             let request = self.authorised(self.client.get(&url));
             match http::send(request, &self.target, self.cfg.timeout, &mut |_| {}).await? {
@@ -110,7 +110,7 @@ impl OpenAiBackend {
         prompt_text: &str,
         on_text: TextSink<'_>,
     ) -> Result<ChatResponse, Failure> {
-        let url = format!("{}/chat/completions", self.target.base_url);
+        let url = http::endpoint(&self.target.base_url, "chat/completions");
         let request = self
             .authorised(self.client.post(&url))
             .header(reqwest::header::CONTENT_TYPE, "application/json")

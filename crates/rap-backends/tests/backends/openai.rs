@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpListener;
-use wiremock::matchers::{header, method, path};
+use wiremock::matchers::{header, method, path, query_param};
 use wiremock::{Mock, MockServer, Request, Respond, ResponseTemplate};
 
 fn request() -> ChatRequest {
@@ -95,6 +95,27 @@ async fn whole_reply_sends_the_request_and_reads_usage() {
         sent["messages"][1],
         json!({"role": "user", "content": "Command: Make tea."})
     );
+}
+
+/// A base URL with a query (Azure OpenAI's `?api-version=`): the path goes before it, and
+/// the query reaches the server; a secret in it stays out of the error sentences.
+#[tokio::test]
+async fn a_base_url_query_is_kept_and_kept_out_of_errors() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .and(path("/openai/deployments/d/chat/completions"))
+        .and(query_param("api-version", "2024-10-21"))
+        .respond_with(ResponseTemplate::new(200).set_body_json(completion("a) RAP ...")))
+        .expect(1)
+        .mount(&server)
+        .await;
+    let base = format!("{}/openai/deployments/d?api-version=2024-10-21", server.uri());
+    let backend = OpenAiBackend::new(config(&base, false)).unwrap();
+    assert_eq!(backend.chat(&request()).await.unwrap().text, "a) RAP ...");
+    // A dead server at a base URL with a key in its query.
+    let dead = OpenAiBackend::new(config("http://127.0.0.1:9/v1?api-key=s3cret", false)).unwrap();
+    let e = dead.chat(&request()).await.unwrap_err();
+    assert!(!e.message.contains("s3cret"), "{}", e.message);
 }
 
 #[tokio::test]
