@@ -70,6 +70,11 @@ pub struct ModelArgs {
     /// every prompt whole, for comparison.
     #[arg(long, default_value = "on", value_parser = ["on", "off"])]
     pub prompt_cache: String,
+    /// llama.cpp's flash attention for the embedded model: off writes replies faster on
+    /// CPUs once the context is long (1.5 × at 2,560 tokens here); on needs less memory
+    /// for long contexts and large models. Replies differ slightly between the two.
+    #[arg(long, default_value = "off", value_parser = ["on", "off"])]
+    pub flash_attn: String,
 }
 
 /// The limits of a session and its world check, shared by `rap plan` and `rap run`.
@@ -261,6 +266,7 @@ impl ModelArgs {
                 }
                 cfg.ctx_size = self.ctx_size.max(512);
                 cfg.prompt_cache = self.prompt_cache == "on";
+                cfg.flash_attention = self.flash_attn == "on";
                 cfg.state_dir = cfg.prompt_cache.then(rap_local::default_state_dir);
                 if self.gguf.is_none() {
                     eprintln!("{}", rap_local::DEFAULT_MODEL_NOTE);

@@ -2038,6 +2038,7 @@ async fn ask_and_questions_per_round_decide_what_reaches_the_person() {
     for bad in [
         ["--ask", "most"],
         ["--prompt-cache", "maybe"],
+        ["--flash-attn", "maybe"],
         ["--importance", "yes"],
     ] {
         let mut a = args(&["plan", "Make tea."]);

@@ -1,7 +1,7 @@
 //! Throughput and memory of the embedded model, comparable with llama.cpp's
 //! `llama-bench -p 512 -n 128` on the same file and thread count.
 //!
-//! `cargo bench -p rap-local --bench embedded [-- --gguf FILE --threads N]`
+//! `cargo bench -p rap-local --bench embedded [-- --gguf FILE --threads N --flash-attn on]`
 
 use rap_local::{LocalBackend, LocalConfig, default_model_path};
 
@@ -32,6 +32,8 @@ fn main() {
         cfg.threads = t;
     }
     let threads = cfg.threads;
+    let flash = arg("--flash-attn").as_deref() == Some("on");
+    cfg.flash_attention = flash;
     let t = std::time::Instant::now();
     let model = match LocalBackend::load(cfg) {
         Ok(m) => m,
@@ -57,7 +59,10 @@ fn main() {
     }
     let b = best.expect("at least one repetition");
     println!("model: {}", path.display());
-    println!("threads: {threads}; load {load_s:.2} s; best of {reps}");
+    println!(
+        "threads: {threads}; flash attention {}; load {load_s:.2} s; best of {reps}",
+        if flash { "on" } else { "off" }
+    );
     println!("pp512: {:.1} tokens/s", b.prompt_tps);
     println!(
         "tg128: {:.1} tokens/s from an empty context (as llama-bench's tg128), greedy",

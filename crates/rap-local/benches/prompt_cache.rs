@@ -10,7 +10,7 @@
 //! person read; the replies, and the logits each began from, must be the same in every
 //! mode.
 //!
-//! `cargo bench -p rap-local --bench prompt_cache [-- --gguf FILE --threads N]`
+//! `cargo bench -p rap-local --bench prompt_cache [-- --gguf FILE --threads N --flash-attn on]`
 
 use rap_core::{Action, Scenario, Session, SessionConfig};
 use rap_local::{GenerationStats, LocalBackend, LocalConfig, Settle, default_model_path};
@@ -79,6 +79,7 @@ fn main() {
             cfg.threads = t;
         }
         cfg.prompt_cache = cache;
+        cfg.flash_attention = arg("--flash-attn").as_deref() == Some("on");
         LocalBackend::load(cfg).unwrap_or_else(|e| {
             eprintln!("error: {}", e.message);
             std::process::exit(1);

@@ -73,6 +73,12 @@ pub struct LocalConfig {
     /// With the prompt cache, a folder for the state of each system prompt read (a
     /// llama.cpp state file), so that a new process starts where an earlier one was.
     pub state_dir: Option<PathBuf>,
+    /// llama.cpp's flash attention (`--flash-attn`). Off by default: on this project's
+    /// CPU it writes a reply 1.5 × faster at 2,560 tokens of context (77 against 51
+    /// tokens/s), at the cost of a larger attention buffer (about 150 MiB more there for
+    /// SmolLM2); on keeps memory down for long contexts and large models. The replies
+    /// differ slightly between the two.
+    pub flash_attention: bool,
 }
 
 impl LocalConfig {
@@ -91,6 +97,7 @@ impl LocalConfig {
             },
             prompt_cache: true,
             state_dir: None,
+            flash_attention: false,
         }
     }
 }
@@ -146,56 +153,59 @@ pub fn check_gguf(path: &Path) -> Result<(), ModelError> {
 const BATCH: usize = 512;
 
 /// The fewest tokens a prompt batch holds wherever the prompt allows. llama.cpp computes
-/// a batch of one token (as when writing a reply), and with flash attention a batch of
-/// fewer than 64, along other kernel paths than larger batches, with slightly different
-/// numbers; a batch of 64 to 512 gives a position the same bits whatever else the batch
-/// holds and wherever it starts (measured on the default model, flash attention on and
-/// off). So every prompt, with the cache or without, is decoded in batches of at least
-/// this many tokens, and a reply's entries are made again in such batches before the
-/// next prompt reuses them: the cache then changes no reply.
-const MIN_BATCH: usize = 64;
+/// a batch of one token (as when writing a reply) along other kernel paths than a larger
+/// batch, with slightly different numbers; so does flash attention a batch of fewer than
+/// 64, and some matrix kernels one of fewer than 2, 4, 8 or 16 (llamafile's sgemm, the
+/// K-quant tiles). Above that a position gets the same bits whatever else its batch
+/// holds and wherever it starts (measured on the default model). So every prompt, with
+/// the cache or without, is decoded in batches of at least this many tokens, and a
+/// reply's own entries are made again in such batches before they are reused: the cache
+/// then changes no reply.
+fn min_batch(flash_attention: bool) -> usize {
+    if flash_attention { 64 } else { 32 }
+}
 
 /// The batches of a settle: smaller than a prompt's, so that a request that comes
 /// meanwhile waits less (about a second on this project's machine), large enough to
 /// decode near a prompt's speed.
-const SETTLE_BATCH: usize = 4 * MIN_BATCH;
+const SETTLE_BATCH: usize = 256;
 
 /// How long the model waits after a reply before it settles it: a program that answers
 /// (a simulated person, the world check's repair) sends its next request sooner, and
 /// that request decodes the reply itself; a person takes longer.
 const SETTLE_AFTER: Duration = Duration::from_millis(50);
 
-/// The next batch of `left` tokens still to decode, at most `max` (at least
-/// `2 * MIN_BATCH`): the whole rest if it fits, else `max`, less what the last batch
-/// would lack of `MIN_BATCH`.
-fn next_batch(left: usize, max: usize) -> usize {
+/// The next batch of `left` tokens still to decode, at most `max` (at least `2 * min`):
+/// the whole rest if it fits, else `max`, less what the last batch would lack of `min`.
+fn next_batch(left: usize, max: usize, min: usize) -> usize {
     if left <= max {
         left
-    } else if left - max < MIN_BATCH {
-        left - MIN_BATCH
+    } else if left - max < min {
+        left - min
     } else {
         max
     }
 }
 
 /// Where decoding a prompt of `len` tokens starts when the context holds the first
-/// `held` of them: at least `MIN_BATCH` tokens are decoded (all of a shorter prompt).
-fn decode_start(held: usize, len: usize) -> usize {
-    held.min(len.saturating_sub(MIN_BATCH))
+/// `held` of them: at least `min` tokens are decoded (all of a shorter prompt).
+fn decode_start(held: usize, len: usize, min: usize) -> usize {
+    held.min(len.saturating_sub(min))
 }
 
-/// Feeds `tokens[from..]` to the context in batches of `MIN_BATCH..=BATCH` tokens at
-/// their positions (the context already holds `tokens[..from]`, and `from` came from
+/// Feeds `tokens[from..]` to the context in batches of `min..=BATCH` tokens at their
+/// positions (the context already holds `tokens[..from]`, and `from` came from
 /// [`decode_start`]); logits only for the last token.
 fn decode_prompt(
     ctx: &mut LlamaContext<'_>,
     batch: &mut LlamaBatch,
     tokens: &[LlamaToken],
     from: usize,
+    min: usize,
 ) -> Result<(), ModelError> {
     let mut at = from;
     while at < tokens.len() {
-        let n = next_batch(tokens.len() - at, BATCH);
+        let n = next_batch(tokens.len() - at, BATCH, min);
         decode_batch(ctx, batch, &tokens[at..at + n], at, at + n == tokens.len())?;
         at += n;
     }
@@ -242,7 +252,7 @@ struct Loaded {
 }
 
 /// The context kept between requests: its KV cache holds `tokens` at positions
-/// `0..tokens.len()`, each made in a batch of at least `MIN_BATCH` (or with all of a
+/// `0..tokens.len()`, each made in a batch of at least `min` (see [`min_batch`]; or with all of a
 /// shorter prompt). A reply's entries, made one at a time as it was written, are never
 /// kept. After a reply `tokens` is the start of `next`, the next prompt of the chat as far
 /// as it is known (this prompt and the reply, as the next request renders them), which
@@ -251,6 +261,7 @@ struct Cached<'m> {
     ctx: LlamaContext<'m>,
     tokens: Vec<LlamaToken>,
     next: Vec<LlamaToken>,
+    min: usize,
 }
 
 impl Cached<'_> {
@@ -261,7 +272,7 @@ impl Cached<'_> {
         if at >= self.next.len() {
             return Ok(0);
         }
-        let n = next_batch(self.next.len() - at, SETTLE_BATCH);
+        let n = next_batch(self.next.len() - at, SETTLE_BATCH, self.min);
         decode_batch(&mut self.ctx, batch, &self.next[at..at + n], at, false)?;
         self.tokens.extend_from_slice(&self.next[at..at + n]);
         Ok(n)
@@ -294,7 +305,8 @@ pub struct GenerationStats {
     /// Tokens in the prompt.
     pub prompt_tokens: usize,
     /// Prompt tokens decoded: all of them without the prompt cache, else those after the
-    /// prefix the kept context already held, and at least a batch of `MIN_BATCH` (64).
+    /// prefix the kept context already held, and at least a batch of 32 (64 with flash
+    /// attention).
     pub decoded_tokens: usize,
     /// Prompt tokens the kept context did not hold: the least a request could decode.
     pub new_tokens: usize,
@@ -543,7 +555,10 @@ fn new_context<'m>(
         .with_n_ctx(NonZeroU32::new(n_ctx))
         .with_n_batch(BATCH as u32)
         .with_n_threads(threads)
-        .with_n_threads_batch(threads);
+        .with_n_threads_batch(threads)
+        // llama.h's LLAMA_FLASH_ATTN_TYPE_ENABLED (1) and _DISABLED (0): llama-cpp-2
+        // takes the plain integer and does not re-export the constants.
+        .with_flash_attention_policy(i32::from(cfg.flash_attention));
     model.new_context(llama_backend()?, params).map_err(|e| {
         fatal(format!(
             "The embedded model could not make a context of {n_ctx} tokens: {e}."
@@ -575,8 +590,8 @@ fn generate_in<'m>(
         return Err(fatal("The prompt is empty.".into()));
     }
     // Reuse the kept context where it holds a prefix of this prompt: drop what follows
-    // and decode only the rest, at least `MIN_BATCH` tokens of it, so that every position
-    // is computed as without the cache (see `MIN_BATCH`). The last reply's entries are
+    // and decode only the rest, at least `min` tokens of it, so that every position is
+    // computed as without the cache (see `min_batch`). The last reply's entries are
     // reused only once settled; where the cache cannot be cut (a model whose memory
     // cannot drop a tail), it starts afresh. A new context may start from the state file
     // of this request's system prompt.
@@ -606,16 +621,17 @@ fn generate_in<'m>(
         }
     };
     let mut shared = common_prefix(&held, &tokens);
-    let mut keep = decode_start(shared, tokens.len());
+    let min = min_batch(cfg.flash_attention);
+    let mut keep = decode_start(shared, tokens.len(), min);
     if !cut(&mut ctx, keep) {
         (keep, shared) = (0, 0);
     }
 
     // No state file yet for this system prompt: decode up to its end and save it, then
-    // go on; its batches too hold at least `MIN_BATCH` tokens.
+    // go on; its batches too hold at least `min` tokens.
     let save = state.filter(|(path, prefix)| *prefix > keep && !path.exists());
     if let Some((_, prefix)) = &save {
-        let from = decode_start(keep, *prefix);
+        let from = decode_start(keep, *prefix, min);
         if from < keep {
             if cut(&mut ctx, from) {
                 keep = from;
@@ -627,7 +643,7 @@ fn generate_in<'m>(
     let reused = keep;
     let mut batch = LlamaBatch::new(BATCH, 1);
     if let Some((path, prefix)) = save {
-        decode_prompt(&mut ctx, &mut batch, &tokens[..prefix], keep)?;
+        decode_prompt(&mut ctx, &mut batch, &tokens[..prefix], keep, min)?;
         keep = prefix;
         let tmp = path.with_extension(format!("tmp{}", std::process::id()));
         let saved = std::fs::create_dir_all(path.parent().unwrap_or(Path::new("."))).is_ok()
@@ -640,7 +656,7 @@ fn generate_in<'m>(
             let _ = std::fs::remove_file(&tmp);
         }
     }
-    decode_prompt(&mut ctx, &mut batch, &tokens, keep)?;
+    decode_prompt(&mut ctx, &mut batch, &tokens, keep, min)?;
     let logits_fingerprint = {
         use std::hash::{Hash, Hasher};
         let mut h = std::hash::DefaultHasher::new();
@@ -705,11 +721,16 @@ fn generate_in<'m>(
         let start = if next.is_empty() {
             tokens.len()
         } else {
-            decode_start(common_prefix(&tokens, &next), next.len())
+            decode_start(common_prefix(&tokens, &next), next.len(), min)
         };
         if cut(&mut ctx, start) {
             tokens.truncate(start);
-            *cache = Some(Cached { ctx, tokens, next });
+            *cache = Some(Cached {
+                ctx,
+                tokens,
+                next,
+                min,
+            });
         }
     }
     Ok((
@@ -749,7 +770,7 @@ fn prune_states(dir: &Path, keep: usize) {
 
 /// The state file for a request's system prompt and how many of the prompt's tokens it
 /// holds: the part of the prompt the system message alone renders to, less what the rest
-/// needs to fill a batch of `MIN_BATCH`. Named by the model file (name, size, time), the context size and those
+/// needs to fill a batch (see [`min_batch`]). Named by the model file (name, size, time), the context size and those
 /// tokens, so that a file is only ever loaded for what it holds.
 fn system_state(
     cfg: &LocalConfig,
@@ -766,7 +787,11 @@ fn system_state(
     };
     let rendered = render_prompt(loaded, &alone).ok()?;
     let sys_tokens = loaded.model.vocab().tokenize(rendered.as_bytes(), true, true);
-    let prefix = decode_start(common_prefix(&sys_tokens, tokens), tokens.len());
+    let prefix = decode_start(
+        common_prefix(&sys_tokens, tokens),
+        tokens.len(),
+        min_batch(cfg.flash_attention),
+    );
     if prefix == 0 {
         return None;
     }
@@ -785,9 +810,10 @@ fn system_state(
         .file_stem()
         .map_or_else(|| "model".into(), |f| f.to_string_lossy().to_string());
     let file = format!(
-        "{name}-{}-{mtime}-ctx{}-{:016x}.state",
+        "{name}-{}-{mtime}-ctx{}{}-{:016x}.state",
         meta.len(),
         cfg.ctx_size,
+        if cfg.flash_attention { "-fa" } else { "" },
         h.finish()
     );
     Some((dir.join(file), prefix))
@@ -826,7 +852,8 @@ fn speed_in(cfg: &LocalConfig, loaded: &Loaded, n_prompt: usize, n_gen: usize) -
 
     let mut ctx = new_context(cfg, model, n_ctx)?;
     let t = Instant::now();
-    decode_prompt(&mut ctx, &mut batch, &tokens, 0)?;
+    let min = min_batch(cfg.flash_attention);
+    decode_prompt(&mut ctx, &mut batch, &tokens, 0, min)?;
     let prompt_tps = tokens.len() as f64 / t.elapsed().as_secs_f64();
     let gen_tps = timed_generation(
         &mut ctx,
@@ -838,12 +865,12 @@ fn speed_in(cfg: &LocalConfig, loaded: &Loaded, n_prompt: usize, n_gen: usize) -
 
     // From an empty context, as llama-bench's tg test.
     let mut ctx = new_context(cfg, model, n_ctx)?;
-    decode_prompt(&mut ctx, &mut batch, &tokens[..1], 0)?;
+    decode_prompt(&mut ctx, &mut batch, &tokens[..1], 0, min)?;
     let empty_gen_tps = timed_generation(&mut ctx, &mut batch, &mut LlamaSampler::greedy(), 1, n_gen)?;
 
     // Again from the same prompt, with a reply schema loose enough not to end early.
     let mut ctx = new_context(cfg, model, n_ctx)?;
-    decode_prompt(&mut ctx, &mut batch, &tokens, 0)?;
+    decode_prompt(&mut ctx, &mut batch, &tokens, 0, min)?;
     let bounds = ReplyBounds {
         max_steps: 64,
         max_questions: 8,
@@ -942,15 +969,24 @@ fn constrained_sampler(
 
 impl Model for LocalBackend {
     fn describe(&self) -> String {
-        format!("embedded '{}' ({} threads)", self.name, self.cfg.threads)
+        let flash = if self.cfg.flash_attention {
+            ", flash attention"
+        } else {
+            ""
+        };
+        format!("embedded '{}' ({} threads{flash})", self.name, self.cfg.threads)
     }
 
     fn results_key(&self) -> String {
         // Threads change the speed, not the (greedy) reply; the context size and the
         // reply bounds do change what fits, so they count.
+        // Flash attention changes the numbers, and with them the replies.
         format!(
-            "embedded '{}' (ctx {}, bounds {:?})",
-            self.name, self.cfg.ctx_size, self.cfg.bounds
+            "embedded '{}' (ctx {}, bounds {:?}, flash attention {})",
+            self.name,
+            self.cfg.ctx_size,
+            self.cfg.bounds,
+            if self.cfg.flash_attention { "on" } else { "off" }
         )
     }
 
@@ -993,17 +1029,17 @@ impl Model for LocalBackend {
 #[cfg(test)]
 mod tests {
     use super::{
-        BATCH, MIN_BATCH, SETTLE_BATCH, common_prefix, decode_start, guarded, next_batch, prune_states,
+        BATCH, SETTLE_BATCH, common_prefix, decode_start, guarded, min_batch, next_batch, prune_states,
         thread_count,
     };
     use llama_cpp_2::token::LlamaToken;
 
     /// The batches a run of `n` tokens is cut into.
-    fn batches(n: usize, max: usize) -> Vec<usize> {
+    fn batches(n: usize, max: usize, min: usize) -> Vec<usize> {
         let mut out = Vec::new();
         let mut left = n;
         while left > 0 {
-            let b = next_batch(left, max);
+            let b = next_batch(left, max, min);
             out.push(b);
             left -= b;
         }
@@ -1012,30 +1048,30 @@ mod tests {
 
     #[test]
     fn every_batch_holds_at_least_the_minimum() {
-        assert_eq!(batches(1030, BATCH), [512, 454, 64]);
-        assert_eq!(batches(1024, BATCH), [512, 512]);
-        assert_eq!(batches(600, BATCH), [512, 88]);
-        assert_eq!(batches(40, BATCH), [40], "a short prompt is one batch");
-        assert_eq!(batches(257, SETTLE_BATCH), [193, 64]);
-        for max in [BATCH, SETTLE_BATCH] {
-            for n in MIN_BATCH..3000 {
-                let b = batches(n, max);
-                assert_eq!(b.iter().sum::<usize>(), n);
-                assert!(b.iter().all(|&x| (MIN_BATCH..=max).contains(&x)), "{n}: {b:?}");
+        assert_eq!(batches(1030, BATCH, 64), [512, 454, 64]);
+        assert_eq!(batches(1030, BATCH, 32), [512, 486, 32]);
+        assert_eq!(batches(1024, BATCH, 64), [512, 512]);
+        assert_eq!(batches(600, BATCH, 64), [512, 88]);
+        assert_eq!(batches(40, BATCH, 64), [40], "a short prompt is one batch");
+        assert_eq!(batches(257, SETTLE_BATCH, 64), [193, 64]);
+        for min in [min_batch(false), min_batch(true)] {
+            for max in [BATCH, SETTLE_BATCH] {
+                for n in min..3000 {
+                    let b = batches(n, max, min);
+                    assert_eq!(b.iter().sum::<usize>(), n);
+                    assert!(b.iter().all(|&x| (min..=max).contains(&x)), "{n}: {b:?}");
+                }
             }
         }
     }
 
     #[test]
     fn a_cached_prompt_still_decodes_a_whole_batch() {
-        assert_eq!(decode_start(1000, 3000), 1000);
-        assert_eq!(decode_start(2990, 3000), 3000 - MIN_BATCH);
-        assert_eq!(
-            decode_start(3000, 3000),
-            3000 - MIN_BATCH,
-            "the same prompt again"
-        );
-        assert_eq!(decode_start(30, 40), 0, "all of a short prompt");
+        assert_eq!(decode_start(1000, 3000, 64), 1000);
+        assert_eq!(decode_start(2990, 3000, 64), 3000 - 64);
+        assert_eq!(decode_start(2990, 3000, 32), 3000 - 32);
+        assert_eq!(decode_start(3000, 3000, 64), 3000 - 64, "the same prompt again");
+        assert_eq!(decode_start(30, 40, 64), 0, "all of a short prompt");
     }
 
     #[test]

@@ -121,6 +121,16 @@ fn threads_do_not_change_the_results_key() {
         a.results_key(),
         "the context counts"
     );
+    let mut flash = LocalConfig::new(&path);
+    flash.threads = 1;
+    flash.flash_attention = true;
+    let flash = LocalBackend::load(flash).unwrap();
+    assert_ne!(flash.results_key(), a.results_key(), "flash attention counts");
+    assert!(
+        flash.describe().contains("flash attention"),
+        "{}",
+        flash.describe()
+    );
 }
 
 /// Runs one detection of `scripts/detect.sh` (sourced) in bash.
@@ -338,11 +348,23 @@ fn the_setup_script_checks_the_same_hash() {
 /// The prompt cache: the second request of a chat decodes only what follows the part of
 /// the first it shares; the third, which holds the second's reply, decodes only its new
 /// message once the reply is settled (a person slower than the settle), and the reply
-/// again when it comes at once. Greedy replies are the same in every case as without the
-/// cache.
+/// again when it comes at once. Greedy replies, and the logits they start from, are the
+/// same in every case as without the cache, with flash attention off (the default) and on
+/// (whose batches hold at least 64 tokens rather than 32).
 #[test]
 fn the_prompt_cache_decodes_less_and_changes_no_reply() {
     let _one = GENERATING.blocking_lock();
+    let mut first_logits = Vec::new();
+    for (flash, floor) in [(false, 32), (true, 64)] {
+        first_logits.push(prompt_cache_in_one_mode(flash, floor));
+    }
+    // The setting reaches llama.cpp: the two compute other numbers.
+    assert_ne!(first_logits[0], first_logits[1]);
+}
+
+/// Runs the three requests in one flash-attention mode; returns the bits of the logits
+/// the first reply began from.
+fn prompt_cache_in_one_mode(flash: bool, floor: usize) -> u64 {
     let path = default_model_path();
     // The compact strategy's first request, then the same with a longer system prompt
     // that starts as the first's, then that chat with its real reply and an answer.
@@ -372,6 +394,7 @@ fn the_prompt_cache_decodes_less_and_changes_no_reply() {
     for (cache, waits) in [(false, false), (true, false), (true, true)] {
         let mut cfg = LocalConfig::new(&path);
         cfg.prompt_cache = cache;
+        cfg.flash_attention = flash;
         let m = LocalBackend::load(cfg).unwrap();
         let mut texts: Vec<String> = Vec::new();
         let mut decoded = Vec::new();
@@ -410,11 +433,11 @@ fn the_prompt_cache_decodes_less_and_changes_no_reply() {
         let (p2, d2, _) = decoded[1];
         assert!(d2 < p2 - 500, "the second shares the first's start: {decoded:?}");
     }
-    // After the settle: only the new message (less than a batch, so a batch of 64).
+    // After the settle: only the new message (less than a batch, so one batch).
     let settle = runs[2].2[1];
     let waited = runs[2].1[2].1;
-    assert_eq!(waited, 64, "{:?}", runs[2]);
-    assert!(runs[2].4[2] < 64, "what was new: {:?}", runs[2].4);
+    assert_eq!(waited, floor, "{:?}", runs[2]);
+    assert!(runs[2].4[2] < floor, "what was new: {:?}", runs[2].4);
     assert!(
         settle.tokens >= 100,
         "the reply, read as the next prompt reads it: {settle:?}"
@@ -422,10 +445,11 @@ fn the_prompt_cache_decodes_less_and_changes_no_reply() {
     // At once: the third decodes the reply itself, with the new message.
     let at_once = runs[1].1[2].1;
     assert!(
-        at_once > settle.tokens && at_once <= settle.tokens + 64,
+        at_once > settle.tokens && at_once <= settle.tokens + floor,
         "{:?}",
         runs[1]
     );
+    runs[0].3[0]
 }
 
 /// The state file: a second "process" (a new backend on the same folder) starts from the
