@@ -252,8 +252,8 @@ struct Loaded {
 }
 
 /// The context kept between requests: its KV cache holds `tokens` at positions
-/// `0..tokens.len()`, each made in a batch of at least `min` (see [`min_batch`]; or with all of a
-/// shorter prompt). A reply's entries, made one at a time as it was written, are never
+/// `0..tokens.len()`, each made in a batch of at least `min` (see [`min_batch`]), or with
+/// all of a shorter prompt. A reply's entries, made one at a time as it was written, are never
 /// kept. After a reply `tokens` is the start of `next`, the next prompt of the chat as far
 /// as it is known (this prompt and the reply, as the next request renders them), which
 /// the settle goes on decoding.
@@ -334,11 +334,12 @@ enum Job {
     Settled(mpsc::Sender<Settle>),
 }
 
-/// What making the last reply's entries again as a prompt took (see [`LocalBackend::settled`]).
+/// What the settle after the last reply took: decoding the chat's next prompt as far as
+/// it is known (see [`LocalBackend::settled`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Settle {
-    /// Tokens decoded: the reply's, and the prompt's tail that a short reply needs to
-    /// fill a batch.
+    /// Tokens decoded: the reply as the next prompt holds it, and the prompt's tail that
+    /// the next prompt does not share or a short reply needs to fill a batch.
     pub tokens: usize,
     /// The time it took, from the end of the reply (the wait before it included).
     pub time: Duration,
@@ -440,8 +441,8 @@ impl LocalBackend {
     }
 
     /// Waits until the model has settled its last reply, and says what that took. After
-    /// a reply the model's thread, while no request comes, decodes the reply again as a
-    /// prompt would (while a person reads the questions), so that the next round, whose
+    /// a reply the model's thread, while no request comes, decodes the reply as the next
+    /// prompt will hold it (while a person reads the questions), so that the next round, whose
     /// prompt holds that reply, decodes only what is new; a request that comes first
     /// stops it, and decodes the rest itself. Benchmarks call this to stand for a person
     /// slower than the settle.
@@ -511,7 +512,7 @@ fn next_job(inbox: &mpsc::Receiver<Job>, cache: &mut Option<Cached<'_>>, last: &
     loop {
         match inbox.try_recv() {
             Ok(Job::Settled(tx)) => waiting.push(tx),
-            // Met again by the next `next_job`, after the request.
+            // A request stops the settle; what it settled stays in the cache.
             Ok(job) => {
                 for tx in waiting {
                     let _ = tx.send(*last);
