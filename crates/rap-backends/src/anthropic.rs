@@ -360,10 +360,6 @@ impl Model for AnthropicBackend {
         true
     }
 
-    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        self.chat_streaming(request, &|_| {})
-    }
-
     fn chat_streaming<'a>(
         &'a self,
         request: &'a ChatRequest,

@@ -160,10 +160,6 @@ impl Model for OpenAiBackend {
         true
     }
 
-    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        self.chat_streaming(request, &|_| {})
-    }
-
     fn chat_streaming<'a>(
         &'a self,
         request: &'a ChatRequest,

@@ -101,10 +101,6 @@ impl Model for Pool {
         self.members.iter().all(|m| m.model.supports_json_schema())
     }
 
-    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        self.chat_streaming(request, &|_| {})
-    }
-
     fn chat_streaming<'a>(
         &'a self,
         request: &'a ChatRequest,

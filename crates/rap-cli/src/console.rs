@@ -156,9 +156,11 @@ impl<M: std::ops::Deref<Target = dyn rap_core::Model> + Send + Sync> rap_core::M
         self.inner.supports_json_schema()
     }
 
-    fn chat<'a>(
+    /// The pieces are counted on the line; the caller's sink gets the whole text at the end.
+    fn chat_streaming<'a>(
         &'a self,
         request: &'a rap_core::ChatRequest,
+        whole: rap_core::TextSink<'a>,
     ) -> rap_core::BoxFuture<'a, Result<rap_core::ChatResponse, rap_core::ModelError>> {
         Box::pin(async move {
             use std::sync::atomic::{AtomicUsize, Ordering};
@@ -174,6 +176,9 @@ impl<M: std::ops::Deref<Target = dyn rap_core::Model> + Send + Sync> rap_core::M
             let reply = self.inner.chat_streaming(request, &on_text).await;
             if chars.load(Ordering::Relaxed) >= 40 {
                 eprint!("\r\x1b[K");
+            }
+            if let Ok(r) = &reply {
+                whole(&r.text);
             }
             reply
         })

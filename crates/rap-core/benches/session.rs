@@ -8,8 +8,8 @@
 //! `cargo bench -p rap-core --bench session`
 
 use rap_core::{
-    BoxFuture, ChatRequest, ChatResponse, Event, Model, ModelError, Scenario, Session, SessionConfig, Usage,
-    drive,
+    BoxFuture, ChatRequest, ChatResponse, Event, Model, ModelError, Scenario, Session, SessionConfig,
+    TextSink, Usage, drive,
 };
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
@@ -26,10 +26,15 @@ impl Model for Instant2 {
     fn supports_json_schema(&self) -> bool {
         false
     }
-    fn chat<'a>(&'a self, _: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+    fn chat_streaming<'a>(
+        &'a self,
+        _: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
         let i = self.n.fetch_add(1, Ordering::Relaxed) % 2;
         let text = self.replies[i].clone();
         Box::pin(async move {
+            on_text(&text);
             Ok(ChatResponse {
                 text,
                 usage: Usage::default(),

@@ -130,22 +130,20 @@ pub trait Model: Send + Sync {
     /// Whether the backend can force a reply to match a JSON schema.
     fn supports_json_schema(&self) -> bool;
 
-    /// Sends one request and returns the whole reply.
-    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>>;
-
-    /// [`Self::chat`], calling `on_text` with each piece of the reply as the model writes
-    /// it, so that a front-end can show it forming (after a retry the pieces start
-    /// again). Backends that cannot stream give the whole text once, at the end.
+    /// Sends one request and returns the whole reply, calling `on_text` with each piece
+    /// of it as the model writes it, so that a front-end can show it forming (after a
+    /// retry the pieces start again). Backends that cannot stream give the whole text
+    /// once, at the end.
     fn chat_streaming<'a>(
         &'a self,
         request: &'a ChatRequest,
         on_text: TextSink<'a>,
-    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        Box::pin(async move {
-            let reply = self.chat(request).await?;
-            on_text(&reply.text);
-            Ok(reply)
-        })
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>>;
+
+    /// Sends one request and returns the whole reply: [`Self::chat_streaming`] with no one
+    /// watching the pieces.
+    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        self.chat_streaming(request, &|_| {})
     }
 }
 

@@ -1164,16 +1164,22 @@ impl Model for ScriptedModel {
     fn supports_json_schema(&self) -> bool {
         false
     }
-    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
         self.seen.lock().unwrap().push(request.clone());
         let next = self.replies.lock().unwrap().pop_front();
         Box::pin(async move {
-            next.map(|t| reply(&t)).ok_or(ModelError {
+            let r = next.map(|t| reply(&t)).ok_or(ModelError {
                 message: "script ended".into(),
                 status: None,
                 body: None,
                 retryable: false,
-            })
+            })?;
+            on_text(&r.text);
+            Ok(r)
         })
     }
 }

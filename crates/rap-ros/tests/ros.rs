@@ -4,7 +4,7 @@
 
 use futures_util::{SinkExt, StreamExt};
 use rap_core::{
-    BoxFuture, ChatRequest, ChatResponse, Model, ModelError, Outcome, Role, SessionConfig, Usage,
+    BoxFuture, ChatRequest, ChatResponse, Model, ModelError, Outcome, Role, SessionConfig, TextSink, Usage,
 };
 use rap_ros::{BridgeConfig, Topics};
 use serde_json::{Value, json};
@@ -52,15 +52,21 @@ impl Model for Scripted {
     fn supports_json_schema(&self) -> bool {
         false
     }
-    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
         Box::pin(async move {
             let n = request
                 .messages
                 .iter()
                 .filter(|m| m.role == Role::Assistant)
                 .count();
+            let text = if n == 0 { ROUND1 } else { ROUND2 };
+            on_text(text);
             Ok(ChatResponse {
-                text: if n == 0 { ROUND1 } else { ROUND2 }.into(),
+                text: text.into(),
                 usage: Usage::default(),
                 usage_estimated: false,
                 finish_reason: Some("stop".into()),

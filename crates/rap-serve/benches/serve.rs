@@ -31,9 +31,6 @@ impl Model for Fake {
     fn supports_json_schema(&self) -> bool {
         false
     }
-    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        self.chat_streaming(request, &|_| {})
-    }
     fn chat_streaming<'a>(
         &'a self,
         _request: &'a ChatRequest,

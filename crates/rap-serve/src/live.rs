@@ -6,7 +6,7 @@
 use rap_core::reply::question_index;
 use rap_core::{
     Ask, BoxFuture, ChatRequest, ChatResponse, Event, FinishReason, Model, ModelError, Outcome, Person, Plan,
-    Question, Review, ReviewError, Session, SessionConfig, diff_plans, drive,
+    Question, Review, ReviewError, Session, SessionConfig, TextSink, diff_plans, drive,
 };
 use rap_log::{SessionLog, read_log};
 use serde::Serialize;
@@ -734,10 +734,17 @@ impl Model for Streamed<'_> {
         self.inner.supports_json_schema()
     }
 
-    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+    /// The pieces go to the watchers; the caller's sink gets the whole text at the end.
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
         Box::pin(async move {
             let sink = |text: &str| self.live.delta(text);
-            self.inner.chat_streaming(request, &sink).await
+            let reply = self.inner.chat_streaming(request, &sink).await?;
+            on_text(&reply.text);
+            Ok(reply)
         })
     }
 }

@@ -73,10 +73,6 @@ impl Model for Scripted {
         false
     }
 
-    fn chat<'a>(&'a self, request: &'a ChatRequest) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        self.chat_streaming(request, &|_| {})
-    }
-
     fn chat_streaming<'a>(
         &'a self,
         request: &'a ChatRequest,
