@@ -161,9 +161,11 @@ const NOT_THINGS: &[&str] = &[
 
 /// The fact a question asks for.
 pub fn fact_of(question: &str) -> Fact {
-    let aspects = question_aspects(question);
-    let mut things: Vec<String> = Vec::new();
+    // What is in parentheses is an aside (a confirmation's "Last time you said ..."),
+    // not what is asked.
     let base = strip_parens(question).to_lowercase();
+    let aspects = question_aspects(&base);
+    let mut things: Vec<String> = Vec::new();
     for w in base.split(|c: char| !c.is_alphabetic()).filter(|w| !w.is_empty()) {
         if NOT_THINGS.contains(&w) {
             continue;

@@ -8,6 +8,7 @@ pub mod check;
 pub mod eval_tasks;
 pub mod facts;
 pub mod json_repair;
+pub mod memory;
 pub mod model;
 pub mod model_person;
 pub mod person;

@@ -201,6 +201,28 @@ pub fn command_message(command: &str) -> ChatMessage {
     ChatMessage::new(Role::User, format!("Command: {}", command.trim()))
 }
 
+/// The heading of what the household's memory tells the model.
+const TOLD_BEFORE: &str = "What MASTER has told before, in earlier sessions (use it; do not ask it again; \
+an item marked \"to confirm\" may have changed: if the plan depends on it, ask MASTER whether it still holds):";
+
+/// The first user message with what MASTER has told before, when anything is.
+pub fn first_message(command: &str, told_before: &[String]) -> ChatMessage {
+    let mut text = format!("Command: {}", command.trim());
+    if !told_before.is_empty() {
+        text.push_str(&format!("\n\n{TOLD_BEFORE}\n"));
+        for line in told_before {
+            text.push_str(&format!("- {line}\n"));
+        }
+    }
+    ChatMessage::new(Role::User, text.trim_end().to_string())
+}
+
+/// One remembered fact as the model reads it.
+pub fn told_line(m: &crate::memory::Remembered) -> String {
+    let confirm = if m.trusted() { "" } else { " (to confirm)" };
+    format!("{} -> {}{confirm}", m.question.trim(), m.answer.trim())
+}
+
 /// One answer of the person to one question, for building the next message.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct QA {
@@ -212,6 +234,12 @@ pub struct QA {
     /// is told so.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub from_check: bool,
+    /// The remembered fact the question asked the person to confirm, when it did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirms: Option<i64>,
+    /// Whether the answer came from the household's memory, not from the person now.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub remembered: bool,
 }
 
 /// The text a declined question is passed on with, so the model decides by itself.
@@ -226,17 +254,25 @@ pub struct RoundNotes {
     pub not_asked: Vec<(String, String)>,
     /// What the world check finds missing, one line a fact.
     pub unstated: Vec<String>,
+    /// Remembered facts told now: what MASTER said in earlier sessions, one line each.
+    pub told_before: Vec<String>,
 }
 
 impl RoundNotes {
     /// Whether there is nothing to tell.
     pub fn is_empty(&self) -> bool {
-        self.not_asked.is_empty() && self.unstated.is_empty()
+        self.not_asked.is_empty() && self.unstated.is_empty() && self.told_before.is_empty()
     }
 
     /// The notes as text, empty when there are none.
     pub fn text(&self) -> String {
         let mut text = String::new();
+        if !self.told_before.is_empty() {
+            text.push_str(&format!("\n{TOLD_BEFORE}\n"));
+            for line in &self.told_before {
+                text.push_str(&format!("- {line}\n"));
+            }
+        }
         if !self.not_asked.is_empty() {
             text.push_str("\nYour questions not put to MASTER:\n");
             for (q, why) in &self.not_asked {
@@ -268,6 +304,8 @@ pub fn answers_message(answers: &[QA], notes: &RoundNotes) -> ChatMessage {
         let a = qa.answer.as_deref().unwrap_or(REFUSAL_TEXT);
         let who = if qa.from_check {
             " (asked by the world check, not by you)"
+        } else if qa.remembered {
+            " (answered from what MASTER told before)"
         } else {
             ""
         };
@@ -347,6 +385,8 @@ pub fn compact_state_message(
         for qa in ledger {
             let who = if qa.from_check {
                 " (the world check asked)"
+            } else if qa.remembered {
+                " (told before)"
             } else {
                 ""
             };

@@ -39,6 +39,10 @@ pub struct Question {
     /// Whether the world check asked it (a fact the plan assumed), not the model.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub from_check: bool,
+    /// The remembered fact it asks the person to confirm, when it does (the household's
+    /// memory holds an answer that is old or was changed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirms: Option<i64>,
 }
 
 /// The position of the question with this id among the questions asked, or the sentence
@@ -218,6 +222,7 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                         .map(text_of)
                         .filter(|s| !s.is_empty()),
                     from_check: false,
+                    confirms: None,
                 },
                 other => Question {
                     id: String::new(),
@@ -225,6 +230,7 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                     importance: None,
                     reason: None,
                     from_check: false,
+                    confirms: None,
                 },
             };
             if !q.text.trim().is_empty() && !is_none(&q.text) && !is_remark(&q.text) {
@@ -580,6 +586,7 @@ fn split_questions(text: &str) -> Vec<Question> {
                 importance,
                 reason: None,
                 from_check: false,
+                confirms: None,
             }
         })
         .filter(|q| !q.text.is_empty())

@@ -7,6 +7,7 @@
 
 use crate::check::{Finding, FindingKind, Known, check};
 use crate::facts::{Fact, fact_of, fact_of_finding};
+use crate::memory::{Memory, Recall};
 use crate::model::{ChatMessage, ChatRequest, ChatResponse, ModelError, ReplyFormat, Role, Usage};
 use crate::plan::Plan;
 use crate::profile::RobotProfile;
@@ -110,6 +111,10 @@ pub struct SessionConfig {
     /// so that `Budget::ask` can leave preferences to the model. Off in
     /// [`SessionConfig::new`] (the paper's prompt); `compact` always asks for it.
     pub paper_importance: bool,
+    /// What the household has told before (empty: no memory). The facts that concern the
+    /// command, the scene and the plans are told to the model; a question a trusted fact
+    /// answers is answered from it; one to confirm is asked as a confirmation.
+    pub memory: Memory,
 }
 
 impl SessionConfig {
@@ -128,6 +133,7 @@ impl SessionConfig {
             check_asks: false,
             safety_judge: false,
             paper_importance: false,
+            memory: Memory::default(),
         }
     }
 }
@@ -191,6 +197,9 @@ pub struct AskedQuestion {
     /// Whether the world check asked it rather than the model.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub from_check: bool,
+    /// The remembered fact it asked the person to confirm, when it did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confirms: Option<i64>,
     /// The answer, or `None` when the person declined.
     pub answer: Option<String>,
 }
@@ -238,6 +247,9 @@ pub struct Outcome {
     /// asked); absent when nothing.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub safety: Vec<SafetyFinding>,
+    /// The model's questions answered from the household's memory instead of the person.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub recalled: Vec<Recall>,
 }
 
 impl Outcome {
@@ -381,6 +393,10 @@ pub enum Event {
         budget: Budget,
         /// The system prompt sent each round.
         system_prompt: String,
+        /// What the household had told before, as the session got it (a replay uses
+        /// these, not the memory as it is now).
+        #[serde(default, skip_serializing_if = "Memory::is_empty")]
+        memory: Memory,
     },
     /// A request goes to the model.
     Request {
@@ -453,6 +469,14 @@ pub enum Event {
         /// Why.
         reason: SkipReason,
     },
+    /// Questions of the model answered from what the household told before, not put to
+    /// the person.
+    Recalled {
+        /// The round.
+        round: u32,
+        /// Each question with the remembered answer and its fact's id.
+        answers: Vec<Recall>,
+    },
     /// Questions go to the person.
     Asked {
         /// The round.
@@ -501,6 +525,7 @@ impl Event {
             Event::Unstated { .. } => "unstated",
             Event::Skipped { .. } => "skipped",
             Event::Judging { .. } => "judging",
+            Event::Recalled { .. } => "recalled",
             Event::Asked { .. } => "asked",
             Event::Answered { .. } => "answered",
             Event::Reviewed { .. } => "reviewed",
@@ -584,6 +609,14 @@ pub struct Session {
     safety_asks: Vec<Question>,
     /// The round whose plan was last sent back for the check (one such repair a round).
     check_repair_round: u32,
+    /// The remembered facts told to the model so far.
+    given: Vec<i64>,
+    /// Remembered facts told since the last message (the paper strategy tells each once).
+    newly_given: Vec<i64>,
+    /// The model's questions answered from memory.
+    recalled: Vec<Recall>,
+    /// This round's answers from memory, for the next message.
+    recalled_now: Vec<QA>,
 }
 
 impl Session {
@@ -595,11 +628,24 @@ impl Session {
             }
             Strategy::Compact => prompt::compact_system_prompt(&cfg.profile, cfg.scene.as_deref()),
         };
+        let context = format!("{} {}", cfg.command, cfg.scene.as_deref().unwrap_or_default());
+        let given: Vec<i64> = cfg.memory.relevant(&context, &[]).iter().map(|m| m.id).collect();
+        let told: Vec<String> = given
+            .iter()
+            .filter_map(|id| cfg.memory.get(*id))
+            .map(prompt::told_line)
+            .collect();
         let first = match cfg.strategy {
-            Strategy::Paper => prompt::command_message(&cfg.command),
-            Strategy::Compact => {
-                prompt::compact_state_message(&cfg.command, &[], &RoundNotes::default(), None)
-            }
+            Strategy::Paper => prompt::first_message(&cfg.command, &told),
+            Strategy::Compact => prompt::compact_state_message(
+                &cfg.command,
+                &[],
+                &RoundNotes {
+                    told_before: told,
+                    ..RoundNotes::default()
+                },
+                None,
+            ),
         };
         let started = Event::Started {
             command: cfg.command.clone(),
@@ -608,6 +654,7 @@ impl Session {
             scene: cfg.scene.clone(),
             budget: cfg.budget,
             system_prompt: system_prompt.clone(),
+            memory: cfg.memory.clone(),
         };
         let session = Session {
             history: vec![first],
@@ -631,6 +678,10 @@ impl Session {
             safety_sent: Vec::new(),
             safety_asks: Vec::new(),
             check_repair_round: 0,
+            given,
+            newly_given: Vec::new(),
+            recalled: Vec::new(),
+            recalled_now: Vec::new(),
             cfg,
         };
         (session, vec![started])
@@ -942,6 +993,7 @@ impl Session {
                 importance: Some(Importance::Critical),
                 reason: Some(format!("safety rule {}", f.rule)),
                 from_check: false,
+                confirms: None,
             });
         }
         true
@@ -960,6 +1012,18 @@ impl Session {
         events: &mut Vec<Event>,
     ) {
         let mut questions = parsed.questions;
+        // What the household told before about the things this plan names is told too.
+        if !self.cfg.memory.is_empty() {
+            let more: Vec<i64> = self
+                .cfg
+                .memory
+                .relevant(&plan.to_json_text(), &self.given)
+                .iter()
+                .map(|m| m.id)
+                .collect();
+            self.given.extend(&more);
+            self.newly_given.extend(more);
+        }
         let model_facts: Vec<Fact> = questions.iter().map(|q| fact_of(&q.text)).collect();
         let open = self.open_facts(&findings, &questions);
         let from_check: Vec<Question> = if self.cfg.check_asks {
@@ -971,6 +1035,7 @@ impl Session {
                         importance: Some(Importance::Critical),
                         reason: Some(f.message.clone()),
                         from_check: true,
+                        confirms: None,
                     })
                 })
                 .collect()
@@ -1031,7 +1096,9 @@ impl Session {
         let mut seen: Vec<(String, Fact)> = self
             .questions
             .iter()
-            .map(|q| (question_key(&q.text), fact_of(&q.text)))
+            .map(|q| q.text.as_str())
+            .chain(self.recalled.iter().map(|r| r.question.as_str()))
+            .map(|t| (question_key(t), fact_of(t)))
             .collect();
         let mut fresh = Vec::new();
         for q in questions {
@@ -1048,6 +1115,7 @@ impl Session {
             self.finish_or_follow_up(round, FinishReason::NoNewQuestions, events);
             return;
         }
+        fresh = self.recall_stage(round, fresh, events);
         // Where a thing the scene lists is: the robot searches for it itself.
         if self.cfg.profile.can_search && self.cfg.budget.ask != AskLevel::All {
             let scene = self.cfg.scene.clone().unwrap_or_default();
@@ -1119,6 +1187,60 @@ impl Session {
         self.state = State::NeedAnswers(ask);
     }
 
+    /// What the household told before answers: a question a trusted remembered fact
+    /// answers is answered from it (logged as recalled, told to the model as such); one
+    /// whose fact is to be confirmed is asked as a confirmation. The questions left.
+    fn recall_stage(&mut self, round: u32, fresh: Vec<Question>, events: &mut Vec<Event>) -> Vec<Question> {
+        if self.cfg.memory.is_empty() {
+            return fresh;
+        }
+        let mut keep = Vec::new();
+        let mut recalled = Vec::new();
+        for mut q in fresh {
+            match self.cfg.memory.recall(&q.text).cloned() {
+                Some(m) if m.trusted() => recalled.push(Recall {
+                    question: q.text,
+                    answer: m.answer,
+                    memory: m.id,
+                }),
+                Some(m) => {
+                    q.text = crate::memory::confirmation_question(&q.text, &m);
+                    q.confirms = Some(m.id);
+                    keep.push(q);
+                }
+                None => keep.push(q),
+            }
+        }
+        if !recalled.is_empty() {
+            for r in &recalled {
+                if !self.given.contains(&r.memory) {
+                    self.given.push(r.memory);
+                }
+                self.recalled_now.push(QA {
+                    question: r.question.clone(),
+                    answer: Some(r.answer.clone()),
+                    from_check: false,
+                    confirms: None,
+                    remembered: true,
+                });
+            }
+            self.recalled.extend(recalled.iter().cloned());
+            events.push(Event::Recalled {
+                round,
+                answers: recalled,
+            });
+        }
+        keep
+    }
+
+    /// The remembered facts told to the model, as lines.
+    fn told_lines(&self, ids: &[i64]) -> Vec<String> {
+        ids.iter()
+            .filter_map(|id| self.cfg.memory.get(*id))
+            .map(prompt::told_line)
+            .collect()
+    }
+
     /// The check's missing facts that nobody has asked about before, nor these questions
     /// of the model's ask about.
     fn open_facts(&self, findings: &[Finding], questions: &[Question]) -> Vec<Finding> {
@@ -1126,6 +1248,7 @@ impl Session {
             .questions
             .iter()
             .map(|q| fact_of(&q.text))
+            .chain(self.recalled.iter().map(|r| fact_of(&r.question)))
             .chain(questions.iter().map(|q| fact_of(&q.text)))
             .collect();
         findings
@@ -1155,6 +1278,13 @@ impl Session {
     /// unless facts the check finds missing are still open and no such request has been
     /// made yet (at most one in a session): then the model hears of them once.
     fn finish_or_follow_up(&mut self, round: u32, reason: FinishReason, events: &mut Vec<Event>) {
+        if !self.recalled_now.is_empty() && round < self.cfg.budget.max_rounds {
+            // Every question left was answered from memory: the model gets the answers.
+            self.next_round_message(&[]);
+            self.state = State::NeedModel;
+            return;
+        }
+        self.recalled_now.clear();
         if self.unstated.is_empty() || self.followed_up || round >= self.cfg.budget.max_rounds {
             events.push(self.finish(reason));
             return;
@@ -1178,9 +1308,16 @@ impl Session {
                 .map(|(q, r)| (q.clone(), r.told().to_string()))
                 .collect(),
             unstated: self.unstated.iter().map(|f| f.message.clone()).collect(),
+            told_before: Vec::new(),
         };
+        let mut all = std::mem::take(&mut self.recalled_now);
+        all.extend(qas.iter().cloned());
+        let newly = std::mem::take(&mut self.newly_given);
         match self.cfg.strategy {
-            Strategy::Paper => self.history.push(prompt::answers_message(qas, &notes)),
+            Strategy::Paper => {
+                notes.told_before = self.told_lines(&newly);
+                self.history.push(prompt::answers_message(&all, &notes))
+            }
             Strategy::Compact => {
                 // No replay: the command, the ledger, what was left to the model so far,
                 // this round's notes and the last plan.
@@ -1191,6 +1328,7 @@ impl Session {
                             .push((t.clone(), SkipReason::BelowAsk.told().to_string()));
                     }
                 }
+                notes.told_before = self.told_lines(&self.given);
                 let ledger = self.ledger();
                 self.history = vec![prompt::compact_state_message(
                     &self.cfg.command,
@@ -1239,6 +1377,13 @@ impl Session {
             .questions
             .iter()
             .filter_map(|q| q.answer.as_ref().map(|a| crate::check::told(&q.text, a)))
+            .chain(
+                self.given
+                    .iter()
+                    .filter_map(|id| self.cfg.memory.get(*id))
+                    .filter(|m| m.trusted())
+                    .map(|m| crate::check::told(&m.question, &m.answer)),
+            )
             .collect();
         let known = Known {
             command: Some(&self.cfg.command),
@@ -1288,6 +1433,8 @@ impl Session {
                     .map(|a| a.trim().to_string())
                     .filter(|a| !a.is_empty()),
                 from_check: q.from_check,
+                confirms: q.confirms,
+                remembered: false,
             })
             .collect();
         for (q, qa) in ask.questions.iter().zip(&qas) {
@@ -1297,6 +1444,7 @@ impl Session {
                 importance: q.importance,
                 reason: q.reason.clone(),
                 from_check: q.from_check,
+                confirms: q.confirms,
                 answer: qa.answer.clone(),
             });
         }
@@ -1348,11 +1496,12 @@ impl Session {
                 .filter(|_| failure.is_none())
                 .map(|p| crate::safety::safety_check(p, &self.cfg.profile.safety))
                 .unwrap_or_default(),
+            recalled: self.recalled.clone(),
         }
     }
 
     /// What the person has said, for the compact prompt: every question with its answer
-    /// (or that it was declined).
+    /// (or that it was declined), and the questions answered from memory.
     fn ledger(&self) -> Vec<QA> {
         self.questions
             .iter()
@@ -1360,7 +1509,16 @@ impl Session {
                 question: q.text.clone(),
                 answer: q.answer.clone(),
                 from_check: q.from_check,
+                confirms: q.confirms,
+                remembered: false,
             })
+            .chain(self.recalled.iter().map(|r| QA {
+                question: r.question.clone(),
+                answer: Some(r.answer.clone()),
+                from_check: false,
+                confirms: None,
+                remembered: true,
+            }))
             .collect()
     }
 
@@ -1413,7 +1571,10 @@ impl Session {
                         let state = prompt::compact_state_message(
                             &self.cfg.command,
                             &ledger,
-                            &RoundNotes::default(),
+                            &RoundNotes {
+                                told_before: self.told_lines(&self.given),
+                                ..RoundNotes::default()
+                            },
                             self.last_plan.as_ref(),
                         );
                         self.history = vec![ChatMessage::new(
@@ -1456,7 +1617,11 @@ impl Session {
     /// scene, limits) or of a session a front-end ended (stopped, a dead server) is
     /// refused, saying why. A log cut short after a reply (the process died between
     /// its events) replays too: the events it lacks are returned, to be logged.
-    pub fn replay(cfg: SessionConfig, logged: &[Event]) -> Result<(Session, Vec<Event>), String> {
+    pub fn replay(mut cfg: SessionConfig, logged: &[Event]) -> Result<(Session, Vec<Event>), String> {
+        // The memory as the session got it, not as it is now.
+        if let Some(Event::Started { memory, .. }) = logged.first() {
+            cfg.memory = memory.clone();
+        }
         let (mut session, started) = Session::new(cfg);
         let mut made = started;
         for event in logged {

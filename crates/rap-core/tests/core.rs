@@ -731,6 +731,169 @@ fn loop_plans_asks_and_finishes_when_nothing_is_missing() {
     assert_eq!(out.final_plan.unwrap().steps[0].action, "OPEN");
 }
 
+fn remembered(id: i64, question: &str, answer: &str, confirm: Option<&str>) -> rap_core::memory::Remembered {
+    let fact = rap_core::facts::fact_of(question);
+    rap_core::memory::Remembered {
+        id,
+        question: question.into(),
+        answer: answer.into(),
+        things: fact.things,
+        aspects: fact.aspects,
+        confirm: confirm.map(str::to_string),
+    }
+}
+
+#[test]
+fn what_the_household_told_before_is_told_answered_from_and_confirmed() {
+    use rap_core::memory::{Change, Learner, Memory};
+    let mut cfg = SessionConfig::new("Make scrambled egg.");
+    cfg.memory = Memory {
+        facts: vec![
+            remembered(1, "Where are the eggs?", "In the fridge, top shelf.", None),
+            remembered(
+                2,
+                "How long should I cook the eggs?",
+                "Three minutes.",
+                Some("it was said 40 days ago"),
+            ),
+            remembered(3, "Where is the watering can?", "On the balcony.", None),
+        ],
+        tokens: rap_core::memory::DEFAULT_TOKENS,
+    };
+    let (mut s, mut log) = Session::new(cfg.clone());
+    let first = &expect_call(&s).messages[1].content;
+    assert!(first.contains("What MASTER has told before"), "{first}");
+    assert!(
+        first.contains("Where are the eggs? -> In the fridge, top shelf."),
+        "{first}"
+    );
+    assert!(first.contains("Three minutes. (to confirm)"), "{first}");
+    assert!(
+        !first.contains("watering can"),
+        "only what concerns the command: {first}"
+    );
+
+    log.push(s.request_event());
+    let ev = s.on_model_reply(reply(ROUND_Q));
+    log.extend(ev.clone());
+    let recalled = ev
+        .iter()
+        .find_map(|e| match e {
+            Event::Recalled { answers, .. } => Some(answers.clone()),
+            _ => None,
+        })
+        .expect("a question answered from memory");
+    assert_eq!(recalled.len(), 1);
+    assert_eq!(
+        (recalled[0].memory, recalled[0].answer.as_str()),
+        (1, "In the fridge, top shelf.")
+    );
+    let ask = expect_ask(&s);
+    assert_eq!(ask.questions.len(), 1, "the eggs' place is not put to the person");
+    assert_eq!(ask.questions[0].confirms, Some(2));
+    assert!(
+        ask.questions[0]
+            .text
+            .contains("Last time you said: \"Three minutes\". Is that still so?"),
+        "{}",
+        ask.questions[0].text
+    );
+
+    log.extend(s.on_answers(vec![Some("Yes.".into())]));
+    let next = expect_call(&s);
+    let last = &next.messages.last().unwrap().content;
+    assert!(
+        last.contains(
+            "Q (answered from what MASTER told before): Where are the eggs?\n   A: In the fridge, top shelf."
+        ),
+        "{last}"
+    );
+    assert!(last.contains("A: Yes."), "{last}");
+    log.push(s.request_event());
+    log.extend(s.on_model_reply(reply(ROUND_DONE)));
+    let out = expect_done(&s);
+    assert_eq!(
+        out.questions.len(),
+        1,
+        "the person was asked only the confirmation"
+    );
+    assert_eq!(out.recalled.len(), 1);
+
+    let mut learner = Learner::new();
+    let changes: Vec<Change> = log.iter().flat_map(|e| learner.observe(e)).collect();
+    assert_eq!(changes, [Change::Used(1), Change::Confirmed(2)]);
+
+    // A replay uses the memory the session began with, not the memory as it is now.
+    let (_, missing) = Session::replay(SessionConfig::new("Make scrambled egg."), &log).expect("replays");
+    assert!(missing.is_empty());
+
+    // Without memory the same replies put both questions to the person.
+    let (mut plain, _) = Session::new(SessionConfig::new("Make scrambled egg."));
+    plain.on_model_reply(reply(ROUND_Q));
+    assert_eq!(expect_ask(&plain).questions.len(), 2);
+}
+
+#[test]
+fn questions_all_answered_from_memory_go_straight_back_to_the_model() {
+    use rap_core::memory::{Change, Learner, Memory};
+    let mut cfg = SessionConfig::new("Make scrambled egg.");
+    cfg.strategy = Strategy::Compact;
+    cfg.memory = Memory {
+        facts: vec![
+            remembered(1, "Where are the eggs?", "In the fridge.", None),
+            remembered(2, "How long should I cook the eggs?", "Three minutes.", None),
+        ],
+        tokens: rap_core::memory::DEFAULT_TOKENS,
+    };
+    let (mut s, _) = Session::new(cfg);
+    let asks = r#"{"plan":[{"ACTION":"MOVE","OBJECT":"kitchen","ROBOT POSITION":"living room","GRIPPER_L":null,"GRIPPER_R":null}],"analysis":"Egg place and time unknown.","missing":["eggs"],"questions":[{"question":"Where are the eggs kept?","importance":"critical"},{"question":"How long should I cook the eggs?","importance":"useful"},{"question":"Which pan should I use?","importance":"useful"}]}"#;
+    let ev = s.on_model_reply(reply(asks));
+    assert!(
+        ev.iter()
+            .any(|e| matches!(e, Event::Recalled { answers, .. } if answers.len() == 2)),
+        "{ev:?}"
+    );
+    let ask = expect_ask(&s);
+    assert_eq!(ask.questions.len(), 1);
+    assert_eq!(ask.questions[0].text, "Which pan should I use?");
+    let ev = s.on_answers(vec![Some("The small one.".into())]);
+    let mut learner = Learner::new();
+    let learned: Vec<Change> = ev.iter().flat_map(|e| learner.observe(e)).collect();
+    assert!(
+        matches!(&learned[..], [Change::Learn(l)] if l.answer == "The small one." && l.fact.things == ["pan"]),
+        "{learned:?}"
+    );
+    let state = &expect_call(&s).messages[1].content;
+    assert!(
+        state.contains("- Where are the eggs kept? (told before) -> In the fridge."),
+        "{state}"
+    );
+    assert!(
+        state.contains("- Which pan should I use? -> The small one."),
+        "{state}"
+    );
+
+    // Every question answered from memory: no one is asked, the model hears the answers.
+    let (mut s, _) = Session::new({
+        let mut c = SessionConfig::new("Make scrambled egg.");
+        c.memory = Memory {
+            facts: vec![
+                remembered(1, "Where are the eggs?", "In the fridge.", None),
+                remembered(2, "How long should I cook the eggs?", "Three minutes.", None),
+            ],
+            tokens: rap_core::memory::DEFAULT_TOKENS,
+        };
+        c
+    });
+    let ev = s.on_model_reply(reply(
+        "a) RAP\n[{\"ACTION\":\"MOVE\",\"OBJECT\":\"kitchen\",\"ROBOT POSITION\":\"living room\",\"GRIPPER_L\":null,\"GRIPPER_R\":null}]\nb) Analysis\nEgg place unknown.\nc) Questions\n1. Where are the eggs?\n2. How long should I cook the eggs?\n",
+    ));
+    assert!(!ev.iter().any(|e| matches!(e, Event::Asked { .. })), "{ev:?}");
+    let next = expect_call(&s);
+    let last = &next.messages.last().unwrap().content;
+    assert!(last.contains("A: Three minutes."), "{last}");
+}
+
 /// A whole session of two rounds with a cut-off reply repaired in round 1, with every
 /// event kept as a log would keep it.
 fn logged_session(cfg: SessionConfig) -> (Session, Vec<Event>) {
@@ -1306,6 +1469,7 @@ fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
                 importance: None,
                 reason: None,
                 from_check: false,
+                confirms: None,
                 answer: None,
             })
             .collect(),
@@ -1314,6 +1478,7 @@ fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
             completion_tokens: 5,
         },
         findings: Vec::new(),
+        recalled: Vec::new(),
     }
 }
 
