@@ -1,0 +1,687 @@
+//! A household's memory: what the person answered (where things are kept, what they
+//! prefer, amounts, how they like things done) and what they set at review, kept in one
+//! SQLite file so that a later session is not asked again.
+//!
+//! Each fact keeps the question it answered, the answer in the person's words, what it is
+//! about (object and aspect, as `rap_core::facts` reads a question), the session and time
+//! it came from, and how often it was used. A later answer about the same thing and aspect
+//! replaces an earlier one, which stays as history. The rules (what replaces what, how a
+//! confirmation reads, what a session teaches) are `rap_core::memory`'s; this crate keeps
+//! them on disk. Several processes may write at once (WAL, a busy wait, and every change
+//! in one immediate transaction); the file is made readable by its owner only.
+
+#![warn(missing_docs)]
+
+use rap_core::check::Aspect;
+use rap_core::facts::{Fact, fact_of};
+use rap_core::memory::{Change, Learned, Memory, Remembered, Source, replaces};
+use rusqlite::{Connection, OptionalExtension, TransactionBehavior, params};
+use serde::Serialize;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+/// The format stamp of a memory file (a file without it is not ours and is never touched).
+pub const FORMAT: &str = "rap-memory 1";
+/// The household a command uses when none is named.
+pub const DEFAULT_HOUSEHOLD: &str = "home";
+/// The file's name in the data folder.
+pub const FILE_NAME: &str = "memory.sqlite";
+
+/// A failure of the memory, as one sentence.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Error(pub String);
+
+impl std::fmt::Display for Error {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Error {}
+
+/// The data folder: `$RAP_DATA_DIR`, else `$XDG_DATA_HOME/rap`, else
+/// `~/.local/share/rap`. `env` reads a variable (the process environment in the
+/// commands, a map in tests).
+pub fn data_dir(env: impl Fn(&str) -> Option<String>) -> Result<PathBuf, Error> {
+    let set = |k: &str| env(k).filter(|v| !v.trim().is_empty());
+    if let Some(d) = set("RAP_DATA_DIR") {
+        return Ok(PathBuf::from(d));
+    }
+    if let Some(d) = set("XDG_DATA_HOME") {
+        return Ok(Path::new(&d).join("rap"));
+    }
+    set("HOME")
+        .map(|h| Path::new(&h).join(".local/share/rap"))
+        .ok_or_else(|| {
+            Error(
+                "no data folder for the household memory: set RAP_DATA_DIR (or HOME), or use --memory off"
+                    .into(),
+            )
+        })
+}
+
+/// The memory file in the data folder of the process's environment.
+pub fn default_path() -> Result<PathBuf, Error> {
+    Ok(data_dir(|k| std::env::var(k).ok())?.join(FILE_NAME))
+}
+
+/// Milliseconds since 1970 now.
+pub fn now_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+/// A time in milliseconds as people read it ("Tue, 22 Dec 2026 10:04:05 GMT").
+pub fn time_text(ms: i64) -> String {
+    httpdate::fmt_http_date(UNIX_EPOCH + Duration::from_millis(ms.max(0) as u64))
+}
+
+/// One stored fact, current or in the history.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Row {
+    /// Its id.
+    pub id: i64,
+    /// The household.
+    pub household: String,
+    /// The question it answered.
+    pub question: String,
+    /// The answer, in the person's words.
+    pub answer: String,
+    /// The things it is about.
+    pub things: Vec<String>,
+    /// What about them.
+    pub aspects: Vec<Aspect>,
+    /// Where it came from: `answer`, `review`, `edit` or `import`.
+    pub source: String,
+    /// The session it came from (its log's name), or the command that made it.
+    pub session: String,
+    /// When it was said, in milliseconds since 1970.
+    pub said_ms: i64,
+    /// When it was said, in words.
+    pub said: String,
+    /// How often it answered a question or was confirmed.
+    pub uses: i64,
+    /// When it was last used.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub used_ms: Option<i64>,
+    /// When the person last confirmed it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub confirmed_ms: Option<i64>,
+    /// Whether it replaced a different answer (it is confirmed once before it is trusted).
+    pub changed: bool,
+    /// `current`, `replaced` or `withdrawn`.
+    pub status: String,
+    /// The fact that replaced it, in the history.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replaced_by: Option<i64>,
+}
+
+impl Row {
+    /// Its fact, as a question's fact.
+    pub fn fact(&self) -> Fact {
+        Fact {
+            aspects: self.aspects.clone(),
+            things: self.things.clone(),
+        }
+    }
+
+    /// What it is about, in words ("egg, frying pan: place").
+    pub fn about(&self) -> String {
+        let aspects: Vec<&str> = self
+            .aspects
+            .iter()
+            .map(|a| match a {
+                Aspect::Place => "place",
+                Aspect::Destination => "where it goes",
+                Aspect::Amount => "amount",
+                Aspect::Time => "time",
+                Aspect::Size => "size",
+                Aspect::Other => "how / which",
+            })
+            .collect();
+        format!("{}: {}", self.things.join(", "), aspects.join(", "))
+    }
+}
+
+/// One household memory file.
+pub struct Store {
+    conn: Connection,
+    path: PathBuf,
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS facts (
+  id INTEGER PRIMARY KEY,
+  household TEXT NOT NULL,
+  question TEXT NOT NULL,
+  answer TEXT NOT NULL,
+  things TEXT NOT NULL,
+  aspects TEXT NOT NULL,
+  source TEXT NOT NULL,
+  session TEXT NOT NULL,
+  said_ms INTEGER NOT NULL,
+  uses INTEGER NOT NULL DEFAULT 0,
+  used_ms INTEGER,
+  confirmed_ms INTEGER,
+  changed INTEGER NOT NULL DEFAULT 0,
+  status TEXT NOT NULL DEFAULT 'current',
+  replaced_by INTEGER
+);
+CREATE INDEX IF NOT EXISTS facts_household ON facts (household, status);
+";
+
+const COLUMNS: &str = "id, household, question, answer, things, aspects, source, session, said_ms, uses, \
+                       used_ms, confirmed_ms, changed, status, replaced_by";
+
+impl Store {
+    /// Opens (or makes) the memory file. A new file and its folder are made readable by
+    /// the owner only. A file that is not rap's memory (another database, a damaged one,
+    /// something else) is refused with a sentence that says so, and left as it is.
+    pub fn open(path: &Path) -> Result<Store, Error> {
+        let shown = path.display().to_string();
+        let fresh = !path.exists() || std::fs::metadata(path).map(|m| m.len() == 0).unwrap_or(false);
+        if fresh {
+            make_private(path)
+                .map_err(|e| Error(format!("could not make the household memory {shown}: {e}")))?;
+        }
+        let conn = Connection::open(path)
+            .map_err(|e| Error(format!("could not open the household memory {shown}: {e}")))?;
+        conn.busy_timeout(Duration::from_secs(10))
+            .map_err(|e| Error(format!("could not open the household memory {shown}: {e}")))?;
+        let store = Store {
+            conn,
+            path: path.to_path_buf(),
+        };
+        store.check_format(fresh)?;
+        store
+            .conn
+            .execute_batch("PRAGMA journal_mode = WAL;")
+            .map_err(|e| store.fail(e))?;
+        Ok(store)
+    }
+
+    /// A memory that lives only as long as the value (for experiments: trials must not
+    /// learn from each other, nor from the household's own memory).
+    pub fn in_memory() -> Result<Store, Error> {
+        let conn =
+            Connection::open_in_memory().map_err(|e| Error(format!("could not make a memory: {e}")))?;
+        let store = Store {
+            conn,
+            path: PathBuf::from(":memory:"),
+        };
+        store.check_format(true)?;
+        Ok(store)
+    }
+
+    /// Where it is.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn fail(&self, e: rusqlite::Error) -> Error {
+        fail_at(&self.path, e)
+    }
+
+    fn check_format(&self, fresh: bool) -> Result<(), Error> {
+        let tables: i64 = self
+            .conn
+            .query_row("SELECT count(*) FROM sqlite_master", [], |r| r.get(0))
+            .map_err(|e| self.fail(e))?;
+        if tables == 0 && fresh {
+            self.conn.execute_batch(SCHEMA).map_err(|e| self.fail(e))?;
+            self.conn
+                .execute(
+                    "INSERT OR IGNORE INTO meta (key, value) VALUES ('format', ?1)",
+                    [FORMAT],
+                )
+                .map_err(|e| self.fail(e))?;
+            return Ok(());
+        }
+        let format: Option<String> = self
+            .conn
+            .query_row("SELECT value FROM meta WHERE key = 'format'", [], |r| r.get(0))
+            .optional()
+            .unwrap_or(None);
+        match format.as_deref() {
+            Some(FORMAT) => Ok(()),
+            Some(other) => Err(Error(format!(
+                "{} holds a household memory of another format ({other}, this rap reads {FORMAT}); it was left as it is",
+                self.path.display()
+            ))),
+            None => Err(Error(format!(
+                "{} is an SQLite database but not rap's household memory; it was left as it is: move it away, \
+                 point RAP_DATA_DIR elsewhere, or use --memory off",
+                self.path.display()
+            ))),
+        }
+    }
+
+    /// The household's current facts, oldest first.
+    pub fn facts(&self, household: &str) -> Result<Vec<Row>, Error> {
+        self.rows(
+            &format!("SELECT {COLUMNS} FROM facts WHERE household = ?1 AND status = 'current' ORDER BY id"),
+            params![household],
+        )
+    }
+
+    fn rows(&self, sql: &str, p: impl rusqlite::Params) -> Result<Vec<Row>, Error> {
+        let mut stmt = self.conn.prepare(sql).map_err(|e| self.fail(e))?;
+        let rows = stmt.query_map(p, row_of).map_err(|e| self.fail(e))?;
+        rows.collect::<Result<Vec<Row>, _>>().map_err(|e| self.fail(e))
+    }
+
+    /// One fact of the household, current or not.
+    pub fn get(&self, household: &str, id: i64) -> Result<Option<Row>, Error> {
+        Ok(self
+            .rows(
+                &format!("SELECT {COLUMNS} FROM facts WHERE household = ?1 AND id = ?2"),
+                params![household, id],
+            )?
+            .pop())
+    }
+
+    /// The facts a fact replaced, newest first.
+    pub fn history(&self, household: &str, id: i64) -> Result<Vec<Row>, Error> {
+        let mut out: Vec<Row> = Vec::new();
+        let mut frontier = vec![id];
+        while let Some(next) = frontier.pop() {
+            let older = self.rows(
+                &format!(
+                    "SELECT {COLUMNS} FROM facts WHERE household = ?1 AND replaced_by = ?2 ORDER BY id DESC"
+                ),
+                params![household, next],
+            )?;
+            for r in older {
+                if !out.iter().any(|o| o.id == r.id) {
+                    frontier.push(r.id);
+                    out.push(r);
+                }
+            }
+        }
+        out.sort_by(|a, b| b.id.cmp(&a.id));
+        Ok(out)
+    }
+
+    /// The household's facts as a session gets them: each to be confirmed first when it
+    /// is older than `max_age` (since said or last confirmed) or replaced a different
+    /// answer.
+    pub fn memory(
+        &self,
+        household: &str,
+        now_ms: i64,
+        max_age: Option<Duration>,
+        tokens: u32,
+    ) -> Result<Memory, Error> {
+        let facts = self
+            .facts(household)?
+            .into_iter()
+            .map(|r| {
+                let since = r.confirmed_ms.unwrap_or(r.said_ms).max(r.said_ms);
+                let age = Duration::from_millis(now_ms.saturating_sub(since).max(0) as u64);
+                let confirm = if r.changed && r.confirmed_ms.is_none_or(|c| c < r.said_ms) {
+                    Some("MASTER changed it last time".to_string())
+                } else if max_age.is_some_and(|m| age > m) {
+                    Some(format!("it was said {} ago", age_text(age)))
+                } else {
+                    None
+                };
+                Remembered {
+                    id: r.id,
+                    question: r.question,
+                    answer: r.answer,
+                    things: r.things,
+                    aspects: r.aspects,
+                    confirm,
+                }
+            })
+            .collect();
+        Ok(Memory { facts, tokens })
+    }
+
+    /// Applies what a session taught (`session`: its log's name).
+    pub fn apply(
+        &mut self,
+        household: &str,
+        session: &str,
+        now_ms: i64,
+        change: &Change,
+    ) -> Result<(), Error> {
+        match change {
+            Change::Learn(l) => self.learn(household, session, now_ms, l, None, true).map(|_| ()),
+            Change::Used(id) => self.exec(
+                "UPDATE facts SET uses = uses + 1, used_ms = ?3 WHERE household = ?1 AND id = ?2",
+                params![household, id, now_ms],
+            ),
+            Change::Confirmed(id) => self.exec(
+                "UPDATE facts SET uses = uses + 1, used_ms = ?3, confirmed_ms = ?3 WHERE household = ?1 AND id = ?2",
+                params![household, id, now_ms],
+            ),
+            Change::Withdrawn(id) => self.exec(
+                "UPDATE facts SET status = 'withdrawn' WHERE household = ?1 AND id = ?2 AND status = 'current'",
+                params![household, id],
+            ),
+            Change::Corrected { id, answer } => {
+                self.correct(household, session, now_ms, *id, answer, Source::Answer).map(|_| ())
+            }
+        }
+    }
+
+    fn exec(&self, sql: &str, p: impl rusqlite::Params) -> Result<(), Error> {
+        self.conn.execute(sql, p).map(|_| ()).map_err(|e| self.fail(e))
+    }
+
+    /// A new answer to a stored fact's question (a correction, or an edit in the memory
+    /// itself, which is not marked changed: the person meant it). The new fact's id.
+    fn correct(
+        &mut self,
+        household: &str,
+        session: &str,
+        now_ms: i64,
+        id: i64,
+        answer: &str,
+        source: Source,
+    ) -> Result<Option<i64>, Error> {
+        let Some(old) = self.get(household, id)? else {
+            return Ok(None);
+        };
+        let learned = Learned {
+            question: old.question.clone(),
+            answer: answer.trim().to_string(),
+            fact: old.fact(),
+            source,
+        };
+        self.learn(
+            household,
+            session,
+            now_ms,
+            &learned,
+            Some(id),
+            source != Source::Edit,
+        )
+        .map(Some)
+    }
+
+    /// Stores a fact, replacing the current ones it replaces (and `also`), in one
+    /// transaction. Its id.
+    fn learn(
+        &mut self,
+        household: &str,
+        session: &str,
+        now_ms: i64,
+        l: &Learned,
+        also: Option<i64>,
+        mark_changed: bool,
+    ) -> Result<i64, Error> {
+        let path = self.path.clone();
+        let fail = |e: rusqlite::Error| fail_at(&path, e);
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)
+            .map_err(fail)?;
+        let current: Vec<Row> = {
+            let mut stmt = tx
+                .prepare(&format!(
+                    "SELECT {COLUMNS} FROM facts WHERE household = ?1 AND status = 'current'"
+                ))
+                .map_err(fail)?;
+            let rows = stmt.query_map(params![household], row_of).map_err(fail)?;
+            rows.collect::<Result<Vec<Row>, _>>().map_err(fail)?
+        };
+        let replaced: Vec<&Row> = current
+            .iter()
+            .filter(|r| Some(r.id) == also || replaces(&l.fact, &r.fact()))
+            .collect();
+        let changed = mark_changed && replaced.iter().any(|r| same(&r.answer) != same(&l.answer));
+        tx.execute(
+            "INSERT INTO facts (household, question, answer, things, aspects, source, session, said_ms, changed) \
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+            params![
+                household,
+                l.question,
+                l.answer,
+                serde_json::to_string(&l.fact.things).unwrap_or_default(),
+                serde_json::to_string(&l.fact.aspects).unwrap_or_default(),
+                l.source.as_str(),
+                session,
+                now_ms,
+                changed
+            ],
+        )
+        .map_err(fail)?;
+        let id = tx.last_insert_rowid();
+        for r in replaced {
+            tx.execute(
+                "UPDATE facts SET status = 'replaced', replaced_by = ?1 WHERE id = ?2",
+                params![id, r.id],
+            )
+            .map_err(fail)?;
+        }
+        tx.commit().map_err(fail)?;
+        Ok(id)
+    }
+
+    /// Changes a fact's answer by hand (`rap memory edit`, the page): the old one goes to
+    /// the history. The new fact's id, or `None` when there is no such current fact.
+    pub fn edit(&mut self, household: &str, id: i64, answer: &str, by: &str) -> Result<Option<i64>, Error> {
+        if answer.trim().is_empty() {
+            return Err(Error(
+                "an empty answer is no fact: use forget to remove one".into(),
+            ));
+        }
+        match self.get(household, id)? {
+            Some(r) if r.status == "current" => {
+                self.correct(household, by, now_ms(), id, answer, Source::Edit)
+            }
+            _ => Ok(None),
+        }
+    }
+
+    /// Forgets a fact and its history. Whether there was one.
+    pub fn forget(&mut self, household: &str, id: i64) -> Result<bool, Error> {
+        let mut ids: Vec<i64> = self.history(household, id)?.iter().map(|r| r.id).collect();
+        if self.get(household, id)?.is_none() {
+            return Ok(false);
+        }
+        ids.push(id);
+        for i in ids {
+            self.exec(
+                "DELETE FROM facts WHERE household = ?1 AND id = ?2",
+                params![household, i],
+            )?;
+        }
+        Ok(true)
+    }
+
+    /// Forgets everything of a household. How many facts (history included) went.
+    pub fn forget_all(&mut self, household: &str) -> Result<usize, Error> {
+        self.conn
+            .execute("DELETE FROM facts WHERE household = ?1", params![household])
+            .map_err(|e| self.fail(e))
+    }
+
+    /// The household's facts with their histories as JSON (`rap memory export`).
+    pub fn export(&self, household: &str) -> Result<Value, Error> {
+        let mut facts = Vec::new();
+        for r in self.facts(household)? {
+            let history = self.history(household, r.id)?;
+            let mut v = serde_json::to_value(&r).unwrap_or(Value::Null);
+            v["history"] = serde_json::to_value(&history).unwrap_or(Value::Null);
+            facts.push(v);
+        }
+        Ok(json!({"format": FORMAT, "household": household, "facts": facts}))
+    }
+
+    /// Adds the facts of an export (of this or another household): each current fact
+    /// becomes one of this household, unless it holds the same question and answer
+    /// already. How many were added.
+    pub fn import(&mut self, household: &str, export: &Value) -> Result<usize, Error> {
+        if export.get("format").and_then(Value::as_str) != Some(FORMAT) {
+            return Err(Error(format!(
+                "that is not an export of rap's household memory (its \"format\" is not \"{FORMAT}\")"
+            )));
+        }
+        let Some(items) = export.get("facts").and_then(Value::as_array) else {
+            return Err(Error("the export has no \"facts\" list".into()));
+        };
+        let have = self.facts(household)?;
+        let mut added = 0;
+        for (n, item) in items.iter().enumerate() {
+            let text = |k: &str| {
+                item.get(k)
+                    .and_then(Value::as_str)
+                    .map(str::trim)
+                    .unwrap_or_default()
+            };
+            let (question, answer) = (text("question"), text("answer"));
+            if question.is_empty() || answer.is_empty() {
+                return Err(Error(format!(
+                    "fact {} of the export has no question or no answer",
+                    n + 1
+                )));
+            }
+            if have.iter().any(|r| r.question == question && r.answer == answer) {
+                continue;
+            }
+            let asked = fact_of(question);
+            let fact = Fact {
+                things: item
+                    .get("things")
+                    .and_then(|v| serde_json::from_value(v.clone()).ok())
+                    .unwrap_or(asked.things),
+                aspects: item
+                    .get("aspects")
+                    .and_then(|v| serde_json::from_value(v.clone()).ok())
+                    .unwrap_or(asked.aspects),
+            };
+            let session = match text("session") {
+                "" => "import".to_string(),
+                s => s.to_string(),
+            };
+            let said = item.get("said_ms").and_then(Value::as_i64).unwrap_or_else(now_ms);
+            let learned = Learned {
+                question: question.to_string(),
+                answer: answer.to_string(),
+                fact,
+                source: Source::Import,
+            };
+            self.learn(household, &session, said, &learned, None, false)?;
+            added += 1;
+        }
+        Ok(added)
+    }
+
+    /// The households that have facts, with how many current facts each.
+    pub fn households(&self) -> Result<Vec<(String, i64)>, Error> {
+        let mut stmt = self
+            .conn
+            .prepare("SELECT household, count(*) FROM facts WHERE status = 'current' GROUP BY household ORDER BY household")
+            .map_err(|e| self.fail(e))?;
+        let rows = stmt
+            .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))
+            .map_err(|e| self.fail(e))?;
+        rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.fail(e))
+    }
+}
+
+/// A database failure as one sentence about the memory file.
+fn fail_at(path: &Path, e: rusqlite::Error) -> Error {
+    let shown = path.display();
+    match e.sqlite_error_code() {
+        Some(rusqlite::ErrorCode::NotADatabase) => Error(format!(
+            "{shown} is not rap's household memory (it is damaged or not a database); it was left as it is: \
+                 move it away, point RAP_DATA_DIR elsewhere, or use --memory off"
+        )),
+        Some(rusqlite::ErrorCode::DatabaseBusy | rusqlite::ErrorCode::DatabaseLocked) => Error(format!(
+            "the household memory {shown} stayed locked by another process; try again"
+        )),
+        _ => Error(format!("the household memory {shown} could not be used: {e}")),
+    }
+}
+
+/// An answer as compared: lower case, without the final stop and outer blanks.
+fn same(a: &str) -> String {
+    a.trim().trim_end_matches('.').trim().to_lowercase()
+}
+
+fn row_of(r: &rusqlite::Row<'_>) -> rusqlite::Result<Row> {
+    let things: String = r.get(4)?;
+    let aspects: String = r.get(5)?;
+    let said_ms: i64 = r.get(8)?;
+    Ok(Row {
+        id: r.get(0)?,
+        household: r.get(1)?,
+        question: r.get(2)?,
+        answer: r.get(3)?,
+        things: serde_json::from_str(&things).unwrap_or_default(),
+        aspects: serde_json::from_str(&aspects).unwrap_or_default(),
+        source: r.get(6)?,
+        session: r.get(7)?,
+        said_ms,
+        said: time_text(said_ms),
+        uses: r.get(9)?,
+        used_ms: r.get(10)?,
+        confirmed_ms: r.get(11)?,
+        changed: r.get(12)?,
+        status: r.get(13)?,
+        replaced_by: r.get(14)?,
+    })
+}
+
+/// A duration in the largest whole unit ("40 days", "3 hours").
+fn age_text(d: Duration) -> String {
+    let s = d.as_secs();
+    let (n, unit) = if s >= 86_400 {
+        (s / 86_400, "day")
+    } else if s >= 3_600 {
+        (s / 3_600, "hour")
+    } else {
+        (s / 60, "minute")
+    };
+    format!("{n} {unit}{}", if n == 1 { "" } else { "s" })
+}
+
+/// Reads a duration as people write it: `90s`, `30m`, `12h`, `30d`, `2w` (a bare number
+/// is days).
+pub fn parse_age(text: &str) -> Result<Duration, String> {
+    let t = text.trim().to_lowercase();
+    let split = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
+    let (n, unit) = t.split_at(split);
+    let n: u64 = n
+        .parse()
+        .map_err(|_| format!("'{text}' is no age: write a number and a unit, like 30d, 12h or 2w"))?;
+    let secs = match unit.trim() {
+        "s" | "sec" | "secs" | "second" | "seconds" => 1,
+        "m" | "min" | "mins" | "minute" | "minutes" => 60,
+        "h" | "hour" | "hours" => 3_600,
+        "" | "d" | "day" | "days" => 86_400,
+        "w" | "week" | "weeks" => 7 * 86_400,
+        other => return Err(format!("'{other}' is no unit of age (s, m, h, d or w)")),
+    };
+    Ok(Duration::from_secs(n.saturating_mul(secs)))
+}
+
+/// Makes an empty file readable and writable by its owner only, and its folder (when it
+/// has to be made) by its owner only.
+fn make_private(path: &Path) -> std::io::Result<()> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty() && !d.exists()) {
+        let mut b = std::fs::DirBuilder::new();
+        b.recursive(true);
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::DirBuilderExt;
+            b.mode(0o700);
+        }
+        b.create(dir)?;
+    }
+    let mut o = std::fs::OpenOptions::new();
+    o.write(true).create(true).truncate(false);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        o.mode(0o600);
+    }
+    o.open(path).map(|_| ())
+}

@@ -1,0 +1,318 @@
+//! The household memory on disk: facts kept, replaced with history, confirmed, used,
+//! forgotten, exported and imported; concurrent writers; files that are not ours.
+
+use rap_core::facts::fact_of;
+use rap_core::memory::{Change, Learned, Source};
+use rap_memory::{Store, data_dir, parse_age};
+use std::time::Duration;
+
+fn temp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("rap-memory-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir.join("data").join("memory.sqlite")
+}
+
+fn learn(question: &str, answer: &str) -> Change {
+    Change::Learn(Learned {
+        question: question.into(),
+        answer: answer.into(),
+        fact: fact_of(question),
+        source: Source::Answer,
+    })
+}
+
+const DAY: i64 = 86_400_000;
+
+#[test]
+fn facts_are_kept_replaced_with_history_and_confirmed_when_changed_or_old() {
+    let path = temp("keep");
+    let mut store = Store::open(&path).unwrap();
+    store
+        .apply(
+            "home",
+            "s1",
+            1_000,
+            &learn("Where are the eggs?", "In the fridge."),
+        )
+        .unwrap();
+    store
+        .apply("home", "s1", 1_000, &learn("How many eggs?", "Two."))
+        .unwrap();
+    store
+        .apply(
+            "cabin",
+            "s9",
+            1_000,
+            &learn("Where are the eggs?", "In the cellar."),
+        )
+        .unwrap();
+    drop(store);
+
+    // Reopened: the facts are there, per household, with their source session.
+    let mut store = Store::open(&path).unwrap();
+    let facts = store.facts("home").unwrap();
+    assert_eq!(facts.len(), 2);
+    assert_eq!(
+        (facts[0].answer.as_str(), facts[0].session.as_str()),
+        ("In the fridge.", "s1")
+    );
+    assert_eq!(store.facts("cabin").unwrap().len(), 1, "households are apart");
+
+    // The same answer again is no change; another answer replaces and is confirmed once.
+    store
+        .apply(
+            "home",
+            "s2",
+            2_000,
+            &learn("Where are the eggs kept?", "in the fridge"),
+        )
+        .unwrap();
+    let m = store.memory("home", 3_000, None, 400).unwrap();
+    assert!(m.facts.iter().all(|f| f.trusted()), "{m:?}");
+    store
+        .apply(
+            "home",
+            "s3",
+            4_000,
+            &learn("Where are the eggs?", "In the pantry now."),
+        )
+        .unwrap();
+    let facts = store.facts("home").unwrap();
+    assert_eq!(facts.len(), 2, "replaced, not added");
+    let eggs = facts.iter().find(|f| f.answer == "In the pantry now.").unwrap();
+    assert!(eggs.changed);
+    let history = store.history("home", eggs.id).unwrap();
+    assert_eq!(
+        history.len(),
+        2,
+        "both earlier answers stay as history: {history:?}"
+    );
+    assert_eq!(history[0].answer, "in the fridge");
+    assert_eq!(history[0].status, "replaced");
+    let m = store.memory("home", 5_000, None, 400).unwrap();
+    let f = m.get(eggs.id).unwrap();
+    assert_eq!(f.confirm.as_deref(), Some("MASTER changed it last time"));
+    store
+        .apply("home", "s4", 6_000, &Change::Confirmed(eggs.id))
+        .unwrap();
+    let m = store.memory("home", 7_000, None, 400).unwrap();
+    assert!(m.get(eggs.id).unwrap().trusted(), "confirmed: trusted again");
+
+    // Older than the maximum age: confirmed rather than trusted.
+    let m = store
+        .memory(
+            "home",
+            7_000 + 40 * DAY,
+            Some(Duration::from_secs(30 * 86_400)),
+            400,
+        )
+        .unwrap();
+    assert_eq!(
+        m.get(eggs.id).unwrap().confirm.as_deref(),
+        Some("it was said 40 days ago")
+    );
+
+    // Uses are counted; a correction replaces; a withdrawal leaves no current fact.
+    let two = facts.iter().find(|f| f.answer == "Two.").unwrap().id;
+    store.apply("home", "s5", 8_000, &Change::Used(two)).unwrap();
+    store.apply("home", "s5", 8_000, &Change::Used(two)).unwrap();
+    assert_eq!(store.get("home", two).unwrap().unwrap().uses, 2);
+    store
+        .apply(
+            "home",
+            "s6",
+            9_000,
+            &Change::Corrected {
+                id: two,
+                answer: "Three.".into(),
+            },
+        )
+        .unwrap();
+    let three = store
+        .facts("home")
+        .unwrap()
+        .into_iter()
+        .find(|f| f.answer == "Three.")
+        .unwrap();
+    assert_eq!(three.question, "How many eggs?");
+    assert_eq!(store.history("home", three.id).unwrap()[0].answer, "Two.");
+    store
+        .apply("home", "s7", 9_500, &Change::Withdrawn(three.id))
+        .unwrap();
+    assert!(store.facts("home").unwrap().iter().all(|f| f.id != three.id));
+
+    // Edit by hand (not marked changed), forget one with its history, forget all.
+    let new = store
+        .edit("home", eggs.id, "Second shelf of the fridge.", "rap memory edit")
+        .unwrap()
+        .unwrap();
+    assert!(!store.get("home", new).unwrap().unwrap().changed);
+    assert_eq!(store.edit("home", 9_999, "x", "t").unwrap(), None);
+    assert!(
+        store.edit("home", new, "  ", "t").is_err(),
+        "an empty answer is no fact"
+    );
+    assert!(store.forget("home", new).unwrap());
+    assert!(
+        store.history("home", new).unwrap().is_empty(),
+        "its history went with it"
+    );
+    assert!(!store.forget("home", new).unwrap());
+    assert_eq!(store.forget_all("cabin").unwrap(), 1);
+    assert!(store.facts("cabin").unwrap().is_empty());
+}
+
+#[test]
+fn export_and_import_carry_facts_between_households_and_machines() {
+    let mut a = Store::in_memory().unwrap();
+    a.apply(
+        "home",
+        "s1",
+        1_000,
+        &learn("Where are the eggs?", "In the fridge."),
+    )
+    .unwrap();
+    a.apply(
+        "home",
+        "s1",
+        2_000,
+        &learn("Where are the eggs?", "In the pantry."),
+    )
+    .unwrap();
+    let export = a.export("home").unwrap();
+    assert_eq!(export["format"], rap_memory::FORMAT);
+    assert_eq!(export["facts"].as_array().unwrap().len(), 1);
+    assert_eq!(export["facts"][0]["history"][0]["answer"], "In the fridge.");
+    let mut b = Store::in_memory().unwrap();
+    assert_eq!(b.import("flat", &export).unwrap(), 1);
+    assert_eq!(
+        b.import("flat", &export).unwrap(),
+        0,
+        "the same fact is not added twice"
+    );
+    let got = b.facts("flat").unwrap();
+    assert_eq!(
+        (
+            got[0].answer.as_str(),
+            got[0].session.as_str(),
+            got[0].source.as_str()
+        ),
+        ("In the pantry.", "s1", "import")
+    );
+    let err = b.import("flat", &serde_json::json!({"facts": []})).unwrap_err();
+    assert!(err.0.contains("not an export"), "{err}");
+    let err = b
+        .import(
+            "flat",
+            &serde_json::json!({"format": rap_memory::FORMAT, "facts": [{"question": "Where?"}]}),
+        )
+        .unwrap_err();
+    assert!(err.0.contains("fact 1"), "{err}");
+}
+
+#[test]
+fn concurrent_writers_lose_nothing() {
+    let path = temp("concurrent");
+    drop(Store::open(&path).unwrap());
+    let writers: Vec<_> = (0..4)
+        .map(|w| {
+            let path = path.clone();
+            std::thread::spawn(move || {
+                let mut store = Store::open(&path).unwrap();
+                for i in 0..25 {
+                    let q = format!(
+                        "Where is the thing{}x{}?",
+                        ["a", "b", "c", "d"][w],
+                        "y".repeat(i + 1)
+                    );
+                    store
+                        .apply("home", &format!("w{w}"), i as i64, &learn(&q, "There."))
+                        .unwrap();
+                }
+            })
+        })
+        .collect();
+    for w in writers {
+        w.join().unwrap();
+    }
+    assert_eq!(Store::open(&path).unwrap().facts("home").unwrap().len(), 100);
+}
+
+#[cfg(unix)]
+#[test]
+fn the_file_is_readable_by_its_owner_only() {
+    use std::os::unix::fs::PermissionsExt;
+    let path = temp("private");
+    Store::open(&path).unwrap();
+    let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600);
+    let dir = std::fs::metadata(path.parent().unwrap())
+        .unwrap()
+        .permissions()
+        .mode()
+        & 0o777;
+    assert_eq!(dir, 0o700);
+}
+
+#[test]
+fn a_damaged_or_foreign_file_is_refused_and_left_as_it_is() {
+    let path = temp("damaged");
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    let garbage = b"this is not a database, it is a shopping list: eggs, milk".repeat(100);
+    std::fs::write(&path, &garbage).unwrap();
+    let err = Store::open(&path).err().expect("refused");
+    assert!(err.0.contains("is not rap's household memory"), "{err}");
+    assert!(err.0.contains("--memory off"), "{err}");
+    assert_eq!(std::fs::read(&path).unwrap(), garbage, "nothing lost");
+
+    let path = temp("foreign");
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    let other = rusqlite::Connection::open(&path).unwrap();
+    other
+        .execute_batch("CREATE TABLE recipes (name TEXT); INSERT INTO recipes VALUES ('omelette');")
+        .unwrap();
+    drop(other);
+    let before = std::fs::read(&path).unwrap();
+    let err = Store::open(&path).err().expect("refused");
+    assert!(
+        err.0
+            .contains("an SQLite database but not rap's household memory"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&path).unwrap(), before, "left as it is");
+}
+
+#[test]
+fn the_data_folder_follows_the_environment() {
+    let env = |vars: &'static [(&'static str, &'static str)]| {
+        move |k: &str| vars.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
+    };
+    assert_eq!(
+        data_dir(env(&[
+            ("RAP_DATA_DIR", "/d"),
+            ("XDG_DATA_HOME", "/x"),
+            ("HOME", "/h")
+        ]))
+        .unwrap(),
+        std::path::PathBuf::from("/d")
+    );
+    assert_eq!(
+        data_dir(env(&[("XDG_DATA_HOME", "/x"), ("HOME", "/h")])).unwrap(),
+        std::path::PathBuf::from("/x/rap")
+    );
+    assert_eq!(
+        data_dir(env(&[("XDG_DATA_HOME", ""), ("HOME", "/h")])).unwrap(),
+        std::path::PathBuf::from("/h/.local/share/rap")
+    );
+    assert!(data_dir(env(&[])).unwrap_err().0.contains("RAP_DATA_DIR"));
+}
+
+#[test]
+fn ages_read_as_people_write_them() {
+    assert_eq!(parse_age("30d").unwrap(), Duration::from_secs(30 * 86_400));
+    assert_eq!(parse_age("12h").unwrap(), Duration::from_secs(12 * 3_600));
+    assert_eq!(parse_age("2 weeks").unwrap(), Duration::from_secs(14 * 86_400));
+    assert_eq!(parse_age("7").unwrap(), Duration::from_secs(7 * 86_400));
+    assert!(parse_age("soon").is_err());
+    assert!(parse_age("3 fortnights").is_err());
+}
