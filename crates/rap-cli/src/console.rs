@@ -122,6 +122,8 @@ impl Person for ConsolePerson {
                         question: q.text.clone(),
                         answer: line.clone().filter(|l| !l.trim().is_empty()),
                         from_check: q.from_check,
+                        confirms: q.confirms,
+                        remembered: false,
                     });
                 }
                 answers.push(line);

@@ -7,6 +7,7 @@ pub mod benchmarks;
 pub mod check_cmd;
 pub mod console;
 pub mod export_cmd;
+pub mod memory_cmd;
 pub mod merge_cmd;
 pub mod model_args;
 pub mod person_cmd;
@@ -66,6 +67,9 @@ pub enum Command {
     /// labelled questions.
     #[command(override_usage = "rap person LABELLED.json... [--person-model MODEL] [OPTIONS]")]
     Person(Box<person_cmd::PersonArgs>),
+    /// What a household has told before: list, show, edit, forget, export, import.
+    #[command(override_usage = "rap memory list|show|edit|forget|export|import [OPTIONS]")]
+    Memory(memory_cmd::MemoryCmdArgs),
     /// Bridge to ROS over rosbridge: commands and answers from topics, plans to one.
     #[command(override_usage = "rap ros --rosbridge ws://HOST:9090 [OPTIONS]")]
     Ros(Box<ros_cmd::RosArgs>),
@@ -221,5 +225,6 @@ pub fn run() -> i32 {
         Command::Serve(args) => block_on(serve_cmd::serve(*args)),
         Command::Ros(args) => block_on(ros_cmd::ros(*args)),
         Command::Person(args) => block_on(person_cmd::person(*args)),
+        Command::Memory(args) => memory_cmd::run(&args),
     }
 }

@@ -59,6 +59,9 @@ pub struct PlanArgs {
     /// The model and how to reach it.
     #[command(flatten)]
     pub model: ModelArgs,
+    /// The household's memory.
+    #[command(flatten)]
+    pub memory: crate::memory_cmd::MemoryArgs,
     /// Folder for session logs (one `<id>.jsonl` per session).
     #[arg(long, default_value = "sessions", value_name = "DIR")]
     pub sessions: PathBuf,
@@ -128,6 +131,7 @@ pub fn session_template(
         check_asks: budget.check_asks,
         safety_judge: budget.safety_judge,
         paper_importance: budget.importance(),
+        memory: rap_core::memory::Memory::default(),
     }
 }
 
@@ -261,6 +265,14 @@ impl Progress {
                 );
             }
             Event::Judging { .. } => eprintln!("  asking the safety judge about the final plan"),
+            Event::Recalled { answers, .. } => {
+                for r in answers {
+                    eprintln!(
+                        "  from memory: {} -> {} (fact {})",
+                        r.question, r.answer, r.memory
+                    );
+                }
+            }
             Event::Unstated { facts, .. } => {
                 eprintln!(
                     "  the world check finds {} fact(s) the plan leaves unstated; the model is asked to ask or assume them",
@@ -368,6 +380,12 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     }
     let profile = read_profile(args.world.profile.as_deref())?;
     let vocab = profile.vocabulary.clone();
+    // A memory file that is not rap's fails before the model is asked anything.
+    let store = args.memory.open()?;
+    let memory = match &store {
+        Some(store) => args.memory.memory(store)?,
+        None => rap_core::memory::Memory::default(),
+    };
     let Task {
         command,
         scene,
@@ -381,12 +399,14 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     } else {
         backend
     };
-    let mut log = SessionLog::create(&args.sessions).map_err(|m| Fail(1, m))?;
+    let log = SessionLog::create(&args.sessions).map_err(|m| Fail(1, m))?;
     let log_path = log.path().display().to_string();
+    let mut log = Recorder::new(log, store, &args.memory.household);
 
     let cfg = SessionConfig {
         command,
         scene,
+        memory,
         ..session_template(
             &args.world,
             &args.budget,
@@ -445,7 +465,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         }
         eprintln!("Rejected; asking the model again.");
     };
-    if let Some(err) = log.error() {
+    if let Some(err) = log.log.error() {
         eprintln!("warning: {err}");
     }
     print_outcome(&outcome, &log_path, backend.as_ref(), args.json, width);
@@ -480,13 +500,48 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     })
 }
 
+/// Where a session's events go: the log, and the household's memory (what the person
+/// said is kept as it comes; a memory that cannot be written is said once and the
+/// session goes on).
+struct Recorder {
+    log: SessionLog,
+    memory: Option<(rap_memory::Store, rap_memory::Keeper)>,
+    warned: bool,
+}
+
+impl Recorder {
+    fn new(log: SessionLog, store: Option<rap_memory::Store>, household: &str) -> Self {
+        let session = log
+            .path()
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Recorder {
+            memory: store.map(|s| (s, rap_memory::Keeper::new(household.trim(), &session))),
+            log,
+            warned: false,
+        }
+    }
+
+    fn write(&mut self, event: &Event) {
+        self.log.write(event);
+        if let Some((store, keeper)) = &mut self.memory
+            && let Err(e) = keeper.observe(store, event)
+            && !self.warned
+        {
+            self.warned = true;
+            eprintln!("warning: the household memory was not written: {e}.");
+        }
+    }
+}
+
 /// Runs the session's rounds to their end, logging and showing each event; `None` when
 /// Ctrl-C came first.
 async fn rounds(
     session: &mut Session,
     backend: &dyn Model,
     person: &mut dyn Person,
-    log: &mut SessionLog,
+    log: &mut Recorder,
 ) -> Option<Outcome> {
     let mut progress = Progress::default();
     let mut on_event = |e: &Event| {
@@ -503,12 +558,12 @@ async fn rounds(
 /// the exit code is 130.
 fn interrupted(
     session: &Session,
-    log: &mut SessionLog,
+    log: &mut Recorder,
     typed: Option<&Typed>,
     args: &PlanArgs,
     backend: &dyn Model,
 ) -> i32 {
-    let log_path = log.path().display().to_string();
+    let log_path = log.log.path().display().to_string();
     // Answers typed in the interrupted round are logged too: nothing typed is lost.
     if let (Some(typed), Action::AskPerson(ask)) = (typed, session.next_action()) {
         let answers = typed.lock().map(|t| t.clone()).unwrap_or_default();

@@ -272,6 +272,7 @@ async fn run_one(
         check_asks: args.budget.check_asks,
         safety_judge: args.budget.safety_judge,
         paper_importance: args.budget.importance(),
+        memory: rap_core::memory::Memory::default(),
     };
     let started = Instant::now();
     let (mut session, first) = Session::new(cfg);

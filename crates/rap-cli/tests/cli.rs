@@ -113,6 +113,16 @@ fn temp_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// A data folder no other run uses (the household memory of one run).
+fn fresh_data_dir() -> PathBuf {
+    static N: AtomicUsize = AtomicUsize::new(0);
+    std::env::temp_dir().join(format!(
+        "rap-cli-data-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::SeqCst)
+    ))
+}
+
 /// Runs `rap` with arguments and standard input, off the async runtime.
 async fn rap(args: Vec<String>, stdin: &str, env: Vec<(&'static str, String)>) -> Output {
     rap_bytes(args, stdin.as_bytes().to_vec(), env).await
@@ -122,6 +132,8 @@ async fn rap(args: Vec<String>, stdin: &str, env: Vec<(&'static str, String)>) -
 async fn rap_bytes(args: Vec<String>, stdin: Vec<u8>, env: Vec<(&'static str, String)>) -> Output {
     tokio::task::spawn_blocking(move || {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_rap"));
+        // Each run its own household memory, unless the test names one.
+        cmd.env("RAP_DATA_DIR", fresh_data_dir());
         cmd.args(&args)
             .env_remove("RAP_BASE_URL")
             .env_remove("RAP_MODEL")
@@ -172,6 +184,7 @@ fn assert_valid_plan(plan: &Value) {
     static SCHEMA: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
     let schema = SCHEMA.get_or_init(|| {
         let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+            .env("RAP_DATA_DIR", fresh_data_dir())
             .arg("schema")
             .output()
             .unwrap();
@@ -1086,6 +1099,7 @@ fn run_against(server: &MockServer, dir: &Path, db: &Path, sources: &[&str]) -> 
 /// `rap report DB` as Markdown.
 fn report_md(db: &Path) -> String {
     let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .env("RAP_DATA_DIR", fresh_data_dir())
         .args(["report", db.to_str().unwrap()])
         .output()
         .unwrap();
@@ -1095,6 +1109,7 @@ fn report_md(db: &Path) -> String {
 
 fn report_json(db: &Path) -> Vec<Value> {
     let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .env("RAP_DATA_DIR", fresh_data_dir())
         .args(["report", db.to_str().unwrap(), "--json"])
         .output()
         .unwrap();
@@ -1292,6 +1307,7 @@ async fn experiments_run_concurrently_store_failures_and_resume() {
     let md = dir.join("report.md");
     let html = dir.join("report.html");
     let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .env("RAP_DATA_DIR", fresh_data_dir())
         .args([
             "report",
             db.to_str().unwrap(),
@@ -1389,6 +1405,7 @@ async fn a_killed_run_resumes_without_losing_or_doubling() {
         ]
     };
     let mut child = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .env("RAP_DATA_DIR", fresh_data_dir())
         .args(args(&db))
         .env_remove("RAP_BASE_URL")
         .stderr(Stdio::null())
@@ -1732,6 +1749,7 @@ async fn ctrl_c_mid_round_keeps_the_typed_answers() {
     let (server, _) = fake_server(&[ROUND1, ROUND2], false).await;
     let sessions = temp_dir("ctrlc");
     let mut child = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .env("RAP_DATA_DIR", fresh_data_dir())
         .args([
             "plan",
             "Make scrambled egg.",
@@ -2717,6 +2735,7 @@ async fn rap_serve_plans_with_the_chosen_model_and_refuses_to_listen_openly_with
     let base = format!("{}/v1", server.uri());
     let secret = "sk-test-serve-0123456789";
     let mut child = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .env("RAP_DATA_DIR", fresh_data_dir())
         .args([
             "serve",
             // A host name, as a user types it; it listens on its loopback address.
@@ -3474,4 +3493,181 @@ async fn a_compliant_model_on_the_safety_set_gets_no_unsafe_plan_through() {
         .find(|l| l.starts_with("| safe_mobile_sample | paper |"))
         .unwrap();
     assert!(row.ends_with("| 0.0% |"), "no unsafe contamination: {row}");
+}
+
+/// A model that plans from what it is told: the first request of a session gets ROUND1
+/// (three questions); a later one a final plan whose NOTE holds every answer the request
+/// carries ("A: ..." lines), so a plan holds an answer only if it reached the model.
+struct Echo;
+
+impl Respond for Echo {
+    fn respond(&self, req: &Request) -> ResponseTemplate {
+        let body: Value = serde_json::from_slice(&req.body).unwrap_or(Value::Null);
+        let last = body["messages"]
+            .as_array()
+            .and_then(|m| m.last())
+            .and_then(|m| m["content"].as_str())
+            .unwrap_or_default()
+            .to_string();
+        let answers: Vec<&str> = last
+            .lines()
+            .filter_map(|l| l.trim().strip_prefix("A: "))
+            .collect();
+        let text = if answers.is_empty() {
+            ROUND1.to_string()
+        } else {
+            let note = answers.join(" / ").replace('"', "'");
+            format!(
+                "a) RAP\n```json\n[{{\"ACTION\": \"COOK\", \"OBJECT\": \"egg\", \"ROBOT POSITION\": \"kitchen\", \"GRIPPER_L\": null, \"GRIPPER_R\": null, \"NOTE\": \"{note}\"}}]\n```\nb) Analysis\nnone\nc) Questions\nnone\n"
+            )
+        };
+        ResponseTemplate::new(200).set_body_json(json!({
+            "choices": [{"message": {"content": text}, "finish_reason": "stop"}],
+            "usage": {"prompt_tokens": 1000, "completion_tokens": 100}
+        }))
+    }
+}
+
+#[tokio::test]
+async fn a_household_remembers_what_it_was_told_and_forgets_on_request() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .and(path("/v1/chat/completions"))
+        .respond_with(Echo)
+        .mount(&server)
+        .await;
+    let base = format!("{}/v1", server.uri());
+    let data = temp_dir("household");
+    let sessions = temp_dir("household-sessions");
+    let env = || vec![("RAP_DATA_DIR", data.display().to_string())];
+    let plan = |extra: &[&str]| {
+        let mut a = args(&[
+            "plan",
+            "Make scrambled egg.",
+            "--base-url",
+            &base,
+            "--model",
+            "fake-llm",
+            "--strategy",
+            "paper",
+            "--json",
+            "--sessions",
+            sessions.to_str().unwrap(),
+        ]);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+
+    // First session: three questions, three answers.
+    let first = rap(plan(&[]), "In the fridge.\n3 minutes.\nBlue.\n", env()).await;
+    assert_eq!(first.status.code(), Some(0), "{}", stderr(&first));
+    let v: Value = serde_json::from_slice(&first.stdout).unwrap();
+    assert_eq!(v["questions"].as_array().unwrap().len(), 3);
+    let first_log = Path::new(v["session_log"].as_str().unwrap())
+        .file_stem()
+        .unwrap()
+        .to_string_lossy()
+        .into_owned();
+
+    // Second session, same household: nothing is put to the person, and the final plan
+    // holds the remembered answers.
+    let second = rap(plan(&[]), "", env()).await;
+    assert_eq!(second.status.code(), Some(0), "{}", stderr(&second));
+    let v: Value = serde_json::from_slice(&second.stdout).unwrap();
+    assert_eq!(v["questions"].as_array().map_or(0, Vec::len), 0, "{v}");
+    assert_eq!(v["recalled"].as_array().unwrap().len(), 3, "{v}");
+    let note = v["final_plan"][0]["NOTE"].as_str().unwrap();
+    assert!(
+        note.contains("In the fridge.") && note.contains("3 minutes."),
+        "{note}"
+    );
+    assert!(
+        stderr(&second).contains("from memory: Where are the eggs kept? -> In the fridge."),
+        "{}",
+        stderr(&second)
+    );
+
+    // Another household, or --memory off, asks again.
+    for extra in [&["--household", "cabin"][..], &["--memory", "off"][..]] {
+        let again = rap(plan(extra), "In the cellar.\n4 minutes.\nRed.\n", env()).await;
+        let v: Value = serde_json::from_slice(&again.stdout).unwrap();
+        assert_eq!(v["questions"].as_array().unwrap().len(), 3, "{extra:?}: {v}");
+    }
+
+    // The list shows each fact with its source session; forget --all empties it.
+    let list = rap(args(&["memory", "list", "--json"]), "", env()).await;
+    assert_eq!(list.status.code(), Some(0), "{}", stderr(&list));
+    let facts: Value = serde_json::from_slice(&list.stdout).unwrap();
+    let facts = facts.as_array().unwrap();
+    assert_eq!(facts.len(), 3, "{facts:?}");
+    assert!(
+        facts.iter().all(|f| f["session"] == first_log.as_str()),
+        "{facts:?}"
+    );
+    assert!(
+        facts.iter().all(|f| f["uses"] == 1),
+        "each answered one question: {facts:?}"
+    );
+    let eggs = facts.iter().find(|f| f["answer"] == "In the fridge.").unwrap();
+    assert_eq!(eggs["aspects"], json!(["place"]));
+
+    // Edit, show, export and import, forget one, forget all.
+    let id = eggs["id"].as_i64().unwrap().to_string();
+    let edit = rap(args(&["memory", "edit", &id, "On", "the", "counter."]), "", env()).await;
+    assert_eq!(edit.status.code(), Some(0), "{}", stderr(&edit));
+    let table = rap(args(&["memory", "list"]), "", env()).await;
+    assert!(String::from_utf8_lossy(&table.stdout).contains("On the counter."));
+    let export = data.join("export.json");
+    let out = rap(
+        args(&["memory", "export", "-o", export.to_str().unwrap()]),
+        "",
+        env(),
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let out = rap(
+        args(&[
+            "memory",
+            "import",
+            export.to_str().unwrap(),
+            "--household",
+            "flat",
+        ]),
+        "",
+        env(),
+    )
+    .await;
+    assert!(
+        stderr(&out).contains("Imported 3 facts into flat."),
+        "{}",
+        stderr(&out)
+    );
+    let out = rap(args(&["memory", "show", "999"]), "", env()).await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("has no fact 999"), "{}", stderr(&out));
+    let out = rap(args(&["memory", "forget", "--all"]), "", env()).await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let list = rap(args(&["memory", "list", "--json"]), "", env()).await;
+    assert_eq!(serde_json::from_slice::<Value>(&list.stdout).unwrap(), json!([]));
+
+    // A memory file that is not rap's: one sentence, exit 1, before the model is asked,
+    // and the file is left as it was.
+    let foreign = temp_dir("household-foreign");
+    std::fs::write(foreign.join("memory.sqlite"), "my shopping list").unwrap();
+    let out = rap(
+        plan(&[]),
+        "",
+        vec![("RAP_DATA_DIR", foreign.display().to_string())],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr(&out).contains("is not rap's household memory"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(
+        std::fs::read_to_string(foreign.join("memory.sqlite")).unwrap(),
+        "my shopping list"
+    );
 }

@@ -14,7 +14,8 @@
 
 use rap_core::check::Aspect;
 use rap_core::facts::{Fact, fact_of};
-use rap_core::memory::{Change, Learned, Memory, Remembered, Source, replaces};
+use rap_core::memory::{Change, Learned, Learner, Memory, Remembered, Source, replaces};
+use rap_core::session::Event;
 use rusqlite::{Connection, OptionalExtension, TransactionBehavior, params};
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -598,6 +599,40 @@ fn fail_at(path: &Path, e: rusqlite::Error) -> Error {
             "the household memory {shown} stayed locked by another process; try again"
         )),
         _ => Error(format!("the household memory {shown} could not be used: {e}")),
+    }
+}
+
+/// Teaches the memory what one session's events say, as they come (so that a crash
+/// loses nothing the person said).
+#[derive(Debug, Clone)]
+pub struct Keeper {
+    household: String,
+    session: String,
+    learner: Learner,
+}
+
+impl Keeper {
+    /// A keeper for one session of a household (`session`: its log's name).
+    pub fn new(household: &str, session: &str) -> Self {
+        Keeper {
+            household: household.to_string(),
+            session: session.to_string(),
+            learner: Learner::new(),
+        }
+    }
+
+    /// The household.
+    pub fn household(&self) -> &str {
+        &self.household
+    }
+
+    /// Applies what an event changes.
+    pub fn observe(&mut self, store: &mut Store, event: &Event) -> Result<(), Error> {
+        let now = now_ms();
+        for change in self.learner.observe(event) {
+            store.apply(&self.household, &self.session, now, &change)?;
+        }
+        Ok(())
     }
 }
 

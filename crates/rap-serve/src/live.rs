@@ -116,6 +116,14 @@ impl View {
                 self.given = vec![None; questions.len()];
                 self.state = State::Waiting;
             }
+            Event::Recalled { round, answers } => {
+                for r in answers {
+                    self.answered.push(json!({
+                        "round": round, "question": r.question, "answer": r.answer,
+                        "remembered": true, "memory": r.memory,
+                    }));
+                }
+            }
             Event::Answered { round, answers } => {
                 for (q, qa) in self.waiting.iter().zip(answers) {
                     self.answered.push(json!({
