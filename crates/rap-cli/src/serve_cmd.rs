@@ -37,6 +37,14 @@ pub struct ServeArgs {
     /// The model and how to reach it.
     #[command(flatten)]
     pub model: ModelArgs,
+    /// The household memory the sessions share (a request may name its household).
+    #[command(flatten)]
+    pub memory: crate::memory_cmd::MemoryArgs,
+    /// Park a session that has waited this long for answers: its task ends and its log
+    /// stays; answering it resumes it (30m, 1h, 2d). Only sessions the model works on
+    /// count against --max-sessions.
+    #[arg(long, default_value = "1h", value_name = "AGE", value_parser = rap_memory::parse_age)]
+    pub idle_timeout: std::time::Duration,
 }
 
 /// `HOST:PORT` of `--listen`: an address as it is, a host name resolved (its IPv4
@@ -64,6 +72,15 @@ pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
     let token = std::env::var(&args.token_env).ok().filter(|t| !t.is_empty());
     rap_serve::check_options(&args.listen, token.as_deref()).map_err(|m| Fail(2, m))?;
     let profile = read_profile(args.world.profile.as_deref())?;
+    let memory = match args.memory.open()? {
+        Some(store) => Some(rap_serve::live::MemoryOptions {
+            store: Arc::new(std::sync::Mutex::new(store)),
+            household: args.memory.household()?,
+            max_age: args.memory.memory_max_age,
+            tokens: args.memory.memory_tokens,
+        }),
+        None => None,
+    };
     let model: Arc<dyn rap_core::Model> = Arc::from(args.model.build().await?);
     let options = ServeOptions {
         listen: args.listen,
@@ -78,6 +95,8 @@ pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
             model.supports_json_schema(),
         ),
         call_limit: rap_serve::CALL_LIMIT,
+        memory,
+        idle_timeout: args.idle_timeout,
     };
     let described = model.describe();
     let server = Server::start(model, options).await.map_err(|m| Fail(1, m))?;

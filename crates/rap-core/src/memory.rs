@@ -59,6 +59,10 @@ pub struct Memory {
     pub facts: Vec<Remembered>,
     /// Most tokens of remembered facts in the prompt (about four characters a token).
     pub tokens: u32,
+    /// The household they are of, when the session keeps what it learns (a front-end
+    /// that resumes the session from its log learns where to keep it from here).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub household: Option<String>,
 }
 
 impl Default for Memory {
@@ -66,6 +70,7 @@ impl Default for Memory {
         Memory {
             facts: Vec::new(),
             tokens: DEFAULT_TOKENS,
+            household: None,
         }
     }
 }
@@ -74,6 +79,11 @@ impl Memory {
     /// Whether there is nothing remembered.
     pub fn is_empty(&self) -> bool {
         self.facts.is_empty()
+    }
+
+    /// Whether there is no memory at all (none remembered, no household): not logged.
+    pub fn is_unset(&self) -> bool {
+        self.facts.is_empty() && self.household.is_none()
     }
 
     /// The facts that concern a text (a command with its scene, or a plan), most relevant
@@ -411,6 +421,7 @@ mod tests {
                 fact(3, "How many eggs do you like?", "Two."),
             ],
             tokens: DEFAULT_TOKENS,
+            household: None,
         };
         let got: Vec<i64> = memory
             .relevant("Make scrambled eggs.", &[])

@@ -395,7 +395,7 @@ pub enum Event {
         system_prompt: String,
         /// What the household had told before, as the session got it (a replay uses
         /// these, not the memory as it is now).
-        #[serde(default, skip_serializing_if = "Memory::is_empty")]
+        #[serde(default, skip_serializing_if = "Memory::is_unset")]
         memory: Memory,
     },
     /// A request goes to the model.

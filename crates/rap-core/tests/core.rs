@@ -759,6 +759,7 @@ fn what_the_household_told_before_is_told_answered_from_and_confirmed() {
             remembered(3, "Where is the watering can?", "On the balcony.", None),
         ],
         tokens: rap_core::memory::DEFAULT_TOKENS,
+        household: None,
     };
     let (mut s, mut log) = Session::new(cfg.clone());
     let first = &expect_call(&s).messages[1].content;
@@ -844,6 +845,7 @@ fn questions_all_answered_from_memory_go_straight_back_to_the_model() {
             remembered(2, "How long should I cook the eggs?", "Three minutes.", None),
         ],
         tokens: rap_core::memory::DEFAULT_TOKENS,
+        household: None,
     };
     let (mut s, _) = Session::new(cfg);
     let asks = r#"{"plan":[{"ACTION":"MOVE","OBJECT":"kitchen","ROBOT POSITION":"living room","GRIPPER_L":null,"GRIPPER_R":null}],"analysis":"Egg place and time unknown.","missing":["eggs"],"questions":[{"question":"Where are the eggs kept?","importance":"critical"},{"question":"How long should I cook the eggs?","importance":"useful"},{"question":"Which pan should I use?","importance":"useful"}]}"#;
@@ -882,6 +884,7 @@ fn questions_all_answered_from_memory_go_straight_back_to_the_model() {
                 remembered(2, "How long should I cook the eggs?", "Three minutes.", None),
             ],
             tokens: rap_core::memory::DEFAULT_TOKENS,
+            household: None,
         };
         c
     });

@@ -339,7 +339,11 @@ impl Store {
                 }
             })
             .collect();
-        Ok(Memory { facts, tokens })
+        Ok(Memory {
+            facts,
+            tokens,
+            household: Some(household.to_string()),
+        })
     }
 
     /// Applies what a session taught (`session`: its log's name).
@@ -624,6 +628,14 @@ impl Keeper {
     /// The household.
     pub fn household(&self) -> &str {
         &self.household
+    }
+
+    /// Reads events that were already kept (a session resumed from its log) without
+    /// changing anything, so that what comes next is read in context.
+    pub fn prime(&mut self, events: &[Event]) {
+        for e in events {
+            self.learner.observe(e);
+        }
     }
 
     /// Applies what an event changes.

@@ -76,6 +76,8 @@ async fn server(model: Arc<Fake>, dir: &std::path::Path) -> Server {
             max_sessions: 100_000,
             template: settings(),
             call_limit: rap_serve::CALL_LIMIT,
+            memory: None,
+            idle_timeout: rap_serve::IDLE_TIMEOUT,
         },
     )
     .await

@@ -10,6 +10,7 @@ let view = null;         // its last view
 let lastEventId = 0;     // the last event seen, for reconnecting
 let stream = null;       // the AbortController of the open stream
 let declined = new Set(); // question ids left to the robot
+let household = null;    // the server's household, when it keeps a memory
 
 function say(text) { $("status").textContent = text; }
 
@@ -125,7 +126,7 @@ function draw(v) {
     const q = document.createElement("div");
     q.textContent = "Robot: " + qa.question;
     const a = document.createElement("div");
-    a.textContent = "You: " + (qa.answer === null ? "(left to the robot)" : qa.answer);
+    a.textContent = (qa.remembered ? "You, before (from memory): " : "You: ") + (qa.answer === null ? "(left to the robot)" : qa.answer);
     li.append(q, a);
     convo.appendChild(li);
   }
@@ -270,6 +271,59 @@ async function listSessions() {
   }
 }
 
+// The household's facts, each with a field to correct it and a button to forget it.
+async function listMemory() {
+  $("memory-box").hidden = !household;
+  if (!household) return;
+  const path = "/households/" + encodeURIComponent(household) + "/memory";
+  const { facts } = await (await api(path)).json();
+  $("household").textContent = household;
+  $("memory-empty").hidden = facts.length > 0;
+  const table = $("memory");
+  table.replaceChildren();
+  if (!facts.length) return;
+  const head = document.createElement("tr");
+  for (const h of ["Question", "Answer", "Said", ""]) cell(head, h, "th");
+  table.appendChild(head);
+  for (const f of facts) {
+    const tr = document.createElement("tr");
+    tr.dataset.fact = f.id;
+    cell(tr, f.question);
+    const td = cell(tr, "");
+    const input = document.createElement("input");
+    input.value = f.answer;
+    input.setAttribute("aria-label", "Answer to: " + f.question);
+    input.className = "memory-answer";
+    td.appendChild(input);
+    cell(tr, f.said);
+    const actions = cell(tr, "");
+    const save = document.createElement("button");
+    save.type = "button";
+    save.textContent = "Correct";
+    save.className = "memory-correct";
+    save.addEventListener("click", async () => {
+      try {
+        await api(path + "/" + f.id, { method: "PATCH", body: JSON.stringify({ answer: input.value }) });
+        say("Corrected.");
+        await listMemory();
+      } catch (e) { say(e.message); }
+    });
+    const forget = document.createElement("button");
+    forget.type = "button";
+    forget.textContent = "Forget";
+    forget.className = "memory-forget";
+    forget.addEventListener("click", async () => {
+      try {
+        await api(path + "/" + f.id, { method: "DELETE" });
+        say("Forgotten.");
+        await listMemory();
+      } catch (e) { say(e.message); }
+    });
+    actions.append(save, " ", forget);
+    table.appendChild(tr);
+  }
+}
+
 async function route() {
   const id = decodeURIComponent(location.hash.slice(1));
   if (id) { watch(id); return; }
@@ -278,6 +332,7 @@ async function route() {
   $("session").hidden = true;
   $("start").hidden = false;
   await listSessions();
+  await listMemory();
   say("Ready.");
   $("command").focus();
 }
@@ -288,6 +343,7 @@ async function start() {
     $("token-form").hidden = true;
     $("profile").textContent = info.robot || info.profile;
     $("model").textContent = info.model;
+    household = info.memory ? info.household : null;
     for (const e of document.querySelectorAll(".profile-name")) e.textContent = info.robot || info.profile;
     await route();
   } catch (e) {

@@ -36,6 +36,7 @@ const MAX_BODY: usize = 256 * 1024;
 
 /// The router: the page, its script and style, and the API under `/api`.
 pub fn router(state: AppState) -> Router {
+    let fact = axum::routing::patch(memory_edit).delete(memory_forget);
     let api = Router::new()
         .route("/openapi.json", get(openapi))
         .route("/info", get(info))
@@ -45,6 +46,8 @@ pub fn router(state: AppState) -> Router {
         .route("/sessions/{id}/answers", axum::routing::post(answers))
         .route("/sessions/{id}/review", axum::routing::post(review))
         .route("/sessions/{id}/export/{format}", get(export))
+        .route("/households/{household}/memory", get(memory_list))
+        .route("/households/{household}/memory/{id}", fact)
         .fallback(|| async { refuse(StatusCode::NOT_FOUND, "There is no such API path.") })
         .layer(middleware::from_fn_with_state(state.clone(), time_limit))
         .layer(middleware::from_fn_with_state(state.clone(), authorize));
@@ -202,6 +205,8 @@ async fn info(State(state): State<AppState>) -> Json<Value> {
         "model": state.sessions.model_name(),
         "strategy": s.strategy,
         "max_rounds": s.budget.max_rounds,
+        "memory": state.sessions.memory().is_some(),
+        "household": state.sessions.memory().map(|m| m.household.clone()),
     }))
 }
 
@@ -253,6 +258,9 @@ async fn stop(State(state): State<AppState>, Path(id): Path<String>) -> Response
         Ok(l) => l,
         Err(r) => return r.into_response(),
     };
+    if let Err(r) = state.sessions.wake(&live) {
+        return r.into_response();
+    }
     match live.stop().await {
         Ok(()) => Json(live.view()).into_response(),
         Err(r) => r.into_response(),
@@ -292,9 +300,81 @@ async fn answers(
         .into_iter()
         .map(|a| (a.question_id, a.answer))
         .collect();
+    if let Err(r) = state.sessions.wake(&live) {
+        return r.into_response();
+    }
     match live.answer(&items, body.decline_rest) {
         Ok(()) => Json(live.view()).into_response(),
         Err(r) => r.into_response(),
+    }
+}
+
+/// The memory, or the refusal when the server keeps none.
+fn memory_of(state: &AppState) -> Result<crate::live::MemoryOptions, Refusal> {
+    state.sessions.memory().cloned().ok_or_else(|| {
+        Refusal::Conflict("This server keeps no household memory (it runs with --memory off).".into())
+    })
+}
+
+async fn memory_list(State(state): State<AppState>, Path(household): Path<String>) -> Response {
+    let m = match memory_of(&state) {
+        Ok(x) => x,
+        Err(r) => return r.into_response(),
+    };
+    let store = m.store.lock().unwrap_or_else(|e| e.into_inner());
+    match store.facts(&household) {
+        Ok(facts) => Json(json!({"household": household, "facts": facts})).into_response(),
+        Err(e) => Refusal::Internal(format!("{e}.")).into_response(),
+    }
+}
+
+/// A correction of a remembered fact.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MemoryEdit {
+    answer: String,
+}
+
+async fn memory_edit(
+    State(state): State<AppState>,
+    Path((household, id)): Path<(String, i64)>,
+    body: Result<Json<MemoryEdit>, JsonRejection>,
+) -> Response {
+    let m = match memory_of(&state) {
+        Ok(x) => x,
+        Err(r) => return r.into_response(),
+    };
+    let Json(body) = match body {
+        Ok(b) => b,
+        Err(e) => return bad_body(e),
+    };
+    if body.answer.trim().is_empty() {
+        return Refusal::Invalid("An empty answer is no fact: forget the fact instead.".into())
+            .into_response();
+    }
+    let mut store = m.store.lock().unwrap_or_else(|e| e.into_inner());
+    match store.edit(&household, id, &body.answer, "the page") {
+        Ok(Some(new)) => Json(json!({"id": new, "replaces": id})).into_response(),
+        Ok(None) => Refusal::NotFound(format!("The household {household} has no fact {id}.")).into_response(),
+        Err(e) => Refusal::Internal(format!("{e}.")).into_response(),
+    }
+}
+
+async fn memory_forget(
+    State(state): State<AppState>,
+    Path((household, id)): Path<(String, i64)>,
+) -> Response {
+    let m = match memory_of(&state) {
+        Ok(x) => x,
+        Err(r) => return r.into_response(),
+    };
+    let mut store = m.store.lock().unwrap_or_else(|e| e.into_inner());
+    match store.forget(&household, id) {
+        Ok(true) => StatusCode::NO_CONTENT.into_response(),
+        Ok(false) => {
+            Refusal::NotFound(format!("The household {household} has no fact {id}.")).into_response()
+        }
+        Err(e) => Refusal::Internal(format!("{e}.")).into_response(),
     }
 }
 

@@ -33,7 +33,15 @@ pub struct ServeOptions {
     pub template: rap_core::SessionConfig,
     /// How long an API call other than the event stream may take, body included.
     pub call_limit: std::time::Duration,
+    /// The household memory the sessions share, when it is on.
+    pub memory: Option<live::MemoryOptions>,
+    /// How long a session may wait for answers before it is parked (its task ended, its
+    /// log kept; answering resumes it).
+    pub idle_timeout: std::time::Duration,
 }
+
+/// The default of [`ServeOptions::idle_timeout`]: an hour.
+pub const IDLE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(3_600);
 
 /// The default of [`ServeOptions::call_limit`].
 pub const CALL_LIMIT: std::time::Duration = std::time::Duration::from_secs(30);
@@ -63,6 +71,7 @@ pub struct Server {
     /// Its sessions.
     pub sessions: Arc<Sessions>,
     task: tokio::task::JoinHandle<()>,
+    parker: tokio::task::JoinHandle<()>,
     stop: Arc<tokio::sync::Notify>,
 }
 
@@ -75,6 +84,7 @@ impl Server {
             options.template,
             &options.sessions_dir,
             options.max_sessions,
+            options.memory,
         )?;
         let listener = tokio::net::TcpListener::bind(options.listen)
             .await
@@ -89,10 +99,12 @@ impl Server {
         });
         let stop = Arc::new(tokio::sync::Notify::new());
         let task = tokio::spawn(accept(listener, app, stop.clone(), options.call_limit));
+        let parker = tokio::spawn(park_idle(sessions.clone(), options.idle_timeout));
         Ok(Server {
             addr,
             sessions,
             task,
+            parker,
             stop,
         })
     }
@@ -102,6 +114,7 @@ impl Server {
     /// connection closes, so that clients reconnect to whatever listens next; returns
     /// once the address is free.
     pub async fn shutdown(mut self) {
+        self.parker.abort();
         self.sessions.shutdown();
         self.stop.notify_one();
         let task = &mut self.task;
@@ -118,7 +131,21 @@ impl Server {
 impl Drop for Server {
     fn drop(&mut self) {
         self.task.abort();
+        self.parker.abort();
         self.sessions.shutdown();
+    }
+}
+
+/// Parks the sessions that have waited for answers longer than `limit`, looking a few
+/// times per `limit` (at most every 30 seconds).
+async fn park_idle(sessions: Arc<Sessions>, limit: std::time::Duration) {
+    let every = (limit / 4).clamp(
+        std::time::Duration::from_millis(10),
+        std::time::Duration::from_secs(30),
+    );
+    loop {
+        tokio::time::sleep(every).await;
+        sessions.park_idle(limit);
     }
 }
 

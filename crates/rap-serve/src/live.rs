@@ -3,18 +3,21 @@
 //! (events are written there first, then broadcast to whoever watches), so that a
 //! restarted server lists every session and resumes those that were not over.
 
+use rap_core::memory::Memory;
 use rap_core::reply::question_index;
 use rap_core::{
     Ask, BoxFuture, ChatRequest, ChatResponse, Event, FinishReason, Model, ModelError, Outcome, Person, Plan,
     Question, Review, ReviewError, Session, SessionConfig, TextSink, diff_plans, drive,
 };
 use rap_log::{SessionLog, read_log};
+use rap_memory::{Keeper, Store};
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio::task::AbortHandle;
 
@@ -82,6 +85,11 @@ struct View {
     answered: Vec<Value>,
     outcome: Option<Outcome>,
     log_error: Option<String>,
+    /// When the session began to wait for answers.
+    waiting_since: Option<Instant>,
+    /// Whether it waited so long that its task was ended (`--idle-timeout`); answering
+    /// it resumes it from its log.
+    parked: bool,
 }
 
 impl View {
@@ -97,6 +105,8 @@ impl View {
             answered: Vec::new(),
             outcome: None,
             log_error: None,
+            waiting_since: None,
+            parked: false,
         }
     }
 
@@ -115,6 +125,7 @@ impl View {
                 self.waiting = questions.clone();
                 self.given = vec![None; questions.len()];
                 self.state = State::Waiting;
+                self.waiting_since = Some(Instant::now());
             }
             Event::Recalled { round, answers } => {
                 for r in answers {
@@ -190,8 +201,11 @@ pub struct Live {
     path: PathBuf,
     inner: Mutex<Inner>,
     tx: broadcast::Sender<Msg>,
-    /// The server's count of sessions under way (running or waiting), kept by `record`.
+    /// The server's count of sessions the model works on (running), kept by `record`
+    /// and `answer`: a session that waits for answers costs no model time.
     active: Arc<AtomicUsize>,
+    /// Where what the person says is kept, when the memory is on.
+    memory: Option<(MemoryOptions, Mutex<Keeper>)>,
 }
 
 /// Why an API call on a session was refused, with the status it maps to.
@@ -215,13 +229,20 @@ impl Live {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    fn new(log: SessionLog, seq: u64, view: View, active: Arc<AtomicUsize>) -> Arc<Live> {
+    fn new(
+        log: SessionLog,
+        seq: u64,
+        view: View,
+        active: Arc<AtomicUsize>,
+        memory: Option<(MemoryOptions, Keeper)>,
+    ) -> Arc<Live> {
         let (tx, _) = broadcast::channel(1024);
         if under_way(view.state) {
             active.fetch_add(1, Ordering::Relaxed);
         }
         Arc::new(Live {
             active,
+            memory: memory.map(|(o, k)| (o, Mutex::new(k))),
             id: log.id(),
             path: log.path().to_path_buf(),
             inner: Mutex::new(Inner {
@@ -258,6 +279,15 @@ impl Live {
             kind: event.kind(),
             line: line.into(),
         });
+        drop(inner);
+        // Kept after the log: the log is the truth, the memory learns from it.
+        if let Some((options, keeper)) = &self.memory {
+            let mut keeper = keeper.lock().unwrap_or_else(|e| e.into_inner());
+            let mut store = options.store.lock().unwrap_or_else(|e| e.into_inner());
+            if let Err(e) = keeper.observe(&mut store, event) {
+                self.lock().view.log_error = Some(format!("the household memory was not written: {e}"));
+            }
+        }
     }
 
     fn delta(&self, text: &str) {
@@ -323,6 +353,8 @@ impl Live {
                 item
             }).collect::<Vec<_>>(),
             "answered": v.answered,
+            "parked": v.parked,
+            "household": self.memory.as_ref().map(|_| self.household()),
             "outcome": v.outcome,
             "events": inner.seq,
             "log_error": v.log_error,
@@ -335,7 +367,7 @@ impl Live {
     /// the rest, unless `decline_rest` leaves them to the robot.
     pub fn answer(&self, answers: &[(String, Option<String>)], decline_rest: bool) -> Result<(), Refusal> {
         let mut inner = self.lock();
-        if inner.view.state != State::Waiting || inner.control.task.is_none() {
+        if inner.view.state != State::Waiting || (inner.control.task.is_none() && !inner.view.parked) {
             return Err(Refusal::Conflict(format!(
                 "The session is not waiting for answers (it is {}).",
                 state_name(inner.view.state)
@@ -371,8 +403,11 @@ impl Live {
             }
             None => inner.control.early = Some(ordered),
         }
-        // Shown at once; the `answered` event follows.
+        // Shown at once; the `answered` event follows. The model works on it again: it
+        // counts against the limit (an answered session is never refused).
         inner.view.state = State::Running;
+        inner.view.waiting_since = None;
+        self.active.fetch_add(1, Ordering::Relaxed);
         Ok(())
     }
 
@@ -435,6 +470,45 @@ impl Live {
         }
     }
 
+    /// The household the session keeps what it learns in.
+    pub fn household(&self) -> String {
+        self.memory
+            .as_ref()
+            .map(|(_, k)| {
+                k.lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .household()
+                    .to_string()
+            })
+            .unwrap_or_default()
+    }
+
+    /// Whether it waits for answers longer than `limit` with a task: then it is parked.
+    fn idle_for(&self, limit: Duration) -> bool {
+        let inner = self.lock();
+        inner.view.state == State::Waiting
+            && inner.control.task.is_some()
+            && inner.view.waiting_since.is_some_and(|t| t.elapsed() >= limit)
+    }
+
+    /// Ends the task of a session that waits (its log stays; answering resumes it).
+    fn park(&self) {
+        let task = {
+            let mut inner = self.lock();
+            inner.view.parked = true;
+            inner.control.task.take()
+        };
+        if let Some(task) = task {
+            task.abort();
+            self.closed();
+        }
+    }
+
+    /// Whether it is parked.
+    pub fn parked(&self) -> bool {
+        self.lock().view.parked
+    }
+
     fn closed(&self) {
         let mut inner = self.lock();
         inner.control = Control::default();
@@ -442,10 +516,10 @@ impl Live {
     }
 }
 
-/// Whether a session in this state counts against `--max-sessions`: a finished one that
-/// waits for a review does not.
+/// Whether a session in this state counts against `--max-sessions`: only one the model
+/// works on; one that waits for answers or a review does not.
 fn under_way(s: State) -> bool {
-    matches!(s, State::Running | State::Waiting)
+    matches!(s, State::Running)
 }
 
 fn capital(e: &ReviewError) -> String {
@@ -484,6 +558,43 @@ pub struct NewSession {
     /// Most questions; default: the server's.
     #[serde(default)]
     pub max_questions: Option<u32>,
+    /// The household whose memory the session uses and adds to; default: the server's.
+    #[serde(default)]
+    pub household: Option<String>,
+}
+
+/// The household memory a server's sessions share.
+#[derive(Clone)]
+pub struct MemoryOptions {
+    /// The memory file, one connection for the server (SQLite serialises the writers of
+    /// other processes).
+    pub store: Arc<Mutex<Store>>,
+    /// The household of a session that names none.
+    pub household: String,
+    /// Facts older than this are confirmed, not trusted.
+    pub max_age: Option<Duration>,
+    /// Most tokens of remembered facts in a prompt.
+    pub tokens: u32,
+}
+
+impl std::fmt::Debug for MemoryOptions {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MemoryOptions")
+            .field("household", &self.household)
+            .field("max_age", &self.max_age)
+            .field("tokens", &self.tokens)
+            .finish_non_exhaustive()
+    }
+}
+
+impl MemoryOptions {
+    /// The household's memory as a session starts with it.
+    pub fn memory(&self, household: &str) -> Result<Memory, String> {
+        let store = self.store.lock().unwrap_or_else(|e| e.into_inner());
+        store
+            .memory(household, rap_memory::now_ms(), self.max_age, self.tokens)
+            .map_err(|e| e.to_string())
+    }
 }
 
 /// The longest command a request may carry; commands are a sentence or two.
@@ -497,6 +608,7 @@ pub struct Sessions {
     max_active: usize,
     active: Arc<AtomicUsize>,
     map: Mutex<BTreeMap<String, Arc<Live>>>,
+    memory: Option<MemoryOptions>,
 }
 
 impl Sessions {
@@ -508,6 +620,7 @@ impl Sessions {
         template: SessionConfig,
         dir: &Path,
         max_active: usize,
+        memory: Option<MemoryOptions>,
     ) -> Result<Arc<Self>, String> {
         std::fs::create_dir_all(dir)
             .map_err(|e| format!("The sessions folder {} cannot be created: {e}.", dir.display()))?;
@@ -521,6 +634,7 @@ impl Sessions {
             max_active: max_active.max(1),
             active: Arc::new(AtomicUsize::new(0)),
             map: Mutex::new(BTreeMap::new()),
+            memory,
         });
         let entries = std::fs::read_dir(dir)
             .map_err(|e| format!("The sessions folder {} cannot be read: {e}.", dir.display()))?;
@@ -541,7 +655,14 @@ impl Sessions {
             for e in &contents.events {
                 view.apply(e);
             }
-            let live = Live::new(log, contents.lines.len() as u64, view, sessions.active.clone());
+            let keeper = sessions.keeper_of(&log, &contents.events);
+            let live = Live::new(
+                log,
+                contents.lines.len() as u64,
+                view,
+                sessions.active.clone(),
+                keeper,
+            );
             sessions.lock().insert(live.id.clone(), live.clone());
             // Running and waiting sessions go on; a finished one is resumed only when a
             // review comes (`ready_for_review`), a failed one is over.
@@ -561,6 +682,46 @@ impl Sessions {
 
     fn lock(&self) -> MutexGuard<'_, BTreeMap<String, Arc<Live>>> {
         self.map.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The memory a logged session keeps what it learns in: the household its `started`
+    /// event names, read up to where the log ends.
+    fn keeper_of(&self, log: &SessionLog, events: &[Event]) -> Option<(MemoryOptions, Keeper)> {
+        let options = self.memory.clone()?;
+        let Some(Event::Started { memory, .. }) = events.first() else {
+            return None;
+        };
+        let household = memory.household.clone()?;
+        let mut keeper = Keeper::new(&household, &log.id());
+        keeper.prime(events);
+        Some((options, keeper))
+    }
+
+    /// The household memory, when it is on.
+    pub fn memory(&self) -> Option<&MemoryOptions> {
+        self.memory.as_ref()
+    }
+
+    /// Parks every session that has waited for answers longer than `limit`.
+    pub fn park_idle(&self, limit: Duration) {
+        for live in self.list() {
+            if live.idle_for(limit) {
+                live.park();
+            }
+        }
+    }
+
+    /// Resumes a parked session from its log (before its answers are taken or it is
+    /// stopped); nothing for one that is not parked.
+    pub fn wake(self: &Arc<Self>, live: &Arc<Live>) -> Result<(), Refusal> {
+        if !live.parked() {
+            return Ok(());
+        }
+        let contents = read_log(&live.path).map_err(Refusal::Internal)?;
+        self.resume(live, &contents.events)
+            .map_err(|why| Refusal::Conflict(format!("The session cannot be resumed: {why}.")))?;
+        live.lock().view.parked = false;
+        Ok(())
     }
 
     /// The model's description, as the page shows it.
@@ -622,6 +783,18 @@ impl Sessions {
                 .parse()
                 .map_err(|_| Refusal::Invalid(format!("Unknown strategy {name:?}: use paper or compact.")))?,
         };
+        let household = match (&self.memory, req.household.as_deref().map(str::trim)) {
+            (None, Some(_)) => {
+                return Err(Refusal::Invalid(
+                    "This server keeps no household memory (it runs with --memory off): leave out \"household\".".into(),
+                ));
+            }
+            (None, None) => None,
+            (Some(_), Some(h)) if h.is_empty() || h.chars().any(char::is_control) => {
+                return Err(Refusal::Invalid(format!("{h:?} is no household name.")));
+            }
+            (Some(m), h) => Some(h.unwrap_or(&m.household).to_string()),
+        };
         let mut budget = s.budget;
         if let Some(r) = req.max_rounds {
             if r == 0 {
@@ -641,7 +814,12 @@ impl Sessions {
                 "{active} sessions are under way, as many as this server takes (--max-sessions); finish or stop one first."
             )));
         }
+        let memory = match (&self.memory, &household) {
+            (Some(m), Some(h)) => m.memory(h).map_err(Refusal::Internal)?,
+            _ => Memory::default(),
+        };
         let cfg = SessionConfig {
+            memory,
             command: command.to_string(),
             strategy,
             scene: req
@@ -653,7 +831,11 @@ impl Sessions {
         };
         let log = SessionLog::create(&self.dir).map_err(Refusal::Internal)?;
         let (session, started) = Session::new(cfg);
-        let live = Live::new(log, 0, View::new(), self.active.clone());
+        let keeper = match (&self.memory, household) {
+            (Some(m), Some(h)) => Some((m.clone(), Keeper::new(&h, &log.id()))),
+            _ => None,
+        };
+        let live = Live::new(log, 0, View::new(), self.active.clone(), keeper);
         map.insert(live.id.clone(), live.clone());
         drop(map);
         for e in &started {

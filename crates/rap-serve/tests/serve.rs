@@ -6,6 +6,7 @@ use rap_core::{
     BoxFuture, Budget, ChatRequest, ChatResponse, Model, ModelError, RobotProfile, Role, SessionConfig,
     TextSink, Usage,
 };
+use rap_serve::live::MemoryOptions;
 use rap_serve::{ServeOptions, Server};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
@@ -143,6 +144,33 @@ async fn start_with(
             max_sessions: max,
             template,
             call_limit: rap_serve::CALL_LIMIT,
+            memory: None,
+            idle_timeout: rap_serve::IDLE_TIMEOUT,
+        },
+    )
+    .await
+    .expect("the server starts")
+}
+
+/// A server with a household memory (when given) and an idle timeout.
+async fn start_remembering(
+    model: Arc<dyn Model>,
+    dir: &Path,
+    max: usize,
+    memory: Option<MemoryOptions>,
+    idle_timeout: Duration,
+) -> Server {
+    Server::start(
+        model,
+        ServeOptions {
+            listen: "127.0.0.1:0".parse().unwrap(),
+            token: None,
+            sessions_dir: dir.to_path_buf(),
+            max_sessions: max,
+            template: settings(),
+            call_limit: rap_serve::CALL_LIMIT,
+            memory,
+            idle_timeout,
         },
     )
     .await
@@ -518,6 +546,8 @@ async fn the_openapi_document_names_every_route() {
         ("/api/sessions/{id}/review", &["post"]),
         ("/api/sessions/{id}/export/{format}", &["get"]),
         ("/api/info", &["get"]),
+        ("/api/households/{household}/memory", &["get"]),
+        ("/api/households/{household}/memory/{id}", &["patch", "delete"]),
     ] {
         for m in methods {
             assert!(paths[path][m].is_object(), "{m} {path} is documented");
@@ -660,6 +690,8 @@ async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
             max_sessions: 4,
             template: other,
             call_limit: rap_serve::CALL_LIMIT,
+            memory: None,
+            idle_timeout: rap_serve::IDLE_TIMEOUT,
         },
     )
     .await
@@ -691,7 +723,12 @@ async fn two_sessions_at_once_and_a_slow_model_blocks_neither_the_other_nor_a_st
     assert_eq!(v["round"], 1);
     let (_, s) = api.get(&format!("/api/sessions/{slow}")).await;
     assert_eq!(s["state"], "running");
-    // Two under way: a third is refused.
+    // A session waiting for answers costs no model time and does not count: another
+    // slow one is taken; with two the model works on, a fourth is refused.
+    let (status, body) = api
+        .post("/api/sessions", json!({"command": "Make tea slowly."}))
+        .await;
+    assert_eq!(status, StatusCode::CREATED, "{body}");
     let (status, body) = api.post("/api/sessions", json!({"command": "Make tea."})).await;
     assert_eq!(status, StatusCode::TOO_MANY_REQUESTS, "{body}");
     // Stopping the held one.
@@ -915,6 +952,8 @@ async fn a_client_that_sends_its_body_or_headers_slowly_is_cut_off() {
             max_sessions: 4,
             template: settings(),
             call_limit: Duration::from_millis(300),
+            memory: None,
+            idle_timeout: rap_serve::IDLE_TIMEOUT,
         },
     )
     .await
@@ -948,3 +987,206 @@ async fn a_client_that_sends_its_body_or_headers_slowly_is_cut_off() {
 
 #[path = "serve/browser.rs"]
 mod browser;
+
+/// Answers every question of a session (with `answer(i)`) until it is over; how many
+/// questions it put to the person.
+async fn answer_all(api: &Api, id: &str, answer: impl Fn(usize) -> String) -> (usize, Value) {
+    let mut asked = 0;
+    loop {
+        let v = api.until(id, &["waiting", "finished", "failed"]).await;
+        if v["state"] != "waiting" {
+            return (asked, v);
+        }
+        let qs = v["questions"].as_array().unwrap().clone();
+        let answers: Vec<Value> = qs
+            .iter()
+            .enumerate()
+            .map(|(i, q)| json!({"question_id": q["id"], "answer": answer(asked + i)}))
+            .collect();
+        asked += qs.len();
+        let (status, body) = api
+            .post(
+                &format!("/api/sessions/{id}/answers"),
+                json!({ "answers": answers }),
+            )
+            .await;
+        // The state is `running` from here until the next questions or the end.
+        assert_eq!(status, StatusCode::OK, "{body}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_sessions_of_a_household_share_one_memory_that_the_page_can_correct() {
+    let dir = temp_dir("memory");
+    let store = rap_memory::Store::open(&dir.join("data").join("memory.sqlite")).unwrap();
+    let memory = MemoryOptions {
+        store: Arc::new(std::sync::Mutex::new(store)),
+        household: "home".into(),
+        max_age: None,
+        tokens: 400,
+    };
+    // The real replies of a capable model to the scrambled-egg task.
+    let model = Scripted::new(egg_replies());
+    let server = start_remembering(
+        model,
+        &dir.join("sessions"),
+        4,
+        Some(memory),
+        rap_serve::IDLE_TIMEOUT,
+    )
+    .await;
+    let api = Api::new(server.addr, None);
+    let (_, info) = api.get("/api/info").await;
+    assert_eq!(
+        (info["memory"].clone(), info["household"].clone()),
+        (json!(true), json!("home"))
+    );
+
+    let first = api.new_session("Make scrambled egg.").await;
+    let (asked_first, v) = answer_all(&api, &first, |i| format!("Answer number {i}.")).await;
+    assert!(asked_first >= 3, "the first session asks: {asked_first}");
+    assert_eq!(v["state"], "finished", "{v}");
+    assert_eq!(v["household"], "home");
+
+    let (status, listed) = api.get("/api/households/home/memory").await;
+    assert_eq!(status, StatusCode::OK, "{listed}");
+    let facts = listed["facts"].as_array().unwrap().clone();
+    assert!(!facts.is_empty() && facts.len() <= asked_first, "{listed}");
+    assert!(facts.iter().all(|f| f["session"] == first.as_str()), "{listed}");
+
+    // The second session of the household is answered from memory.
+    let second = api.new_session("Make scrambled egg.").await;
+    let (asked_second, v) = answer_all(&api, &second, |i| format!("Second answer {i}.")).await;
+    assert!(
+        asked_second <= 1,
+        "asked {asked_second} where the first asked {asked_first}: {v}"
+    );
+    let remembered = v["answered"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["remembered"] == true)
+        .count();
+    assert!(remembered >= asked_first - 1, "{v}");
+
+    // Another household starts cold.
+    let (status, body) = api
+        .post(
+            "/api/sessions",
+            json!({"command": "Make scrambled egg.", "household": "cabin"}),
+        )
+        .await;
+    assert_eq!(status, StatusCode::CREATED, "{body}");
+    let cabin = body["id"].as_str().unwrap().to_string();
+    let (asked_cabin, _) = answer_all(&api, &cabin, |i| format!("Cabin answer {i}.")).await;
+    assert_eq!(asked_cabin, asked_first);
+
+    // The page corrects and forgets facts.
+    let id = facts[0]["id"].as_i64().unwrap();
+    let r = api
+        .req(
+            reqwest::Method::PATCH,
+            &format!("/api/households/home/memory/{id}"),
+        )
+        .header("content-type", "application/json")
+        .body(json!({"answer": "On the counter."}).to_string())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let new = json_of(r).await["id"].as_i64().unwrap();
+    let (_, listed) = api.get("/api/households/home/memory").await;
+    assert!(
+        listed["facts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|f| f["id"] == new && f["answer"] == "On the counter.")
+    );
+    let (status, _) = api.delete(&format!("/api/households/home/memory/{new}")).await;
+    assert_eq!(status, StatusCode::NO_CONTENT);
+    let (status, body) = api.delete(&format!("/api/households/home/memory/{new}")).await;
+    assert_eq!(status, StatusCode::NOT_FOUND, "{body}");
+    server.shutdown().await;
+
+    // A server without memory says so.
+    let server = start(
+        Scripted::new(egg_replies()),
+        &temp_dir("memory-off"),
+        "127.0.0.1:0",
+        None,
+        4,
+    )
+    .await;
+    let api = Api::new(server.addr, None);
+    let (status, body) = api.get("/api/households/home/memory").await;
+    assert_eq!(status, StatusCode::CONFLICT, "{body}");
+    let (status, body) = api
+        .post(
+            "/api/sessions",
+            json!({"command": "Make tea.", "household": "home"}),
+        )
+        .await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{body}");
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_left_waiting_is_parked_and_answering_it_resumes_it() {
+    let dir = temp_dir("idle");
+    let server = start_remembering(
+        Scripted::new(egg_replies()),
+        &dir,
+        1,
+        None,
+        Duration::from_millis(150),
+    )
+    .await;
+    let api = Api::new(server.addr, None);
+    let a = api.new_session("Make scrambled egg.").await;
+    api.until(&a, &["waiting"]).await;
+    // Waiting takes no place: a second session starts although the limit is one.
+    let b = api.new_session("Make scrambled egg.").await;
+    api.until(&b, &["waiting"]).await;
+    let mut parked = Value::Null;
+    for _ in 0..100 {
+        let (_, v) = api.get(&format!("/api/sessions/{a}")).await;
+        if v["parked"] == true {
+            parked = v;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(parked["parked"], true, "parked after the idle timeout");
+    assert_eq!(parked["state"], "waiting", "still waiting for its answers");
+    let lines = log_lines(&dir, &a).len();
+    // Answering resumes it from its log.
+    let qs = parked["questions"].as_array().unwrap();
+    let answers: Vec<Value> = qs
+        .iter()
+        .map(|q| json!({"question_id": q["id"], "answer": "In the fridge."}))
+        .collect();
+    let (status, body) = api
+        .post(
+            &format!("/api/sessions/{a}/answers"),
+            json!({ "answers": answers }),
+        )
+        .await;
+    assert_eq!(status, StatusCode::OK, "{body}");
+    for _ in 0..400 {
+        if log_lines(&dir, &a).len() > lines + 2 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let log = log_lines(&dir, &a);
+    assert!(log.len() > lines + 2, "the resumed session went on");
+    assert!(
+        log[lines..].iter().any(|l| l.contains(r#""type":"answered""#)),
+        "{log:?}"
+    );
+    // A parked session can be stopped too.
+    let (status, v) = api.delete(&format!("/api/sessions/{b}")).await;
+    assert!(status == StatusCode::OK, "{status} {v}");
+    server.shutdown().await;
+}

@@ -416,5 +416,95 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
         0
     );
     server.shutdown().await;
+
+    // A server with a household memory: the start page lists what the household has
+    // told before; the person corrects one fact and forgets another.
+    let mut store = rap_memory::Store::open(&dir.join("data").join("memory.sqlite")).unwrap();
+    for (q, a) in [
+        ("Where are the eggs?", "In the fridge."),
+        ("How many eggs?", "Two."),
+    ] {
+        let fact = rap_core::facts::fact_of(q);
+        store
+            .apply(
+                "home",
+                "s1",
+                1_000,
+                &rap_core::memory::Change::Learn(rap_core::memory::Learned {
+                    question: q.into(),
+                    answer: a.into(),
+                    fact,
+                    source: rap_core::memory::Source::Answer,
+                }),
+            )
+            .unwrap();
+    }
+    let memory = MemoryOptions {
+        store: Arc::new(std::sync::Mutex::new(store)),
+        household: "home".into(),
+        max_age: None,
+        tokens: 400,
+    };
+    let server = start_remembering(
+        Scripted::new(egg_replies()),
+        &dir.join("memory-sessions"),
+        4,
+        Some(memory.clone()),
+        rap_serve::IDLE_TIMEOUT,
+    )
+    .await;
+    client.goto(&format!("http://{}/", server.addr)).await.unwrap();
+    until(
+        &client,
+        "document.querySelectorAll('#memory tr[data-fact]').length === 2",
+    )
+    .await;
+    assert_eq!(
+        eval(&client, "document.getElementById('household').textContent").await,
+        "home"
+    );
+    let answer = client
+        .find(Locator::Css("#memory tr[data-fact] input.memory-answer"))
+        .await
+        .unwrap();
+    answer.clear().await.unwrap();
+    answer.send_keys("On the counter.").await.unwrap();
+    client
+        .find(Locator::Css("#memory tr[data-fact] button.memory-correct"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(&client, "[...document.querySelectorAll('#memory input.memory-answer')].some(i => i.value === 'On the counter.') && document.getElementById('status').textContent === 'Corrected.'").await;
+    // Forget the other one (the corrected fact is a new fact, listed last).
+    for row in client
+        .find_all(Locator::Css("#memory tr[data-fact]"))
+        .await
+        .unwrap()
+    {
+        let input = row.find(Locator::Css("input.memory-answer")).await.unwrap();
+        if input.prop("value").await.unwrap().as_deref() == Some("Two.") {
+            row.find(Locator::Css("button.memory-forget"))
+                .await
+                .unwrap()
+                .click()
+                .await
+                .unwrap();
+            break;
+        }
+    }
+    until(
+        &client,
+        "document.querySelectorAll('#memory tr[data-fact]').length === 1",
+    )
+    .await;
+    let left = memory.store.lock().unwrap().facts("home").unwrap();
+    assert_eq!(left.len(), 1, "{left:?}");
+    assert_eq!(
+        left[0].answer, "On the counter.",
+        "the corrected one stays; the other is forgotten"
+    );
+    server.shutdown().await;
     client.close().await.unwrap();
 }
