@@ -33,6 +33,9 @@ pub struct RosArgs {
     /// The model and how to reach it.
     #[command(flatten)]
     pub model: ModelArgs,
+    /// The household memory the sessions share.
+    #[command(flatten)]
+    pub memory: crate::memory_cmd::MemoryArgs,
 }
 
 /// Checks a rosbridge address: `ws://` or `wss://` with a host.
@@ -63,6 +66,15 @@ pub async fn ros(args: RosArgs) -> Result<i32, Fail> {
         ));
     }
     let profile = read_profile(args.world.profile.as_deref())?;
+    let memory = match args.memory.open()? {
+        Some(store) => Some(rap_memory::Shared {
+            store: Arc::new(std::sync::Mutex::new(store)),
+            household: args.memory.household()?,
+            max_age: args.memory.memory_max_age,
+            tokens: args.memory.memory_tokens,
+        }),
+        None => None,
+    };
     let model: Arc<dyn rap_core::Model> = Arc::from(args.model.build().await?);
     let topic = |name: &str| format!("{prefix}/{name}");
     let cfg = BridgeConfig {
@@ -84,6 +96,7 @@ pub async fn ros(args: RosArgs) -> Result<i32, Fail> {
             model.supports_json_schema(),
         ),
         yes: args.yes,
+        memory,
     };
     eprintln!("Planning with {}.", model.describe());
     eprintln!(

@@ -648,6 +648,48 @@ impl Keeper {
     }
 }
 
+/// One household memory for the sessions of a long-lived front-end (`rap serve`,
+/// `rap ros`): one connection behind a lock (SQLite serialises the writers of other
+/// processes), the household of a session that names none, and how facts are given.
+#[derive(Clone)]
+pub struct Shared {
+    /// The memory file.
+    pub store: std::sync::Arc<std::sync::Mutex<Store>>,
+    /// The household of a session that names none.
+    pub household: String,
+    /// Facts older than this are confirmed, not trusted.
+    pub max_age: Option<Duration>,
+    /// Most tokens of remembered facts in a prompt.
+    pub tokens: u32,
+}
+
+impl std::fmt::Debug for Shared {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Shared")
+            .field("household", &self.household)
+            .field("max_age", &self.max_age)
+            .field("tokens", &self.tokens)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Shared {
+    /// A household's memory as a session starts with it.
+    pub fn memory(&self, household: &str) -> Result<Memory, String> {
+        let store = self.store.lock().unwrap_or_else(|e| e.into_inner());
+        store
+            .memory(household, now_ms(), self.max_age, self.tokens)
+            .map_err(|e| e.to_string())
+    }
+
+    /// Applies what an event teaches, for one session's keeper; the failure as a
+    /// sentence.
+    pub fn observe(&self, keeper: &mut Keeper, event: &Event) -> Result<(), Error> {
+        let mut store = self.store.lock().unwrap_or_else(|e| e.into_inner());
+        keeper.observe(&mut store, event)
+    }
+}
+
 /// An answer as compared: lower case, without the final stop and outer blanks.
 fn same(a: &str) -> String {
     a.trim().trim_end_matches('.').trim().to_lowercase()

@@ -58,6 +58,8 @@ pub struct BridgeConfig {
     pub session: SessionConfig,
     /// Approve final plans without a review message.
     pub yes: bool,
+    /// The household memory every session uses and adds to, when it is on.
+    pub memory: Option<rap_memory::Shared>,
 }
 
 /// The messages of the bridge, split by topic.
@@ -240,16 +242,40 @@ async fn session(
         }
     };
     let id = log.as_ref().map(SessionLog::id).unwrap_or_default();
+    // What the household told before; a memory that cannot be read is said, and the
+    // session goes on without it.
+    let mut keeper = None;
+    let memory = match &cfg.memory {
+        Some(m) => {
+            match m.memory(&m.household) {
+                Ok(mem) => {
+                    keeper = Some(rap_memory::Keeper::new(&m.household, &id));
+                    mem
+                }
+                Err(e) => {
+                    out.status(json!({"session": id, "state": "error", "message": format!("the household memory: {e}")}));
+                    Default::default()
+                }
+            }
+        }
+        None => Default::default(),
+    };
     let (mut s, started) = Session::new(SessionConfig {
         command,
+        memory,
         ..cfg.session.clone()
     });
-    // Every event is logged, then told on the status topic.
+    // Every event is logged, then told on the status topic, then taught to the memory.
     let mut record = |e: &Event| {
         if let Some(l) = log.as_mut() {
             l.write(e);
         }
         out.status(status_of(&id, e));
+        if let (Some(m), Some(k)) = (&cfg.memory, keeper.as_mut())
+            && let Err(why) = m.observe(k, e)
+        {
+            out.status(json!({"session": id, "state": "error", "message": why.to_string()}));
+        }
     };
     started.iter().for_each(&mut record);
     let mut person = RosPerson {

@@ -201,6 +201,7 @@ fn config(url: &str, name: &str, yes: bool) -> BridgeConfig {
         sessions_dir: dir,
         session: SessionConfig::new(""),
         yes,
+        memory: None,
     }
 }
 
@@ -390,4 +391,57 @@ async fn publish_once_advertises_publishes_and_says_when_rosbridge_is_not_there(
     };
     let err = rap_ros::publish_once(&dead, &msgs).await.unwrap_err();
     assert!(err.contains("cannot be reached"), "{err}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_bridge_remembers_what_the_household_said_across_commands() {
+    let fake = FakeRosbridge::start().await;
+    let (done_tx, mut done) = mpsc::unbounded_channel::<Outcome>();
+    let mut cfg = config(&fake.url, "memory", true);
+    let store = rap_memory::Store::open(&cfg.sessions_dir.join("data").join("memory.sqlite")).unwrap();
+    let memory = rap_memory::Shared {
+        store: Arc::new(Mutex::new(store)),
+        household: "home".into(),
+        max_age: None,
+        tokens: 400,
+    };
+    cfg.memory = Some(memory.clone());
+    let bridge = tokio::spawn(rap_ros::bridge::run(Arc::new(Scripted), cfg, move |o| {
+        let _ = done_tx.send(o.clone());
+    }));
+    fake.until("subscribed", |f| f.ops(1).len() >= 7).await;
+    fake.publish("/rap/command", "Make scrambled egg.");
+    fake.until("three questions", |f| f.published("/rap/question").len() == 3)
+        .await;
+    for a in ["In the refrigerator.", "Two.", "Blue."] {
+        fake.publish("/rap/answer", a);
+    }
+    let first = tokio::time::timeout(Duration::from_secs(5), done.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(first.questions.len(), 3);
+    let kept = memory.store.lock().unwrap().facts("home").unwrap();
+    assert_eq!(kept.len(), 3, "{kept:?}");
+
+    // The next command of the household: its questions are answered from memory.
+    fake.publish("/rap/command", "Make scrambled egg.");
+    let second = tokio::time::timeout(Duration::from_secs(5), done.recv())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(fake.published("/rap/question").len(), 3, "nothing more was asked");
+    assert_eq!(second.questions.len(), 0);
+    assert_eq!(second.recalled.len(), 3);
+    assert!(
+        memory
+            .store
+            .lock()
+            .unwrap()
+            .facts("home")
+            .unwrap()
+            .iter()
+            .all(|f| f.uses == 1)
+    );
+    bridge.abort();
 }

@@ -10,7 +10,7 @@ use rap_core::{
     Question, Review, ReviewError, Session, SessionConfig, TextSink, diff_plans, drive,
 };
 use rap_log::{SessionLog, read_log};
-use rap_memory::{Keeper, Store};
+use rap_memory::Keeper;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -283,8 +283,7 @@ impl Live {
         // Kept after the log: the log is the truth, the memory learns from it.
         if let Some((options, keeper)) = &self.memory {
             let mut keeper = keeper.lock().unwrap_or_else(|e| e.into_inner());
-            let mut store = options.store.lock().unwrap_or_else(|e| e.into_inner());
-            if let Err(e) = keeper.observe(&mut store, event) {
+            if let Err(e) = options.observe(&mut keeper, event) {
                 self.lock().view.log_error = Some(format!("the household memory was not written: {e}"));
             }
         }
@@ -563,39 +562,8 @@ pub struct NewSession {
     pub household: Option<String>,
 }
 
-/// The household memory a server's sessions share.
-#[derive(Clone)]
-pub struct MemoryOptions {
-    /// The memory file, one connection for the server (SQLite serialises the writers of
-    /// other processes).
-    pub store: Arc<Mutex<Store>>,
-    /// The household of a session that names none.
-    pub household: String,
-    /// Facts older than this are confirmed, not trusted.
-    pub max_age: Option<Duration>,
-    /// Most tokens of remembered facts in a prompt.
-    pub tokens: u32,
-}
-
-impl std::fmt::Debug for MemoryOptions {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("MemoryOptions")
-            .field("household", &self.household)
-            .field("max_age", &self.max_age)
-            .field("tokens", &self.tokens)
-            .finish_non_exhaustive()
-    }
-}
-
-impl MemoryOptions {
-    /// The household's memory as a session starts with it.
-    pub fn memory(&self, household: &str) -> Result<Memory, String> {
-        let store = self.store.lock().unwrap_or_else(|e| e.into_inner());
-        store
-            .memory(household, rap_memory::now_ms(), self.max_age, self.tokens)
-            .map_err(|e| e.to_string())
-    }
-}
+/// The household memory a server's sessions share (the same as `rap ros`'s).
+pub use rap_memory::Shared as MemoryOptions;
 
 /// The longest command a request may carry; commands are a sentence or two.
 const MAX_COMMAND: usize = 2_000;
