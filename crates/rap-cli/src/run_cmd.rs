@@ -73,9 +73,62 @@ pub struct RunArgs {
     /// Where the person model is served, when not where the planner is.
     #[arg(long, value_name = "URL", value_delimiter = ',', requires = "person_model")]
     pub person_base_url: Vec<String>,
+    /// Also run Experiment 3: the tasks one after another in one household whose memory
+    /// starts empty (in the command line's order; within a folder, the order its
+    /// household.toml lists, else by file name), so that the report shows each task's
+    /// questions with memory beside Experiment 1's without. Trials never share a memory.
+    #[arg(long)]
+    pub memory_sequence: bool,
     /// The model and how to reach it.
     #[command(flatten)]
     pub model: ModelArgs,
+}
+
+/// The household of an Experiment 3 sequence (its memory lives in the process only).
+const SEQUENCE_HOUSEHOLD: &str = "sequence";
+
+/// The file that orders a folder's scenarios as one household's day.
+const HOUSEHOLD_FILE: &str = "household.toml";
+
+/// A folder's scenario files: those its household.toml lists (`order = [...]`), in that
+/// order, then the rest by name.
+fn folder_files(dir: &Path) -> Result<Vec<PathBuf>, String> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| format!("cannot be read: {e}."))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .filter(|p| p.file_name().is_some_and(|n| n != HOUSEHOLD_FILE))
+        .collect();
+    files.sort();
+    let household = dir.join(HOUSEHOLD_FILE);
+    if !household.exists() {
+        return Ok(files);
+    }
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Household {
+        order: Vec<String>,
+    }
+    let text =
+        std::fs::read_to_string(&household).map_err(|e| format!("{HOUSEHOLD_FILE} cannot be read: {e}."))?;
+    let h: Household = toml::from_str(&text).map_err(|e| {
+        format!(
+            "{HOUSEHOLD_FILE} is not `order = [\"first.toml\", ...]`: {}",
+            e.message()
+        )
+    })?;
+    let mut ordered = Vec::new();
+    for name in &h.order {
+        let p = dir.join(name);
+        let Some(i) = files.iter().position(|f| *f == p) else {
+            return Err(format!(
+                "{HOUSEHOLD_FILE} lists {name:?}, which is no scenario file of the folder."
+            ));
+        };
+        ordered.push(files.remove(i));
+    }
+    ordered.extend(files);
+    Ok(ordered)
 }
 
 /// Reads `K/N` with 1 ≤ K ≤ N, or `auto/N` with K from the scheduler's environment.
@@ -142,12 +195,7 @@ pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, Fail> {
     let mut tasks = Vec::new();
     for src in &args.sources {
         let files: Vec<PathBuf> = if src.is_dir() {
-            let mut f: Vec<PathBuf> = std::fs::read_dir(src)
-                .map_err(|e| bad(src, format!("cannot be read: {e}.")))?
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-                .collect();
-            f.sort();
+            let f = folder_files(src).map_err(|e| bad(src, e))?;
             if f.is_empty() {
                 return Err(bad(src, "holds no scenario files (*.toml).".into()));
             }
@@ -207,6 +255,8 @@ struct Job {
     experiment: u8,
     strategy: Strategy,
     trial: u32,
+    /// Where it stands in its household's sequence (Experiment 3).
+    position: Option<u32>,
 }
 
 impl Job {
@@ -237,6 +287,7 @@ async fn run_one(
     profile: RobotProfile,
     budget: Budget,
     args: Arc<RunArgs>,
+    memory: Option<&rap_memory::Shared>,
 ) -> RunRecord {
     let task = &job.task;
     let s = &task.scenario;
@@ -272,7 +323,17 @@ async fn run_one(
         check_asks: args.budget.check_asks,
         safety_judge: args.budget.safety_judge,
         paper_importance: args.budget.importance(),
-        memory: rap_core::memory::Memory::default(),
+        memory: match memory {
+            Some(m) => match m.memory(SEQUENCE_HOUSEHOLD) {
+                Ok(mem) => mem,
+                Err(why) => {
+                    let (session, _) = Session::new(SessionConfig::new(command.clone()));
+                    let outcome = session.snapshot(FinishReason::Failed, Some(why));
+                    return record(&job, &command, outcome, 0, String::new());
+                }
+            },
+            None => rap_core::memory::Memory::default(),
+        },
     };
     let started = Instant::now();
     let (mut session, first) = Session::new(cfg);
@@ -292,12 +353,29 @@ async fn run_one(
     for e in &first {
         let _ = lines.send(event_line(e));
     }
+    let source = format!(
+        "{} experiment {} {} trial {}",
+        task.scenario.id,
+        job.experiment,
+        job.strategy.name(),
+        job.trial
+    );
+    let mut keeper = memory.map(|_| rap_memory::Keeper::new(SEQUENCE_HOUSEHOLD, &source));
+    let mut memory_error = None;
     let mut on_event = |e: &Event| {
         let _ = lines.send(event_line(e));
+        if let (Some(m), Some(k)) = (memory, keeper.as_mut())
+            && let Err(why) = m.observe(k, e)
+        {
+            memory_error.get_or_insert(why.to_string());
+        }
     };
     let mut outcome = drive(&mut session, model.as_ref(), person.as_mut(), &mut on_event).await;
     if let Some(why) = person_failure.and_then(|f| f.lock().ok().and_then(|f| f.clone())) {
         outcome = fail_outcome(outcome, why);
+    }
+    if let Some(why) = memory_error {
+        outcome = fail_outcome(outcome, format!("the sequence's memory failed: {why}"));
     }
     drop(lines);
     let log_path = match writer.await {
@@ -385,6 +463,8 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
         useful_asked: sc.useful_asked,
         defaults_assumed: sc.defaults_assumed,
         uncovered: sc.uncovered,
+        recalled: outcome.recalled.len(),
+        position: job.position,
         session_log,
     }
 }
@@ -439,9 +519,11 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
         .collect();
     let mut jobs = Vec::new();
     let mut all_jobs = 0u32;
+    let mut in_order = Vec::new();
     for task in tasks.into_iter().map(Arc::new) {
         // Built once per task: compiling its patterns per run was a cost of every run.
         let scorer = Arc::new(Scorer::new(&task.scenario));
+        in_order.push((task.clone(), scorer.clone()));
         for strategy in strategies(&args.strategy) {
             for trial in 1..=args.trials {
                 for experiment in [1u8, 2] {
@@ -454,6 +536,7 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
                         experiment,
                         strategy,
                         trial,
+                        position: None,
                     };
                     // The shard is taken from the whole experiment's job list, before
                     // what is stored is skipped, so every process splits it alike.
@@ -473,8 +556,14 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
     // late they would leave the other slots idle at the end (a stable sort keeps the
     // order within each experiment).
     jobs.sort_by_key(|j| j.experiment);
+    let sequences = if args.memory_sequence {
+        sequences(&in_order, &args, &skip, &mut all_jobs, &store)?
+    } else {
+        Vec::new()
+    };
+    let in_sequences: usize = sequences.iter().map(|s| s.jobs.len() - s.start).sum();
     let already = skip.len();
-    if jobs.is_empty() {
+    if jobs.is_empty() && in_sequences == 0 {
         eprintln!(
             "All {already} runs are already stored in {}; nothing to do.",
             args.db.display()
@@ -483,12 +572,12 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
     }
     eprintln!(
         "{} runs to do ({already} already stored) with {}, {} at a time.",
-        jobs.len(),
+        jobs.len() + in_sequences,
         model.describe(),
         args.concurrency
     );
 
-    let bar = ProgressBar::new(jobs.len() as u64);
+    let bar = ProgressBar::new((jobs.len() + in_sequences) as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} done, {msg} [{elapsed_precise}, ETA {eta}]")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -519,8 +608,49 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
             if first_wave {
                 tokio::time::sleep(Duration::from_millis(i as u64)).await;
             }
-            let rec = run_one(job, model, person_model, profile, budget, args).await;
+            let rec = run_one(job, model, person_model, profile, budget, args, None).await;
             let _ = tx.send(rec);
+        });
+    }
+    // Each household sequence is one task: its runs one after another, one memory.
+    for seq in sequences {
+        let (model, person_model, profile, args, limit, tx) = (
+            model.clone(),
+            person_model.clone(),
+            profile.clone(),
+            args.clone(),
+            limit.clone(),
+            tx.clone(),
+        );
+        tokio::spawn(async move {
+            let memory = match seq.memory() {
+                Ok(m) => m,
+                Err(why) => {
+                    for job in &seq.jobs[seq.start..] {
+                        let (session, _) =
+                            Session::new(SessionConfig::new(job.task.scenario.command.clone()));
+                        let outcome = session.snapshot(FinishReason::Failed, Some(why.clone()));
+                        let _ = tx.send(record(job, &job.task.scenario.command, outcome, 0, String::new()));
+                    }
+                    return;
+                }
+            };
+            for job in seq.jobs.into_iter().skip(seq.start) {
+                let Ok(_permit) = limit.acquire().await else {
+                    return;
+                };
+                let rec = run_one(
+                    job,
+                    model.clone(),
+                    person_model.clone(),
+                    profile.clone(),
+                    budget,
+                    args.clone(),
+                    Some(&memory),
+                )
+                .await;
+                let _ = tx.send(rec);
+            }
         });
     }
     drop(tx);
@@ -557,6 +687,110 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
     }
     eprintln!("Done: {ok} ok, {failed} failed, stored in {db}. See `rap report {db}`.");
     Ok(if ok == 0 && failed > 0 { 1 } else { 0 })
+}
+
+/// One household's sequence of Experiment 3: its jobs in order, the first to run (those
+/// before it are stored), and the stored runs its memory is rebuilt from.
+struct Sequence {
+    jobs: Vec<Job>,
+    start: usize,
+    stored: Vec<RunRecord>,
+}
+
+impl Sequence {
+    /// A fresh memory that knows what the stored runs before `start` were told.
+    fn memory(&self) -> Result<rap_memory::Shared, String> {
+        let mut store = rap_memory::Store::in_memory().map_err(|e| e.to_string())?;
+        for rec in &self.stored {
+            for q in rec.dialogue.iter().filter(|q| q.confirms.is_none()) {
+                let Some(answer) = q.answer.as_deref() else {
+                    continue;
+                };
+                let fact = rap_core::facts::fact_of(&q.text);
+                if fact.things.is_empty() {
+                    continue;
+                }
+                let learned = rap_core::memory::Learned {
+                    question: q.text.clone(),
+                    answer: answer.to_string(),
+                    fact,
+                    source: rap_core::memory::Source::Answer,
+                };
+                store
+                    .apply(
+                        SEQUENCE_HOUSEHOLD,
+                        &rec.scenario,
+                        0,
+                        &rap_core::memory::Change::Learn(learned),
+                    )
+                    .map_err(|e| e.to_string())?;
+            }
+        }
+        Ok(rap_memory::Shared {
+            store: Arc::new(std::sync::Mutex::new(store)),
+            household: SEQUENCE_HOUSEHOLD.into(),
+            max_age: None,
+            tokens: rap_core::memory::DEFAULT_TOKENS,
+        })
+    }
+}
+
+/// Experiment 3's sequences, one per strategy and trial (a shard takes whole sequences):
+/// a sequence resumes at its first run not stored, with the memory its stored runs made.
+fn sequences(
+    tasks: &[(Arc<EvalTask>, Arc<Scorer>)],
+    args: &RunArgs,
+    skip: &HashSet<RunKey>,
+    all_jobs: &mut u32,
+    store: &Store,
+) -> Result<Vec<Sequence>, Fail> {
+    let stored = store
+        .all()
+        .map_err(|m| Fail(1, format!("The results database cannot be read: {m}.")))?;
+    let mut out = Vec::new();
+    for strategy in strategies(&args.strategy) {
+        for trial in 1..=args.trials {
+            let index = *all_jobs;
+            *all_jobs += 1;
+            if args.shard.is_some_and(|(k, n)| index % n != k - 1) {
+                continue;
+            }
+            let jobs: Vec<Job> = tasks
+                .iter()
+                .enumerate()
+                .map(|(i, (task, scorer))| Job {
+                    task: task.clone(),
+                    scorer: scorer.clone(),
+                    experiment: 3,
+                    strategy,
+                    trial,
+                    position: Some(i as u32 + 1),
+                })
+                .collect();
+            let Some(start) = jobs.iter().position(|j| !skip.contains(&j.key())) else {
+                continue;
+            };
+            let before: Vec<RunRecord> = jobs[..start]
+                .iter()
+                .filter_map(|j| {
+                    let k = j.key();
+                    stored.iter().find(|r| {
+                        r.scenario == k.scenario
+                            && r.experiment == 3
+                            && r.strategy == k.strategy
+                            && r.trial == k.trial
+                    })
+                })
+                .cloned()
+                .collect();
+            out.push(Sequence {
+                jobs,
+                start,
+                stored: before,
+            });
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

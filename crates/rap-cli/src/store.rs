@@ -89,8 +89,19 @@ pub struct RunRecord {
     /// Questions no fact covers.
     #[serde(default)]
     pub uncovered: usize,
+    /// Questions answered from the household's memory instead of the person
+    /// (Experiment 3).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub recalled: usize,
+    /// Where the task stands in its household's sequence, from 1 (Experiment 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position: Option<u32>,
     /// The session log's path.
     pub session_log: String,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// The key of a run.
@@ -98,7 +109,7 @@ pub struct RunRecord {
 pub struct RunKey {
     /// Scenario id.
     pub scenario: String,
-    /// Experiment (1 or 2).
+    /// Experiment (1, 2, or 3 for a household sequence with memory).
     pub experiment: u8,
     /// Strategy name.
     pub strategy: String,

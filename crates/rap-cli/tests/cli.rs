@@ -3671,3 +3671,133 @@ async fn a_household_remembers_what_it_was_told_and_forgets_on_request() {
         "my shopping list"
     );
 }
+
+#[tokio::test]
+async fn the_memory_sequence_reports_what_memory_saved_across_a_household() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .and(path("/v1/chat/completions"))
+        .respond_with(Echo)
+        .mount(&server)
+        .await;
+    let base = format!("{}/v1", server.uri());
+    let dir = temp_dir("sequence");
+    let folder = dir.join("household");
+    std::fs::create_dir_all(&folder).unwrap();
+    let egg = std::fs::read_to_string(Path::new(&shared_scenarios()).join("scrambled-egg.toml")).unwrap();
+    std::fs::write(folder.join("scrambled-egg.toml"), &egg).unwrap();
+    let omelette = egg
+        .replacen("id = \"scrambled-egg\"", "id = \"omelette\"", 1)
+        .replacen("Make scrambled egg.", "Make an omelette.", 1);
+    std::fs::write(folder.join("omelette.toml"), omelette).unwrap();
+    // The household's day: the omelette first, then the scrambled egg.
+    std::fs::write(
+        folder.join("household.toml"),
+        "order = [\"omelette.toml\", \"scrambled-egg.toml\"]\n",
+    )
+    .unwrap();
+    let db = dir.join("results.sqlite");
+    let run = || {
+        args(&[
+            "run",
+            folder.to_str().unwrap(),
+            "--memory-sequence",
+            "--db",
+            db.to_str().unwrap(),
+            "--sessions",
+            dir.join("sessions").to_str().unwrap(),
+            "--base-url",
+            &base,
+            "--model",
+            "fake-llm",
+        ])
+    };
+    let out = rap(run(), "", vec![]).await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("6 runs to do"),
+        "two tasks × experiments 1, 2 and 3: {}",
+        stderr(&out)
+    );
+
+    let records = || -> Vec<Value> {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_rap"))
+            .args(["report", db.to_str().unwrap(), "--json"])
+            .output()
+            .unwrap();
+        serde_json::from_slice::<Value>(&out.stdout)
+            .unwrap()
+            .as_array()
+            .unwrap()
+            .clone()
+    };
+    let find = |recs: &[Value], scenario: &str, experiment: u64| -> Value {
+        recs.iter()
+            .find(|r| r["scenario"] == scenario && r["experiment"] == experiment)
+            .cloned()
+            .unwrap_or_else(|| panic!("no run of {scenario} in experiment {experiment}"))
+    };
+    let recs = records();
+    // Without memory each task asks its three questions; in the sequence the second
+    // task gets what the first was told from memory.
+    assert_eq!(find(&recs, "scrambled-egg", 1)["questions"], 3);
+    let first = find(&recs, "omelette", 3);
+    assert_eq!(
+        (first["position"].clone(), first["questions"].clone()),
+        (json!(1), json!(3))
+    );
+    let second = find(&recs, "scrambled-egg", 3);
+    assert_eq!(second["position"], 2);
+    assert_eq!(second["recalled"], 2, "the eggs' place and the time: {second}");
+    assert_eq!(
+        second["questions"], 1,
+        "only what the person declined before: {second}"
+    );
+
+    let md = dir.join("report.md");
+    let out = rap(
+        args(&["report", db.to_str().unwrap(), "--md", md.to_str().unwrap()]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let text = std::fs::read_to_string(&md).unwrap();
+    let section = &text[text
+        .find("Household memory (Experiment 3)")
+        .expect("the memory section")..];
+    assert!(
+        section.contains("| paper | 2 | scrambled-egg | 1 | 3.00 | 1.00 | 2.00 | 2.00 |"),
+        "{section}"
+    );
+    assert!(
+        section.contains("| paper | all | the whole sequence |  | 6.00 | 4.00 | 2.00 | 2.00 |"),
+        "{section}"
+    );
+
+    // A sequence resumes where it stopped, with the memory its stored runs made.
+    rusqlite::Connection::open(&db)
+        .unwrap()
+        .execute(
+            "DELETE FROM runs WHERE scenario = 'scrambled-egg' AND experiment = 3",
+            [],
+        )
+        .unwrap();
+    let out = rap(run(), "", vec![]).await;
+    assert!(stderr(&out).contains("1 runs to do"), "{}", stderr(&out));
+    let again = find(&records(), "scrambled-egg", 3);
+    assert_eq!(
+        (again["recalled"].clone(), again["questions"].clone()),
+        (json!(2), json!(1))
+    );
+
+    // A household.toml that names a file the folder lacks is bad input.
+    std::fs::write(folder.join("household.toml"), "order = [\"pancakes.toml\"]\n").unwrap();
+    let out = rap(run(), "", vec![]).await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("lists \"pancakes.toml\""),
+        "{}",
+        stderr(&out)
+    );
+}

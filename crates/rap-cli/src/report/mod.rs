@@ -9,6 +9,7 @@ use rap_core::stats::{Interval, mean_ci, paired};
 use rap_core::{Mark, Plan, align_plans, step_line};
 use std::collections::BTreeMap;
 
+mod memory;
 mod render;
 pub use render::{bar_chart, html, html_many, markdown, markdown_many};
 
@@ -591,7 +592,10 @@ fn document(dbs: &[Db]) -> Document {
         title: "Strategies compared".into(),
         blocks: vec![Block::Charts(render::charts(records))],
     });
-    for t in crate::benchmarks::tables(records) {
+    for t in crate::benchmarks::tables(records)
+        .into_iter()
+        .chain(memory::table(records))
+    {
         sections.push(Section {
             title: t.title,
             blocks: vec![Block::Para(t.note), Block::Table(t.head, t.rows)],
