@@ -316,3 +316,230 @@ fn ages_read_as_people_write_them() {
     assert!(parse_age("soon").is_err());
     assert!(parse_age("3 fortnights").is_err());
 }
+
+/// Real replies of a capable model (`../shared/data/replies/`), replayed reply by reply
+/// in one household whose memory is this crate's store: what the memory saves when the
+/// model asks its own questions, in its own words.
+mod replayed {
+    use super::*;
+    use rap_core::*;
+    use serde_json::Value;
+    use std::sync::Mutex;
+
+    fn shared(rel: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../../shared")
+            .join(rel)
+    }
+
+    use std::path::Path;
+
+    struct Replay {
+        replies: Vec<String>,
+        next: Mutex<usize>,
+    }
+
+    impl Model for Replay {
+        fn describe(&self) -> String {
+            "replay".into()
+        }
+        fn supports_json_schema(&self) -> bool {
+            true
+        }
+        fn chat_streaming<'a>(
+            &'a self,
+            _request: &'a ChatRequest,
+            _on_text: TextSink<'a>,
+        ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+            let mut next = self.next.lock().unwrap();
+            let text = self.replies[(*next).min(self.replies.len() - 1)].clone();
+            *next += 1;
+            Box::pin(async move {
+                Ok(ChatResponse {
+                    text,
+                    usage: Usage::default(),
+                    usage_estimated: false,
+                    finish_reason: Some("stop".into()),
+                })
+            })
+        }
+    }
+
+    /// The recorded Experiment 1 sessions: (file, scenario, strategy) and their replies.
+    fn recorded() -> Vec<((String, String, Strategy), Vec<String>)> {
+        let mut out: Vec<((String, String, Strategy), Vec<String>)> = Vec::new();
+        for file in ["capable-model-replies.jsonl", "capable-model-replies-2.jsonl"] {
+            let text = std::fs::read_to_string(shared(&format!("data/replies/{file}"))).unwrap();
+            for line in text.lines().filter(|l| !l.trim().is_empty()) {
+                let v: Value = serde_json::from_str(line).unwrap();
+                if v["experiment"] != 1 {
+                    continue;
+                }
+                let key = (
+                    file.to_string(),
+                    v["scenario"].as_str().unwrap().to_string(),
+                    v["strategy"].as_str().unwrap().parse().unwrap(),
+                );
+                let reply = v["reply"].as_str().unwrap().to_string();
+                match out.iter_mut().find(|(k, _)| *k == key) {
+                    Some((_, r)) => r.push(reply),
+                    None => out.push((key, vec![reply])),
+                }
+            }
+        }
+        out
+    }
+
+    /// One replayed session in a household (`None`: no memory); the questions put to
+    /// the person and the ones answered from memory.
+    fn session(store: Option<&mut Store>, scenario: &str, strategy: Strategy, replies: &[String]) -> Outcome {
+        let text = std::fs::read_to_string(shared(&format!("scenarios/{scenario}.toml"))).unwrap();
+        let sc = Scenario::from_toml(&text).unwrap();
+        let mut cfg = SessionConfig {
+            strategy,
+            scene: sc.scene.clone(),
+            check: true,
+            budget: Budget {
+                ask: AskLevel::Useful,
+                questions_per_round: Some(3),
+                ..Budget::default()
+            },
+            ..SessionConfig::new(sc.command.clone())
+        };
+        let model = Replay {
+            replies: replies.to_vec(),
+            next: Mutex::new(0),
+        };
+        let mut person = sc.person();
+        let out = match store {
+            Some(store) => {
+                cfg.memory = store.memory("home", rap_memory::now_ms(), None, 400).unwrap();
+                let (mut s, _) = Session::new(cfg);
+                let mut keeper = rap_memory::Keeper::new("home", scenario);
+                let mut events = Vec::new();
+                let out = pollster::block_on(drive(&mut s, &model, &mut person, &mut |e: &Event| {
+                    events.push(e.clone())
+                }));
+                for e in &events {
+                    keeper.observe(store, e).unwrap();
+                }
+                out
+            }
+            None => {
+                let (mut s, _) = Session::new(cfg);
+                pollster::block_on(drive(&mut s, &model, &mut person, &mut |_: &Event| {}))
+            }
+        };
+        assert!(out.final_plan.is_some(), "{scenario}: {:?}", out.failure);
+        if std::env::var("RAP_DEBUG_MEMORY").is_ok() {
+            eprintln!(
+                "session {scenario} {} ({} replies):",
+                strategy.name(),
+                replies.len()
+            );
+            for q in &out.questions {
+                eprintln!("  asked: {} -> {:?}", q.text, q.answer);
+            }
+            for r in &out.recalled {
+                eprintln!("  recalled: {} -> {}", r.question, r.answer);
+            }
+        }
+        out
+    }
+
+    /// The same recorded session twice in one household: nothing the person answered the
+    /// first time is asked again. (A replay cannot read what it is told, so its later
+    /// replies may still ask what the first session never reached, and what the person
+    /// declined is no fact: both are asked, and counted.)
+    #[test]
+    fn the_same_task_again_in_one_household_asks_nothing_answered_before() {
+        let mut lines = Vec::new();
+        let (mut first_all, mut second_all, mut declined_all, mut new_all) = (0, 0, 0, 0);
+        for ((file, scenario, strategy), replies) in recorded() {
+            let mut store = Store::in_memory().unwrap();
+            let first = session(Some(&mut store), &scenario, strategy, &replies);
+            let second = session(Some(&mut store), &scenario, strategy, &replies);
+            let off = session(None, &scenario, strategy, &replies);
+            assert_eq!(
+                off.questions.len(),
+                first.questions.len(),
+                "without memory it asks as the first did"
+            );
+            let covered = |q: &str, answered: bool| {
+                first
+                    .questions
+                    .iter()
+                    .any(|a| a.answer.is_some() == answered && fact_of(&a.text).covers(&fact_of(q)))
+            };
+            for q in &second.questions {
+                assert!(
+                    !covered(&q.text, true),
+                    "{file} {scenario}: asked again: {}",
+                    q.text
+                );
+            }
+            let declined = second
+                .questions
+                .iter()
+                .filter(|q| covered(&q.text, false))
+                .count();
+            let new = second.questions.len() - declined;
+            lines.push(format!(
+                "{file} {scenario} {}: first {}, again {} ({} from memory; {declined} declined before, {new} not asked before)",
+                strategy.name(),
+                first.questions.len(),
+                second.questions.len(),
+                second.recalled.len()
+            ));
+            first_all += first.questions.len();
+            second_all += second.questions.len();
+            declined_all += declined;
+            new_all += new;
+        }
+        eprintln!(
+            "{}\nall: {first_all} questions the first time, {second_all} again ({declined_all} declined before, {new_all} not asked before)",
+            lines.join("\n")
+        );
+        assert!(second_all * 2 < first_all, "memory saves more than half of the questions");
+    }
+
+    /// Another recorded session of the same task (the model's other words) after the
+    /// first, in one household: what the first session's answers save the second.
+    #[test]
+    fn a_second_session_in_other_words_is_answered_from_the_first() {
+        let rec = recorded();
+        let (mut off_all, mut on_all, mut recalled_all) = (0, 0, 0);
+        let mut lines = Vec::new();
+        for ((file, scenario, strategy), replies) in
+            rec.iter().filter(|((f, _, _), _)| f.ends_with("-2.jsonl"))
+        {
+            let Some((_, earlier)) = rec
+                .iter()
+                .find(|((f, s, st), _)| !f.ends_with("-2.jsonl") && s == scenario && st == strategy)
+            else {
+                continue;
+            };
+            let mut store = Store::in_memory().unwrap();
+            session(Some(&mut store), scenario, *strategy, earlier);
+            let with = session(Some(&mut store), scenario, *strategy, replies);
+            let (on, recalled) = (with.questions.len(), with.recalled.len());
+            let off = session(None, scenario, *strategy, replies).questions.len();
+            lines.push(format!(
+                "{file} {scenario} {}: {off} questions without memory, {on} with ({recalled} from memory)",
+                strategy.name()
+            ));
+            assert!(on <= off, "{}", lines.last().unwrap());
+            off_all += off;
+            on_all += on;
+            recalled_all += recalled;
+        }
+        eprintln!(
+            "{}\nall: {off_all} without, {on_all} with, {recalled_all} from memory",
+            lines.join("\n")
+        );
+        assert!(
+            on_all < off_all,
+            "memory saves questions across sessions in other words"
+        );
+    }
+}
