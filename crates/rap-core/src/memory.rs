@@ -447,6 +447,7 @@ mod tests {
                 fact(2, "Where is the frying pan?", "On the stove."),
             ],
             tokens: DEFAULT_TOKENS,
+            household: None,
         };
         assert_eq!(
             memory.recall("Where can I find the frying pan?").map(|m| m.id),
@@ -507,5 +508,35 @@ mod tests {
         assert_eq!(learned[0].fact.aspects, [Aspect::Amount]);
         assert_eq!(learned[0].fact.things, ["egg"]);
         assert!(review_facts(&plan("2"), &plan("2")).is_empty(), "nothing changed");
+
+        // Through the events: the final plan, then the person's edit of it at review.
+        let (s, _) = crate::session::Session::new(crate::session::SessionConfig::new("Make scrambled egg."));
+        let mut outcome = s.snapshot(crate::session::FinishReason::NothingMissing, None);
+        outcome.final_plan = Some(plan("2"));
+        let mut learner = Learner::new();
+        assert!(
+            learner
+                .observe(&Event::Finished {
+                    outcome: Box::new(outcome)
+                })
+                .is_empty()
+        );
+        let changes = learner.observe(&Event::Reviewed {
+            decision: ReviewDecision::Edited,
+            edits: vec!["step 1: AMOUNT 2 -> 3".into()],
+            plan: Some(plan("3")),
+            reason: None,
+        });
+        assert!(
+            matches!(&changes[..], [Change::Learn(l)] if l.source == Source::Review && l.answer == "3"),
+            "{changes:?}"
+        );
+        let approved = learner.observe(&Event::Reviewed {
+            decision: ReviewDecision::Approved,
+            edits: Vec::new(),
+            plan: None,
+            reason: None,
+        });
+        assert!(approved.is_empty(), "an approval as it is sets nothing");
     }
 }

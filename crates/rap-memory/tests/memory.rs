@@ -500,7 +500,10 @@ mod replayed {
             "{}\nall: {first_all} questions the first time, {second_all} again ({declined_all} declined before, {new_all} not asked before)",
             lines.join("\n")
         );
-        assert!(second_all * 2 < first_all, "memory saves more than half of the questions");
+        assert!(
+            second_all * 2 < first_all,
+            "memory saves more than half of the questions"
+        );
     }
 
     /// Another recorded session of the same task (the model's other words) after the
