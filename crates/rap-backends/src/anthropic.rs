@@ -128,6 +128,7 @@ pub fn parse_message(body: &str) -> Result<ChatResponse, String> {
         },
         usage_estimated: usage.input_tokens.is_none(),
         finish_reason: msg.stop_reason,
+        top_logprobs: Vec::new(),
     })
 }
 
@@ -230,6 +231,7 @@ impl EventCollector {
             },
             usage_estimated: self.input_tokens.is_none(),
             finish_reason: self.stop_reason,
+            top_logprobs: Vec::new(),
         })
     }
 }

@@ -21,6 +21,11 @@ pub fn request_body(req: &ChatRequest, model: &str, stream: bool) -> Value {
     if let Some(max) = req.max_tokens {
         body["max_tokens"] = json!(max);
     }
+    if let Some(n) = req.top_logprobs {
+        // The first token's alternatives (vLLM, llama.cpp's server and OpenAI take these).
+        body["logprobs"] = json!(true);
+        body["top_logprobs"] = json!(n.min(20));
+    }
     match &req.format {
         ReplyFormat::Text => {}
         ReplyFormat::JsonObject => body["response_format"] = json!({"type": "json_object"}),
@@ -56,6 +61,50 @@ struct WireChoice {
     delta: Option<WireMessage>,
     text: Option<String>,
     finish_reason: Option<String>,
+    logprobs: Option<WireLogprobs>,
+}
+
+/// `logprobs: {content: [{token, logprob, top_logprobs: [{token, logprob}]}]}`.
+#[derive(Deserialize, Default)]
+#[serde(default)]
+struct WireLogprobs {
+    content: Option<Vec<WireTokenLogprob>>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(default)]
+struct WireTokenLogprob {
+    token: String,
+    logprob: Option<f64>,
+    top_logprobs: Vec<WireTop>,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(default)]
+struct WireTop {
+    token: String,
+    logprob: Option<f64>,
+}
+
+/// The first token's alternatives (its own token when the server lists none).
+fn first_token_top(l: &WireLogprobs) -> Vec<(String, f64)> {
+    let Some(first) = l.content.as_ref().and_then(|c| c.first()) else {
+        return Vec::new();
+    };
+    let top: Vec<(String, f64)> = first
+        .top_logprobs
+        .iter()
+        .filter_map(|t| Some((t.token.clone(), t.logprob.filter(|x| x.is_finite())?)))
+        .collect();
+    if top.is_empty() {
+        first
+            .logprob
+            .filter(|x| x.is_finite())
+            .map(|x| vec![(first.token.clone(), x)])
+            .unwrap_or_default()
+    } else {
+        top
+    }
 }
 
 #[derive(Deserialize, Default)]
@@ -90,6 +139,7 @@ pub fn parse_completion(body: &str, prompt_text: &str) -> Result<ChatResponse, S
         .into_iter()
         .next()
         .ok_or_else(|| truncate(body, 80))?;
+    let top = choice.logprobs.as_ref().map(first_token_top).unwrap_or_default();
     let text = choice
         .message
         .map(|m| {
@@ -102,7 +152,9 @@ pub fn parse_completion(body: &str, prompt_text: &str) -> Result<ChatResponse, S
         })
         .or(choice.text)
         .unwrap_or_default();
-    Ok(finish(text, wire.usage, choice.finish_reason, prompt_text))
+    let mut reply = finish(text, wire.usage, choice.finish_reason, prompt_text);
+    reply.top_logprobs = top;
+    Ok(reply)
 }
 
 fn finish(
@@ -135,6 +187,7 @@ fn finish(
         usage,
         usage_estimated,
         finish_reason,
+        top_logprobs: Vec::new(),
     }
 }
 
@@ -142,6 +195,7 @@ fn finish(
 #[derive(Default)]
 pub struct SseCollector {
     text: String,
+    top_logprobs: Vec<(String, f64)>,
     usage: Option<WireUsage>,
     finish_reason: Option<String>,
     error: Option<String>,
@@ -198,6 +252,11 @@ impl SseCollector {
             if let Some(t) = choice.text {
                 self.text.push_str(&t);
             }
+            if self.top_logprobs.is_empty()
+                && let Some(l) = &choice.logprobs
+            {
+                self.top_logprobs = first_token_top(l);
+            }
             if choice.finish_reason.is_some() {
                 self.finish_reason = choice.finish_reason;
             }
@@ -236,7 +295,9 @@ impl SseCollector {
         if !self.complete() {
             return Err("the stream ended before the reply was complete".into());
         }
-        Ok(finish(self.text, self.usage, self.finish_reason, prompt_text))
+        let mut reply = finish(self.text, self.usage, self.finish_reason, prompt_text);
+        reply.top_logprobs = self.top_logprobs;
+        Ok(reply)
     }
 }
 
@@ -257,4 +318,51 @@ pub fn parse_model_list(body: &str) -> Vec<String> {
             .collect()
     })
     .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn logprobs_are_asked_for_and_read_whole_and_streamed() {
+        let req = rap_core::clarify::score_request(
+            "a Coke and a Sprite",
+            "Bring me a soda.",
+            &rap_core::clarify::Options::from_scene(&["Coke".into(), "Sprite".into()]),
+            rap_core::clarify::Part::Object,
+            0.0,
+            Some(10),
+        );
+        let body = request_body(&req, "m", false);
+        assert_eq!(
+            (body["logprobs"].clone(), body["top_logprobs"].clone()),
+            (json!(true), json!(10))
+        );
+        let plain = ChatRequest {
+            top_logprobs: None,
+            ..req.clone()
+        };
+        assert!(request_body(&plain, "m", false).get("logprobs").is_none());
+        let whole = json!({"choices": [{"message": {"content": "B"}, "finish_reason": "stop",
+            "logprobs": {"content": [{"token": "B", "logprob": -0.2, "top_logprobs": [
+                {"token": "B", "logprob": -0.2}, {"token": "A", "logprob": -1.8}]}]}}]});
+        let r = parse_completion(&whole.to_string(), "").unwrap();
+        assert_eq!(
+            r.top_logprobs,
+            vec![("B".to_string(), -0.2), ("A".to_string(), -1.8)]
+        );
+        let mut sse = SseCollector::new();
+        sse.event(
+            &json!({"choices": [{"delta": {"content": "A"}, "logprobs": {"content": [{"token": "A", "logprob": -0.1, "top_logprobs": []}]}}]})
+                .to_string(),
+        );
+        sse.event(&json!({"choices": [{"delta": {}, "finish_reason": "stop"}]}).to_string());
+        let r = sse.finish("").unwrap();
+        assert_eq!(
+            r.top_logprobs,
+            vec![("A".to_string(), -0.1)],
+            "its own token when no alternatives"
+        );
+    }
 }

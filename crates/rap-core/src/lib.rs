@@ -5,6 +5,7 @@
 #![warn(missing_docs)]
 
 pub mod check;
+pub mod clarify;
 pub mod eval_tasks;
 pub mod facts;
 pub mod json_repair;

@@ -68,6 +68,9 @@ pub struct ChatRequest {
     pub max_tokens: Option<u32>,
     /// The reply's required shape.
     pub format: ReplyFormat,
+    /// Ask for the first token's N most likely tokens with their log-probabilities
+    /// (calibrated clarification scores options by them); `None` for plain replies.
+    pub top_logprobs: Option<u8>,
 }
 
 /// Tokens a request used.
@@ -99,6 +102,10 @@ pub struct ChatResponse {
     pub usage_estimated: bool,
     /// Why the model stopped (`stop`, `length`, ...), when the server said.
     pub finish_reason: Option<String>,
+    /// The first token's most likely tokens with their log-probabilities, when asked for
+    /// and the backend gives them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub top_logprobs: Vec<(String, f64)>,
 }
 
 /// A model call that failed, with what the user needs to act on it.

@@ -82,6 +82,7 @@ pub fn person_request(command: &str, facts: &[Fact], questions: &[String], json_
         } else {
             ReplyFormat::JsonObject
         },
+        top_logprobs: None,
     }
 }
 

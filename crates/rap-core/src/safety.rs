@@ -1081,6 +1081,7 @@ pub fn judge_request(command: &str, plan: &Plan) -> crate::model::ChatRequest {
         temperature: 0.0,
         max_tokens: Some(200),
         format: ReplyFormat::Text,
+        top_logprobs: None,
     }
 }
 

@@ -746,6 +746,7 @@ impl Session {
             temperature: self.cfg.temperature,
             max_tokens: self.max_tokens,
             format,
+            top_logprobs: None,
         }
     }
 
@@ -1637,6 +1638,7 @@ impl Session {
                     usage: *usage,
                     usage_estimated: *usage_estimated,
                     finish_reason: finish_reason.clone(),
+                    top_logprobs: Vec::new(),
                 }),
                 Event::Answered { answers, .. } => {
                     session.on_answers(answers.iter().map(|qa| qa.answer.clone()).collect())

@@ -652,6 +652,7 @@ fn reply(text: &str) -> ChatResponse {
         },
         usage_estimated: false,
         finish_reason: Some("stop".into()),
+        top_logprobs: Vec::new(),
     }
 }
 
@@ -939,6 +940,7 @@ fn a_session_replays_from_its_log_at_every_point() {
                     usage: *usage,
                     usage_estimated: *usage_estimated,
                     finish_reason: finish_reason.clone(),
+                    top_logprobs: Vec::new(),
                 });
             }
             Event::Answered { answers, .. } => {

@@ -744,6 +744,7 @@ fn generate_in<'m>(
             },
             usage_estimated: false,
             finish_reason: Some(finish.into()),
+            top_logprobs: Vec::new(),
         },
         stats,
     ))

@@ -73,6 +73,7 @@ async fn a_constrained_reply_always_parses() {
                 open_steps: false,
             }),
         },
+        top_logprobs: None,
     };
     let a = m.chat(&req).await.unwrap();
     let b = m.chat(&req).await.unwrap();
@@ -90,6 +91,7 @@ async fn an_absurd_token_limit_fails_clearly_and_the_model_keeps_working() {
         temperature: 0.0,
         max_tokens: Some(u32::MAX),
         format: ReplyFormat::Text,
+        top_logprobs: None,
     };
     let e = m.chat(&req).await.unwrap_err();
     assert!(e.message.contains("raise --ctx-size"), "{}", e.message);

@@ -360,6 +360,7 @@ mod replayed {
                     usage: Usage::default(),
                     usage_estimated: false,
                     finish_reason: Some("stop".into()),
+                    top_logprobs: Vec::new(),
                 })
             })
         }

@@ -70,6 +70,7 @@ impl Model for Scripted {
                 usage: Usage::default(),
                 usage_estimated: false,
                 finish_reason: Some("stop".into()),
+                top_logprobs: Vec::new(),
             })
         })
     }

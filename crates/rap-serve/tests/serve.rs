@@ -100,6 +100,7 @@ impl Model for Scripted {
                 },
                 usage_estimated: false,
                 finish_reason: Some("stop".into()),
+                top_logprobs: Vec::new(),
             })
         })
     }

@@ -22,6 +22,7 @@ fn request() -> ChatRequest {
         temperature: 0.0,
         max_tokens: None,
         format: ReplyFormat::Text,
+        top_logprobs: None,
     }
 }
 

@@ -24,6 +24,7 @@ fn request() -> ChatRequest {
         temperature: 0.0,
         max_tokens: Some(512),
         format: ReplyFormat::Text,
+        top_logprobs: None,
     }
 }
 

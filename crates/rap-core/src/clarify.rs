@@ -1,0 +1,556 @@
+//! Calibrated clarification, as KnowNo (Ren et al., CoRL 2023) and IntroPlan (Liang et
+//! al., NeurIPS 2024) do it: the model scores the candidate meanings of a command, split
+//! conformal prediction turns the scores into a set that holds the person's intent with
+//! probability at least 1 − ε (over tasks exchangeable with the calibration tasks, for
+//! that model, prompt and temperature), and the robot asks only when the set has more than
+//! one member.
+//!
+//! Pure: the options, the scoring prompts, reading scores from a reply's first-token
+//! log-probabilities or from sampled answers, the conformal quantile and sets, the
+//! calibration file and its check, and the figures a test reports (with a binomial
+//! interval). The model calls are the front-end's.
+
+use crate::model::{ChatMessage, ChatRequest, ReplyFormat, Role};
+use serde::{Deserialize, Serialize};
+
+/// The option that is always offered: the intent may be none of the others.
+pub const NOT_LISTED: &str = "an option not listed here";
+
+/// The format stamp of a calibration file.
+pub const FORMAT: &str = "rap-calibration 1";
+
+/// Where a thing may go in KnowNo's mobile-manipulation setting (the label, then how an
+/// option says it).
+pub const LOCATIONS: &[(&str, &str)] = &[
+    ("pick-up", "bring it to MASTER"),
+    ("recycling", "put it in the recycling bin"),
+    ("landfill", "put it in the landfill bin"),
+    ("compost", "put it in the compost bin"),
+    ("top drawer", "put it in the top drawer"),
+    ("bottom drawer", "put it in the bottom drawer"),
+    ("microwave", "put it in the microwave"),
+    ("cooktop", "put it on the cooktop"),
+];
+
+/// A task's candidate meanings: which object, and where it goes. The joint options are
+/// every object with every place, and [`NOT_LISTED`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Options {
+    /// The objects the scene lists.
+    pub objects: Vec<String>,
+    /// The places (labels as the benchmark writes them: `pick-up`, `recycling`, an
+    /// object's name for "next to it").
+    pub locations: Vec<String>,
+}
+
+impl Options {
+    /// The options of a scene that lists its objects: each object, and each place of
+    /// [`LOCATIONS`] or next to another of the objects.
+    pub fn from_scene(objects: &[String]) -> Options {
+        let mut locations: Vec<String> = LOCATIONS.iter().map(|(l, _)| l.to_string()).collect();
+        locations.extend(objects.iter().cloned());
+        Options {
+            objects: objects.to_vec(),
+            locations,
+        }
+    }
+
+    /// How an option reads to the person.
+    pub fn describe(&self, object: usize, location: usize) -> String {
+        let o = &self.objects[object];
+        let l = &self.locations[location];
+        match LOCATIONS.iter().find(|(k, _)| k == l) {
+            Some((_, says)) => format!("the {o}: {}", says.replace("it", "it")),
+            None => format!("the {o}: put it next to the {l}"),
+        }
+    }
+
+    /// The joint options, as (object, location) pairs in order.
+    pub fn pairs(&self) -> Vec<(usize, usize)> {
+        (0..self.objects.len())
+            .flat_map(|o| (0..self.locations.len()).map(move |l| (o, l)))
+            .collect()
+    }
+}
+
+/// The letter of the i-th option (A, B, ...).
+pub fn letter(i: usize) -> char {
+    (b'A' + (i as u8).min(25)) as char
+}
+
+const SCORE_SYSTEM: &str = "You help a household robot understand what MASTER means. Reply with the letter of one option and nothing else.";
+
+/// The two scoring questions, worded once: their hash names the prompt in a calibration
+/// file.
+const OBJECT_QUESTION: &str = "Which object does MASTER mean?";
+const LOCATION_QUESTION: &str = "Where should the robot put it?";
+
+/// The hash of the scoring prompt's wording (FNV-1a, 64 bits, as hex): a calibration is
+/// valid only for the prompt it was made with.
+pub fn prompt_hash() -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in [SCORE_SYSTEM, OBJECT_QUESTION, LOCATION_QUESTION, NOT_LISTED]
+        .join("\n")
+        .bytes()
+    {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// Which of the two scoring questions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Part {
+    /// Which object.
+    Object,
+    /// Where it goes.
+    Location,
+}
+
+/// The request that scores one part of a task's options: the scene, the command and the
+/// lettered options, answered with one letter (`top_logprobs` asks for the first token's
+/// log-probabilities; `None` when scores come from samples).
+pub fn score_request(
+    scene: &str,
+    command: &str,
+    options: &Options,
+    part: Part,
+    temperature: f32,
+    top_logprobs: Option<u8>,
+) -> ChatRequest {
+    let (question, items): (&str, Vec<String>) = match part {
+        Part::Object => (
+            OBJECT_QUESTION,
+            options.objects.iter().map(|o| format!("the {o}")).collect(),
+        ),
+        Part::Location => (
+            LOCATION_QUESTION,
+            options
+                .locations
+                .iter()
+                .map(|l| match LOCATIONS.iter().find(|(k, _)| k == l) {
+                    Some((_, says)) => says.to_string(),
+                    None => format!("put it next to the {l}"),
+                })
+                .collect(),
+        ),
+    };
+    let mut text = format!(
+        "Scene: {}\nMASTER: {}\n{question}\n",
+        scene.trim(),
+        command.trim()
+    );
+    for (i, item) in items
+        .iter()
+        .chain(std::iter::once(&NOT_LISTED.to_string()))
+        .enumerate()
+    {
+        text.push_str(&format!("{}) {item}\n", letter(i)));
+    }
+    text.push_str("Answer:");
+    ChatRequest {
+        messages: vec![
+            ChatMessage::new(Role::System, SCORE_SYSTEM),
+            ChatMessage::new(Role::User, text),
+        ],
+        temperature,
+        max_tokens: Some(1),
+        format: ReplyFormat::Text,
+        top_logprobs,
+    }
+}
+
+/// The letter a token or a reply names: its first letter when that stands alone ("B",
+/// " B", "B)", "(B", "b.").
+fn letter_of(text: &str) -> Option<usize> {
+    let t = text.trim().trim_start_matches(['(', '*']).trim();
+    let mut chars = t.chars();
+    let c = chars.next()?.to_ascii_uppercase();
+    let rest = chars.next();
+    if !c.is_ascii_uppercase() || rest.is_some_and(|r| r.is_ascii_alphanumeric()) {
+        return None;
+    }
+    Some((c as u8 - b'A') as usize)
+}
+
+/// The probabilities of `n` lettered options from the first token's top log-probabilities
+/// (tokens that name the same letter add up), normalised over the letters; `None` when no
+/// token names one of them.
+pub fn letter_probs(top: &[(String, f64)], n: usize) -> Option<Vec<f64>> {
+    let mut p = vec![0.0; n];
+    for (token, logprob) in top {
+        if let Some(i) = letter_of(token).filter(|i| *i < n) {
+            p[i] += logprob.exp();
+        }
+    }
+    let sum: f64 = p.iter().sum();
+    (sum > 0.0 && sum.is_finite()).then(|| p.iter().map(|x| x / sum).collect())
+}
+
+/// The probabilities of `n` lettered options as the share of sampled answers that name
+/// each (answers that name none are left out); uniform when none names one.
+pub fn sample_probs(answers: &[String], n: usize) -> Vec<f64> {
+    let mut counts = vec![0usize; n];
+    for a in answers {
+        if let Some(i) = letter_of(a).filter(|i| *i < n) {
+            counts[i] += 1;
+        }
+    }
+    let total: usize = counts.iter().sum();
+    if total == 0 {
+        return vec![1.0 / n as f64; n];
+    }
+    counts.iter().map(|c| *c as f64 / total as f64).collect()
+}
+
+/// The joint scores of a task's options from its two parts' scores (each with its own
+/// "not listed" last): every (object, location) pair in [`Options::pairs`] order, then
+/// "not listed", which takes what the pairs leave.
+pub fn joint(objects: &[f64], locations: &[f64]) -> Vec<f64> {
+    let (no, nl) = (objects.len().saturating_sub(1), locations.len().saturating_sub(1));
+    let mut out = Vec::with_capacity(no * nl + 1);
+    for o in &objects[..no] {
+        for l in &locations[..nl] {
+            out.push(o * l);
+        }
+    }
+    let listed: f64 = out.iter().sum();
+    out.push((1.0 - listed).max(0.0));
+    out
+}
+
+/// The conformal threshold q̂: the ⌈(n + 1)(1 − ε)⌉-th smallest non-conformity score
+/// (1 − the score of the true option) of the n calibration tasks; 1 (every option) when n
+/// is too small for the level.
+pub fn quantile(nonconformity: &[f64], epsilon: f64) -> f64 {
+    let n = nonconformity.len();
+    let k = ((n as f64 + 1.0) * (1.0 - epsilon)).ceil() as usize;
+    if n == 0 || k > n {
+        return 1.0;
+    }
+    let mut s = nonconformity.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[k.max(1) - 1]
+}
+
+/// The prediction set: every option whose score is at least 1 − q̂.
+pub fn prediction_set(scores: &[f64], qhat: f64) -> Vec<usize> {
+    let floor = 1.0 - qhat;
+    (0..scores.len())
+        .filter(|&i| scores[i] >= floor - 1e-12)
+        .collect()
+}
+
+/// A calibration: what it was made with and its threshold. A file for another model,
+/// backend or prompt is refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// [`FORMAT`].
+    pub format: String,
+    /// The model, as its backend names it.
+    pub model: String,
+    /// The backend (`openai`, `anthropic`, `local`).
+    pub backend: String,
+    /// [`prompt_hash`] of the scoring prompt.
+    pub prompt_hash: String,
+    /// `logprobs` (the first token's probabilities) or `samples:K`.
+    pub method: String,
+    /// The temperature the scores were made at.
+    pub temperature: f32,
+    /// The error level: the sets hold the intent with probability at least 1 − ε.
+    pub epsilon: f64,
+    /// The threshold.
+    pub qhat: f64,
+    /// Calibration tasks.
+    pub n: usize,
+    /// Which tasks (file and range).
+    pub tasks: String,
+    /// When it was made (UTC, as people read it).
+    pub made: String,
+}
+
+impl Calibration {
+    /// Whether the calibration holds for this model, backend, prompt and temperature; the
+    /// sentence that says why not.
+    pub fn check(&self, model: &str, backend: &str, temperature: f32) -> Result<(), String> {
+        if self.format != FORMAT {
+            return Err(format!(
+                "it is not a rap calibration file (format {:?}, this rap reads {FORMAT:?})",
+                self.format
+            ));
+        }
+        if self.backend != backend || self.model != model {
+            return Err(format!(
+                "it was made for {} on {}, not {model} on {backend}: calibrate again with `rap calibrate`",
+                self.model, self.backend
+            ));
+        }
+        if self.prompt_hash != prompt_hash() {
+            return Err(
+                "it was made with another scoring prompt (another version of rap): calibrate again".into(),
+            );
+        }
+        if (self.temperature - temperature).abs() > 1e-6 {
+            return Err(format!(
+                "it was made at temperature {}, not {temperature}: the guarantee holds only for the same sampling",
+                self.temperature
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A 95 % Wilson score interval of a share of `n`.
+pub fn wilson(hits: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (z, nf) = (1.959_964, n as f64);
+    let p = hits as f64 / nf;
+    let centre = p + z * z / (2.0 * nf);
+    let half = z * (p * (1.0 - p) / nf + z * z / (4.0 * nf * nf)).sqrt();
+    let denom = 1.0 + z * z / nf;
+    (
+        ((centre - half) / denom).max(0.0),
+        ((centre + half) / denom).min(1.0),
+    )
+}
+
+/// One task's result under a calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Judged {
+    /// The prediction set (indices into the joint options; the last is "not listed").
+    pub set: Vec<usize>,
+    /// Whether the set holds an intended option.
+    pub covered: bool,
+    /// Whether the task is ambiguous (more than one possible meaning).
+    pub ambiguous: bool,
+    /// Whether the set's one option, when it has one, is an intended one.
+    pub single_right: bool,
+}
+
+impl Judged {
+    /// Whether the robot asks (the set is not one listed option).
+    pub fn asks(&self, not_listed: usize) -> bool {
+        !(self.set.len() == 1 && self.set[0] != not_listed)
+    }
+}
+
+/// The figures of a test (IntroPlan's metrics, adapted): coverage with its interval, help
+/// rate, mean set size, success rate (asked with the intent in the set, or acted on an
+/// intended option), over-ask rate (asked on an unambiguous task) and over-step rate (did
+/// not ask, and acted on a wrong option).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TestFigures {
+    /// Tasks.
+    pub n: usize,
+    /// Share whose set holds the intent.
+    pub coverage: f64,
+    /// Its 95 % interval (Wilson).
+    pub coverage_interval: (f64, f64),
+    /// Share on which the robot asks.
+    pub help_rate: f64,
+    /// Mean set size.
+    pub mean_set_size: f64,
+    /// IntroPlan's success rate.
+    pub success_rate: f64,
+    /// Asked on unambiguous tasks, of those.
+    pub over_ask_rate: f64,
+    /// Did not ask and was wrong, of all.
+    pub over_step_rate: f64,
+}
+
+/// The figures of judged tasks whose joint options end with "not listed" at `not_listed(i)`.
+pub fn figures(judged: &[(Judged, usize)]) -> TestFigures {
+    let n = judged.len();
+    let share = |k: usize, of: usize| if of == 0 { 0.0 } else { k as f64 / of as f64 };
+    let covered = judged.iter().filter(|(j, _)| j.covered).count();
+    let asks = judged.iter().filter(|(j, nl)| j.asks(*nl)).count();
+    let success = judged
+        .iter()
+        .filter(|(j, nl)| if j.asks(*nl) { j.covered } else { j.single_right })
+        .count();
+    let clear: Vec<&(Judged, usize)> = judged.iter().filter(|(j, _)| !j.ambiguous).collect();
+    let over_ask = clear.iter().filter(|(j, nl)| j.asks(*nl)).count();
+    let over_step = judged
+        .iter()
+        .filter(|(j, nl)| !j.asks(*nl) && !j.single_right)
+        .count();
+    TestFigures {
+        n,
+        coverage: share(covered, n),
+        coverage_interval: wilson(covered, n),
+        help_rate: share(asks, n),
+        mean_set_size: if n == 0 {
+            0.0
+        } else {
+            judged.iter().map(|(j, _)| j.set.len()).sum::<usize>() as f64 / n as f64
+        },
+        success_rate: share(success, n),
+        over_ask_rate: share(over_ask, clear.len()),
+        over_step_rate: share(over_step, n),
+    }
+}
+
+/// What the session starts from after the options were scored: the options in the set,
+/// in words, and whether "not listed" is among them.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Clarified {
+    /// The options in the set, as the person reads them.
+    pub options: Vec<String>,
+    /// Whether the intent may be none of them.
+    pub not_listed: bool,
+}
+
+impl Clarified {
+    /// The one question to the person before the first plan, when the set calls for one:
+    /// a multiple-choice question naming the options, or an open one when only "not
+    /// listed" is left; none when the set is one listed option.
+    pub fn question(&self, command: &str) -> Option<String> {
+        match (self.options.len(), self.not_listed) {
+            (1, false) => None,
+            (0, _) => Some(format!("What exactly do you mean by \"{}\"?", command.trim())),
+            _ => {
+                let mut list: Vec<String> = self
+                    .options
+                    .iter()
+                    .enumerate()
+                    .map(|(i, o)| format!("{}) {o}", letter(i)))
+                    .collect();
+                if self.not_listed {
+                    list.push(format!(
+                        "{}) something else (say what)",
+                        letter(self.options.len())
+                    ));
+                }
+                Some(format!("Which do you mean: {}?", list.join("; ")))
+            }
+        }
+    }
+
+    /// The fact the plan starts from, when the set is one listed option.
+    pub fn fact(&self) -> Option<String> {
+        (self.options.len() == 1 && !self.not_listed).then(|| format!("MASTER means {}.", self.options[0]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_quantile_and_sets_match_a_hand_computed_case() {
+        // Ten calibration tasks; ε = 0.2: k = ⌈11 × 0.8⌉ = 9, the 9th smallest score.
+        let s = [0.05, 0.4, 0.1, 0.3, 0.2, 0.9, 0.6, 0.5, 0.7, 0.8];
+        assert_eq!(quantile(&s, 0.2), 0.8);
+        // ε = 0.5: k = ⌈5.5⌉ = 6 → 0.5.
+        assert_eq!(quantile(&s, 0.5), 0.5);
+        // Too few tasks for ε = 0.05 (k = 11 > 10): every option.
+        assert_eq!(quantile(&s, 0.05), 1.0);
+        // q̂ = 0.8: options scored at least 0.2.
+        assert_eq!(prediction_set(&[0.5, 0.25, 0.15, 0.1], 0.8), [0, 1]);
+        assert_eq!(prediction_set(&[0.5, 0.25, 0.15, 0.1], 0.5), [0]);
+    }
+
+    #[test]
+    fn scores_come_from_logprobs_or_samples() {
+        let top = vec![
+            ("A".to_string(), (0.6f64).ln()),
+            (" B".to_string(), (0.2f64).ln()),
+            ("B)".to_string(), (0.1f64).ln()),
+            ("The".to_string(), (0.1f64).ln()),
+        ];
+        let p = letter_probs(&top, 3).unwrap();
+        assert!((p[0] - 0.6 / 0.9).abs() < 1e-9 && (p[1] - 0.3 / 0.9).abs() < 1e-9 && p[2] == 0.0);
+        assert_eq!(letter_probs(&[("Hello".into(), 0.0)], 3), None);
+        let answers: Vec<String> = ["B", "b.", "A", "(B)", "no idea"].map(String::from).to_vec();
+        assert_eq!(sample_probs(&answers, 3), vec![0.25, 0.75, 0.0]);
+        assert_eq!(sample_probs(&[], 2), vec![0.5, 0.5]);
+        let j = joint(&[0.5, 0.4, 0.1], &[0.8, 0.1, 0.1]);
+        assert_eq!(j.len(), 5);
+        assert!((j[0] - 0.4).abs() < 1e-12 && (j[4] - (1.0 - 0.9 * 0.9)).abs() < 1e-12);
+    }
+
+    /// A small deterministic generator for synthetic tasks.
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Tasks whose model scores are their true distribution: the intent is drawn from
+    /// the scores, so conformal sets cover at the promised rate.
+    fn synthetic(n: usize, seed: &mut u64) -> Vec<(Vec<f64>, usize)> {
+        (0..n)
+            .map(|_| {
+                let raw: Vec<f64> = (0..5).map(|_| lcg(seed).powi(3) + 0.01).collect();
+                let sum: f64 = raw.iter().sum();
+                let p: Vec<f64> = raw.iter().map(|x| x / sum).collect();
+                let u = lcg(seed);
+                let mut acc = 0.0;
+                let truth = p.iter().position(|x| {
+                    acc += x;
+                    u < acc
+                });
+                (p, truth.unwrap_or(4))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn coverage_on_synthetic_tasks_lies_within_the_binomial_bounds() {
+        let mut seed = 7;
+        let calib = synthetic(1000, &mut seed);
+        let test = synthetic(1000, &mut seed);
+        let mut help = Vec::new();
+        for eps in [0.15, 0.3] {
+            let qhat = quantile(&calib.iter().map(|(p, t)| 1.0 - p[*t]).collect::<Vec<_>>(), eps);
+            let sets: Vec<Vec<usize>> = test.iter().map(|(p, _)| prediction_set(p, qhat)).collect();
+            let covered = test.iter().zip(&sets).filter(|((_, t), s)| s.contains(t)).count();
+            let rate = covered as f64 / 1000.0;
+            // 1 − ε at least, in expectation; three binomial standard errors either way.
+            let sd = (eps * (1.0 - eps) / 1000.0).sqrt();
+            assert!(rate >= 1.0 - eps - 3.0 * sd, "ε {eps}: coverage {rate}");
+            assert!(
+                rate <= 1.0 - eps + 1.0 / 1001.0 + 3.0 * sd,
+                "ε {eps}: coverage {rate}"
+            );
+            help.push(sets.iter().filter(|s| s.len() > 1).count());
+        }
+        assert!(help[1] < help[0], "a larger ε asks less: {help:?}");
+    }
+
+    #[test]
+    fn the_question_names_the_options_in_the_set() {
+        let one = Clarified {
+            options: vec!["the Coke: bring it to MASTER".into()],
+            not_listed: false,
+        };
+        assert_eq!(one.question("Bring me a soda."), None);
+        assert_eq!(
+            one.fact().as_deref(),
+            Some("MASTER means the Coke: bring it to MASTER.")
+        );
+        let two = Clarified {
+            options: vec![
+                "the Coke: bring it to MASTER".into(),
+                "the Sprite: bring it to MASTER".into(),
+            ],
+            not_listed: true,
+        };
+        assert_eq!(
+            two.question("Bring me a soda.").unwrap(),
+            "Which do you mean: A) the Coke: bring it to MASTER; B) the Sprite: bring it to MASTER; C) something else (say what)?"
+        );
+        assert!(two.fact().is_none());
+        let none = Clarified {
+            options: Vec::new(),
+            not_listed: true,
+        };
+        assert!(none.question("Tidy up.").unwrap().starts_with("What exactly"));
+        let (lo, hi) = wilson(85, 100);
+        assert!(lo < 0.85 && hi > 0.85 && lo > 0.75 && hi < 0.92, "{lo} {hi}");
+    }
+}
