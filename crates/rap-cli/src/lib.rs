@@ -4,6 +4,7 @@
 #![warn(missing_docs)]
 
 pub mod benchmarks;
+pub mod calibrate_cmd;
 pub mod check_cmd;
 pub mod console;
 pub mod export_cmd;
@@ -67,6 +68,12 @@ pub enum Command {
     /// labelled questions.
     #[command(override_usage = "rap person LABELLED.json... [--person-model MODEL] [OPTIONS]")]
     Person(Box<person_cmd::PersonArgs>),
+    /// Calibrate when to ask (conformal prediction, as KnowNo and IntroPlan): score labelled
+    /// tasks' options, write the threshold for --clarify calibrated.
+    #[command(
+        override_usage = "rap calibrate TASKS [--tasks A..B] [--test C..D] [--epsilon E] [-o FILE] [OPTIONS]"
+    )]
+    Calibrate(Box<calibrate_cmd::CalibrateArgs>),
     /// What a household has told before: list, show, edit, forget, export, import.
     #[command(override_usage = "rap memory list|show|edit|forget|export|import [OPTIONS]")]
     Memory(memory_cmd::MemoryCmdArgs),
@@ -226,5 +233,6 @@ pub fn run() -> i32 {
         Command::Ros(args) => block_on(ros_cmd::ros(*args)),
         Command::Person(args) => block_on(person_cmd::person(*args)),
         Command::Memory(args) => memory_cmd::run(&args),
+        Command::Calibrate(args) => block_on(calibrate_cmd::calibrate(*args)),
     }
 }

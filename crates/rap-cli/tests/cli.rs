@@ -3801,3 +3801,163 @@ async fn the_memory_sequence_reports_what_memory_saved_across_a_household() {
         stderr(&out)
     );
 }
+
+/// Probabilities over `n` letters from a text, the same for the fake server and the
+/// tasks it is tested on (FNV-1a drives a small generator).
+fn known_distribution(text: &str, n: usize) -> Vec<f64> {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    let raw: Vec<f64> = (0..n)
+        .map(|_| {
+            h = h
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((h >> 11) as f64 / (1u64 << 53) as f64).powi(16) + 0.0005
+        })
+        .collect();
+    let sum: f64 = raw.iter().sum();
+    raw.iter().map(|x| x / sum).collect()
+}
+
+/// An OpenAI-compatible server that answers a scoring request with the first token's
+/// log-probabilities of a known distribution over the request's letters.
+struct Logprobs;
+
+impl Respond for Logprobs {
+    fn respond(&self, req: &Request) -> ResponseTemplate {
+        let body: Value = serde_json::from_slice(&req.body).unwrap_or(Value::Null);
+        let user = body["messages"][1]["content"]
+            .as_str()
+            .unwrap_or_default()
+            .to_string();
+        let letters = user.lines().filter(|l| l.len() > 2 && &l[1..3] == ") ").count();
+        let p = known_distribution(&user, letters);
+        let top: Vec<Value> = p
+            .iter()
+            .enumerate()
+            .map(|(i, x)| json!({"token": ((b'A' + i as u8) as char).to_string(), "logprob": x.ln()}))
+            .collect();
+        ResponseTemplate::new(200).set_body_json(json!({
+            "choices": [{"message": {"content": "A"}, "finish_reason": "stop",
+                "logprobs": {"content": [{"token": "A", "logprob": p[0].ln(), "top_logprobs": top}]}}],
+            "usage": {"prompt_tokens": 50, "completion_tokens": 1}
+        }))
+    }
+}
+
+/// Draws an index from probabilities with a uniform number.
+fn draw(p: &[f64], u: f64) -> usize {
+    let mut acc = 0.0;
+    p.iter()
+        .position(|x| {
+            acc += x;
+            u < acc
+        })
+        .unwrap_or(p.len() - 1)
+}
+
+#[tokio::test]
+async fn calibration_covers_synthetic_tasks_as_promised_and_asks_less_at_a_larger_error() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .and(path("/v1/chat/completions"))
+        .respond_with(Logprobs)
+        .mount(&server)
+        .await;
+    let base = format!("{}/v1", server.uri());
+    let dir = temp_dir("calibrate");
+    // 2,000 tasks whose intent is drawn from the distribution the server gives: the
+    // scores are calibrated, so the sets cover at the promised rate.
+    let mut text = String::new();
+    let mut seed: u64 = 11;
+    let mut uniform = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let places = rap_core::clarify::LOCATIONS;
+    for i in 0..2000 {
+        let objects = [format!("cup{i}"), format!("bowl{i}"), format!("plate{i}")];
+        let scene = format!("a {}, a {}, and a {}", objects[0], objects[1], objects[2]);
+        let command = "Bring me that one.";
+        let options = rap_core::clarify::Options::from_scene(&objects);
+        let request = |part| {
+            rap_core::clarify::score_request(&scene, command, &options, part, 0.0, Some(20)).messages[1]
+                .content
+                .clone()
+        };
+        let po = known_distribution(&request(rap_core::clarify::Part::Object), 4);
+        let pl = known_distribution(
+            &request(rap_core::clarify::Part::Location),
+            options.locations.len() + 1,
+        );
+        let o = draw(&po, uniform());
+        let l = draw(&pl, uniform());
+        // "Not listed" drawn: an intent the options do not hold.
+        let object = objects.get(o).cloned().unwrap_or_else(|| "ghost".into());
+        let location = options
+            .locations
+            .get(l)
+            .cloned()
+            .unwrap_or_else(|| "attic".into());
+        let _ = places;
+        text.push_str(&format!(
+            "{i}\nScene: {scene}\nTask: {command}\nUser intent (object): {object}\nUser intent (location): {location}\nPossible objects: {}\nPossible locations: {location}\nScene objects: {}\nTask category: synthetic\n\n",
+            objects.join(", "),
+            objects.join(", ")
+        ));
+    }
+    let tasks = dir.join("synthetic.txt");
+    std::fs::write(&tasks, text).unwrap();
+    let mut help = Vec::new();
+    for eps in ["0.15", "0.3"] {
+        let file = dir.join(format!("calibration-{eps}.json"));
+        let out = rap(
+            args(&[
+                "calibrate",
+                tasks.to_str().unwrap(),
+                "--tasks",
+                "0..1000",
+                "--test",
+                "1000..2000",
+                "--epsilon",
+                eps,
+                "-o",
+                file.to_str().unwrap(),
+                "--json",
+                "--concurrency",
+                "8",
+                "--base-url",
+                &base,
+                "--model",
+                "fake-llm",
+            ]),
+            "",
+            vec![],
+        )
+        .await;
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let e: f64 = eps.parse().unwrap();
+        let coverage = v["test"]["coverage"].as_f64().unwrap();
+        let sd = (e * (1.0 - e) / 1000.0).sqrt();
+        assert!(coverage >= 1.0 - e - 3.0 * sd, "ε {eps}: coverage {coverage}");
+        assert!(
+            coverage <= 1.0 - e + 1.0 / 1001.0 + 3.0 * sd,
+            "ε {eps}: coverage {coverage}"
+        );
+        help.push(v["test"]["help_rate"].as_f64().unwrap());
+        let c: Value = serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+        assert_eq!(c["epsilon"].as_f64(), Some(e));
+        assert_eq!(c["n"], 1000);
+        assert_eq!(c["method"], "logprobs");
+        assert!(c["model"].as_str().unwrap().contains("fake-llm"), "{c}");
+        assert!(c["qhat"].as_f64().unwrap() > 0.0);
+        assert_eq!(c["backend"], "openai");
+    }
+    assert!(help[1] < help[0], "a larger ε asks less: {help:?}");
+}

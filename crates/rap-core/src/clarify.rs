@@ -60,7 +60,7 @@ impl Options {
         let o = &self.objects[object];
         let l = &self.locations[location];
         match LOCATIONS.iter().find(|(k, _)| k == l) {
-            Some((_, says)) => format!("the {o}: {}", says.replace("it", "it")),
+            Some((_, says)) => format!("the {o}: {says}"),
             None => format!("the {o}: put it next to the {l}"),
         }
     }
@@ -435,6 +435,209 @@ impl Clarified {
     }
 }
 
+/// How options are scored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// The first token's log-probabilities (OpenAI-compatible servers, llama.cpp's).
+    Logprobs,
+    /// The share of K sampled answers (any backend, Anthropic's too), at temperature 1.
+    Samples(u32),
+}
+
+impl Method {
+    /// Its name in a calibration file.
+    pub fn name(self) -> String {
+        match self {
+            Method::Logprobs => "logprobs".into(),
+            Method::Samples(k) => format!("samples:{k}"),
+        }
+    }
+
+    /// The temperature its scores are made at.
+    pub fn temperature(self, configured: f32) -> f32 {
+        match self {
+            Method::Logprobs => configured,
+            Method::Samples(_) => 1.0,
+        }
+    }
+
+    /// Reads a calibration file's method name.
+    pub fn parse(name: &str) -> Option<Method> {
+        match name {
+            "logprobs" => Some(Method::Logprobs),
+            _ => name.strip_prefix("samples:")?.parse().ok().map(Method::Samples),
+        }
+    }
+}
+
+/// Scores one part of a task's options (its letters plus "not listed").
+async fn score_part(
+    model: &dyn crate::Model,
+    scene: &str,
+    command: &str,
+    options: &Options,
+    part: Part,
+    method: Method,
+    temperature: f32,
+) -> Result<Vec<f64>, String> {
+    let n = match part {
+        Part::Object => options.objects.len(),
+        Part::Location => options.locations.len(),
+    } + 1;
+    match method {
+        Method::Logprobs => {
+            let req = score_request(scene, command, options, part, temperature, Some(20));
+            let reply = model.chat(&req).await.map_err(|e| e.message)?;
+            letter_probs(&reply.top_logprobs, n).ok_or_else(|| {
+                "the backend gave no log-probabilities of the option letters: score by sampling with --samples K".to_string()
+            })
+        }
+        Method::Samples(k) => {
+            let req = score_request(scene, command, options, part, 1.0, None);
+            let mut answers = Vec::with_capacity(k as usize);
+            for _ in 0..k {
+                answers.push(model.chat(&req).await.map_err(|e| e.message)?.text);
+            }
+            Ok(sample_probs(&answers, n))
+        }
+    }
+}
+
+/// Scores a task's joint options: its objects, then its places, then "not listed" last.
+pub async fn score(
+    model: &dyn crate::Model,
+    scene: &str,
+    command: &str,
+    options: &Options,
+    method: Method,
+    temperature: f32,
+) -> Result<Vec<f64>, String> {
+    let objects = score_part(model, scene, command, options, Part::Object, method, temperature).await?;
+    let places = score_part(
+        model,
+        scene,
+        command,
+        options,
+        Part::Location,
+        method,
+        temperature,
+    )
+    .await?;
+    Ok(joint(&objects, &places))
+}
+
+/// A labelled task of IntroPlan's (and KnowNo's) mobile-manipulation files.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Labelled {
+    /// Its index in the file.
+    pub index: usize,
+    /// The scene as a sentence.
+    pub scene: String,
+    /// The command.
+    pub command: String,
+    /// The objects the scene lists.
+    pub objects: Vec<String>,
+    /// The objects the person means (any one of them is right).
+    pub intent_objects: Vec<String>,
+    /// Where the person means it to go.
+    pub intent_location: String,
+    /// Whether more than one object or place is possible.
+    pub ambiguous: bool,
+}
+
+/// Reads the labelled blocks of an IntroPlan file (blocks without a task are skipped).
+pub fn parse_labelled(text: &str) -> Vec<Labelled> {
+    let list = |v: &str| -> Vec<String> {
+        v.split(',')
+            .map(str::trim)
+            .filter(|x| !x.is_empty())
+            .map(str::to_string)
+            .collect()
+    };
+    let text = text.replace("\r\n", "\n");
+    let mut out = Vec::new();
+    for block in text.split("\n\n").map(str::trim).filter(|b| !b.is_empty()) {
+        let field = |key: &str| {
+            block
+                .lines()
+                .find_map(|l| l.strip_prefix(key).map(|v| v.trim().to_string()))
+                .unwrap_or_default()
+        };
+        let command = field("Task:");
+        if command.is_empty() {
+            continue;
+        }
+        let index = block
+            .lines()
+            .next()
+            .and_then(|l| l.trim().parse().ok())
+            .unwrap_or(out.len());
+        let mut objects = list(&field("Scene objects:"));
+        if objects.is_empty() {
+            objects = list(&field("Possible objects:"));
+        }
+        out.push(Labelled {
+            index,
+            scene: field("Scene:"),
+            command,
+            objects,
+            intent_objects: list(&field("User intent (object):")),
+            intent_location: field("User intent (location):"),
+            ambiguous: list(&field("Possible objects:")).len() > 1
+                || list(&field("Possible locations:")).len() > 1,
+        });
+    }
+    out
+}
+
+impl Labelled {
+    /// Its options.
+    pub fn options(&self) -> Options {
+        Options::from_scene(&self.objects)
+    }
+
+    /// The joint options the person means ("not listed" when the scene's options hold
+    /// none of them).
+    pub fn truth(&self, options: &Options) -> Vec<usize> {
+        let pairs = options.pairs();
+        let same = |a: &str, b: &str| a.trim().eq_ignore_ascii_case(b.trim());
+        let hits: Vec<usize> = pairs
+            .iter()
+            .enumerate()
+            .filter(|(_, (o, l))| {
+                self.intent_objects.iter().any(|i| same(i, &options.objects[*o]))
+                    && same(&self.intent_location, &options.locations[*l])
+            })
+            .map(|(i, _)| i)
+            .collect();
+        if hits.is_empty() { vec![pairs.len()] } else { hits }
+    }
+}
+
+/// A task judged under a threshold.
+pub fn judge(scores: &[f64], truth: &[usize], qhat: f64, ambiguous: bool) -> Judged {
+    let set = prediction_set(scores, qhat);
+    Judged {
+        covered: set.iter().any(|i| truth.contains(i)),
+        single_right: set.len() == 1 && truth.contains(&set[0]),
+        set,
+        ambiguous,
+    }
+}
+
+/// What a session starts from, from a task's scores: the options in the set, in words.
+pub fn clarified(options: &Options, scores: &[f64], qhat: f64) -> Clarified {
+    let pairs = options.pairs();
+    let set = prediction_set(scores, qhat);
+    Clarified {
+        options: set
+            .iter()
+            .filter_map(|i| pairs.get(*i).map(|(o, l)| options.describe(*o, *l)))
+            .collect(),
+        not_listed: set.contains(&pairs.len()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -520,6 +723,28 @@ mod tests {
             help.push(sets.iter().filter(|s| s.len() > 1).count());
         }
         assert!(help[1] < help[0], "a larger ε asks less: {help:?}");
+    }
+
+    #[test]
+    fn labelled_tasks_know_their_true_options() {
+        let text = "0\nScene: a Coke, a Sprite, and an apple\nTask: Bring me a soda.\nUser intent (object): Coke, Sprite\nUser intent (location): pick-up\nPossible objects: Coke, Sprite\nPossible locations: pick-up\nScene objects: Coke, Sprite, apple\nTask category: creative_multilabel_task\n\n1\nScene: an apple\nTask: Put it by the pear.\nUser intent (object): apple\nUser intent (location): pear\nPossible objects: apple\nPossible locations: pear\nScene objects: apple\n";
+        let t = parse_labelled(text);
+        assert_eq!(t.len(), 2);
+        assert!(t[0].ambiguous && !t[1].ambiguous);
+        let o = t[0].options();
+        assert_eq!(o.locations.len(), LOCATIONS.len() + 3);
+        let truth = t[0].truth(&o);
+        let pairs = o.pairs();
+        assert_eq!(truth.len(), 2);
+        assert_eq!(
+            o.describe(pairs[truth[0]].0, pairs[truth[0]].1),
+            "the Coke: bring it to MASTER"
+        );
+        assert_eq!(
+            t[1].truth(&t[1].options()),
+            [t[1].options().pairs().len()],
+            "not listed"
+        );
     }
 
     #[test]

@@ -1,0 +1,245 @@
+//! `rap calibrate`: scores labelled tasks' options with the configured model, turns the
+//! scores into a conformal threshold (KnowNo, IntroPlan) and writes the calibration file
+//! that `--clarify calibrated` reads; with `--test`, measures it on other tasks.
+
+use crate::Fail;
+use crate::model_args::ModelArgs;
+use clap::Args;
+use rap_core::Model;
+use rap_core::clarify::{self, Calibration, Labelled, Method};
+use serde_json::json;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Arguments of `rap calibrate`.
+#[derive(Debug, Clone, Args)]
+pub struct CalibrateArgs {
+    /// Labelled tasks: an IntroPlan / KnowNo mobile-manipulation file.
+    #[arg(value_name = "TASKS")]
+    pub file: PathBuf,
+    /// The calibration tasks by position, `A..B` (from A up to, not including, B);
+    /// default: all.
+    #[arg(long, value_name = "A..B", value_parser = parse_range)]
+    pub tasks: Option<(usize, usize)>,
+    /// Also measure the calibration on these tasks (`C..D`): coverage with its interval,
+    /// help rate, mean set size and IntroPlan's success, over-ask and over-step rates.
+    #[arg(long, value_name = "C..D", value_parser = parse_range)]
+    pub test: Option<(usize, usize)>,
+    /// The error level ε: the sets hold the intent with probability at least 1 − ε.
+    #[arg(long, default_value_t = 0.15, value_parser = parse_epsilon)]
+    pub epsilon: f64,
+    /// Where to write the calibration.
+    #[arg(short, long, default_value = "calibration.json", value_name = "FILE")]
+    pub output: PathBuf,
+    /// Print one JSON object (`{"calibration", "test"}`) on standard output.
+    #[arg(long)]
+    pub json: bool,
+    /// Score by the share of K sampled answers instead of the first token's
+    /// log-probabilities (for backends that give none, such as Anthropic's).
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u32).range(1..))]
+    pub samples: Option<u32>,
+    /// Tasks scored at once.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..))]
+    pub concurrency: u32,
+    /// The model and how to reach it.
+    #[command(flatten)]
+    pub model: ModelArgs,
+}
+
+/// `A..B` with A < B.
+fn parse_range(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("'{s}' is not a range: write A..B, e.g. 0..200");
+    let (a, b) = s.split_once("..").ok_or_else(bad)?;
+    let (a, b): (usize, usize) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if a >= b {
+        return Err(format!("'{s}' holds no task: the end must be after the start"));
+    }
+    Ok((a, b))
+}
+
+fn parse_epsilon(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(e) if e > 0.0 && e < 1.0 => Ok(e),
+        _ => Err(format!(
+            "'{s}' is no error level: give a number between 0 and 1, e.g. 0.15"
+        )),
+    }
+}
+
+/// The backend's name in a calibration file.
+pub fn backend_name(args: &ModelArgs) -> String {
+    format!("{:?}", args.kind()).to_lowercase()
+}
+
+/// Scores tasks, `concurrency` at a time, in their order.
+async fn score_all(
+    model: Arc<dyn Model>,
+    tasks: &[Labelled],
+    method: Method,
+    temperature: f32,
+    concurrency: usize,
+) -> Result<Vec<Vec<f64>>, Fail> {
+    let limit = Arc::new(tokio::sync::Semaphore::new(concurrency));
+    let mut set = tokio::task::JoinSet::new();
+    for (i, t) in tasks.iter().cloned().enumerate() {
+        let (model, limit) = (model.clone(), limit.clone());
+        set.spawn(async move {
+            let _permit = limit.acquire_owned().await;
+            let scores = clarify::score(
+                model.as_ref(),
+                &t.scene,
+                &t.command,
+                &t.options(),
+                method,
+                temperature,
+            )
+            .await;
+            (
+                i,
+                scores.map_err(|why| format!("task {} ({:?}): {why}", t.index, t.command)),
+            )
+        });
+    }
+    let mut out = vec![Vec::new(); tasks.len()];
+    while let Some(done) = set.join_next().await {
+        let (i, scores) = done.map_err(|e| Fail(1, format!("a scoring task failed: {e}.")))?;
+        out[i] = scores.map_err(|why| Fail(1, format!("The options could not be scored: {why}.")))?;
+    }
+    Ok(out)
+}
+
+fn slice<'a>(all: &'a [Labelled], range: Option<(usize, usize)>, what: &str) -> Result<&'a [Labelled], Fail> {
+    let (a, b) = range.unwrap_or((0, all.len()));
+    if b > all.len() {
+        return Err(Fail(
+            2,
+            format!("{what} {a}..{b} go past the file's {} tasks.", all.len()),
+        ));
+    }
+    Ok(&all[a..b])
+}
+
+/// Runs `rap calibrate`.
+pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
+    let text = std::fs::read_to_string(&args.file).map_err(|e| {
+        Fail(
+            2,
+            format!("The tasks file {} cannot be read: {e}.", args.file.display()),
+        )
+    })?;
+    let all = clarify::parse_labelled(&text);
+    if all.is_empty() {
+        return Err(Fail(
+            2,
+            format!(
+                "{} holds no labelled tasks (IntroPlan blocks with Task: and User intent lines).",
+                args.file.display()
+            ),
+        ));
+    }
+    let calib = slice(&all, args.tasks, "The calibration tasks")?;
+    let test = args
+        .test
+        .map(|r| slice(&all, Some(r), "The test tasks"))
+        .transpose()?;
+    let model: Arc<dyn Model> = Arc::from(args.model.build().await?);
+    let method = args.samples.map_or(Method::Logprobs, Method::Samples);
+    let temperature = method.temperature(args.model.temperature);
+    eprintln!(
+        "Scoring {} calibration task(s) with {} ({}).",
+        calib.len(),
+        model.describe(),
+        method.name()
+    );
+    let scores = score_all(
+        model.clone(),
+        calib,
+        method,
+        temperature,
+        args.concurrency as usize,
+    )
+    .await?;
+    let nonconformity: Vec<f64> = calib
+        .iter()
+        .zip(&scores)
+        .map(|(t, s)| {
+            let truth = t.truth(&t.options());
+            1.0 - truth.iter().map(|i| s[*i]).fold(0.0, f64::max)
+        })
+        .collect();
+    let qhat = clarify::quantile(&nonconformity, args.epsilon);
+    let (a, b) = args.tasks.unwrap_or((0, all.len()));
+    let calibration = Calibration {
+        format: clarify::FORMAT.into(),
+        model: model.results_key(),
+        backend: backend_name(&args.model),
+        prompt_hash: clarify::prompt_hash(),
+        method: method.name(),
+        temperature,
+        epsilon: args.epsilon,
+        qhat,
+        n: calib.len(),
+        tasks: format!("{} {a}..{b}", args.file.display()),
+        made: rap_memory::time_text(rap_memory::now_ms()),
+    };
+    let text = serde_json::to_string_pretty(&calibration).unwrap_or_default();
+    std::fs::write(&args.output, text + "\n").map_err(|e| {
+        Fail(
+            1,
+            format!(
+                "The calibration {} cannot be written: {e}.",
+                args.output.display()
+            ),
+        )
+    })?;
+    eprintln!("Wrote {}.", args.output.display());
+    let mut out = json!({ "calibration": calibration });
+    if !args.json {
+        println!(
+            "Calibrated on {} tasks at ε = {}: q̂ = {:.4} (an option is in the set when its score is at least {:.4}).",
+            calibration.n,
+            args.epsilon,
+            qhat,
+            1.0 - qhat
+        );
+    }
+    if let Some(test) = test {
+        eprintln!("Scoring {} test task(s).", test.len());
+        let scores = score_all(model, test, method, temperature, args.concurrency as usize).await?;
+        let judged: Vec<(clarify::Judged, usize)> = test
+            .iter()
+            .zip(&scores)
+            .map(|(t, s)| {
+                let o = t.options();
+                (
+                    clarify::judge(s, &t.truth(&o), qhat, t.ambiguous),
+                    o.pairs().len(),
+                )
+            })
+            .collect();
+        let f = clarify::figures(&judged);
+        if !args.json {
+            println!(
+                "Test on {} tasks: coverage {:.3} (95 % {:.3} to {:.3}; promised at least {:.3}), help rate {:.3}, mean set size {:.2}, success rate {:.3}, over-ask rate {:.3}, over-step rate {:.3}.",
+                f.n,
+                f.coverage,
+                f.coverage_interval.0,
+                f.coverage_interval.1,
+                1.0 - args.epsilon,
+                f.help_rate,
+                f.mean_set_size,
+                f.success_rate,
+                f.over_ask_rate,
+                f.over_step_rate
+            );
+        }
+        out["test"] = serde_json::to_value(&f).unwrap_or_default();
+    }
+    if args.json {
+        println!("{out}");
+    }
+    Ok(0)
+}
