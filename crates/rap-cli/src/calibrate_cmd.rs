@@ -69,6 +69,99 @@ fn parse_epsilon(s: &str) -> Result<f64, String> {
     }
 }
 
+/// `--clarify` and `--calibration`, shared by `rap plan`, `rap run`, `rap serve` and
+/// `rap ros`.
+#[derive(Debug, Clone, Args)]
+pub struct ClarifyArgs {
+    /// When to ask before the first plan: `off` (the model's own judgement, in the loop)
+    /// or `calibrated` (score the scene's options and ask only when the calibrated set
+    /// holds more than one; needs --calibration and a --scene that lists the objects).
+    #[arg(long, default_value = "off", value_parser = ["off", "calibrated"])]
+    pub clarify: String,
+    /// The calibration file `rap calibrate` wrote (for this model, backend and prompt).
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
+}
+
+impl ClarifyArgs {
+    /// The calibration, read and checked against the model, when clarifying is on.
+    pub fn load(&self, model: &dyn Model, args: &ModelArgs) -> Result<Option<Calibration>, Fail> {
+        if self.clarify != "calibrated" {
+            if self.calibration.is_some() {
+                return Err(Fail(2, "--calibration is used with --clarify calibrated.".into()));
+            }
+            return Ok(None);
+        }
+        let Some(path) = &self.calibration else {
+            return Err(Fail(
+                2,
+                "--clarify calibrated needs --calibration FILE (made by `rap calibrate`).".into(),
+            ));
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            Fail(
+                2,
+                format!("The calibration {} cannot be read: {e}.", path.display()),
+            )
+        })?;
+        let cal: Calibration = serde_json::from_str(&text)
+            .map_err(|e| Fail(2, format!("{} is not a calibration file: {e}.", path.display())))?;
+        let temperature = Method::parse(&cal.method)
+            .ok_or_else(|| {
+                Fail(
+                    2,
+                    format!(
+                        "{} names an unknown scoring method {:?}.",
+                        path.display(),
+                        cal.method
+                    ),
+                )
+            })?
+            .temperature(args.temperature);
+        cal.check(&model_identity(model), &backend_name(args), temperature)
+            .map_err(|why| {
+                Fail(
+                    2,
+                    format!("The calibration {} cannot be used: {why}.", path.display()),
+                )
+            })?;
+        Ok(Some(cal))
+    }
+}
+
+/// What the calibrated options leave for a command in a scene (the model scores them);
+/// a scene without objects is bad input, a model that cannot score a failure.
+pub async fn clarified(
+    cal: &Calibration,
+    model: &dyn Model,
+    scene: Option<&str>,
+    command: &str,
+) -> Result<clarify::Clarified, Fail> {
+    if clarify::scene_objects(scene.unwrap_or_default()).is_empty() {
+        return Err(Fail(
+            2,
+            "--clarify calibrated needs a --scene that lists the objects (\"a Coke, a Sprite and an apple\"): the options come from it.".into(),
+        ));
+    }
+    clarify::clarify_for(cal, model, scene, command)
+        .await
+        .map_err(|why| Fail(1, format!("{}.", capital(&why))))
+}
+
+fn capital(s: &str) -> String {
+    let mut c = s.chars();
+    c.next()
+        .map(|f| f.to_uppercase().chain(c).collect())
+        .unwrap_or_default()
+}
+
+/// The model a calibration is for: the name the backend reports (between quotes in its
+/// description), not where it is served.
+pub fn model_identity(model: &dyn Model) -> String {
+    let d = model.describe();
+    d.split('\'').nth(1).map_or(d.clone(), str::to_string)
+}
+
 /// The backend's name in a calibration file.
 pub fn backend_name(args: &ModelArgs) -> String {
     format!("{:?}", args.kind()).to_lowercase()
@@ -174,7 +267,7 @@ pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
     let (a, b) = args.tasks.unwrap_or((0, all.len()));
     let calibration = Calibration {
         format: clarify::FORMAT.into(),
-        model: model.results_key(),
+        model: model_identity(model.as_ref()),
         backend: backend_name(&args.model),
         prompt_hash: clarify::prompt_hash(),
         method: method.name(),

@@ -62,6 +62,9 @@ pub struct PlanArgs {
     /// The household's memory.
     #[command(flatten)]
     pub memory: crate::memory_cmd::MemoryArgs,
+    /// Calibrated clarification.
+    #[command(flatten)]
+    pub clarify: crate::calibrate_cmd::ClarifyArgs,
     /// Folder for session logs (one `<id>.jsonl` per session).
     #[arg(long, default_value = "sessions", value_name = "DIR")]
     pub sessions: PathBuf,
@@ -132,6 +135,7 @@ pub fn session_template(
         safety_judge: budget.safety_judge,
         paper_importance: budget.importance(),
         memory: rap_core::memory::Memory::default(),
+        clarify: None,
     }
 }
 
@@ -393,6 +397,29 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         typed,
     } = task(&args, width)?;
     let backend = args.model.build().await?;
+    // Read and checked before anything is asked: a calibration for another model is bad
+    // input.
+    let calibration = args.clarify.load(backend.as_ref(), &args.model)?;
+    let clarify = match &calibration {
+        Some(cal) => {
+            let c =
+                crate::calibrate_cmd::clarified(cal, backend.as_ref(), scene.as_deref(), &command).await?;
+            match c.question(&command) {
+                Some(_) => eprintln!(
+                    "The calibrated options leave {} meaning(s){}: one question first.",
+                    c.options.len(),
+                    if c.not_listed {
+                        " and something not listed"
+                    } else {
+                        ""
+                    }
+                ),
+                None => eprintln!("The calibrated options leave one meaning: {}.", c.options[0]),
+            }
+            Some(c)
+        }
+        None => None,
+    };
     // On a terminal the reply is counted as it is written.
     let backend: Box<dyn Model> = if std::io::stderr().is_terminal() {
         Box::new(crate::console::ShowWriting { inner: backend })
@@ -407,6 +434,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         command,
         scene,
         memory,
+        clarify,
         ..session_template(
             &args.world,
             &args.budget,

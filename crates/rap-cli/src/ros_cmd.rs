@@ -36,6 +36,9 @@ pub struct RosArgs {
     /// The household memory the sessions share.
     #[command(flatten)]
     pub memory: crate::memory_cmd::MemoryArgs,
+    /// Calibrated clarification for every session.
+    #[command(flatten)]
+    pub clarify: crate::calibrate_cmd::ClarifyArgs,
 }
 
 /// Checks a rosbridge address: `ws://` or `wss://` with a host.
@@ -76,6 +79,7 @@ pub async fn ros(args: RosArgs) -> Result<i32, Fail> {
         None => None,
     };
     let model: Arc<dyn rap_core::Model> = Arc::from(args.model.build().await?);
+    let calibration = args.clarify.load(model.as_ref(), &args.model)?;
     let topic = |name: &str| format!("{prefix}/{name}");
     let cfg = BridgeConfig {
         url: args.rosbridge.clone(),
@@ -97,6 +101,7 @@ pub async fn ros(args: RosArgs) -> Result<i32, Fail> {
         ),
         yes: args.yes,
         memory,
+        calibration,
     };
     eprintln!("Planning with {}.", model.describe());
     eprintln!(

@@ -79,6 +79,13 @@ pub struct RunArgs {
     /// questions with memory beside Experiment 1's without. Trials never share a memory.
     #[arg(long)]
     pub memory_sequence: bool,
+    /// Calibrated clarification: with `--clarify calibrated`, each task's options (from
+    /// its scene) are scored first, and a set of several becomes one question.
+    #[command(flatten)]
+    pub clarify: crate::calibrate_cmd::ClarifyArgs,
+    /// The calibration read from `--calibration` (set by `run`, not a flag).
+    #[arg(skip)]
+    pub calibration: Option<rap_core::clarify::Calibration>,
     /// The model and how to reach it.
     #[command(flatten)]
     pub model: ModelArgs,
@@ -334,7 +341,21 @@ async fn run_one(
             },
             None => rap_core::memory::Memory::default(),
         },
+        clarify: None,
     };
+    let mut cfg = cfg;
+    if let Some(cal) = &args.calibration
+        && job.experiment != 2
+    {
+        match crate::calibrate_cmd::clarified(cal, model.as_ref(), s.scene.as_deref(), &command).await {
+            Ok(c) => cfg.clarify = Some(c),
+            Err(crate::Fail(_, why)) => {
+                let (session, _) = Session::new(SessionConfig::new(command.clone()));
+                let outcome = session.snapshot(FinishReason::Failed, Some(why));
+                return record(&job, &command, outcome, 0, String::new());
+            }
+        }
+    }
     let started = Instant::now();
     let (mut session, first) = Session::new(cfg);
     // The log is written on a blocking thread: a write or file creation that waits for
@@ -471,12 +492,13 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
 
 /// `rap run`: every job not yet stored, then a summary; the exit code is 1 only when
 /// every run failed.
-pub async fn run(args: RunArgs) -> Result<i32, Fail> {
+pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
     let tasks = load_tasks(&args)?;
     let profile = read_profile(args.profile.as_deref())?;
     let store =
         Store::open(&args.db).map_err(|Fail(code, m)| Fail(code, format!("{m} Use another --db.")))?;
     let model: Arc<dyn Model> = Arc::from(args.model.build().await?);
+    args.calibration = args.clarify.load(model.as_ref(), &args.model)?;
     let person_model = args
         .model
         .person_model(args.person_model.as_deref(), &args.person_base_url)
@@ -506,6 +528,10 @@ pub async fn run(args: RunArgs) -> Result<i32, Fail> {
             } else {
                 ""
             }
+            + &args.calibration.as_ref().map_or_else(String::new, |c| format!(
+                "; clarify=calibrated:{}:{}",
+                c.epsilon, c.qhat
+            ))
     );
     store.check_settings(&settings).map_err(|m| Fail(2, m))?;
 

@@ -40,6 +40,9 @@ pub struct ServeArgs {
     /// The household memory the sessions share (a request may name its household).
     #[command(flatten)]
     pub memory: crate::memory_cmd::MemoryArgs,
+    /// Calibrated clarification for every session.
+    #[command(flatten)]
+    pub clarify: crate::calibrate_cmd::ClarifyArgs,
     /// Park a session that has waited this long for answers: its task ends and its log
     /// stays; answering it resumes it (30m, 1h, 2d). Only sessions the model works on
     /// count against --max-sessions.
@@ -82,6 +85,7 @@ pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
         None => None,
     };
     let model: Arc<dyn rap_core::Model> = Arc::from(args.model.build().await?);
+    let calibration = args.clarify.load(model.as_ref(), &args.model)?;
     let options = ServeOptions {
         listen: args.listen,
         token: token.clone(),
@@ -96,6 +100,7 @@ pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
         ),
         call_limit: rap_serve::CALL_LIMIT,
         memory,
+        calibration,
         idle_timeout: args.idle_timeout,
     };
     let described = model.describe();

@@ -3961,3 +3961,150 @@ async fn calibration_covers_synthetic_tasks_as_promised_and_asks_less_at_a_large
     }
     assert!(help[1] < help[0], "a larger ε asks less: {help:?}");
 }
+
+/// Scores options as a calibrated model would for "Bring me a soda." (the Coke or the
+/// Sprite, to MASTER) and "Bring me the Coke." (the Coke); plans with ROUND2.
+struct Clarifying;
+
+impl Respond for Clarifying {
+    fn respond(&self, req: &Request) -> ResponseTemplate {
+        let body: Value = serde_json::from_slice(&req.body).unwrap_or(Value::Null);
+        if body["logprobs"] != true {
+            return ResponseTemplate::new(200).set_body_json(json!({
+                "choices": [{"message": {"content": ROUND2}, "finish_reason": "stop"}],
+                "usage": {"prompt_tokens": 100, "completion_tokens": 10}
+            }));
+        }
+        let user = body["messages"][1]["content"].as_str().unwrap_or_default();
+        let letters = user.lines().filter(|l| l.len() > 2 && &l[1..3] == ") ").count();
+        let mut p: Vec<f64> = vec![0.001; letters];
+        if user.contains("Which object") {
+            // Coke, Sprite, apple, not listed.
+            if user.contains("the Coke.") {
+                p[0] = 0.97;
+            } else {
+                p[0] = 0.48;
+                p[1] = 0.48;
+            }
+        } else {
+            p[0] = 0.99; // bring it to MASTER
+        }
+        let top: Vec<Value> = p
+            .iter()
+            .enumerate()
+            .map(|(i, x)| json!({"token": ((b'A' + i as u8) as char).to_string(), "logprob": x.ln()}))
+            .collect();
+        ResponseTemplate::new(200).set_body_json(json!({
+            "choices": [{"message": {"content": "A"}, "finish_reason": "stop",
+                "logprobs": {"content": [{"token": "A", "logprob": p[0].ln(), "top_logprobs": top}]}}],
+            "usage": {"prompt_tokens": 50, "completion_tokens": 1}
+        }))
+    }
+}
+
+#[tokio::test]
+async fn calibrated_clarification_asks_one_question_when_several_meanings_are_left() {
+    let (server, bodies) = {
+        let server = MockServer::start().await;
+        Mock::given(method("POST"))
+            .and(path("/v1/chat/completions"))
+            .respond_with(Clarifying)
+            .mount(&server)
+            .await;
+        (server, ())
+    };
+    let _ = bodies;
+    let base = format!("{}/v1", server.uri());
+    let dir = temp_dir("clarify");
+    let calibration = |model: &str| {
+        json!({
+            "format": rap_core::clarify::FORMAT, "model": model, "backend": "openai",
+            "prompt_hash": rap_core::clarify::prompt_hash(), "method": "logprobs", "temperature": 0.0,
+            "epsilon": 0.15, "qhat": 0.6, "n": 200, "tasks": "test", "made": "now"
+        })
+    };
+    let file = dir.join("calibration.json");
+    std::fs::write(&file, calibration("fake-llm").to_string()).unwrap();
+    let plan = |command: &str, cal: &Path| {
+        args(&[
+            "plan",
+            command,
+            "--scene",
+            "a Coke, a Sprite, and an apple",
+            "--clarify",
+            "calibrated",
+            "--calibration",
+            cal.to_str().unwrap(),
+            "--strategy",
+            "paper",
+            "--json",
+            "--memory",
+            "off",
+            "--sessions",
+            dir.join("sessions").to_str().unwrap(),
+            "--base-url",
+            &base,
+            "--model",
+            "fake-llm",
+        ])
+    };
+    // Two meanings left: one multiple-choice question before the first plan.
+    let out = rap(plan("Bring me a soda.", &file), "A\n", vec![]).await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let qs = v["questions"].as_array().unwrap();
+    assert_eq!(qs.len(), 1, "{v}");
+    assert_eq!(qs[0]["round"], 0);
+    assert_eq!(
+        qs[0]["text"],
+        "Which do you mean: A) the Coke: bring it to MASTER; B) the Sprite: bring it to MASTER?"
+    );
+    assert_eq!(qs[0]["answer"], "A");
+    let requests = server.received_requests().await.unwrap();
+    let planning: Vec<Value> = requests
+        .iter()
+        .map(|r| serde_json::from_slice::<Value>(&r.body).unwrap())
+        .filter(|b| b["logprobs"] != true)
+        .collect();
+    let first = planning[0]["messages"][1]["content"].as_str().unwrap();
+    assert!(first.contains("MASTER answered: A"), "{first}");
+
+    // One meaning left: no question; the plan starts from it.
+    let out = rap(plan("Bring me the Coke.", &file), "", vec![]).await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["questions"].as_array().map_or(0, Vec::len), 0, "{v}");
+    assert!(
+        stderr(&out).contains("leave one meaning: the Coke: bring it to MASTER"),
+        "{}",
+        stderr(&out)
+    );
+
+    // A calibration for another model is refused before anything is asked.
+    let other = dir.join("other.json");
+    std::fs::write(&other, calibration("another-model").to_string()).unwrap();
+    let before = server.received_requests().await.unwrap().len();
+    let out = rap(plan("Bring me a soda.", &other), "", vec![]).await;
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("it was made for another-model on openai, not fake-llm on openai"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(
+        server.received_requests().await.unwrap().len(),
+        before,
+        "nothing was asked"
+    );
+    // Without a scene to take the options from: said, exit 2.
+    let mut no_scene = plan("Bring me a soda.", &file);
+    let i = no_scene.iter().position(|a| a == "--scene").unwrap();
+    no_scene.drain(i..i + 2);
+    let out = rap(no_scene, "", vec![]).await;
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("needs a --scene that lists the objects"),
+        "{}",
+        stderr(&out)
+    );
+}

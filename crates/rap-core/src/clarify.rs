@@ -614,6 +614,59 @@ impl Labelled {
     }
 }
 
+/// The objects a scene sentence lists ("a Coke, a Sprite, and a bag of chips" → Coke,
+/// Sprite, bag of chips).
+pub fn scene_objects(scene: &str) -> Vec<String> {
+    scene
+        .trim()
+        .trim_end_matches('.')
+        .replace(", and ", ", ")
+        .replace(" and ", ", ")
+        .split([',', ';'])
+        .map(|p| {
+            let p = p.trim();
+            ["a ", "an ", "the ", "some ", "one "]
+                .iter()
+                .find_map(|a| p.strip_prefix(a))
+                .unwrap_or(p)
+                .trim()
+                .to_string()
+        })
+        .filter(|p| !p.is_empty())
+        .collect()
+}
+
+/// What a calibration's options leave for a command in a scene: the scene's objects are
+/// the options, the model scores them, the threshold makes the set. The sentence that
+/// says why not, when the scene lists no objects or the model cannot score.
+pub async fn clarify_for(
+    cal: &Calibration,
+    model: &dyn crate::Model,
+    scene: Option<&str>,
+    command: &str,
+) -> Result<Clarified, String> {
+    let objects = scene_objects(scene.unwrap_or_default());
+    if objects.is_empty() {
+        return Err(
+            "calibrated clarification needs a scene that lists the objects (\"a Coke, a Sprite and an apple\"): the options come from it"
+                .into(),
+        );
+    }
+    let options = Options::from_scene(&objects);
+    let method = Method::parse(&cal.method).unwrap_or(Method::Logprobs);
+    let scores = score(
+        model,
+        scene.unwrap_or_default(),
+        command,
+        &options,
+        method,
+        cal.temperature,
+    )
+    .await
+    .map_err(|why| format!("the options could not be scored: {why}"))?;
+    Ok(clarified(&options, &scores, cal.qhat))
+}
+
 /// A task judged under a threshold.
 pub fn judge(scores: &[f64], truth: &[usize], qhat: f64, ambiguous: bool) -> Judged {
     let set = prediction_set(scores, qhat);
@@ -723,6 +776,16 @@ mod tests {
             help.push(sets.iter().filter(|s| s.len() > 1).count());
         }
         assert!(help[1] < help[0], "a larger ε asks less: {help:?}");
+    }
+
+    #[test]
+    fn a_scene_sentence_lists_its_objects() {
+        assert_eq!(
+            scene_objects("a Coke, a Sprite, and a bag of multigrain chips."),
+            ["Coke", "Sprite", "bag of multigrain chips"]
+        );
+        assert_eq!(scene_objects("an apple and the orange"), ["apple", "orange"]);
+        assert!(scene_objects("  ").is_empty());
     }
 
     #[test]

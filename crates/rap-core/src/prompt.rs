@@ -217,6 +217,31 @@ pub fn first_message(command: &str, told_before: &[String]) -> ChatMessage {
     ChatMessage::new(Role::User, text.trim_end().to_string())
 }
 
+/// The heading of what the calibrated options settled before the first plan.
+const SETTLED: &str = "Settled before planning (the calibrated options leave one meaning):";
+
+/// The first message of the paper strategy with what was settled before planning: the
+/// calibrated options' one meaning, or the question put to MASTER and the answer.
+pub fn opening_message(
+    command: &str,
+    told_before: &[String],
+    settled: Option<&str>,
+    asked: Option<&QA>,
+) -> ChatMessage {
+    let mut text = first_message(command, told_before).content;
+    if let Some(s) = settled {
+        text.push_str(&format!("\n\n{SETTLED} {s}"));
+    }
+    if let Some(qa) = asked {
+        text.push_str(&format!(
+            "\n\nBefore planning, MASTER was asked: {}\nMASTER answered: {}",
+            qa.question,
+            qa.answer.as_deref().unwrap_or(REFUSAL_TEXT)
+        ));
+    }
+    ChatMessage::new(Role::User, text)
+}
+
 /// One remembered fact as the model reads it.
 pub fn told_line(m: &crate::memory::Remembered) -> String {
     let confirm = if m.trusted() { "" } else { " (to confirm)" };
@@ -256,17 +281,25 @@ pub struct RoundNotes {
     pub unstated: Vec<String>,
     /// Remembered facts told now: what MASTER said in earlier sessions, one line each.
     pub told_before: Vec<String>,
+    /// What the calibrated options settled before the first plan, when they did.
+    pub settled: Option<String>,
 }
 
 impl RoundNotes {
     /// Whether there is nothing to tell.
     pub fn is_empty(&self) -> bool {
-        self.not_asked.is_empty() && self.unstated.is_empty() && self.told_before.is_empty()
+        self.not_asked.is_empty()
+            && self.unstated.is_empty()
+            && self.told_before.is_empty()
+            && self.settled.is_none()
     }
 
     /// The notes as text, empty when there are none.
     pub fn text(&self) -> String {
         let mut text = String::new();
+        if let Some(s) = &self.settled {
+            text.push_str(&format!("\n{SETTLED} {s}\n"));
+        }
         if !self.told_before.is_empty() {
             text.push_str(&format!("\n{TOLD_BEFORE}\n"));
             for line in &self.told_before {

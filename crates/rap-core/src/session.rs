@@ -115,6 +115,10 @@ pub struct SessionConfig {
     /// command, the scene and the plans are told to the model; a question a trusted fact
     /// answers is answered from it; one to confirm is asked as a confirmation.
     pub memory: Memory,
+    /// What the calibrated options (`--clarify calibrated`) left before the first plan:
+    /// one meaning, which the plan starts from, or several, which become one
+    /// multiple-choice question to the person first.
+    pub clarify: Option<crate::clarify::Clarified>,
 }
 
 impl SessionConfig {
@@ -134,6 +138,7 @@ impl SessionConfig {
             safety_judge: false,
             paper_importance: false,
             memory: Memory::default(),
+            clarify: None,
         }
     }
 }
@@ -397,6 +402,9 @@ pub enum Event {
         /// these, not the memory as it is now).
         #[serde(default, skip_serializing_if = "Memory::is_unset")]
         memory: Memory,
+        /// What the calibrated options left, when the session was clarified.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        clarify: Option<crate::clarify::Clarified>,
     },
     /// A request goes to the model.
     Request {
@@ -617,6 +625,8 @@ pub struct Session {
     recalled: Vec<Recall>,
     /// This round's answers from memory, for the next message.
     recalled_now: Vec<QA>,
+    /// What the calibrated options settled before the first plan, told every round.
+    settled: Option<String>,
 }
 
 impl Session {
@@ -635,18 +645,38 @@ impl Session {
             .filter_map(|id| cfg.memory.get(*id))
             .map(prompt::told_line)
             .collect();
+        let settled = cfg.clarify.as_ref().and_then(crate::clarify::Clarified::fact);
         let first = match cfg.strategy {
-            Strategy::Paper => prompt::first_message(&cfg.command, &told),
+            Strategy::Paper => prompt::opening_message(&cfg.command, &told, settled.as_deref(), None),
             Strategy::Compact => prompt::compact_state_message(
                 &cfg.command,
                 &[],
                 &RoundNotes {
                     told_before: told,
+                    settled: settled.clone(),
                     ..RoundNotes::default()
                 },
                 None,
             ),
         };
+        // Several meanings left: one question to the person before the first plan.
+        let pre = cfg
+            .clarify
+            .as_ref()
+            .and_then(|c| c.question(&cfg.command))
+            .map(|text| Ask {
+                round: 0,
+                plan: Plan { steps: Vec::new() },
+                analysis: String::new(),
+                questions: vec![Question {
+                    id: "r0q1".into(),
+                    text,
+                    importance: Some(Importance::Critical),
+                    reason: Some("the calibrated options leave more than one meaning".into()),
+                    from_check: false,
+                    confirms: None,
+                }],
+            });
         let started = Event::Started {
             command: cfg.command.clone(),
             strategy: cfg.strategy,
@@ -655,11 +685,20 @@ impl Session {
             budget: cfg.budget,
             system_prompt: system_prompt.clone(),
             memory: cfg.memory.clone(),
+            clarify: cfg.clarify.clone(),
         };
+        let mut events = vec![started];
+        if let Some(ask) = &pre {
+            events.push(Event::Asked {
+                round: 0,
+                questions: ask.questions.clone(),
+            });
+        }
         let session = Session {
             history: vec![first],
             system_prompt,
-            state: State::NeedModel,
+            settled,
+            state: pre.map_or(State::NeedModel, State::NeedAnswers),
             round: 0,
             attempt: 0,
             initial_plan: None,
@@ -684,7 +723,7 @@ impl Session {
             recalled_now: Vec::new(),
             cfg,
         };
-        (session, vec![started])
+        (session, events)
     }
 
     /// What to do next. Call again after each `on_*` call.
@@ -1188,6 +1227,26 @@ impl Session {
         self.state = State::NeedAnswers(ask);
     }
 
+    /// The first message, with what was settled or asked before the first plan.
+    fn opening(&self, asked: Option<&QA>) -> ChatMessage {
+        let told = self.told_lines(&self.given);
+        match self.cfg.strategy {
+            Strategy::Paper => {
+                prompt::opening_message(&self.cfg.command, &told, self.settled.as_deref(), asked)
+            }
+            Strategy::Compact => prompt::compact_state_message(
+                &self.cfg.command,
+                &self.ledger(),
+                &RoundNotes {
+                    told_before: told,
+                    settled: self.settled.clone(),
+                    ..RoundNotes::default()
+                },
+                None,
+            ),
+        }
+    }
+
     /// What the household told before answers: a question a trusted remembered fact
     /// answers is answered from it (logged as recalled, told to the model as such); one
     /// whose fact is to be confirmed is asked as a confirmation. The questions left.
@@ -1310,6 +1369,7 @@ impl Session {
                 .collect(),
             unstated: self.unstated.iter().map(|f| f.message.clone()).collect(),
             told_before: Vec::new(),
+            settled: None,
         };
         let mut all = std::mem::take(&mut self.recalled_now);
         all.extend(qas.iter().cloned());
@@ -1322,6 +1382,7 @@ impl Session {
             Strategy::Compact => {
                 // No replay: the command, the ledger, what was left to the model so far,
                 // this round's notes and the last plan.
+                notes.settled = self.settled.clone();
                 for t in &self.settled_all {
                     if !notes.not_asked.iter().any(|(q, _)| q == t) {
                         notes
@@ -1449,7 +1510,12 @@ impl Session {
                 answer: qa.answer.clone(),
             });
         }
-        self.next_round_message(&qas);
+        if ask.round == 0 {
+            // The question before the first plan: its answer opens the session.
+            self.history = vec![self.opening(qas.first())];
+        } else {
+            self.next_round_message(&qas);
+        }
         self.state = State::NeedModel;
         vec![Event::Answered {
             round: ask.round,
@@ -1574,6 +1640,7 @@ impl Session {
                             &ledger,
                             &RoundNotes {
                                 told_before: self.told_lines(&self.given),
+                                settled: self.settled.clone(),
                                 ..RoundNotes::default()
                             },
                             self.last_plan.as_ref(),
@@ -1620,8 +1687,9 @@ impl Session {
     /// its events) replays too: the events it lacks are returned, to be logged.
     pub fn replay(mut cfg: SessionConfig, logged: &[Event]) -> Result<(Session, Vec<Event>), String> {
         // The memory as the session got it, not as it is now.
-        if let Some(Event::Started { memory, .. }) = logged.first() {
+        if let Some(Event::Started { memory, clarify, .. }) = logged.first() {
             cfg.memory = memory.clone();
+            cfg.clarify = clarify.clone();
         }
         let (mut session, started) = Session::new(cfg);
         let mut made = started;

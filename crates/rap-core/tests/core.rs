@@ -836,6 +836,68 @@ fn what_the_household_told_before_is_told_answered_from_and_confirmed() {
 }
 
 #[test]
+fn calibrated_options_settle_the_meaning_or_ask_one_question_first() {
+    use rap_core::clarify::Clarified;
+    let coke = "the Coke: bring it to MASTER".to_string();
+    let sprite = "the Sprite: bring it to MASTER".to_string();
+    // A set of one: no question; the plan starts from it, in both strategies.
+    for strategy in [Strategy::Paper, Strategy::Compact] {
+        let mut cfg = SessionConfig::new("Bring me a soda.");
+        cfg.strategy = strategy;
+        cfg.clarify = Some(Clarified {
+            options: vec![coke.clone()],
+            not_listed: false,
+        });
+        let (s, events) = Session::new(cfg);
+        assert_eq!(events.len(), 1, "no question: {events:?}");
+        let first = &expect_call(&s).messages[1].content;
+        assert!(
+            first.contains("Settled before planning")
+                && first.contains("MASTER means the Coke: bring it to MASTER."),
+            "{first}"
+        );
+    }
+    // A set of two: one multiple-choice question before any plan.
+    let mut cfg = SessionConfig::new("Bring me a soda.");
+    cfg.clarify = Some(Clarified {
+        options: vec![coke, sprite],
+        not_listed: false,
+    });
+    let (mut s, mut log) = Session::new(cfg);
+    assert!(
+        matches!(&log[1], Event::Asked { round: 0, questions } if questions.len() == 1),
+        "{log:?}"
+    );
+    let ask = expect_ask(&s);
+    assert_eq!(
+        ask.questions[0].text,
+        "Which do you mean: A) the Coke: bring it to MASTER; B) the Sprite: bring it to MASTER?"
+    );
+    assert_eq!(ask.questions[0].importance, Some(Importance::Critical));
+    log.extend(s.on_answers(vec![Some("B, the Sprite.".into())]));
+    let req = expect_call(&s);
+    assert_eq!(
+        req.messages.len(),
+        2,
+        "the answer opens the session; no empty round"
+    );
+    let first = &req.messages[1].content;
+    assert!(
+        first.contains("Before planning, MASTER was asked: Which do you mean"),
+        "{first}"
+    );
+    assert!(first.contains("MASTER answered: B, the Sprite."), "{first}");
+    log.push(s.request_event());
+    log.extend(s.on_model_reply(reply(ROUND_DONE)));
+    let out = expect_done(&s);
+    assert_eq!(out.questions.len(), 1);
+    assert_eq!(out.questions[0].round, 0);
+    // The log holds what the options left: it replays with any settings' clarify.
+    let (_, missing) = Session::replay(SessionConfig::new("Bring me a soda."), &log).expect("replays");
+    assert!(missing.is_empty());
+}
+
+#[test]
 fn questions_all_answered_from_memory_go_straight_back_to_the_model() {
     use rap_core::memory::{Change, Learner, Memory};
     let mut cfg = SessionConfig::new("Make scrambled egg.");

@@ -60,6 +60,8 @@ pub struct BridgeConfig {
     pub yes: bool,
     /// The household memory every session uses and adds to, when it is on.
     pub memory: Option<rap_memory::Shared>,
+    /// Calibrated clarification: each command's options are scored before its first plan.
+    pub calibration: Option<rap_core::clarify::Calibration>,
 }
 
 /// The messages of the bridge, split by topic.
@@ -260,9 +262,22 @@ async fn session(
         }
         None => Default::default(),
     };
+    let clarify = match &cfg.calibration {
+        Some(cal) => {
+            match rap_core::clarify::clarify_for(cal, model, cfg.session.scene.as_deref(), &command).await {
+                Ok(c) => Some(c),
+                Err(why) => {
+                    out.status(json!({"session": id, "state": "error", "message": why}));
+                    None
+                }
+            }
+        }
+        None => None,
+    };
     let (mut s, started) = Session::new(SessionConfig {
         command,
         memory,
+        clarify,
         ..cfg.session.clone()
     });
     // Every event is logged, then told on the status topic, then taught to the memory.

@@ -203,6 +203,7 @@ fn config(url: &str, name: &str, yes: bool) -> BridgeConfig {
         session: SessionConfig::new(""),
         yes,
         memory: None,
+        calibration: None,
     }
 }
 

@@ -35,6 +35,9 @@ pub struct ServeOptions {
     pub call_limit: std::time::Duration,
     /// The household memory the sessions share, when it is on.
     pub memory: Option<live::MemoryOptions>,
+    /// Calibrated clarification (`--clarify calibrated`): each session's options are
+    /// scored before its first plan.
+    pub calibration: Option<rap_core::clarify::Calibration>,
     /// How long a session may wait for answers before it is parked (its task ended, its
     /// log kept; answering resumes it).
     pub idle_timeout: std::time::Duration,
@@ -85,6 +88,7 @@ impl Server {
             &options.sessions_dir,
             options.max_sessions,
             options.memory,
+            options.calibration,
         )?;
         let listener = tokio::net::TcpListener::bind(options.listen)
             .await

@@ -577,6 +577,7 @@ pub struct Sessions {
     active: Arc<AtomicUsize>,
     map: Mutex<BTreeMap<String, Arc<Live>>>,
     memory: Option<MemoryOptions>,
+    calibration: Option<rap_core::clarify::Calibration>,
 }
 
 impl Sessions {
@@ -589,6 +590,7 @@ impl Sessions {
         dir: &Path,
         max_active: usize,
         memory: Option<MemoryOptions>,
+        calibration: Option<rap_core::clarify::Calibration>,
     ) -> Result<Arc<Self>, String> {
         std::fs::create_dir_all(dir)
             .map_err(|e| format!("The sessions folder {} cannot be created: {e}.", dir.display()))?;
@@ -603,6 +605,7 @@ impl Sessions {
             active: Arc::new(AtomicUsize::new(0)),
             map: Mutex::new(BTreeMap::new()),
             memory,
+            calibration,
         });
         let entries = std::fs::read_dir(dir)
             .map_err(|e| format!("The sessions folder {} cannot be read: {e}.", dir.display()))?;
@@ -798,7 +801,6 @@ impl Sessions {
             ..s.clone()
         };
         let log = SessionLog::create(&self.dir).map_err(Refusal::Internal)?;
-        let (session, started) = Session::new(cfg);
         let keeper = match (&self.memory, household) {
             (Some(m), Some(h)) => Some((m.clone(), Keeper::new(&h, &log.id()))),
             _ => None,
@@ -806,10 +808,46 @@ impl Sessions {
         let live = Live::new(log, 0, View::new(), self.active.clone(), keeper);
         map.insert(live.id.clone(), live.clone());
         drop(map);
-        for e in &started {
-            live.record(e);
-        }
-        self.spawn(&live, session);
+        let Some(cal) = self.calibration.clone() else {
+            let (session, started) = Session::new(cfg);
+            for e in &started {
+                live.record(e);
+            }
+            self.spawn(&live, session);
+            return Ok(live);
+        };
+        // The options are scored first (a model call), then the session starts from
+        // what they leave; a failure to score ends it, saying why.
+        let (this, l) = (self.clone(), live.clone());
+        tokio::spawn(async move {
+            let mut cfg = cfg;
+            match rap_core::clarify::clarify_for(
+                &cal,
+                this.model.as_ref(),
+                cfg.scene.as_deref(),
+                &cfg.command,
+            )
+            .await
+            {
+                Ok(c) => {
+                    cfg.clarify = Some(c);
+                    let (session, started) = Session::new(cfg);
+                    for e in &started {
+                        l.record(e);
+                    }
+                    this.spawn(&l, session);
+                }
+                Err(why) => {
+                    let (session, started) = Session::new(cfg);
+                    for e in &started {
+                        l.record(e);
+                    }
+                    l.record(&Event::Finished {
+                        outcome: Box::new(session.snapshot(FinishReason::Failed, Some(why))),
+                    });
+                }
+            }
+        });
         Ok(live)
     }
 

@@ -147,6 +147,7 @@ async fn start_with(
             call_limit: rap_serve::CALL_LIMIT,
             memory: None,
             idle_timeout: rap_serve::IDLE_TIMEOUT,
+            calibration: None,
         },
     )
     .await
@@ -172,6 +173,7 @@ async fn start_remembering(
             call_limit: rap_serve::CALL_LIMIT,
             memory,
             idle_timeout,
+            calibration: None,
         },
     )
     .await
@@ -693,6 +695,7 @@ async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
             call_limit: rap_serve::CALL_LIMIT,
             memory: None,
             idle_timeout: rap_serve::IDLE_TIMEOUT,
+            calibration: None,
         },
     )
     .await
@@ -955,6 +958,7 @@ async fn a_client_that_sends_its_body_or_headers_slowly_is_cut_off() {
             call_limit: Duration::from_millis(300),
             memory: None,
             idle_timeout: rap_serve::IDLE_TIMEOUT,
+            calibration: None,
         },
     )
     .await
