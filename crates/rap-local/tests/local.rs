@@ -494,3 +494,33 @@ fn a_saved_system_prompt_starts_the_next_process() {
     assert!(std::fs::metadata(&files[0]).unwrap().len() > 1000, "made again");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[tokio::test]
+async fn scoring_gives_every_option_letter_its_exact_probability() {
+    let _one = GENERATING.lock().await;
+    let m = model();
+    let options = rap_core::clarify::Options::from_scene(&["Coke".into(), "Sprite".into(), "apple".into()]);
+    let req = rap_core::clarify::score_request(
+        "a Coke, a Sprite, and an apple",
+        "Bring me a soda.",
+        &options,
+        rap_core::clarify::Part::Object,
+        0.0,
+        Some(5),
+    );
+    let a = m.chat(&req).await.expect("scored");
+    assert_eq!(a.usage.completion_tokens, 1, "no reply is written");
+    // Every letter A to D has a score, not only the likeliest five tokens.
+    let p = rap_core::clarify::letter_probs(&a.top_logprobs, 4).expect("letters scored");
+    assert!(p.iter().all(|x| *x > 0.0), "{p:?}");
+    assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    let total: f64 = a.top_logprobs.iter().map(|(_, l)| l.exp()).sum();
+    assert!(
+        total <= 1.0 + 1e-9,
+        "log-probabilities of one distribution: {total}"
+    );
+    assert_eq!(a.text, a.top_logprobs[0].0, "the reply is the likeliest token");
+    // Exact and repeatable: the same request scores the same, with the cache or not.
+    let b = m.chat(&req).await.unwrap();
+    assert_eq!(a.top_logprobs, b.top_logprobs);
+}
