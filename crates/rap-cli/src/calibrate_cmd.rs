@@ -196,11 +196,20 @@ async fn score_all(
             )
         });
     }
+    let bar = indicatif::ProgressBar::new(tasks.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} tasks scored [{elapsed_precise}, ETA {eta}]",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
     let mut out = vec![Vec::new(); tasks.len()];
     while let Some(done) = set.join_next().await {
         let (i, scores) = done.map_err(|e| Fail(1, format!("a scoring task failed: {e}.")))?;
         out[i] = scores.map_err(|why| Fail(1, format!("The options could not be scored: {why}.")))?;
+        bar.inc(1);
     }
+    bar.finish_and_clear();
     Ok(out)
 }
 

@@ -164,6 +164,8 @@ struct Loaded {
     model: LlamaModel,
     template: Option<LlamaChatTemplate>,
     tok_env: llguidance::toktrie::TokEnv,
+    /// The tokens that are one capital letter alone, found once (scoring).
+    letters: OnceLock<Vec<LlamaToken>>,
 }
 
 /// What one generation cost, beyond the usage a server would report.
@@ -255,6 +257,7 @@ impl LocalBackend {
                     template: model.chat_template(None).ok(),
                     tok_env: LlamaSampler::llguidance_tok_env(&model),
                     model,
+                    letters: OnceLock::new(),
                 };
                 let _ = ready_tx.send(Ok(()));
                 serve(&worker_cfg, &loaded, inbox);

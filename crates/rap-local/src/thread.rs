@@ -208,7 +208,7 @@ pub(crate) fn generate_in<'m>(
 
     // Scoring (calibrated clarification): the first token's exact distribution, no reply.
     if let Some(n) = request.top_logprobs {
-        let top = scoring::first_token(model, ctx.get_logits_ith(batch.n_tokens() - 1), n as usize);
+        let top = scoring::first_token(loaded, ctx.get_logits_ith(batch.n_tokens() - 1), n as usize);
         let stats = GenerationStats {
             prompt_tokens: tokens.len(),
             decoded_tokens: tokens.len() - reused,
