@@ -3879,7 +3879,6 @@ async fn calibration_covers_synthetic_tasks_as_promised_and_asks_less_at_a_large
             .wrapping_add(1442695040888963407);
         (seed >> 11) as f64 / (1u64 << 53) as f64
     };
-    let places = rap_core::clarify::LOCATIONS;
     for i in 0..2000 {
         let objects = [format!("cup{i}"), format!("bowl{i}"), format!("plate{i}")];
         let scene = format!("a {}, a {}, and a {}", objects[0], objects[1], objects[2]);
@@ -3904,7 +3903,6 @@ async fn calibration_covers_synthetic_tasks_as_promised_and_asks_less_at_a_large
             .get(l)
             .cloned()
             .unwrap_or_else(|| "attic".into());
-        let _ = places;
         text.push_str(&format!(
             "{i}\nScene: {scene}\nTask: {command}\nUser intent (object): {object}\nUser intent (location): {location}\nPossible objects: {}\nPossible locations: {location}\nScene objects: {}\nTask category: synthetic\n\n",
             objects.join(", "),
@@ -4004,16 +4002,12 @@ impl Respond for Clarifying {
 
 #[tokio::test]
 async fn calibrated_clarification_asks_one_question_when_several_meanings_are_left() {
-    let (server, bodies) = {
-        let server = MockServer::start().await;
-        Mock::given(method("POST"))
-            .and(path("/v1/chat/completions"))
-            .respond_with(Clarifying)
-            .mount(&server)
-            .await;
-        (server, ())
-    };
-    let _ = bodies;
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .and(path("/v1/chat/completions"))
+        .respond_with(Clarifying)
+        .mount(&server)
+        .await;
     let base = format!("{}/v1", server.uri());
     let dir = temp_dir("clarify");
     let calibration = |model: &str| {

@@ -40,6 +40,7 @@ impl Model for Instant2 {
                 usage: Usage::default(),
                 usage_estimated: false,
                 finish_reason: None,
+                top_logprobs: Vec::new(),
             })
         })
     }

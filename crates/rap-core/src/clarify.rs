@@ -778,6 +778,78 @@ mod tests {
         assert!(help[1] < help[0], "a larger ε asks less: {help:?}");
     }
 
+    /// A sampler that answers each scoring question by a fixed cycle of letters.
+    struct Cycle {
+        objects: Vec<&'static str>,
+        places: Vec<&'static str>,
+        n: std::sync::Mutex<usize>,
+    }
+
+    impl crate::Model for Cycle {
+        fn describe(&self) -> String {
+            "cycle".into()
+        }
+        fn supports_json_schema(&self) -> bool {
+            false
+        }
+        fn chat_streaming<'a>(
+            &'a self,
+            request: &'a ChatRequest,
+            _on_text: crate::TextSink<'a>,
+        ) -> crate::BoxFuture<'a, Result<crate::ChatResponse, crate::ModelError>> {
+            assert_eq!(request.top_logprobs, None, "samples ask for no log-probabilities");
+            assert_eq!(request.temperature, 1.0, "samples are drawn at temperature 1");
+            let mut n = self.n.lock().unwrap();
+            let list = if request.messages[1].content.contains(OBJECT_QUESTION) {
+                &self.objects
+            } else {
+                &self.places
+            };
+            let text = list[*n % list.len()].to_string();
+            *n += 1;
+            Box::pin(async move {
+                Ok(crate::ChatResponse {
+                    text,
+                    usage: crate::Usage::default(),
+                    usage_estimated: false,
+                    finish_reason: Some("stop".into()),
+                    top_logprobs: Vec::new(),
+                })
+            })
+        }
+    }
+
+    #[test]
+    fn sampled_scores_are_the_shares_of_the_answers() {
+        let model = Cycle {
+            objects: vec!["A", "A", "B", "A"],
+            places: vec!["A"],
+            n: std::sync::Mutex::new(0),
+        };
+        let options = Options::from_scene(&["Coke".into(), "Sprite".into()]);
+        let scores = pollster::block_on(score(
+            &model,
+            "a Coke and a Sprite",
+            "Bring me a soda.",
+            &options,
+            Method::Samples(4),
+            0.0,
+        ))
+        .unwrap();
+        // Objects: A 3 of 4, B 1 of 4; places: A always. The Coke to MASTER 0.75.
+        assert!((scores[0] - 0.75).abs() < 1e-12, "{scores:?}");
+        assert!(
+            (scores[options.locations.len()] - 0.25).abs() < 1e-12,
+            "{scores:?}"
+        );
+        assert!(
+            scores.last().unwrap().abs() < 1e-12,
+            "nothing left for not listed"
+        );
+        assert_eq!(Method::parse("samples:4"), Some(Method::Samples(4)));
+        assert_eq!(Method::parse(&Method::Logprobs.name()), Some(Method::Logprobs));
+    }
+
     #[test]
     fn a_scene_sentence_lists_its_objects() {
         assert_eq!(

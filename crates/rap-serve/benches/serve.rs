@@ -48,6 +48,7 @@ impl Model for Fake {
                 usage: Usage::default(),
                 usage_estimated: false,
                 finish_reason: Some("stop".into()),
+                top_logprobs: Vec::new(),
             })
         })
     }
@@ -78,6 +79,7 @@ async fn server(model: Arc<Fake>, dir: &std::path::Path) -> Server {
             call_limit: rap_serve::CALL_LIMIT,
             memory: None,
             idle_timeout: rap_serve::IDLE_TIMEOUT,
+            calibration: None,
         },
     )
     .await

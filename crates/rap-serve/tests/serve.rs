@@ -1195,3 +1195,125 @@ async fn a_session_left_waiting_is_parked_and_answering_it_resumes_it() {
     assert!(status == StatusCode::OK, "{status} {v}");
     server.shutdown().await;
 }
+
+/// Scores "the Coke or the Sprite, to MASTER" for scoring requests; plans with the real
+/// replies otherwise.
+struct Calibrated {
+    plans: Arc<Scripted>,
+}
+
+impl Model for Calibrated {
+    fn describe(&self) -> String {
+        "openai-compatible 'fake-llm' at http://127.0.0.1:9/v1".into()
+    }
+    fn supports_json_schema(&self) -> bool {
+        false
+    }
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        if request.top_logprobs.is_none() {
+            return self.plans.chat_streaming(request, on_text);
+        }
+        let user = request.messages[1].content.clone();
+        Box::pin(async move {
+            let object = user.contains("Which object");
+            let top = if object {
+                vec![
+                    ("A".to_string(), 0.48f64.ln()),
+                    ("B".to_string(), 0.48f64.ln()),
+                    ("D".to_string(), 0.04f64.ln()),
+                ]
+            } else {
+                vec![("A".to_string(), 0.99f64.ln()), ("L".to_string(), 0.01f64.ln())]
+            };
+            Ok(ChatResponse {
+                text: "A".into(),
+                usage: Usage::default(),
+                usage_estimated: false,
+                finish_reason: Some("stop".into()),
+                top_logprobs: top,
+            })
+        })
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
+    let dir = temp_dir("calibrated");
+    let model = Arc::new(Calibrated {
+        plans: Scripted::new(egg_replies()),
+    });
+    let calibration = rap_core::clarify::Calibration {
+        format: rap_core::clarify::FORMAT.into(),
+        model: "fake-llm".into(),
+        backend: "openai".into(),
+        prompt_hash: rap_core::clarify::prompt_hash(),
+        method: "logprobs".into(),
+        temperature: 0.0,
+        epsilon: 0.15,
+        qhat: 0.6,
+        n: 200,
+        tasks: "test".into(),
+        made: "now".into(),
+    };
+    let server = Server::start(
+        model,
+        ServeOptions {
+            listen: "127.0.0.1:0".parse().unwrap(),
+            token: None,
+            sessions_dir: dir.clone(),
+            max_sessions: 4,
+            template: settings(),
+            call_limit: rap_serve::CALL_LIMIT,
+            memory: None,
+            calibration: Some(calibration),
+            idle_timeout: rap_serve::IDLE_TIMEOUT,
+        },
+    )
+    .await
+    .unwrap();
+    let api = Api::new(server.addr, None);
+    let (status, body) = api
+        .post(
+            "/api/sessions",
+            json!({"command": "Bring me a soda.", "scene": "a Coke, a Sprite, and an apple"}),
+        )
+        .await;
+    assert_eq!(status, StatusCode::CREATED, "{body}");
+    let id = body["id"].as_str().unwrap().to_string();
+    let v = api.until(&id, &["waiting"]).await;
+    assert_eq!(v["round"], 0, "before any plan: {v}");
+    let qs = v["questions"].as_array().unwrap();
+    assert_eq!(qs.len(), 1);
+    assert_eq!(qs[0]["id"], "r0q1");
+    assert!(
+        qs[0]["text"]
+            .as_str()
+            .unwrap()
+            .starts_with("Which do you mean: A) the Coke: bring it to MASTER; B) the Sprite"),
+        "{v}"
+    );
+    let (status, _) = api
+        .post(
+            &format!("/api/sessions/{id}/answers"),
+            json!({"answers": [{"question_id": "r0q1", "answer": "The Coke."}]}),
+        )
+        .await;
+    assert_eq!(status, StatusCode::OK);
+    let v = api.until(&id, &["waiting", "finished"]).await;
+    assert!(v["round"].as_u64().unwrap() >= 1, "the loop runs on: {v}");
+    // Without a scene the options cannot be made: the session ends saying so.
+    let id = api.new_session("Bring me a soda.").await;
+    let v = api.until(&id, &["failed"]).await;
+    assert!(
+        v["outcome"]["failure"]
+            .as_str()
+            .unwrap()
+            .contains("needs a scene that lists the objects"),
+        "{v}"
+    );
+    server.shutdown().await;
+}
