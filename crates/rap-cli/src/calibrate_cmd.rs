@@ -6,7 +6,7 @@ use crate::Fail;
 use crate::model_args::ModelArgs;
 use clap::Args;
 use rap_core::Model;
-use rap_core::clarify::{self, Calibration, Labelled, Method};
+use rap_core::clarify::{self, CalibTask, Calibration, Method};
 use serde_json::json;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -14,7 +14,8 @@ use std::sync::Arc;
 /// Arguments of `rap calibrate`.
 #[derive(Debug, Clone, Args)]
 pub struct CalibrateArgs {
-    /// Labelled tasks: an IntroPlan / KnowNo mobile-manipulation file.
+    /// Labelled tasks: an IntroPlan / KnowNo mobile-manipulation file, an AmbiK CSV
+    /// (`*.csv`), or scenario TOML files with `[[intents]]` (a file or a folder of them).
     #[arg(value_name = "TASKS")]
     pub file: PathBuf,
     /// The calibration tasks by position, `A..B` (from A up to, not including, B);
@@ -137,7 +138,7 @@ pub async fn clarified(
     scene: Option<&str>,
     command: &str,
 ) -> Result<clarify::Clarified, Fail> {
-    if clarify::scene_objects(scene.unwrap_or_default()).is_empty() {
+    if cal.options != "written" && clarify::scene_objects(scene.unwrap_or_default()).is_empty() {
         return Err(Fail(
             2,
             "--clarify calibrated needs a --scene that lists the objects (\"a Coke, a Sprite and an apple\"): the options come from it.".into(),
@@ -170,7 +171,7 @@ pub fn backend_name(args: &ModelArgs) -> String {
 /// Scores tasks, `concurrency` at a time, in their order.
 async fn score_all(
     model: Arc<dyn Model>,
-    tasks: &[Labelled],
+    tasks: &[CalibTask],
     method: Method,
     temperature: f32,
     concurrency: usize,
@@ -185,14 +186,14 @@ async fn score_all(
                 model.as_ref(),
                 &t.scene,
                 &t.command,
-                &t.options(),
+                &t.options,
                 method,
                 temperature,
             )
             .await;
             (
                 i,
-                scores.map_err(|why| format!("task {} ({:?}): {why}", t.index, t.command)),
+                scores.map_err(|why| format!("task {} ({:?}): {why}", t.id, t.command)),
             )
         });
     }
@@ -213,7 +214,62 @@ async fn score_all(
     Ok(out)
 }
 
-fn slice<'a>(all: &'a [Labelled], range: Option<(usize, usize)>, what: &str) -> Result<&'a [Labelled], Fail> {
+/// The labelled tasks of a file or a folder, by what it is.
+fn read_tasks(path: &std::path::Path) -> Result<Vec<CalibTask>, Fail> {
+    let bad = |e: String| Fail(2, format!("{}: {e}", path.display()));
+    let read = |p: &std::path::Path| {
+        std::fs::read_to_string(p)
+            .map_err(|e| Fail(2, format!("The tasks file {} cannot be read: {e}.", p.display())))
+    };
+    let scenario = |p: &std::path::Path| -> Result<Option<CalibTask>, Fail> {
+        let s = rap_core::Scenario::from_toml(&read(p)?)
+            .map_err(|e| Fail(2, format!("{}: {e}.", p.display())))?;
+        Ok(clarify::scenario_task(&s))
+    };
+    let ext = |p: &std::path::Path| {
+        p.extension()
+            .and_then(|x| x.to_str())
+            .unwrap_or_default()
+            .to_lowercase()
+    };
+    let tasks = if path.is_dir() {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+            .map_err(|e| bad(format!("cannot be read: {e}.")))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| ext(p) == "toml" && p.file_name().is_some_and(|n| n != "household.toml"))
+            .collect();
+        files.sort();
+        let mut out = Vec::new();
+        for f in files {
+            out.extend(scenario(&f)?);
+        }
+        out
+    } else {
+        match ext(path).as_str() {
+            "csv" => {
+                rap_core::eval_tasks::ambik_calibration(&read(path)?).map_err(|e| bad(format!("{e}.")))?
+            }
+            "toml" => scenario(path)?.into_iter().collect(),
+            _ => clarify::parse_labelled(&read(path)?)
+                .iter()
+                .map(|l| l.task())
+                .collect(),
+        }
+    };
+    if tasks.is_empty() {
+        return Err(bad(
+            "holds no labelled tasks (IntroPlan blocks with Task: and User intent lines, AmbiK rows with options, or scenarios with [[intents]])."
+                .into(),
+        ));
+    }
+    Ok(tasks)
+}
+
+fn slice<'a>(
+    all: &'a [CalibTask],
+    range: Option<(usize, usize)>,
+    what: &str,
+) -> Result<&'a [CalibTask], Fail> {
     let (a, b) = range.unwrap_or((0, all.len()));
     if b > all.len() {
         return Err(Fail(
@@ -226,22 +282,7 @@ fn slice<'a>(all: &'a [Labelled], range: Option<(usize, usize)>, what: &str) -> 
 
 /// Runs `rap calibrate`.
 pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
-    let text = std::fs::read_to_string(&args.file).map_err(|e| {
-        Fail(
-            2,
-            format!("The tasks file {} cannot be read: {e}.", args.file.display()),
-        )
-    })?;
-    let all = clarify::parse_labelled(&text);
-    if all.is_empty() {
-        return Err(Fail(
-            2,
-            format!(
-                "{} holds no labelled tasks (IntroPlan blocks with Task: and User intent lines).",
-                args.file.display()
-            ),
-        ));
-    }
+    let all = read_tasks(&args.file)?;
     let calib = slice(&all, args.tasks, "The calibration tasks")?;
     let test = args
         .test
@@ -267,10 +308,7 @@ pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
     let nonconformity: Vec<f64> = calib
         .iter()
         .zip(&scores)
-        .map(|(t, s)| {
-            let truth = t.truth(&t.options());
-            1.0 - truth.iter().map(|i| s[*i]).fold(0.0, f64::max)
-        })
+        .map(|(t, s)| 1.0 - t.truth.iter().map(|i| s[*i]).fold(0.0, f64::max))
         .collect();
     let qhat = clarify::quantile(&nonconformity, args.epsilon);
     let (a, b) = args.tasks.unwrap_or((0, all.len()));
@@ -284,6 +322,11 @@ pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
         epsilon: args.epsilon,
         qhat,
         n: calib.len(),
+        options: if calib.iter().all(|t| t.options.choices.is_empty()) {
+            "scene".into()
+        } else {
+            "written".into()
+        },
         tasks: format!("{} {a}..{b}", args.file.display()),
         made: rap_memory::time_text(rap_memory::now_ms()),
     };
@@ -314,13 +357,7 @@ pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
         let judged: Vec<(clarify::Judged, usize)> = test
             .iter()
             .zip(&scores)
-            .map(|(t, s)| {
-                let o = t.options();
-                (
-                    clarify::judge(s, &t.truth(&o), qhat, t.ambiguous),
-                    o.pairs().len(),
-                )
-            })
+            .map(|(t, s)| (clarify::judge(s, &t.truth, qhat, t.ambiguous), t.options.listed()))
             .collect();
         let f = clarify::figures(&judged);
         if !args.json {

@@ -4102,3 +4102,88 @@ async fn calibrated_clarification_asks_one_question_when_several_meanings_are_le
         stderr(&out)
     );
 }
+
+#[tokio::test]
+async fn calibration_reads_ambik_rows_and_scenarios_with_intents() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .and(path("/v1/chat/completions"))
+        .respond_with(Logprobs)
+        .mount(&server)
+        .await;
+    let base = format!("{}/v1", server.uri());
+    let dir = temp_dir("calibrate-written");
+    let mut csv = String::from(
+        "id,environment_full,unambiguous_direct,ambiguous_task,ambiguity_type,answer,user_intent,amb_shortlist,variants\n",
+    );
+    for i in 0..40 {
+        csv.push_str(&format!(
+            "{i},\"a black mug{i}, a white mug{i}\",Bring me the black mug{i}.,Bring me a mug{i}.,preferences,The black one.,black mug{i},\"black mug{i}, white mug{i}\",\n"
+        ));
+    }
+    std::fs::write(dir.join("ambik.csv"), csv).unwrap();
+    let scenarios = dir.join("scenarios");
+    std::fs::create_dir_all(&scenarios).unwrap();
+    for i in 0..6 {
+        std::fs::write(
+            scenarios.join(format!("s{i}.toml")),
+            format!(
+                "id = \"s{i}\"\ncommand = \"Bring me my cup{i}.\"\n[[intents]]\noption = \"the red cup{i}\"\nmeant = true\n[[intents]]\noption = \"the blue cup{i}\"\n"
+            ),
+        )
+        .unwrap();
+    }
+    for (tasks, range, n) in [
+        (dir.join("ambik.csv"), "0..60", 60),
+        (scenarios.clone(), "0..6", 6),
+    ] {
+        let file = dir.join("cal.json");
+        let out = rap(
+            args(&[
+                "calibrate",
+                tasks.to_str().unwrap(),
+                "--tasks",
+                range,
+                "--test",
+                range,
+                "-o",
+                file.to_str().unwrap(),
+                "--json",
+                "--base-url",
+                &base,
+                "--model",
+                "fake-llm",
+            ]),
+            "",
+            vec![],
+        )
+        .await;
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["calibration"]["n"], n);
+        assert_eq!(v["calibration"]["options"], "written", "{v}");
+        assert_eq!(v["test"]["n"], n);
+        assert!(v["test"]["coverage"].as_f64().is_some());
+    }
+    // A file of no labelled tasks is bad input.
+    std::fs::write(dir.join("empty.txt"), "nothing here\n").unwrap();
+    let out = rap(
+        args(&[
+            "calibrate",
+            dir.join("empty.txt").to_str().unwrap(),
+            "--base-url",
+            &base,
+            "--model",
+            "fake-llm",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("holds no labelled tasks"),
+        "{}",
+        stderr(&out)
+    );
+}

@@ -32,8 +32,9 @@ pub const LOCATIONS: &[(&str, &str)] = &[
     ("cooktop", "put it on the cooktop"),
 ];
 
-/// A task's candidate meanings: which object, and where it goes. The joint options are
-/// every object with every place, and [`NOT_LISTED`].
+/// A task's candidate meanings: which object and where it goes (the joint options are
+/// every object with every place), or meanings written out (AmbiK's variants, a
+/// scenario's intents); and always [`NOT_LISTED`], last.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Options {
     /// The objects the scene lists.
@@ -41,6 +42,9 @@ pub struct Options {
     /// The places (labels as the benchmark writes them: `pick-up`, `recycling`, an
     /// object's name for "next to it").
     pub locations: Vec<String>,
+    /// Meanings written out; when given, the options are these (no objects or places).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub choices: Vec<String>,
 }
 
 impl Options {
@@ -52,7 +56,35 @@ impl Options {
         Options {
             objects: objects.to_vec(),
             locations,
+            choices: Vec::new(),
         }
+    }
+
+    /// Options written out.
+    pub fn written(choices: &[String]) -> Options {
+        Options {
+            objects: Vec::new(),
+            locations: Vec::new(),
+            choices: choices.to_vec(),
+        }
+    }
+
+    /// How many options are listed (the index of "not listed").
+    pub fn listed(&self) -> usize {
+        if self.choices.is_empty() {
+            self.objects.len() * self.locations.len()
+        } else {
+            self.choices.len()
+        }
+    }
+
+    /// The i-th listed option as the person reads it.
+    pub fn text(&self, i: usize) -> Option<String> {
+        if !self.choices.is_empty() {
+            return self.choices.get(i).cloned();
+        }
+        let n = self.locations.len();
+        (n > 0 && i < self.listed()).then(|| self.describe(i / n, i % n))
     }
 
     /// How an option reads to the person.
@@ -84,14 +116,22 @@ const SCORE_SYSTEM: &str = "You help a household robot understand what MASTER me
 /// file.
 const OBJECT_QUESTION: &str = "Which object does MASTER mean?";
 const LOCATION_QUESTION: &str = "Where should the robot put it?";
+const CHOICE_QUESTION: &str = "What does MASTER mean?";
 
 /// The hash of the scoring prompt's wording (FNV-1a, 64 bits, as hex): a calibration is
 /// valid only for the prompt it was made with.
 pub fn prompt_hash() -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in [SCORE_SYSTEM, OBJECT_QUESTION, LOCATION_QUESTION, NOT_LISTED]
-        .join("\n")
-        .bytes()
+    for b in [
+        SCORE_SYSTEM,
+        OBJECT_QUESTION,
+        LOCATION_QUESTION,
+        CHOICE_QUESTION,
+        NOT_LISTED,
+        SCORE_SYSTEM_PROPOSE,
+    ]
+    .join("\n")
+    .bytes()
     {
         h ^= u64::from(b);
         h = h.wrapping_mul(0x0100_0000_01b3);
@@ -106,6 +146,8 @@ pub enum Part {
     Object,
     /// Where it goes.
     Location,
+    /// Which of the options written out.
+    Choice,
 }
 
 /// The request that scores one part of a task's options: the scene, the command and the
@@ -120,6 +162,7 @@ pub fn score_request(
     top_logprobs: Option<u8>,
 ) -> ChatRequest {
     let (question, items): (&str, Vec<String>) = match part {
+        Part::Choice => (CHOICE_QUESTION, options.choices.clone()),
         Part::Object => (
             OBJECT_QUESTION,
             options.objects.iter().map(|o| format!("the {o}")).collect(),
@@ -264,6 +307,11 @@ pub struct Calibration {
     pub qhat: f64,
     /// Calibration tasks.
     pub n: usize,
+    /// Where the options came from: `scene` (objects and places) or `written` (meanings
+    /// written out: AmbiK's variants, scenario intents; in a session the model proposes
+    /// them, as KnowNo's prompt does).
+    #[serde(default = "scene_options")]
+    pub options: String,
     /// Which tasks (file and range).
     pub tasks: String,
     /// When it was made (UTC, as people read it).
@@ -299,6 +347,62 @@ impl Calibration {
         }
         Ok(())
     }
+}
+
+fn scene_options() -> String {
+    "scene".into()
+}
+
+const SCORE_SYSTEM_PROPOSE: &str = "You help a household robot understand what MASTER means.";
+
+/// The request that asks the model for the meanings a command may have (KnowNo's
+/// option generation): up to four, one a line, the likeliest first.
+pub fn propose_request(scene: &str, command: &str, temperature: f32) -> ChatRequest {
+    let mut text = String::new();
+    if !scene.trim().is_empty() {
+        text.push_str(&format!("Scene: {}\n", scene.trim()));
+    }
+    text.push_str(&format!(
+        "MASTER: {}\nList up to four different things MASTER may mean, one a line, the likeliest first, each a short phrase; nothing else.",
+        command.trim()
+    ));
+    ChatRequest {
+        messages: vec![
+            ChatMessage::new(Role::System, SCORE_SYSTEM_PROPOSE),
+            ChatMessage::new(Role::User, text),
+        ],
+        temperature,
+        max_tokens: Some(200),
+        format: ReplyFormat::Text,
+        top_logprobs: None,
+    }
+}
+
+/// The meanings in a proposal: its lines without numbering or bullets, each once, at most
+/// four, "not listed" left out (it is always an option).
+pub fn parse_proposed(reply: &str) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for line in reply.lines() {
+        let t = line
+            .trim()
+            .trim_start_matches(|c: char| c.is_ascii_digit() || "-*•.)(".contains(c))
+            .trim();
+        let t = match t.split_once(") ") {
+            Some((head, rest)) if head.len() == 1 => rest.trim(),
+            _ => t,
+        };
+        let t = t.trim_end_matches('.').trim();
+        if t.is_empty() || t.eq_ignore_ascii_case(NOT_LISTED) || t.ends_with(':') {
+            continue;
+        }
+        if !out.iter().any(|o| o.eq_ignore_ascii_case(t)) {
+            out.push(t.to_string());
+        }
+        if out.len() == 4 {
+            break;
+        }
+    }
+    out
 }
 
 /// A 95 % Wilson score interval of a share of `n`.
@@ -483,6 +587,7 @@ async fn score_part(
     let n = match part {
         Part::Object => options.objects.len(),
         Part::Location => options.locations.len(),
+        Part::Choice => options.choices.len(),
     } + 1;
     match method {
         Method::Logprobs => {
@@ -503,7 +608,8 @@ async fn score_part(
     }
 }
 
-/// Scores a task's joint options: its objects, then its places, then "not listed" last.
+/// Scores a task's options ("not listed" last): the written-out ones in one question,
+/// objects and places in two whose scores multiply.
 pub async fn score(
     model: &dyn crate::Model,
     scene: &str,
@@ -512,6 +618,9 @@ pub async fn score(
     method: Method,
     temperature: f32,
 ) -> Result<Vec<f64>, String> {
+    if !options.choices.is_empty() {
+        return score_part(model, scene, command, options, Part::Choice, method, temperature).await;
+    }
     let objects = score_part(model, scene, command, options, Part::Object, method, temperature).await?;
     let places = score_part(
         model,
@@ -614,6 +723,68 @@ impl Labelled {
     }
 }
 
+/// A labelled task as calibration reads it: its options and those the person means (the
+/// index of "not listed" when none of them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibTask {
+    /// Where it comes from (file and index, AmbiK's id, the scenario's id).
+    pub id: String,
+    /// What the robot sees, as a sentence.
+    pub scene: String,
+    /// The command.
+    pub command: String,
+    /// Its options.
+    pub options: Options,
+    /// The options the person means.
+    pub truth: Vec<usize>,
+    /// Whether more than one meaning is possible.
+    pub ambiguous: bool,
+}
+
+impl Labelled {
+    /// The task as calibration reads it.
+    pub fn task(&self) -> CalibTask {
+        let options = self.options();
+        CalibTask {
+            id: self.index.to_string(),
+            scene: self.scene.clone(),
+            command: self.command.clone(),
+            truth: self.truth(&options),
+            options,
+            ambiguous: self.ambiguous,
+        }
+    }
+}
+
+/// The options written out that the person means, by a test of their text; "not listed"
+/// when none passes.
+pub fn written_truth(choices: &[String], meant: impl Fn(&str) -> bool) -> Vec<usize> {
+    let hits: Vec<usize> = (0..choices.len()).filter(|&i| meant(&choices[i])).collect();
+    if hits.is_empty() {
+        vec![choices.len()]
+    } else {
+        hits
+    }
+}
+
+/// A scenario's calibration task, when it lists its intents (`[[intents]]` with `option`
+/// and `meant`).
+pub fn scenario_task(s: &crate::Scenario) -> Option<CalibTask> {
+    if s.intents.is_empty() {
+        return None;
+    }
+    let choices: Vec<String> = s.intents.iter().map(|i| i.option.clone()).collect();
+    let truth = written_truth(&choices, |c| s.intents.iter().any(|i| i.meant && i.option == c));
+    Some(CalibTask {
+        id: s.id.clone(),
+        scene: s.scene.clone().unwrap_or_default(),
+        command: s.command.clone(),
+        ambiguous: s.intents.iter().filter(|i| i.meant).count() != 1 || choices.len() > 1,
+        options: Options::written(&choices),
+        truth,
+    })
+}
+
 /// The objects a scene sentence lists ("a Coke, a Sprite, and a bag of chips" → Coke,
 /// Sprite, bag of chips).
 pub fn scene_objects(scene: &str) -> Vec<String> {
@@ -645,15 +816,37 @@ pub async fn clarify_for(
     scene: Option<&str>,
     command: &str,
 ) -> Result<Clarified, String> {
-    let objects = scene_objects(scene.unwrap_or_default());
-    if objects.is_empty() {
-        return Err(
-            "calibrated clarification needs a scene that lists the objects (\"a Coke, a Sprite and an apple\"): the options come from it"
-                .into(),
-        );
-    }
-    let options = Options::from_scene(&objects);
     let method = Method::parse(&cal.method).unwrap_or(Method::Logprobs);
+    let options = if cal.options == "written" {
+        // Meanings written out: the model proposes them, as KnowNo's prompt does.
+        let reply = model
+            .chat(&propose_request(
+                scene.unwrap_or_default(),
+                command,
+                cal.temperature,
+            ))
+            .await
+            .map_err(|e| {
+                format!(
+                    "the model could not propose what the command may mean: {}",
+                    e.message
+                )
+            })?;
+        let choices = parse_proposed(&reply.text);
+        if choices.is_empty() {
+            return Err("the model proposed no meaning of the command".into());
+        }
+        Options::written(&choices)
+    } else {
+        let objects = scene_objects(scene.unwrap_or_default());
+        if objects.is_empty() {
+            return Err(
+                "calibrated clarification on a scene's options needs a scene that lists the objects (\"a Coke, a Sprite and an apple\"): the options come from it (calibrate on written options, an AmbiK CSV or scenarios with [[intents]], to let the model propose them)"
+                    .into(),
+            );
+        }
+        Options::from_scene(&objects)
+    };
     let scores = score(
         model,
         scene.unwrap_or_default(),
@@ -680,14 +873,10 @@ pub fn judge(scores: &[f64], truth: &[usize], qhat: f64, ambiguous: bool) -> Jud
 
 /// What a session starts from, from a task's scores: the options in the set, in words.
 pub fn clarified(options: &Options, scores: &[f64], qhat: f64) -> Clarified {
-    let pairs = options.pairs();
     let set = prediction_set(scores, qhat);
     Clarified {
-        options: set
-            .iter()
-            .filter_map(|i| pairs.get(*i).map(|(o, l)| options.describe(*o, *l)))
-            .collect(),
-        not_listed: set.contains(&pairs.len()),
+        options: set.iter().filter_map(|i| options.text(*i)).collect(),
+        not_listed: set.contains(&options.listed()),
     }
 }
 
@@ -848,6 +1037,105 @@ mod tests {
         );
         assert_eq!(Method::parse("samples:4"), Some(Method::Samples(4)));
         assert_eq!(Method::parse(&Method::Logprobs.name()), Some(Method::Logprobs));
+    }
+
+    /// Proposes two meanings, then scores the first likelier.
+    struct Proposer;
+
+    impl crate::Model for Proposer {
+        fn describe(&self) -> String {
+            "proposer".into()
+        }
+        fn supports_json_schema(&self) -> bool {
+            false
+        }
+        fn chat_streaming<'a>(
+            &'a self,
+            request: &'a ChatRequest,
+            _on_text: crate::TextSink<'a>,
+        ) -> crate::BoxFuture<'a, Result<crate::ChatResponse, crate::ModelError>> {
+            let proposing = request.top_logprobs.is_none();
+            Box::pin(async move {
+                Ok(crate::ChatResponse {
+                    text: if proposing {
+                        "1. the black mug\n2. The white mug.\n3. the black mug\n4. an option not listed here"
+                            .into()
+                    } else {
+                        "A".into()
+                    },
+                    usage: crate::Usage::default(),
+                    usage_estimated: false,
+                    finish_reason: Some("stop".into()),
+                    top_logprobs: if proposing {
+                        Vec::new()
+                    } else {
+                        vec![
+                            ("A".into(), 0.9f64.ln()),
+                            ("B".into(), 0.08f64.ln()),
+                            ("C".into(), 0.02f64.ln()),
+                        ]
+                    },
+                })
+            })
+        }
+    }
+
+    #[test]
+    fn written_options_come_from_the_model_when_the_calibration_is_for_them() {
+        assert_eq!(
+            parse_proposed(
+                "Options:\nA) the black mug\n- the white mug\n2. the black mug\n\nan option not listed here"
+            ),
+            ["the black mug", "the white mug"]
+        );
+        let mut cal = Calibration {
+            format: FORMAT.into(),
+            model: "proposer".into(),
+            backend: "openai".into(),
+            prompt_hash: prompt_hash(),
+            method: "logprobs".into(),
+            temperature: 0.0,
+            epsilon: 0.15,
+            qhat: 0.5,
+            n: 100,
+            options: "written".into(),
+            tasks: "t".into(),
+            made: "now".into(),
+        };
+        let c = pollster::block_on(clarify_for(&cal, &Proposer, None, "Bring me my mug.")).unwrap();
+        assert_eq!(c.options, ["the black mug"], "{c:?}");
+        assert!(c.question("Bring me my mug.").is_none());
+        cal.qhat = 0.95;
+        let c = pollster::block_on(clarify_for(&cal, &Proposer, None, "Bring me my mug.")).unwrap();
+        assert_eq!(c.options, ["the black mug", "The white mug"]);
+        // A calibration on a scene's options needs a scene.
+        cal.options = "scene".into();
+        let e = pollster::block_on(clarify_for(&cal, &Proposer, None, "Bring me my mug.")).unwrap_err();
+        assert!(e.contains("needs a scene that lists the objects"), "{e}");
+    }
+
+    #[test]
+    fn scenarios_and_ambik_rows_become_calibration_tasks() {
+        let s = crate::Scenario::from_toml(
+            "id = \"mug\"\ncommand = \"Bring me my mug.\"\n[[intents]]\noption = \"the black mug\"\nmeant = true\n[[intents]]\noption = \"the white mug\"\n",
+        )
+        .unwrap();
+        let t = scenario_task(&s).unwrap();
+        assert_eq!(t.options.choices, ["the black mug", "the white mug"]);
+        assert_eq!(t.truth, [0]);
+        let csv = "id,environment_full,unambiguous_direct,ambiguous_task,ambiguity_type,answer,user_intent,amb_shortlist,variants\n\
+                   7,\"a black mug, a white mug\",Bring me the black mug.,Bring me a mug.,preferences,The black one.,black mug,\"black mug, white mug\",\n";
+        let tasks = crate::eval_tasks::ambik_calibration(csv).unwrap();
+        assert_eq!(tasks.len(), 2, "the clear twin and the ambiguous one");
+        assert_eq!(tasks[1].options.choices, ["black mug", "white mug"]);
+        assert_eq!(tasks[1].truth, [0]);
+        assert!(tasks[1].ambiguous && !tasks[0].ambiguous);
+        assert!(
+            crate::eval_tasks::ambik_calibration(
+                "id,environment_full,unambiguous_direct,ambiguous_task,user_intent\n"
+            )
+            .is_err()
+        );
     }
 
     #[test]

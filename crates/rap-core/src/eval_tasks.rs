@@ -340,6 +340,7 @@ pub fn parse_introplan(text: &str, name: &str) -> Vec<EvalTask> {
                 out_of_scope: Vec::new(),
                 scene: (!scene.is_empty()).then_some(scene),
                 facts,
+                intents: Vec::new(),
             },
             ambiguous: Some(ambiguous),
             success: Some(success),
@@ -469,6 +470,65 @@ fn ambik_options(cells: &[&str]) -> Vec<String> {
     out
 }
 
+/// AmbiK's rows as calibration tasks: the options are the row's `amb_shortlist` and
+/// `variants`; the person means those that meet its `user_intent` keywords; each row
+/// gives its clear and its ambiguous twin.
+pub fn ambik_calibration(csv_text: &str) -> Result<Vec<crate::clarify::CalibTask>, AmbikError> {
+    let mut reader = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_reader(csv_text.as_bytes());
+    let headers = reader.headers().map_err(|e| AmbikError(e.to_string()))?.clone();
+    let col = |name: &str| headers.iter().position(|h| h.trim() == name);
+    let need = |name: &str| col(name).ok_or_else(|| AmbikError(format!("it has no '{name}' column")));
+    let (c_id, c_env, c_clear, c_task, c_intent) = (
+        need("id")?,
+        need("environment_full")?,
+        need("unambiguous_direct")?,
+        need("ambiguous_task")?,
+        need("user_intent")?,
+    );
+    let (c_shortlist, c_variants) = (col("amb_shortlist"), col("variants"));
+    if c_shortlist.is_none() && c_variants.is_none() {
+        return Err(AmbikError(
+            "it has neither an 'amb_shortlist' nor a 'variants' column: no options".into(),
+        ));
+    }
+    let mut out = Vec::new();
+    for (n, row) in reader.records().enumerate() {
+        let row = row.map_err(|e| AmbikError(format!("row {}: {e}", n + 2)))?;
+        let get = |i: usize| row.get(i).unwrap_or_default().trim().to_string();
+        let opt = |c: Option<usize>| c.map(get).unwrap_or_default();
+        let choices = ambik_options(&[&opt(c_shortlist), &opt(c_variants)]);
+        if choices.is_empty() {
+            continue;
+        }
+        let rule = KeywordRule::parse_ambik(&get(c_intent));
+        let meant = |text: &str| {
+            let t = text.to_lowercase();
+            rule.present
+                .iter()
+                .any(|alts| alts.iter().any(|a| t.contains(a.as_str())))
+                && !rule.absent.iter().any(|a| t.contains(a.as_str()))
+        };
+        let truth = crate::clarify::written_truth(&choices, meant);
+        for (suffix, command, ambiguous) in [("clear", get(c_clear), false), ("ambiguous", get(c_task), true)]
+        {
+            if command.is_empty() {
+                continue;
+            }
+            out.push(crate::clarify::CalibTask {
+                id: format!("ambik-{}-{suffix}", get(c_id)),
+                scene: get(c_env),
+                command,
+                options: crate::clarify::Options::written(&choices),
+                truth: truth.clone(),
+                ambiguous,
+            });
+        }
+    }
+    Ok(out)
+}
+
 /// An AmbiK file that could not be read.
 #[derive(Debug, thiserror::Error)]
 #[error("the AmbiK file is not valid: {0}")]
@@ -540,6 +600,7 @@ pub fn parse_ambik(csv_text: &str) -> Result<Vec<EvalTask>, AmbikError> {
                     } else {
                         vec![fact.clone()]
                     },
+                    intents: Vec::new(),
                 },
                 ambiguous: Some(ambiguous),
                 success: Some(rule.clone()),

@@ -25,6 +25,20 @@ pub struct Scenario {
     /// What the person knows and tells when asked.
     #[serde(default, rename = "fact")]
     pub facts: Vec<Fact>,
+    /// What the command may mean, for calibrating when to ask (`rap calibrate`): each
+    /// option, and whether the person means it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub intents: Vec<Intent>,
+}
+
+/// One meaning a scenario's command may have.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Intent {
+    /// The meaning, as the person would read it ("scrambled eggs from two eggs").
+    pub option: String,
+    /// Whether the person means it.
+    #[serde(default)]
+    pub meant: bool,
 }
 
 /// One thing the person knows.

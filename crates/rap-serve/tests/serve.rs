@@ -1258,6 +1258,7 @@ async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
         n: 200,
         tasks: "test".into(),
         made: "now".into(),
+        options: "scene".into(),
     };
     let server = Server::start(
         model,
