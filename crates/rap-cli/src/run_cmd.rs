@@ -344,12 +344,34 @@ async fn run_one(
         clarify: None,
     };
     let mut cfg = cfg;
+    let mut clarify_record = None;
     if let Some(cal) = &args.calibration
         && job.experiment != 2
     {
-        match crate::calibrate_cmd::clarified(cal, model.as_ref(), s.scene.as_deref(), &command).await {
-            Ok(c) => cfg.clarify = Some(c),
-            Err(crate::Fail(_, why)) => {
+        let scored = if cal.options != "written"
+            && rap_core::clarify::scene_objects(s.scene.as_deref().unwrap_or_default()).is_empty()
+        {
+            Err("--clarify calibrated needs a scene that lists the objects: this task has none".to_string())
+        } else {
+            rap_core::clarify::options_scored(cal, model.as_ref(), s.scene.as_deref(), &command).await
+        };
+        match scored {
+            Ok((options, scores)) => {
+                let c = rap_core::clarify::clarified(&options, &scores, cal.qhat);
+                let set = rap_core::clarify::prediction_set(&scores, cal.qhat);
+                let covered = task.success.as_ref().map(|rule| {
+                    let texts: Vec<String> = (0..options.listed()).filter_map(|i| options.text(i)).collect();
+                    let truth = rap_core::clarify::written_truth(&texts, |t| rule.met_by_text(t));
+                    set.iter().any(|i| truth.contains(i))
+                });
+                clarify_record = Some(crate::store::ClarifyRecord {
+                    set: set.len(),
+                    asked: c.question(&command).is_some(),
+                    covered,
+                });
+                cfg.clarify = Some(c);
+            }
+            Err(why) => {
                 let (session, _) = Session::new(SessionConfig::new(command.clone()));
                 let outcome = session.snapshot(FinishReason::Failed, Some(why));
                 return record(&job, &command, outcome, 0, String::new());
@@ -415,13 +437,15 @@ async fn run_one(
             String::new()
         }
     };
-    record(
+    let mut rec = record(
         &job,
         &command,
         outcome,
         started.elapsed().as_millis() as u64,
         log_path,
-    )
+    );
+    rec.clarify = clarify_record;
+    rec
 }
 
 fn fail_outcome(mut o: Outcome, why: String) -> Outcome {
@@ -485,6 +509,7 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
         defaults_assumed: sc.defaults_assumed,
         uncovered: sc.uncovered,
         recalled: outcome.recalled.len(),
+        clarify: None,
         position: job.position,
         session_log,
     }

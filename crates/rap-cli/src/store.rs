@@ -93,11 +93,26 @@ pub struct RunRecord {
     /// (Experiment 3).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub recalled: usize,
+    /// What calibrated clarification made of the task, when it was on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clarify: Option<ClarifyRecord>,
     /// Where the task stands in its household's sequence, from 1 (Experiment 3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub position: Option<u32>,
     /// The session log's path.
     pub session_log: String,
+}
+
+/// A run's calibrated set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClarifyRecord {
+    /// Options in the set ("not listed" counted).
+    pub set: usize,
+    /// Whether the set called for the question before the first plan.
+    pub asked: bool,
+    /// Whether the set holds the intent (by the task's success rule on the options'
+    /// text), where the task has a rule.
+    pub covered: Option<bool>,
 }
 
 fn is_zero(n: &usize) -> bool {

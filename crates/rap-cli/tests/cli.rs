@@ -4187,3 +4187,75 @@ async fn calibration_reads_ambik_rows_and_scenarios_with_intents() {
         stderr(&out)
     );
 }
+
+#[tokio::test]
+async fn rap_run_with_calibrated_clarification_reports_its_coverage() {
+    let server = MockServer::start().await;
+    Mock::given(method("POST"))
+        .and(path("/v1/chat/completions"))
+        .respond_with(Clarifying)
+        .mount(&server)
+        .await;
+    let base = format!("{}/v1", server.uri());
+    let dir = temp_dir("run-clarify");
+    let mut text = String::new();
+    for (i, task) in [
+        "Bring me a soda.",
+        "Bring me the Coke.",
+        "Bring me a soda.",
+        "Bring me the Coke.",
+    ]
+    .iter()
+    .enumerate()
+    {
+        text.push_str(&format!(
+            "{i}\nScene: a Coke, a Sprite, and an apple\nTask: {task}\nUser intent (object): Coke\nUser intent (location): pick-up\nPossible objects: Coke, Sprite\nPossible locations: pick-up\nScene objects: Coke, Sprite, apple\nTask category: creative\n\n"
+        ));
+    }
+    std::fs::write(dir.join("tasks.txt"), text).unwrap();
+    let cal = json!({
+        "format": rap_core::clarify::FORMAT, "model": "fake-llm", "backend": "openai",
+        "prompt_hash": rap_core::clarify::prompt_hash(), "method": "logprobs", "temperature": 0.0,
+        "epsilon": 0.15, "qhat": 0.6, "n": 200, "tasks": "test", "made": "now"
+    });
+    std::fs::write(dir.join("cal.json"), cal.to_string()).unwrap();
+    let db = dir.join("results.sqlite");
+    let out = rap(
+        args(&[
+            "run",
+            "--introplan",
+            dir.join("tasks.txt").to_str().unwrap(),
+            "--clarify",
+            "calibrated",
+            "--calibration",
+            dir.join("cal.json").to_str().unwrap(),
+            "--db",
+            db.to_str().unwrap(),
+            "--sessions",
+            dir.join("sessions").to_str().unwrap(),
+            "--base-url",
+            &base,
+            "--model",
+            "fake-llm",
+        ]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let md = dir.join("report.md");
+    let out = rap(
+        args(&["report", db.to_str().unwrap(), "--md", md.to_str().unwrap()]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let text = std::fs::read_to_string(&md).unwrap();
+    let section = &text[text.find("Calibrated clarification").expect("the section")..];
+    assert!(section.contains("| paper | 4 | 100.0% ("), "{section}");
+    assert!(
+        section.contains("| 50.0% | 1.50 |"),
+        "two of four asked before planning: {section}"
+    );
+}

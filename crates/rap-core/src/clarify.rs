@@ -816,6 +816,17 @@ pub async fn clarify_for(
     scene: Option<&str>,
     command: &str,
 ) -> Result<Clarified, String> {
+    let (options, scores) = options_scored(cal, model, scene, command).await?;
+    Ok(clarified(&options, &scores, cal.qhat))
+}
+
+/// The options of a command in a scene as a calibration makes them, and their scores.
+pub async fn options_scored(
+    cal: &Calibration,
+    model: &dyn crate::Model,
+    scene: Option<&str>,
+    command: &str,
+) -> Result<(Options, Vec<f64>), String> {
     let method = Method::parse(&cal.method).unwrap_or(Method::Logprobs);
     let options = if cal.options == "written" {
         // Meanings written out: the model proposes them, as KnowNo's prompt does.
@@ -857,7 +868,7 @@ pub async fn clarify_for(
     )
     .await
     .map_err(|why| format!("the options could not be scored: {why}"))?;
-    Ok(clarified(&options, &scores, cal.qhat))
+    Ok((options, scores))
 }
 
 /// A task judged under a threshold.

@@ -89,9 +89,21 @@ impl KeywordRule {
         }
     }
 
+    /// Whether an option's text meets the rule (calibrated clarification's coverage): every
+    /// keyword as in a plan; a hand-over is an option that brings it to MASTER.
+    pub fn met_by_text(&self, text: &str) -> bool {
+        let (met, total) = self.counts_in(text);
+        met == total && (!self.handover || text.to_lowercase().contains("to master"))
+    }
+
     /// (keywords met, keywords in all), as [`KeywordRule::share_met`] counts them.
     fn counts(&self, plan: &Plan) -> (usize, usize) {
-        let mut text = format!(" {} ", words(&plan_values(plan)));
+        self.counts_in(&plan_values(plan))
+    }
+
+    /// [`Self::counts`] in a text.
+    fn counts_in(&self, values: &str) -> (usize, usize) {
+        let mut text = format!(" {} ", words(values));
         let mut distractors: Vec<String> = self.distractors.iter().map(|d| words(d)).collect();
         distractors.sort_by_key(|d| std::cmp::Reverse(d.len()));
         for d in distractors.iter().filter(|d| !d.is_empty()) {

@@ -447,3 +447,77 @@ async fn the_bridge_remembers_what_the_household_said_across_commands() {
     );
     bridge.abort();
 }
+
+/// Scores "the Coke or the Sprite" for scoring requests; plans as `Scripted` otherwise.
+struct Calibrated;
+
+impl Model for Calibrated {
+    fn describe(&self) -> String {
+        "openai-compatible 'fake-llm' at http://127.0.0.1:9/v1".into()
+    }
+    fn supports_json_schema(&self) -> bool {
+        false
+    }
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        if request.top_logprobs.is_none() {
+            return Scripted.chat_streaming(request, on_text);
+        }
+        let object = request.messages[1].content.contains("Which object");
+        Box::pin(async move {
+            Ok(ChatResponse {
+                text: "A".into(),
+                usage: Usage::default(),
+                usage_estimated: false,
+                finish_reason: Some("stop".into()),
+                top_logprobs: if object {
+                    vec![("A".into(), 0.48f64.ln()), ("B".into(), 0.48f64.ln())]
+                } else {
+                    vec![("A".into(), 0.99f64.ln())]
+                },
+            })
+        })
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_calibrated_bridge_asks_which_is_meant_before_the_first_plan() {
+    let fake = FakeRosbridge::start().await;
+    let mut cfg = config(&fake.url, "calibrated", true);
+    cfg.session.scene = Some("a Coke, a Sprite, and an apple".into());
+    cfg.calibration = Some(rap_core::clarify::Calibration {
+        format: rap_core::clarify::FORMAT.into(),
+        model: "fake-llm".into(),
+        backend: "openai".into(),
+        prompt_hash: rap_core::clarify::prompt_hash(),
+        method: "logprobs".into(),
+        temperature: 0.0,
+        epsilon: 0.15,
+        qhat: 0.6,
+        n: 200,
+        options: "scene".into(),
+        tasks: "test".into(),
+        made: "now".into(),
+    });
+    let bridge = tokio::spawn(rap_ros::bridge::run(Arc::new(Calibrated), cfg, |_| {}));
+    fake.until("subscribed", |f| f.ops(1).len() >= 7).await;
+    fake.publish("/rap/command", "Bring me a soda.");
+    fake.until("the question before planning", |f| {
+        !f.published("/rap/question").is_empty()
+    })
+    .await;
+    let q: Value = serde_json::from_str(&fake.published("/rap/question")[0]).unwrap();
+    assert_eq!(q["id"], "r0q1");
+    assert_eq!(q["round"], 0);
+    assert!(
+        q["text"]
+            .as_str()
+            .unwrap()
+            .starts_with("Which do you mean: A) the Coke: bring it to MASTER; B) the Sprite"),
+        "{q}"
+    );
+    bridge.abort();
+}

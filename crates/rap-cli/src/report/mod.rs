@@ -9,6 +9,7 @@ use rap_core::stats::{Interval, mean_ci, paired};
 use rap_core::{Mark, Plan, align_plans, step_line};
 use std::collections::BTreeMap;
 
+mod clarify;
 mod memory;
 mod render;
 pub use render::{bar_chart, html, html_many, markdown, markdown_many};
@@ -595,6 +596,7 @@ fn document(dbs: &[Db]) -> Document {
     for t in crate::benchmarks::tables(records)
         .into_iter()
         .chain(memory::table(records))
+        .chain(clarify::table(records))
     {
         sections.push(Section {
             title: t.title,
