@@ -80,9 +80,22 @@ pub fn outcome_report(outcome: &Outcome, session_log: &str, width: Option<u16>) 
             out.push_str(&format!("  [round {}] {}\n      -> {}\n", q.round, q.text, a));
         }
     }
+    if !outcome.recalled.is_empty() {
+        out.push_str("\nAnswered from what the household told before\n");
+        for r in &outcome.recalled {
+            out.push_str(&format!(
+                "  {}\n      -> {} (fact {})\n",
+                r.question, r.answer, r.memory
+            ));
+        }
+    }
     let answered = outcome.questions.iter().filter(|q| q.answer.is_some()).count();
+    let remembered = match outcome.recalled.len() {
+        0 => String::new(),
+        n => format!(", {n} answered from memory"),
+    };
     out.push_str(&format!(
-        "\nFinished: {} after {} round(s), {} question(s) ({} answered), {} prompt + {} completion tokens.\n",
+        "\nFinished: {} after {} round(s), {} question(s) ({} answered{remembered}), {} prompt + {} completion tokens.\n",
         outcome.finished.as_str(),
         outcome.rounds,
         outcome.questions.len(),

@@ -3586,6 +3586,19 @@ async fn a_household_remembers_what_it_was_told_and_forgets_on_request() {
         "{}",
         stderr(&second)
     );
+    // The summary says what came from memory.
+    let mut plain = plan(&[]);
+    plain.retain(|a| a != "--json");
+    let third = rap(plain, "", env()).await;
+    let summary = String::from_utf8_lossy(&third.stdout).to_string();
+    assert!(
+        summary.contains("Answered from what the household told before"),
+        "{summary}"
+    );
+    assert!(
+        summary.contains("0 question(s) (0 answered, 3 answered from memory)"),
+        "{summary}"
+    );
 
     // Another household, or --memory off, asks again.
     for extra in [&["--household", "cabin"][..], &["--memory", "off"][..]] {
@@ -3605,8 +3618,8 @@ async fn a_household_remembers_what_it_was_told_and_forgets_on_request() {
         "{facts:?}"
     );
     assert!(
-        facts.iter().all(|f| f["uses"] == 1),
-        "each answered one question: {facts:?}"
+        facts.iter().all(|f| f["uses"] == 2),
+        "each answered one question in each of the two later sessions: {facts:?}"
     );
     let eggs = facts.iter().find(|f| f["answer"] == "In the fridge.").unwrap();
     assert_eq!(eggs["aspects"], json!(["place"]));
