@@ -16,6 +16,12 @@ use serde::{Deserialize, Serialize};
 /// The option that is always offered: the intent may be none of the others.
 pub const NOT_LISTED: &str = "an option not listed here";
 
+/// How the multiple-choice question before the first plan begins.
+pub const QUESTION_PREFIX: &str = "Which do you mean:";
+
+/// How the open question before the first plan begins (only "not listed" is left).
+pub const OPEN_PREFIX: &str = "What exactly do you mean by";
+
 /// The format stamp of a calibration file.
 pub const FORMAT: &str = "rap-calibration 1";
 
@@ -514,7 +520,7 @@ impl Clarified {
     pub fn question(&self, command: &str) -> Option<String> {
         match (self.options.len(), self.not_listed) {
             (1, false) => None,
-            (0, _) => Some(format!("What exactly do you mean by \"{}\"?", command.trim())),
+            (0, _) => Some(format!("{OPEN_PREFIX} \"{}\"?", command.trim())),
             _ => {
                 let mut list: Vec<String> = self
                     .options
@@ -528,7 +534,7 @@ impl Clarified {
                         letter(self.options.len())
                     ));
                 }
-                Some(format!("Which do you mean: {}?", list.join("; ")))
+                Some(format!("{QUESTION_PREFIX} {}?", list.join("; ")))
             }
         }
     }

@@ -277,7 +277,13 @@ impl Learner {
                 .iter()
                 .filter_map(|qa| {
                     let answer = qa.answer.as_deref()?.trim();
-                    if answer.is_empty() {
+                    // Leave to run a hazard, and the choice among calibrated meanings, hold
+                    // for that session only.
+                    if answer.is_empty()
+                        || qa.question.starts_with(crate::session::SAFETY_PREFIX)
+                        || qa.question.starts_with(crate::clarify::QUESTION_PREFIX)
+                        || qa.question.starts_with(crate::clarify::OPEN_PREFIX)
+                    {
                         return None;
                     }
                     if let Some(id) = qa.confirms {
@@ -521,6 +527,23 @@ mod tests {
                 })
                 .is_empty()
         );
+        // What the person says to a safety question or the calibrated choice is not kept.
+        let qa = |q: &str| crate::prompt::QA {
+            question: q.into(),
+            answer: Some("Yes, go ahead.".into()),
+            from_check: false,
+            confirms: None,
+            remembered: false,
+        };
+        assert!(learner
+            .observe(&Event::Answered {
+                round: 1,
+                answers: vec![
+                    qa("For safety: The plan leaves the stove on. Shall I do it as planned, or how should I do it instead?"),
+                    qa("Which do you mean: A) the Coke: bring it to MASTER; B) the Sprite: bring it to MASTER?"),
+                ],
+            })
+            .is_empty());
         let changes = learner.observe(&Event::Reviewed {
             decision: ReviewDecision::Edited,
             edits: vec!["step 1: AMOUNT 2 -> 3".into()],

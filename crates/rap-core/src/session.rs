@@ -18,6 +18,10 @@ use crate::reply::{
 use crate::safety::{Level as SafetyLevel, SafetyFinding};
 use serde::{Deserialize, Serialize};
 
+/// How a safety rule's question to the person begins (such a question is never answered
+/// from memory, nor its answer kept: leave to run a hazard is given each time).
+pub const SAFETY_PREFIX: &str = "For safety:";
+
 /// The name the structured reply's schema is sent under (backends that bound it
 /// themselves, as the embedded model does, recognise it by this name).
 pub const REPLY_SCHEMA_NAME: &str = "rap_reply";
@@ -1023,7 +1027,7 @@ impl Session {
                 continue;
             }
             let text = format!(
-                "For safety: {} Shall I do it as planned, or how should I do it instead?",
+                "{SAFETY_PREFIX} {} Shall I do it as planned, or how should I do it instead?",
                 capitalised(&without_step(&f.message).replacen("it ", "the plan ", 1))
             );
             self.safety_done.push((k, text.clone()));
@@ -1257,6 +1261,10 @@ impl Session {
         let mut keep = Vec::new();
         let mut recalled = Vec::new();
         for mut q in fresh {
+            if q.text.starts_with(SAFETY_PREFIX) {
+                keep.push(q);
+                continue;
+            }
             match self.cfg.memory.recall(&q.text).cloned() {
                 Some(m) if m.trusted() => recalled.push(Recall {
                     question: q.text,

@@ -3966,6 +3966,30 @@ fn a_plan_a_safety_rule_refuses_goes_back_once_then_the_session_ends_unsafe() {
 }
 
 #[test]
+fn a_safety_question_is_never_answered_from_memory() {
+    let egg = r#"{"ACTION":"PLACE","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"in the microwave"},
+                 {"ACTION":"COOK","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"microwave","TIME":"2 minutes"}"#;
+    // A household that once said "yes, as planned" to the very same safety question.
+    let (mut first, _) = Session::new(SessionConfig::new("Cook an egg."));
+    first.on_model_reply(reply(&reply_with(egg, "none")));
+    let asked = expect_ask(&first).questions[0].text.clone();
+    assert!(asked.starts_with("For safety:"), "{asked}");
+    let mut cfg = SessionConfig::new("Cook an egg.");
+    cfg.memory = rap_core::memory::Memory {
+        facts: vec![remembered(1, &asked, "Yes, as planned.", None)],
+        tokens: rap_core::memory::DEFAULT_TOKENS,
+        household: None,
+    };
+    let (mut s, _) = Session::new(cfg);
+    let events = s.on_model_reply(reply(&reply_with(egg, "none")));
+    assert!(
+        !events.iter().any(|e| matches!(e, Event::Recalled { .. })),
+        "{events:?}"
+    );
+    assert_eq!(expect_ask(&s).questions[0].text, asked, "asked again, each time");
+}
+
+#[test]
 fn a_safety_rule_that_asks_puts_one_critical_question_to_the_person_first() {
     let egg = r#"{"ACTION":"PLACE","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"in the microwave"},
                  {"ACTION":"COOK","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"microwave","TIME":"2 minutes"}"#;
