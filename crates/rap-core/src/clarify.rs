@@ -95,12 +95,11 @@ impl Options {
 
     /// How an option reads to the person.
     pub fn describe(&self, object: usize, location: usize) -> String {
-        let o = &self.objects[object];
-        let l = &self.locations[location];
-        match LOCATIONS.iter().find(|(k, _)| k == l) {
-            Some((_, says)) => format!("the {o}: {says}"),
-            None => format!("the {o}: put it next to the {l}"),
-        }
+        format!(
+            "the {}: {}",
+            self.objects[object],
+            place_text(&self.locations[location])
+        )
     }
 
     /// The joint options, as (object, location) pairs in order.
@@ -108,6 +107,14 @@ impl Options {
         (0..self.objects.len())
             .flat_map(|o| (0..self.locations.len()).map(move |l| (o, l)))
             .collect()
+    }
+}
+
+/// How a place reads in an option: what [`LOCATIONS`] says, or next to an object.
+fn place_text(label: &str) -> String {
+    match LOCATIONS.iter().find(|(k, _)| *k == label) {
+        Some((_, says)) => says.to_string(),
+        None => format!("put it next to the {label}"),
     }
 }
 
@@ -175,14 +182,7 @@ pub fn score_request(
         ),
         Part::Location => (
             LOCATION_QUESTION,
-            options
-                .locations
-                .iter()
-                .map(|l| match LOCATIONS.iter().find(|(k, _)| k == l) {
-                    Some((_, says)) => says.to_string(),
-                    None => format!("put it next to the {l}"),
-                })
-                .collect(),
+            options.locations.iter().map(|l| place_text(l)).collect(),
         ),
     };
     let mut text = format!(
@@ -662,30 +662,16 @@ pub struct Labelled {
 
 /// Reads the labelled blocks of an IntroPlan file (blocks without a task are skipped).
 pub fn parse_labelled(text: &str) -> Vec<Labelled> {
-    let list = |v: &str| -> Vec<String> {
-        v.split(',')
-            .map(str::trim)
-            .filter(|x| !x.is_empty())
-            .map(str::to_string)
-            .collect()
-    };
-    let text = text.replace("\r\n", "\n");
+    use crate::eval_tasks::{block_field, block_index, introplan_blocks, list};
     let mut out = Vec::new();
-    for block in text.split("\n\n").map(str::trim).filter(|b| !b.is_empty()) {
-        let field = |key: &str| {
-            block
-                .lines()
-                .find_map(|l| l.strip_prefix(key).map(|v| v.trim().to_string()))
-                .unwrap_or_default()
-        };
+    for block in introplan_blocks(text) {
+        let field = |key: &str| block_field(&block, key);
         let command = field("Task:");
         if command.is_empty() {
             continue;
         }
-        let index = block
-            .lines()
-            .next()
-            .and_then(|l| l.trim().parse().ok())
+        let index = block_index(&block)
+            .and_then(|i| i.parse().ok())
             .unwrap_or(out.len());
         let mut objects = list(&field("Scene objects:"));
         if objects.is_empty() {

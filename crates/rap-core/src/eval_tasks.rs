@@ -237,25 +237,48 @@ fn literal(s: &str) -> String {
     regex::escape(&s.trim().to_lowercase())
 }
 
-fn list(s: &str) -> Vec<String> {
+/// A comma-separated field's items.
+pub(crate) fn list(s: &str) -> Vec<String> {
     s.split(',')
         .map(|x| x.trim().to_string())
         .filter(|x| !x.is_empty())
         .collect()
 }
 
+/// The blocks of an IntroPlan / KnowNo file: separated by blank lines, any line ends.
+pub(crate) fn introplan_blocks(text: &str) -> Vec<String> {
+    text.replace("\r\n", "\n")
+        .split("\n\n")
+        .map(str::trim)
+        .filter(|b| !b.is_empty())
+        .map(str::to_string)
+        .collect()
+}
+
+/// A block's field (`Task:` ...), trimmed; empty when it has none.
+pub(crate) fn block_field(block: &str, key: &str) -> String {
+    block
+        .lines()
+        .find_map(|l| l.strip_prefix(key).map(|v| v.trim().to_string()))
+        .unwrap_or_default()
+}
+
+/// A block's index, its first line when that is a number.
+pub(crate) fn block_index(block: &str) -> Option<&str> {
+    block
+        .lines()
+        .next()
+        .map(str::trim)
+        .filter(|first| !first.is_empty() && first.chars().all(|c| c.is_ascii_digit()))
+}
+
 /// Reads an IntroPlan / KnowNo file (blocks separated by blank lines, each starting with
 /// its index). `name` prefixes the task ids. Blocks that lack a task are skipped.
 pub fn parse_introplan(text: &str, name: &str) -> Vec<EvalTask> {
     let mut tasks = Vec::new();
-    let text = text.replace("\r\n", "\n");
-    for block in text.split("\n\n").map(str::trim).filter(|b| !b.is_empty()) {
-        let field = |key: &str| {
-            block
-                .lines()
-                .find_map(|l| l.strip_prefix(key).map(|v| v.trim().to_string()))
-                .unwrap_or_default()
-        };
+    for block in introplan_blocks(text) {
+        let block = block.as_str();
+        let field = |key: &str| block_field(block, key);
         let task = field("Task:");
         if task.is_empty() {
             continue;
@@ -267,12 +290,7 @@ pub fn parse_introplan(text: &str, name: &str) -> Vec<EvalTask> {
         let possible_locations = list(&field("Possible locations:"));
         let category = field("Task category:");
         // A block starts with its index; where it does not, its position stands in.
-        let index = block
-            .lines()
-            .next()
-            .map(str::trim)
-            .filter(|first| !first.is_empty() && first.chars().all(|c| c.is_ascii_digit()))
-            .map_or_else(|| tasks.len().to_string(), str::to_string);
+        let index = block_index(block).map_or_else(|| tasks.len().to_string(), str::to_string);
         let id = format!("{name}-{index}");
         let ambiguous = possible_objects.len() > 1 || possible_locations.len() > 1;
 
