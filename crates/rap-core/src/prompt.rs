@@ -196,17 +196,13 @@ pub fn paper_system_prompt(profile: &RobotProfile, scene: Option<&str>, importan
     )
 }
 
-/// The first user message: the command alone.
-pub fn command_message(command: &str) -> ChatMessage {
-    ChatMessage::new(Role::User, format!("Command: {}", command.trim()))
-}
-
 /// The heading of what the household's memory tells the model.
 const TOLD_BEFORE: &str = "What MASTER has told before, in earlier sessions (use it; do not ask it again; \
 an item marked \"to confirm\" may have changed: if the plan depends on it, ask MASTER whether it still holds):";
 
-/// The first user message with what MASTER has told before, when anything is.
-pub fn first_message(command: &str, told_before: &[String]) -> ChatMessage {
+/// The first user message: the command, with what MASTER has told before, when anything
+/// is.
+fn first_message(command: &str, told_before: &[String]) -> ChatMessage {
     let mut text = format!("Command: {}", command.trim());
     if !told_before.is_empty() {
         text.push_str(&format!("\n\n{TOLD_BEFORE}\n"));

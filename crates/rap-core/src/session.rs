@@ -644,25 +644,7 @@ impl Session {
         };
         let context = format!("{} {}", cfg.command, cfg.scene.as_deref().unwrap_or_default());
         let given: Vec<i64> = cfg.memory.relevant(&context, &[]).iter().map(|m| m.id).collect();
-        let told: Vec<String> = given
-            .iter()
-            .filter_map(|id| cfg.memory.get(*id))
-            .map(prompt::told_line)
-            .collect();
         let settled = cfg.clarify.as_ref().and_then(crate::clarify::Clarified::fact);
-        let first = match cfg.strategy {
-            Strategy::Paper => prompt::opening_message(&cfg.command, &told, settled.as_deref(), None),
-            Strategy::Compact => prompt::compact_state_message(
-                &cfg.command,
-                &[],
-                &RoundNotes {
-                    told_before: told,
-                    settled: settled.clone(),
-                    ..RoundNotes::default()
-                },
-                None,
-            ),
-        };
         // Several meanings left: one question to the person before the first plan.
         let pre = cfg
             .clarify
@@ -698,8 +680,8 @@ impl Session {
                 questions: ask.questions.clone(),
             });
         }
-        let session = Session {
-            history: vec![first],
+        let mut session = Session {
+            history: Vec::new(),
             system_prompt,
             settled,
             state: pre.map_or(State::NeedModel, State::NeedAnswers),
@@ -727,6 +709,7 @@ impl Session {
             recalled_now: Vec::new(),
             cfg,
         };
+        session.history = vec![session.opening(None)];
         (session, events)
     }
 
