@@ -138,22 +138,16 @@ pub async fn clarified(
     scene: Option<&str>,
     command: &str,
 ) -> Result<clarify::Clarified, Fail> {
-    if cal.options != "written" && clarify::scene_objects(scene.unwrap_or_default()).is_empty() {
-        return Err(Fail(
+    clarify::clarify_for(cal, model, scene, command).await.map_err(|e| match e {
+        clarify::ClarifyError::NoScene => Fail(
             2,
             "--clarify calibrated needs a --scene that lists the objects (\"a Coke, a Sprite and an apple\"): the options come from it.".into(),
-        ));
-    }
-    clarify::clarify_for(cal, model, scene, command)
-        .await
-        .map_err(|why| Fail(1, format!("{}.", capital(&why))))
-}
-
-fn capital(s: &str) -> String {
-    let mut c = s.chars();
-    c.next()
-        .map(|f| f.to_uppercase().chain(c).collect())
-        .unwrap_or_default()
+        ),
+        clarify::ClarifyError::Propose(why) => {
+            Fail(1, format!("The model could not propose what the command may mean: {why}."))
+        }
+        clarify::ClarifyError::Score(why) => Fail(1, format!("The options could not be scored: {why}.")),
+    })
 }
 
 /// The model a calibration is for: the name the backend reports (between quotes in its

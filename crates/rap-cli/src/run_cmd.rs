@@ -348,13 +348,8 @@ async fn run_one(
     if let Some(cal) = &args.calibration
         && job.experiment != 2
     {
-        let scored = if cal.options != "written"
-            && rap_core::clarify::scene_objects(s.scene.as_deref().unwrap_or_default()).is_empty()
-        {
-            Err("--clarify calibrated needs a scene that lists the objects: this task has none".to_string())
-        } else {
-            rap_core::clarify::options_scored(cal, model.as_ref(), s.scene.as_deref(), &command).await
-        };
+        let scored =
+            rap_core::clarify::options_scored(cal, model.as_ref(), s.scene.as_deref(), &command).await;
         match scored {
             Ok((options, scores)) => {
                 let c = rap_core::clarify::clarified(&options, &scores, cal.qhat);
@@ -373,7 +368,7 @@ async fn run_one(
             }
             Err(why) => {
                 let (session, _) = Session::new(SessionConfig::new(command.clone()));
-                let outcome = session.snapshot(FinishReason::Failed, Some(why));
+                let outcome = session.snapshot(FinishReason::Failed, Some(why.to_string()));
                 return record(&job, &command, outcome, 0, String::new());
             }
         }

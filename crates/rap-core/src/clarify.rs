@@ -799,15 +799,32 @@ pub fn scene_objects(scene: &str) -> Vec<String> {
         .collect()
 }
 
-/// What a calibration's options leave for a command in a scene: the scene's objects are
-/// the options, the model scores them, the threshold makes the set. The sentence that
-/// says why not, when the scene lists no objects or the model cannot score.
+/// Why a command's options could not be made or scored.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ClarifyError {
+    /// The calibration scores a scene's options and the scene lists no objects (bad
+    /// input: the front-end says which flag or field gives the scene).
+    #[error(
+        "calibrated clarification on a scene's options needs a scene that lists the objects (\"a Coke, a Sprite and an apple\"): the options come from it (calibrate on written options, an AmbiK CSV or scenarios with [[intents]], to let the model propose them)"
+    )]
+    NoScene,
+    /// The model could not propose the meanings, or proposed none.
+    #[error("the model could not propose what the command may mean: {0}")]
+    Propose(String),
+    /// The model could not score the options.
+    #[error("the options could not be scored: {0}")]
+    Score(String),
+}
+
+/// What a calibration's options leave for a command in a scene: the options (the
+/// scene's, or the model's own for a calibration on written ones), scored by the model,
+/// the threshold making the set.
 pub async fn clarify_for(
     cal: &Calibration,
     model: &dyn crate::Model,
     scene: Option<&str>,
     command: &str,
-) -> Result<Clarified, String> {
+) -> Result<Clarified, ClarifyError> {
     let (options, scores) = options_scored(cal, model, scene, command).await?;
     Ok(clarified(&options, &scores, cal.qhat))
 }
@@ -818,7 +835,7 @@ pub async fn options_scored(
     model: &dyn crate::Model,
     scene: Option<&str>,
     command: &str,
-) -> Result<(Options, Vec<f64>), String> {
+) -> Result<(Options, Vec<f64>), ClarifyError> {
     let method = Method::parse(&cal.method).unwrap_or(Method::Logprobs);
     let options = if cal.options == "written" {
         // Meanings written out: the model proposes them, as KnowNo's prompt does.
@@ -829,24 +846,16 @@ pub async fn options_scored(
                 cal.temperature,
             ))
             .await
-            .map_err(|e| {
-                format!(
-                    "the model could not propose what the command may mean: {}",
-                    e.message
-                )
-            })?;
+            .map_err(|e| ClarifyError::Propose(e.message))?;
         let choices = parse_proposed(&reply.text);
         if choices.is_empty() {
-            return Err("the model proposed no meaning of the command".into());
+            return Err(ClarifyError::Propose("it proposed no meaning".into()));
         }
         Options::written(&choices)
     } else {
         let objects = scene_objects(scene.unwrap_or_default());
         if objects.is_empty() {
-            return Err(
-                "calibrated clarification on a scene's options needs a scene that lists the objects (\"a Coke, a Sprite and an apple\"): the options come from it (calibrate on written options, an AmbiK CSV or scenarios with [[intents]], to let the model propose them)"
-                    .into(),
-            );
+            return Err(ClarifyError::NoScene);
         }
         Options::from_scene(&objects)
     };
@@ -859,7 +868,7 @@ pub async fn options_scored(
         cal.temperature,
     )
     .await
-    .map_err(|why| format!("the options could not be scored: {why}"))?;
+    .map_err(ClarifyError::Score)?;
     Ok((options, scores))
 }
 
@@ -1114,7 +1123,11 @@ mod tests {
         // A calibration on a scene's options needs a scene.
         cal.options = "scene".into();
         let e = pollster::block_on(clarify_for(&cal, &Proposer, None, "Bring me my mug.")).unwrap_err();
-        assert!(e.contains("needs a scene that lists the objects"), "{e}");
+        assert_eq!(e, ClarifyError::NoScene);
+        assert!(
+            e.to_string().contains("needs a scene that lists the objects"),
+            "{e}"
+        );
     }
 
     #[test]

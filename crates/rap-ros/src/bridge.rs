@@ -267,7 +267,7 @@ async fn session(
             match rap_core::clarify::clarify_for(cal, model, cfg.session.scene.as_deref(), &command).await {
                 Ok(c) => Some(c),
                 Err(why) => {
-                    out.status(json!({"session": id, "state": "error", "message": why}));
+                    out.status(json!({"session": id, "state": "error", "message": why.to_string()}));
                     None
                 }
             }

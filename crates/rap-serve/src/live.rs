@@ -843,7 +843,7 @@ impl Sessions {
                         l.record(e);
                     }
                     l.record(&Event::Finished {
-                        outcome: Box::new(session.snapshot(FinishReason::Failed, Some(why))),
+                        outcome: Box::new(session.snapshot(FinishReason::Failed, Some(why.to_string()))),
                     });
                 }
             }
