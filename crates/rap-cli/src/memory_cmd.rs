@@ -55,7 +55,7 @@ impl MemoryArgs {
     pub fn memory(&self, store: &Store) -> Result<Memory, Fail> {
         store
             .memory(
-                &self.household,
+                &self.household()?,
                 rap_memory::now_ms(),
                 self.memory_max_age,
                 self.memory_tokens,
@@ -64,16 +64,9 @@ impl MemoryArgs {
     }
 }
 
-/// A household name: not empty, without control characters.
+/// A household name, checked (bad input otherwise).
 pub fn household_name(name: &str) -> Result<String, Fail> {
-    let n = name.trim();
-    if n.is_empty() || n.chars().any(char::is_control) {
-        return Err(Fail(
-            2,
-            format!("{name:?} is no household name: give a word such as home or cabin."),
-        ));
-    }
-    Ok(n.to_string())
+    rap_memory::household_name(name).map_err(|e| Fail(2, format!("{e}.")))
 }
 
 /// Arguments of `rap memory`.

@@ -67,6 +67,17 @@ pub fn default_path() -> Result<PathBuf, Error> {
     Ok(data_dir(|k| std::env::var(k).ok())?.join(FILE_NAME))
 }
 
+/// A household's name, checked: not empty (once trimmed), without control characters.
+pub fn household_name(name: &str) -> Result<String, Error> {
+    let n = name.trim();
+    if n.is_empty() || n.chars().any(char::is_control) {
+        return Err(Error(format!(
+            "{name:?} is no household name: give a word such as home or cabin"
+        )));
+    }
+    Ok(n.to_string())
+}
+
 /// Milliseconds since 1970 now.
 pub fn now_ms() -> i64 {
     SystemTime::now()

@@ -761,10 +761,10 @@ impl Sessions {
                 ));
             }
             (None, None) => None,
-            (Some(_), Some(h)) if h.is_empty() || h.chars().any(char::is_control) => {
-                return Err(Refusal::Invalid(format!("{h:?} is no household name.")));
-            }
-            (Some(m), h) => Some(h.unwrap_or(&m.household).to_string()),
+            (Some(m), h) => Some(
+                rap_memory::household_name(h.unwrap_or(&m.household))
+                    .map_err(|e| Refusal::Invalid(format!("{e}.")))?,
+            ),
         };
         let mut budget = s.budget;
         if let Some(r) = req.max_rounds {
