@@ -744,31 +744,28 @@ struct Sequence {
 }
 
 impl Sequence {
-    /// A fresh memory that knows what the stored runs before `start` were told.
+    /// A fresh memory that knows what the stored runs before `start` were told, read by
+    /// the same rules a session's answers are kept by (`memory::Learner`); confirmations
+    /// are left out, since they name facts of the memory the run had.
     fn memory(&self) -> Result<rap_memory::Shared, String> {
         let mut store = rap_memory::Store::in_memory().map_err(|e| e.to_string())?;
         for rec in &self.stored {
-            for q in rec.dialogue.iter().filter(|q| q.confirms.is_none()) {
-                let Some(answer) = q.answer.as_deref() else {
-                    continue;
-                };
-                let fact = rap_core::facts::fact_of(&q.text);
-                if fact.things.is_empty() {
-                    continue;
-                }
-                let learned = rap_core::memory::Learned {
+            let answers: Vec<rap_core::QA> = rec
+                .dialogue
+                .iter()
+                .filter(|q| q.confirms.is_none())
+                .map(|q| rap_core::QA {
                     question: q.text.clone(),
-                    answer: answer.to_string(),
-                    fact,
-                    source: rap_core::memory::Source::Answer,
-                };
+                    answer: q.answer.clone(),
+                    from_check: q.from_check,
+                    confirms: None,
+                    remembered: false,
+                })
+                .collect();
+            let answered = Event::Answered { round: 0, answers };
+            for change in rap_core::memory::Learner::new().observe(&answered) {
                 store
-                    .apply(
-                        SEQUENCE_HOUSEHOLD,
-                        &rec.scenario,
-                        0,
-                        &rap_core::memory::Change::Learn(learned),
-                    )
+                    .apply(SEQUENCE_HOUSEHOLD, &rec.scenario, 0, &change)
                     .map_err(|e| e.to_string())?;
             }
         }
