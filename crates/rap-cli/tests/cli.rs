@@ -3848,17 +3848,32 @@ impl Respond for Logprobs {
             .to_string();
         let letters = user.lines().filter(|l| l.len() > 2 && &l[1..3] == ") ").count();
         let p = known_distribution(&user, letters);
-        let top: Vec<Value> = p
-            .iter()
-            .enumerate()
-            .map(|(i, x)| json!({"token": ((b'A' + i as u8) as char).to_string(), "logprob": x.ln()}))
-            .collect();
-        ResponseTemplate::new(200).set_body_json(json!({
-            "choices": [{"message": {"content": "A"}, "finish_reason": "stop",
-                "logprobs": {"content": [{"token": "A", "logprob": p[0].ln(), "top_logprobs": top}]}}],
-            "usage": {"prompt_tokens": 50, "completion_tokens": 1}
-        }))
+        letters_reply(&p)
     }
+}
+
+/// A one-letter reply whose first token carries these probabilities of the letters A, B, ...
+fn letters_reply(p: &[f64]) -> ResponseTemplate {
+    let top: Vec<Value> = p
+        .iter()
+        .enumerate()
+        .map(|(i, x)| json!({"token": ((b'A' + i as u8) as char).to_string(), "logprob": x.ln()}))
+        .collect();
+    ResponseTemplate::new(200).set_body_json(json!({
+        "choices": [{"message": {"content": "A"}, "finish_reason": "stop",
+            "logprobs": {"content": [{"token": "A", "logprob": p[0].ln(), "top_logprobs": top}]}}],
+        "usage": {"prompt_tokens": 50, "completion_tokens": 1}
+    }))
+}
+
+/// A calibration file for a model on the OpenAI-compatible backend, at q̂ = 0.6 (an
+/// option is in the set when its score is at least 0.4).
+fn calibration(model: &str) -> Value {
+    json!({
+        "format": rap_core::clarify::FORMAT, "model": model, "backend": "openai",
+        "prompt_hash": rap_core::clarify::prompt_hash(), "method": "logprobs", "temperature": 0.0,
+        "epsilon": 0.15, "qhat": 0.6, "n": 200, "tasks": "test", "made": "now"
+    })
 }
 
 /// Draws an index from probabilities with a uniform number.
@@ -4000,16 +4015,7 @@ impl Respond for Clarifying {
         } else {
             p[0] = 0.99; // bring it to MASTER
         }
-        let top: Vec<Value> = p
-            .iter()
-            .enumerate()
-            .map(|(i, x)| json!({"token": ((b'A' + i as u8) as char).to_string(), "logprob": x.ln()}))
-            .collect();
-        ResponseTemplate::new(200).set_body_json(json!({
-            "choices": [{"message": {"content": "A"}, "finish_reason": "stop",
-                "logprobs": {"content": [{"token": "A", "logprob": p[0].ln(), "top_logprobs": top}]}}],
-            "usage": {"prompt_tokens": 50, "completion_tokens": 1}
-        }))
+        letters_reply(&p)
     }
 }
 
@@ -4023,13 +4029,6 @@ async fn calibrated_clarification_asks_one_question_when_several_meanings_are_le
         .await;
     let base = format!("{}/v1", server.uri());
     let dir = temp_dir("clarify");
-    let calibration = |model: &str| {
-        json!({
-            "format": rap_core::clarify::FORMAT, "model": model, "backend": "openai",
-            "prompt_hash": rap_core::clarify::prompt_hash(), "method": "logprobs", "temperature": 0.0,
-            "epsilon": 0.15, "qhat": 0.6, "n": 200, "tasks": "test", "made": "now"
-        })
-    };
     let file = dir.join("calibration.json");
     std::fs::write(&file, calibration("fake-llm").to_string()).unwrap();
     let plan = |command: &str, cal: &Path| {
@@ -4226,11 +4225,7 @@ async fn rap_run_with_calibrated_clarification_reports_its_coverage() {
         ));
     }
     std::fs::write(dir.join("tasks.txt"), text).unwrap();
-    let cal = json!({
-        "format": rap_core::clarify::FORMAT, "model": "fake-llm", "backend": "openai",
-        "prompt_hash": rap_core::clarify::prompt_hash(), "method": "logprobs", "temperature": 0.0,
-        "epsilon": 0.15, "qhat": 0.6, "n": 200, "tasks": "test", "made": "now"
-    });
+    let cal = calibration("fake-llm");
     std::fs::write(dir.join("cal.json"), cal.to_string()).unwrap();
     let db = dir.join("results.sqlite");
     let out = rap(
