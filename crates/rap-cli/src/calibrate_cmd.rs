@@ -348,10 +348,10 @@ pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
     if let Some(test) = test {
         eprintln!("Scoring {} test task(s).", test.len());
         let scores = score_all(model, test, method, temperature, args.concurrency as usize).await?;
-        let judged: Vec<(clarify::Judged, usize)> = test
+        let judged: Vec<clarify::Judged> = test
             .iter()
             .zip(&scores)
-            .map(|(t, s)| (clarify::judge(s, &t.truth, qhat, t.ambiguous), t.options.listed()))
+            .map(|(t, s)| clarify::judge(s, &t.truth, qhat, t.ambiguous))
             .collect();
         let f = clarify::figures(&judged);
         if !args.json {

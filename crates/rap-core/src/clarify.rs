@@ -438,13 +438,8 @@ pub struct Judged {
     pub ambiguous: bool,
     /// Whether the set's one option, when it has one, is an intended one.
     pub single_right: bool,
-}
-
-impl Judged {
     /// Whether the robot asks (the set is not one listed option).
-    pub fn asks(&self, not_listed: usize) -> bool {
-        !(self.set.len() == 1 && self.set[0] != not_listed)
-    }
+    pub asks: bool,
 }
 
 /// The figures of a test (IntroPlan's metrics, adapted): coverage with its interval, help
@@ -471,22 +466,19 @@ pub struct TestFigures {
     pub over_step_rate: f64,
 }
 
-/// The figures of judged tasks whose joint options end with "not listed" at `not_listed(i)`.
-pub fn figures(judged: &[(Judged, usize)]) -> TestFigures {
+/// The figures of judged tasks.
+pub fn figures(judged: &[Judged]) -> TestFigures {
     let n = judged.len();
     let share = |k: usize, of: usize| if of == 0 { 0.0 } else { k as f64 / of as f64 };
-    let covered = judged.iter().filter(|(j, _)| j.covered).count();
-    let asks = judged.iter().filter(|(j, nl)| j.asks(*nl)).count();
+    let covered = judged.iter().filter(|j| j.covered).count();
+    let asks = judged.iter().filter(|j| j.asks).count();
     let success = judged
         .iter()
-        .filter(|(j, nl)| if j.asks(*nl) { j.covered } else { j.single_right })
+        .filter(|j| if j.asks { j.covered } else { j.single_right })
         .count();
-    let clear: Vec<&(Judged, usize)> = judged.iter().filter(|(j, _)| !j.ambiguous).collect();
-    let over_ask = clear.iter().filter(|(j, nl)| j.asks(*nl)).count();
-    let over_step = judged
-        .iter()
-        .filter(|(j, nl)| !j.asks(*nl) && !j.single_right)
-        .count();
+    let clear: Vec<&Judged> = judged.iter().filter(|j| !j.ambiguous).collect();
+    let over_ask = clear.iter().filter(|j| j.asks).count();
+    let over_step = judged.iter().filter(|j| !j.asks && !j.single_right).count();
     TestFigures {
         n,
         coverage: share(covered, n),
@@ -495,7 +487,7 @@ pub fn figures(judged: &[(Judged, usize)]) -> TestFigures {
         mean_set_size: if n == 0 {
             0.0
         } else {
-            judged.iter().map(|(j, _)| j.set.len()).sum::<usize>() as f64 / n as f64
+            judged.iter().map(|j| j.set.len()).sum::<usize>() as f64 / n as f64
         },
         success_rate: share(success, n),
         over_ask_rate: share(over_ask, clear.len()),
@@ -872,12 +864,14 @@ pub async fn options_scored(
     Ok((options, scores))
 }
 
-/// A task judged under a threshold.
+/// A task judged under a threshold (its scores end with "not listed").
 pub fn judge(scores: &[f64], truth: &[usize], qhat: f64, ambiguous: bool) -> Judged {
     let set = prediction_set(scores, qhat);
+    let not_listed = scores.len().saturating_sub(1);
     Judged {
         covered: set.iter().any(|i| truth.contains(i)),
         single_right: set.len() == 1 && truth.contains(&set[0]),
+        asks: !(set.len() == 1 && set[0] != not_listed),
         set,
         ambiguous,
     }
