@@ -333,11 +333,7 @@ async fn run_one(
         memory: match memory {
             Some(m) => match m.memory(SEQUENCE_HOUSEHOLD) {
                 Ok(mem) => mem,
-                Err(why) => {
-                    let (session, _) = Session::new(SessionConfig::new(command.clone()));
-                    let outcome = session.snapshot(FinishReason::Failed, Some(why));
-                    return record(&job, &command, outcome, 0, String::new());
-                }
+                Err(why) => return failed_before(&job, &command, why),
             },
             None => rap_core::memory::Memory::default(),
         },
@@ -366,11 +362,7 @@ async fn run_one(
                 });
                 cfg.clarify = Some(c);
             }
-            Err(why) => {
-                let (session, _) = Session::new(SessionConfig::new(command.clone()));
-                let outcome = session.snapshot(FinishReason::Failed, Some(why.to_string()));
-                return record(&job, &command, outcome, 0, String::new());
-            }
+            Err(why) => return failed_before(&job, &command, why.to_string()),
         }
     }
     let started = Instant::now();
@@ -441,6 +433,19 @@ async fn run_one(
     );
     rec.clarify = clarify_record;
     rec
+}
+
+/// The record of a run that failed before its session could start (its memory or its
+/// calibrated options could not be made).
+fn failed_before(job: &Job, command: &str, why: String) -> RunRecord {
+    let (session, _) = Session::new(SessionConfig::new(command));
+    record(
+        job,
+        command,
+        session.snapshot(FinishReason::Failed, Some(why)),
+        0,
+        String::new(),
+    )
 }
 
 fn fail_outcome(mut o: Outcome, why: String) -> Outcome {
@@ -673,10 +678,7 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
                 Ok(m) => m,
                 Err(why) => {
                     for job in &seq.jobs[seq.start..] {
-                        let (session, _) =
-                            Session::new(SessionConfig::new(job.task.scenario.command.clone()));
-                        let outcome = session.snapshot(FinishReason::Failed, Some(why.clone()));
-                        let _ = tx.send(record(job, &job.task.scenario.command, outcome, 0, String::new()));
+                        let _ = tx.send(failed_before(job, &job.task.scenario.command, why.clone()));
                     }
                     return;
                 }
