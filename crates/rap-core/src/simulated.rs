@@ -60,12 +60,16 @@ const PREPS: &[&str] = &[
     "beside", "between", "by", "near", "inside", "next", "without", "over", "through", "off", "across",
     "around", "out", "to", "instead",
 ];
+/// Prepositions that say where a thing is.
+const LOCATING: &[&str] = &[
+    "in", "on", "inside", "under", "above", "below", "behind", "beside", "near", "next", "at", "underneath",
+];
 const MARKERS: &[&str] = &[
     "before", "after", "when", "while", "because", "until", "once", "than", "unless", "whether", "if", "so",
 ];
 const PLACING: &[&str] = &[
     "put", "place", "leave", "bring", "take", "throw", "serve", "hang", "carry", "move", "set", "deliver",
-    "return", "go", "drop",
+    "return", "go", "drop", "lay",
 ];
 const PARTICIPLES: &[&str] = &[
     "kept", "stored", "located", "found", "placed", "go", "goes", "belong", "belongs", "stay", "stays", "be",
@@ -73,12 +77,22 @@ const PARTICIPLES: &[&str] = &[
 ];
 const PARTICLES: &[&str] = &[
     "out", "away", "up", "down", "back", "off", "first", "too", "again", "now", "then", "later", "directly",
-    "as", "well",
+    "as", "well", "afterwards", "afterward", "beforehand", "together", "enough", "not",
 ];
 const VERBS: &[&str] = &[
     "add", "leave", "put", "bring", "take", "use", "make", "cut", "cook", "serve", "stir", "beat", "wash",
     "peel", "wipe", "clean", "spray", "boil", "pour", "throw", "move", "place", "set", "get", "go", "keep",
     "dry", "heat", "fry", "season", "crack", "mix", "whisk", "stay", "fill", "rinse", "open", "close",
+];
+/// Verbs of wanting or needing, which end the noun phrase before them ("do the carrots
+/// need peeling").
+const WANTING: &[&str] = &["need", "needs", "want", "wants", "require", "requires"];
+/// Words that measure or classify what follows their "of" ("a lot of water", "what size
+/// of eggs").
+const QUANTITIES: &[&str] = &[
+    "lot", "lots", "bit", "couple", "pinch", "dash", "handful", "piece", "pieces", "slice", "slices", "spoonful",
+    "amount", "number", "quantity", "kind", "kinds", "type", "types", "sort", "size", "variety", "brand", "drop",
+    "splash",
 ];
 const NUMBER_WORDS: &[&str] = &[
     "one",
@@ -306,6 +320,11 @@ impl Matcher {
         }
     }
 
+    /// Whether the entry is this very word, not another form of it.
+    fn is_exact(&self, word: &str) -> bool {
+        matches!(self, Matcher::Words(w, _) if w.len() == 1 && w[0][0] == word)
+    }
+
     fn is_any(&self) -> bool {
         matches!(self, Matcher::Any)
     }
@@ -403,10 +422,12 @@ fn has_duration(words: &[&str]) -> bool {
 /// Whether a fact's answer can answer a clause of this intent.
 fn fits(intent: Intent, f: &Known) -> bool {
     match intent {
-        Intent::Location => !matches!(
-            f.form,
-            AnswerForm::YesNo | AnswerForm::Placing | AnswerForm::Choice
-        ),
+        // "Yes, two glasses from the shelf above the sink" says where they are too.
+        Intent::Location => match f.form {
+            AnswerForm::YesNo => f.locates,
+            AnswerForm::Placing | AnswerForm::Choice => false,
+            _ => true,
+        },
         Intent::Destination => !matches!(
             f.form,
             AnswerForm::YesNo | AnswerForm::Where | AnswerForm::Use | AnswerForm::Choice
@@ -432,6 +453,8 @@ struct Known {
     only_amount: bool,
     /// Whether it gives a duration ("for about 3 minutes").
     duration: bool,
+    /// Whether it says where something is ("from the shelf above the sink").
+    locates: bool,
     /// Word forms of the answer.
     answer_stems: Vec<Vec<String>>,
     /// Word forms the fact's answer and `about` entries use.
@@ -477,6 +500,12 @@ struct Clause {
     own_focus: bool,
     /// The head words of its own focus items.
     heads: Vec<Vec<String>>,
+    /// Word forms of the verb after its subject ("should I *add* anything").
+    verb: Option<Vec<String>>,
+    /// Whether the clause is a question word and at most a cue ("and how thick?").
+    elliptical: bool,
+    /// Where a placing verb puts its focus ("into the kitchen bin").
+    destination: Option<Vec<String>>,
 }
 
 /// A sentence's clauses before analysis: text, and the antecedent a parenthesised question
@@ -505,7 +534,13 @@ fn normalise(question: &str) -> String {
         ("and/or", "or"),
         (" & ", " and "),
         ("*", " "),
+        ("for how long", "how long"),
     ] {
+        q = q.replace(from, to);
+    }
+    // A negated question asks about the same thing ("Shouldn't I peel them?"): the
+    // auxiliary is kept, the negation dropped.
+    for (from, to) in [("won't", "will"), ("can't", "can"), ("cannot", "can"), ("shan't", "shall"), ("n't", "")] {
         q = q.replace(from, to);
     }
     q
@@ -573,7 +608,9 @@ fn split_sentence(sentence: &str) -> Vec<String> {
 fn strip_lead(mut s: &str) -> &str {
     loop {
         let t = s.trim_start_matches([' ', ',', ':', '-']);
-        let next = if t.starts_with("if ") {
+        let next = if let Some(r) = t.strip_prefix("if so ") {
+            r
+        } else if t.starts_with("if ") {
             match t.find(',') {
                 Some(i) => &t[i + 1..],
                 None => t,
@@ -852,10 +889,16 @@ fn raw_clauses(question: &str) -> Vec<RawClause> {
 fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
     let mut items = Vec::new();
     loop {
+        // "one tea bag": "one" before a noun counts it; alone it is a pronoun.
+        let counts_one = |at: usize| {
+            tokens[at].word == "one"
+                && tokens
+                    .get(at + 1)
+                    .is_some_and(|t| !t.punct && !function_word(&t.word) && !is(&["and", "or", "that"], &t.word))
+        };
         while at < tokens.len()
             && !tokens[at].punct
-            && is(DETS, &tokens[at].word)
-            && !is(PRONOUNS, &tokens[at].word)
+            && ((is(DETS, &tokens[at].word) && !is(PRONOUNS, &tokens[at].word)) || counts_one(at))
         {
             at += 1;
         }
@@ -875,6 +918,7 @@ fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
                     || w == "or"
                     || w == "that"
                     || (at > start && is(PARTICIPLES, w))
+                    || (at > start && is(WANTING, w))
                     || (at > start && is(DETS, w))
                     || (at > start && is(PRONOUNS, w)));
             if stop {
@@ -887,6 +931,16 @@ fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
         }
         if at == start {
             break;
+        }
+        // "a lot of water", "what size of eggs": the measure names no thing; the item
+        // is the thing after "of".
+        let measured = (at - start == 1
+            && is(QUANTITIES, &tokens[start].word)
+            && tokens.get(at).is_some_and(|t| t.word == "of"))
+        .then(|| noun_phrases(tokens, at + 1).first().map(|&(_, e)| e))
+        .flatten();
+        if let Some(e) = measured {
+            at = e + 1;
         }
         items.push((start, at - 1));
         // A list goes on after a comma, "and" or "or" when a noun follows, not a verb.
@@ -909,6 +963,11 @@ fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
         }
     }
     items
+}
+
+/// The word at `i` of a word list, or "" past the end.
+fn at_word<'a>(words: &[&'a str], i: usize) -> &'a str {
+    words.get(i).copied().unwrap_or_default()
 }
 
 /// The word at `i`, or "" past the end.
@@ -936,6 +995,15 @@ fn intent_of(words: &[String], colon: usize) -> Intent {
             _ => Intent::Other,
         },
         "when" => Intent::Duration,
+        // "What should I do with the peels?": where they go.
+        "what" if (1..colon).any(|i| w(i) == "do" && w(i + 1) == "with") => Intent::Destination,
+        // "Are the eggs in the fridge?": where they are, asked as yes or no.
+        "is" | "are" | "was" | "were" if w(1) != "there" && !is(SUBJECTS, w(1)) && !is(INDEFINITE, w(1)) => {
+            let placed = (2..colon)
+                .take_while(|&i| w(i) != "to" && !is(PLACING, w(i)))
+                .any(|i| is(LOCATING, w(i)));
+            if placed { Intent::Location } else { Intent::Other }
+        }
         _ => Intent::Other,
     }
 }
@@ -948,7 +1016,8 @@ fn verb_after(words: &[String], s: usize) -> usize {
     loop {
         match w(v) {
             x if is(AUX, x) => v += 1,
-            "please" | "me" | "to" => v += 1,
+            "please" | "me" | "to" | "not" | "also" | "just" | "still" | "really" | "first" | "then" | "maybe"
+            | "perhaps" | "actually" | "ever" => v += 1,
             "want" | "like" | "need" | "have" if matches!(w(v + 1), "me" | "to") => v += 1,
             _ => return v,
         }
@@ -975,6 +1044,12 @@ fn focus_of(tokens: &[Token], words: &[String], n: usize) -> Option<Vec<(usize, 
         .filter(|&i| i < n && !is(AUX, w(i)) && !is(SUBJECTS, w(i)) && !tokens[i].punct && w(i) != "to")
     {
         let focus = noun_phrases(tokens, i);
+        if !focus.is_empty() {
+            return Some(focus);
+        }
+    }
+    if let Some(i) = (1..n).find(|&i| w(0) == "what" && w(i) == "do" && w(i + 1) == "with") {
+        let focus = noun_phrases(tokens, i + 2);
         if !focus.is_empty() {
             return Some(focus);
         }
@@ -1044,6 +1119,7 @@ impl Clause {
         let n = own_tokens.min(colon);
         let found = focus_of(&tokens, &words, n);
         let instrument = found.is_none();
+        let elliptical = found.as_ref().is_some_and(Vec::is_empty) && n <= 3 && !(0..n).any(|i| is(SUBJECTS, w(i)));
         let focus = found.unwrap_or_default();
         let pronoun = focus.iter().all(|&(s, e)| s == e && is(PRONOUNS, w(s)));
         // "Do you want it with milk?": after a pronoun the phrase is what is asked.
@@ -1123,6 +1199,23 @@ impl Clause {
             }
             items.push(item.clone());
         }
+        let verb_at = (0..n)
+            .find(|&i| is(SUBJECTS, w(i)))
+            .map(|s| verb_after(&words, s))
+            .filter(|&v| v < n && !tokens[v].punct);
+        let verb = verb_at.map(|v| tokens[v].stems.clone());
+        let placing = verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)));
+        let destination = focus
+            .last()
+            .filter(|&&(s, _)| placing && !pronoun && verb_at.is_some_and(|v| v < s))
+            .and_then(|&(_, e)| (e + 1..n).find(|&i| is(&["into", "in", "on", "onto"], w(i))))
+            .map(|p| {
+                noun_phrases(&tokens[..n], p + 1)
+                    .iter()
+                    .map(|&(s, e)| text[tokens[s].start..tokens[e].end].to_string())
+                    .collect::<Vec<_>>()
+            })
+            .filter(|d| !d.is_empty());
         Clause {
             text,
             tokens,
@@ -1131,6 +1224,9 @@ impl Clause {
             items,
             own_focus: !pronoun,
             heads,
+            verb,
+            elliptical,
+            destination,
         }
     }
 
@@ -1167,6 +1263,53 @@ impl Clause {
         if has("how long") || has("how much time") {
             add("how long time duration");
         }
+        // Asking leave is asking what to do ("Can I spray it on the wood?").
+        if ["can i", "could i", "may i", "is it ok", "is it okay", "is it fine", "is it alright", "do i need", "must i", "do i have to", "is it safe", "am i allowed"]
+            .iter()
+            .any(|w| has(w))
+        {
+            add("should");
+        }
+        // Naming a number of things, or enough of one, asks how many ("Would two carrots be
+        // enough?"); a number of minutes does not.
+        let words: Vec<&str> = self.text.split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).collect();
+        let counted = words.windows(2).any(|p| {
+            let number = p[0].chars().all(|c| c.is_ascii_digit()) || is(COUNTS, p[0]);
+            number && !is(MEASURES, p[1]) && !is(&["of", "or", "and", "more", "less", "fewer"], p[1])
+        }) || words.last().is_some_and(|w| is(COUNTS, w));
+        if counted || has("enough") || has("a lot") || has("a little") || has("a few") || has("a couple") {
+            add("how many number quantity amount");
+        }
+        // A yes-or-no question that offers alternatives of where or with what asks which
+        // ("Should I boil it in the kettle or in a pot?"); alternatives of where to put a
+        // thing ask where it goes, not which it is.
+        let yes_no = words.first().is_some_and(|w| is(AUX, w));
+        let placing = self.verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)));
+        let where_or_with = |w: &str| is(LOCATING, w) || w == "with";
+        let offered = words.iter().enumerate().any(|(i, w)| {
+            let next = at_word(&words, i + 1);
+            let thing = !next.is_empty()
+                && !is(AUX, next)
+                && !is(VERBS, next)
+                && !is(PLACING, next)
+                && !is(SUBJECTS, next);
+            *w == "or"
+                && (where_or_with(next)
+                    || (thing && (i.saturating_sub(3)..i).any(|j| where_or_with(words[j]))))
+        });
+        if yes_no && !placing && offered {
+            add("which");
+        }
+        // Asking whether a thing is there asks where it is and which to use.
+        if ["is there", "are there", "do you have", "do we have", "have you got"].iter().any(|w| has(w)) {
+            add("where location find which have any");
+        }
+        if self.intent == Intent::Location {
+            add("where location find kept stored");
+        }
+        if ["full", "maximum", "max", "high", "low", "medium", "gentle"].iter().any(|w| has(w)) {
+            add("level setting");
+        }
         t
     }
 }
@@ -1200,7 +1343,11 @@ fn command_topic(command: &str) -> Option<Vec<String>> {
 pub struct SimulatedPerson {
     facts: Vec<Known>,
     topic: Option<Vec<String>>,
-    /// Word forms of the task's things: the command and every fact's words.
+    /// Word forms of the command: what an answer's "it" or "them" stands for ("Yes,
+    /// peel them first" is about the carrots, not the cutting board).
+    command_words: Vec<Vec<String>>,
+    /// Word forms of all the task's things (the command's and every fact's): what "it"
+    /// stands for in where to bring or put it ("Bring it to me" is where the mug goes).
     task_words: Vec<Vec<String>>,
 }
 
@@ -1213,6 +1360,29 @@ struct Answered {
     /// that asked it.
     declined: Vec<(String, String)>,
 }
+
+/// Verbs that say nothing of what is asked ("should I do anything").
+const GENERIC_VERBS: &[&str] = &[
+    "do", "have", "get", "want", "like", "need", "know", "be", "make", "go", "say", "tell", "prefer",
+];
+
+/// Cues that any question may have, which alone say nothing of what it asks.
+const GENERIC_CUES: &[&str] = &[
+    "where", "what", "which", "how", "who", "when", "why", "location", "find", "kept", "stored", "use", "want",
+    "like", "need", "add", "any", "also", "have", "prefer", "before", "after", "should", "do", "can", "time",
+];
+
+/// Acts a yes-or-no question may name without asking about the act itself ("Should I
+/// use the kettle?" asks which kettle).
+const PLAIN_ACTS: &[&str] = &["use", "add", "include", "serve", "prepare", "give"];
+/// Cues that only mark a question as asking what to do ("should", "want").
+const ASKING_CUES: &[&str] = &["should", "want", "like", "need", "prefer", "any", "also", "do", "can", "add", "use"];
+
+/// Number words that count things ("two carrots"); "one" is left out, it is mostly a
+/// pronoun ("one of the cupboards").
+const COUNTS: &[&str] = &[
+    "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve", "several", "dozen",
+];
 
 /// Words that measure rather than name a thing: "how many grams of fertiliser" is
 /// declined as the whole question, not as "grams".
@@ -1293,6 +1463,7 @@ impl SimulatedPerson {
                     amount,
                     only_amount: amount && f.answer.split_whitespace().count() <= 3,
                     duration: has_duration(&answer_words),
+                    locates: answer_words.windows(2).any(|p| is(&["from", "in", "on", "under", "above", "below", "inside", "behind", "beside", "next"], p[0]) && (is(DETS, p[1]) || p[1] == "to")),
                     answer: f.answer.clone(),
                     answer_stems,
                     words,
@@ -1300,13 +1471,15 @@ impl SimulatedPerson {
                 }
             })
             .collect();
-        let mut task_words = words_of(command);
+        let command_words = words_of(command);
+        let mut task_words = command_words.clone();
         for f in &facts {
             task_words.extend(f.words.iter().cloned());
         }
         SimulatedPerson {
             facts,
             topic: command_topic(command),
+            command_words,
             task_words,
         }
     }
@@ -1317,6 +1490,8 @@ impl SimulatedPerson {
         let raw = raw_clauses(question);
         let mut topic = self.topic.clone();
         let mut any_clause = false;
+        let mut before: Vec<usize> = Vec::new();
+        let mut place: Option<Vec<String>> = None;
         for r in &raw {
             if r.text.trim().is_empty() {
                 // A fragment that names what the next parenthesised question is about.
@@ -1325,14 +1500,23 @@ impl SimulatedPerson {
                 }
                 continue;
             }
-            let clause = Clause::analyse(r, &topic);
+            // "Should I throw the tea bag into the bin, and where is it?": after where a
+            // thing goes, "where is it" asks about that place.
+            let mut clause = Clause::analyse(r, &topic);
+            if let Some(d) = place.take() {
+                let there = Clause::analyse(r, &Some(d));
+                if !clause.own_focus && there.intent == Intent::Location {
+                    clause = there;
+                }
+            }
             any_clause = true;
-            let (chosen, declined) = self.answer_clause(&clause);
-            for f in chosen {
+            let (chosen, declined) = self.answer_clause(&clause, &before);
+            for &f in &chosen {
                 if !out.facts.contains(&f) {
                     out.facts.push(f);
                 }
             }
+            before = chosen;
             // The clause as asked, its "i" upper-case again (the analysis reads lower case).
             let asked = r
                 .text
@@ -1345,6 +1529,7 @@ impl SimulatedPerson {
                 .join(" ");
             out.declined
                 .extend(declined.into_iter().map(|d| (d, asked.clone())));
+            place = clause.destination.clone();
             if !clause.items.is_empty() || !clause.own_focus {
                 topic = Some(clause.items.clone());
             }
@@ -1363,26 +1548,40 @@ impl SimulatedPerson {
         out
     }
 
-    fn answer_clause(&self, clause: &Clause) -> (Vec<usize>, Vec<String>) {
+    fn answer_clause(&self, clause: &Clause, before: &[usize]) -> (Vec<usize>, Vec<String>) {
         let cue_text = clause.cue_text();
         let cue_tokens = tokenize(&cue_text);
-        // (fact, best place, about length, cue length)
-        let mut candidates: Vec<(usize, Place, usize, usize)> = Vec::new();
+        let yes_no = clause.tokens.first().is_some_and(|t| is(AUX, &t.word));
+        // The act a yes-or-no question asks about, when it is more than wanting, using or
+        // putting ("Should I *warm* the milk?").
+        let act = clause
+            .verb
+            .as_ref()
+            .filter(|v| yes_no && !v.iter().any(|f| is(GENERIC_VERBS, f) || is(PLACING, f) || is(PLAIN_ACTS, f)));
+        // Which facts name each focus item's head, whatever their cues: an item named by
+        // one fact ("a cleaning *spray*") is not another's for a word before its head.
+        let mut head_named: Vec<Vec<usize>> = vec![Vec::new(); clause.items.len()];
+        // (fact, best place, about length, cue length, about entries matched)
+        let mut candidates: Vec<(usize, Place, usize, usize, usize)> = Vec::new();
         for (i, f) in self.facts.iter().enumerate() {
             if f.catch_all() {
-                candidates.push((i, Place::Plain, 0, 0));
+                candidates.push((i, Place::Plain, 0, 0, 0));
                 continue;
             }
-            let cue_len = f
-                .cues
-                .iter()
-                .filter(|c| !c.find(&cue_text, &cue_tokens).is_empty())
-                .map(Matcher::len)
-                .max();
-            let Some(cue_len) = cue_len else { continue };
             let mut best: Option<(Place, usize)> = None;
+            let mut matched = 0;
             for a in &f.about {
+                let mut hit = false;
                 for (s, e) in a.find(&clause.text, &clause.tokens) {
+                    // "the cutting board", "the frying pan": the -ing word names the
+                    // thing, not the act ("cut", "fry").
+                    let modifier = s == e
+                        && matches!(clause.places[s], Place::Focus(_, false))
+                        && clause.tokens[s].word.ends_with("ing")
+                        && !a.is_exact(&clause.tokens[s].word);
+                    if modifier {
+                        continue;
+                    }
                     let place = (s..=e)
                         .map(|k| clause.places[k])
                         .min_by_key(|p| rank(*p))
@@ -1390,6 +1589,12 @@ impl SimulatedPerson {
                     if place == Place::Passing && !a.is_phrase_word() && !a.is_any() {
                         continue;
                     }
+                    if let Place::Focus(k, true) = place {
+                        if !head_named[k].contains(&i) {
+                            head_named[k].push(i);
+                        }
+                    }
+                    hit = true;
                     let place = if place == Place::Passing {
                         Place::Plain
                     } else {
@@ -1402,8 +1607,17 @@ impl SimulatedPerson {
                         best = Some((place, a.len()));
                     }
                 }
+                matched += usize::from(hit);
             }
             let Some((place, about_len)) = best else { continue };
+            let cues: Vec<&Matcher> = f
+                .cues
+                .iter()
+                .filter(|c| !c.find(&cue_text, &cue_tokens).is_empty())
+                .collect();
+            let Some(cue_len) = cues.iter().map(|c| c.len()).max() else {
+                continue;
+            };
             if !fits(clause.intent, f) {
                 continue;
             }
@@ -1415,22 +1629,91 @@ impl SimulatedPerson {
                 && !clause.heads.is_empty()
             {
                 let agrees = clause.heads.iter().any(|h| {
-                    f.uses(h) || (f.pronoun_object && self.task_words.iter().any(|t| same_word(t, h)))
+                    let things = if f.form == AnswerForm::Placing {
+                        &self.task_words
+                    } else {
+                        &self.command_words
+                    };
+                    f.uses(h) || (f.pronoun_object && things.iter().any(|t| same_word(t, h)))
                 });
                 if !agrees {
                     continue;
                 }
             }
-            candidates.push((i, place, about_len, cue_len));
+            // "Should I warm the milk?" asks about warming, which "A little milk, no
+            // sugar" does not tell, though it is about the milk and "should" is its cue.
+            if let Some(v) = act {
+                let only_asking = cues
+                    .iter()
+                    .all(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && is(ASKING_CUES, &w[0][0])));
+                let knows = f.uses(v) || f.cues.iter().any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)));
+                if only_asking && !knows {
+                    continue;
+                }
+            }
+            candidates.push((i, place, about_len, cue_len, matched));
         }
 
+        // "Should I take the tea bag out?" is answered by "..., then take the bag out": an
+        // answer that does that very act to that very thing.
+        if candidates.is_empty() && yes_no {
+            if let Some(v) = clause
+                .verb
+                .as_ref()
+                .filter(|v| !v.iter().any(|f| is(GENERIC_VERBS, f) || is(PLAIN_ACTS, f)))
+            {
+                let doing: Vec<usize> = (0..self.facts.len())
+                    .filter(|&i| {
+                        let a = &self.facts[i].answer_stems;
+                        a.iter().any(|w| same_word(w, v)) && clause.heads.iter().any(|h| a.iter().any(|w| same_word(w, h)))
+                    })
+                    .collect();
+                if let [i] = doing[..] {
+                    candidates.push((i, Place::Plain, 0, 0, 0));
+                }
+            }
+        }
+        // "..., and if so how much?": a clause of a question word alone asks about what
+        // the clause before it was answered with, when that fits.
+        if clause.elliptical && !before.is_empty() {
+            let fitting: Vec<usize> = before.iter().copied().filter(|&i| fits(clause.intent, &self.facts[i])).collect();
+            if !fitting.is_empty() && !self.by_own_cue(clause).is_some_and(|i| !before.contains(&i)) {
+                return (fitting, Vec::new());
+            }
+        }
+        // "Should I add anything?": nothing named, so the fact whose cue is the very verb
+        // asked with ("add"), when only one fact has it.
+        let indefinite = clause.own_focus && !clause.items.is_empty() && clause.heads.is_empty();
+        if candidates.is_empty() && indefinite {
+            if let Some(v) = clause.verb.as_ref().filter(|v| !is(GENERIC_VERBS, &v[0])) {
+                let by_verb: Vec<usize> = (0..self.facts.len())
+                    .filter(|&i| {
+                        self.facts[i]
+                            .cues
+                            .iter()
+                            .any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)))
+                    })
+                    .collect();
+                if let [i] = by_verb[..] {
+                    candidates.push((i, Place::Plain, 0, 0, 0));
+                }
+            }
+        }
+        if candidates.is_empty() && !clause.own_focus {
+            if let Some(i) = self.by_own_cue(clause) {
+                candidates.push((i, Place::Plain, 0, 0, 0));
+            }
+        }
         let mut chosen = Vec::new();
         let mut declined = Vec::new();
         let n_items = clause.items.len();
         for k in 0..n_items {
             let best = candidates
                 .iter()
-                .filter_map(|&(i, p, a, c)| match p {
+                .filter_map(|&(i, p, a, c, _)| match p {
+                    // A word before the head of an item another fact names by its head
+                    // ("a cleaning spray") does not make the item this fact's.
+                    Place::Focus(item, false) if item == k && head_named[k].iter().any(|&j| j != i) => None,
                     Place::Focus(item, head) if item == k => Some((head, a, c, std::cmp::Reverse(i), i)),
                     _ => None,
                 })
@@ -1448,7 +1731,11 @@ impl SimulatedPerson {
             declined.clear();
             let best = candidates
                 .iter()
-                .map(|&(i, p, a, c)| (std::cmp::Reverse(rank(p)), a + c, std::cmp::Reverse(i), i))
+                .filter(|&&(i, p, ..)| match p {
+                    Place::Focus(k, false) => !head_named[k].iter().any(|&j| j != i),
+                    _ => true,
+                })
+                .map(|&(i, p, a, c, n)| (std::cmp::Reverse(rank(p)), n, a + c, std::cmp::Reverse(i), i))
                 .max();
             match best {
                 Some((.., i)) => chosen.push(i),
@@ -1458,18 +1745,26 @@ impl SimulatedPerson {
         // A clause that asks where something goes, answered by no fact's words: the fact
         // that says where the thing goes, if its answer names the thing.
         if chosen.is_empty() && clause.intent == Intent::Destination {
+            // Not an -ing word before the head: "the cutting board" is not named by "the
+            // cut carrots".
             let words: Vec<Vec<String>> = clause
                 .items
                 .iter()
                 .flat_map(|item| {
-                    tokenize(item)
+                    let tokens = tokenize(item);
+                    let last = tokens.len().saturating_sub(1);
+                    tokens
                         .into_iter()
-                        .filter(|t| !t.word.contains('-') && !is(DETS, &t.word))
-                        .map(|t| t.stems)
+                        .enumerate()
+                        .filter(move |(j, t)| {
+                            !t.word.contains('-') && !is(DETS, &t.word) && (*j == last || !t.word.ends_with("ing"))
+                        })
+                        .map(|(_, t)| t.stems)
                 })
                 .collect();
+            // "A dark roast capsule" names the capsule but says nothing of where it goes.
             if let Some(i) = self.facts.iter().position(|f| {
-                matches!(f.form, AnswerForm::Placing | AnswerForm::Other)
+                (f.form == AnswerForm::Placing || (f.form == AnswerForm::Other && f.locates))
                     && !f.only_amount
                     && f.answer_stems
                         .iter()
@@ -1481,6 +1776,33 @@ impl SimulatedPerson {
         }
         declined.retain(|d| !d.trim().is_empty());
         (chosen, declined)
+    }
+
+    /// "..., and how thick?": the one fact whose distinctive cue (not a question word
+    /// nor a generic verb) is among a clause's own words, when there is one.
+    fn by_own_cue(&self, clause: &Clause) -> Option<usize> {
+        let own: Vec<&Token> = clause
+            .tokens
+            .iter()
+            .zip(&clause.places)
+            .filter(|(t, p)| !t.punct && !matches!(p, Place::Focus(..)))
+            .map(|(t, _)| t)
+            .collect();
+        let by_cue: Vec<usize> = (0..self.facts.len())
+            .filter(|&i| fits(clause.intent, &self.facts[i]))
+            .filter(|&i| {
+                self.facts[i].cues.iter().any(|c| match c {
+                    Matcher::Words(w, _) if w.len() == 1 && !is(GENERIC_CUES, &w[0][0]) => {
+                        own.iter().any(|t| same_word(&t.stems, &w[0]))
+                    }
+                    _ => false,
+                })
+            })
+            .collect();
+        match by_cue[..] {
+            [i] => Some(i),
+            _ => None,
+        }
     }
 
     /// The ids of the facts a question asks about, in the order it asks.
@@ -1553,5 +1875,26 @@ impl Person for SimulatedPerson {
     fn answer<'a>(&'a mut self, ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
         let answers = ask.questions.iter().map(|q| self.answer_one(&q.text)).collect();
         Box::pin(async move { answers })
+    }
+}
+
+#[cfg(test)]
+mod scratch {
+    #[test]
+    fn scratch() {
+        let path = std::env::var("Q").unwrap_or_default();
+        let sc = std::env::var("S").unwrap_or_default();
+        let text = std::fs::read_to_string(format!("../../../shared/scenarios/{sc}.toml"))
+            .or_else(|_| std::fs::read_to_string(format!("tests/person/{sc}.toml")))
+            .unwrap();
+        let s = crate::Scenario::from_toml(&text).unwrap();
+        let p = s.person();
+        for r in super::raw_clauses(&path) {
+            let c = super::Clause::analyse(&r, &p.topic);
+            eprintln!("{:?} {:?} items={:?} own={} heads={:?} cue={}", c.text, c.intent, c.items, c.own_focus, c.heads, c.cue_text());
+            eprintln!("  places {:?}", c.tokens.iter().zip(&c.places).map(|(t, p)| format!("{}:{:?}", t.word, p)).collect::<Vec<_>>());
+            eprintln!("  -> {:?}", p.answer_clause(&c, &[]));
+        }
+        eprintln!("{:?}", p.answer_one(&path));
     }
 }
