@@ -459,6 +459,8 @@ struct Known {
     answer_stems: Vec<Vec<String>>,
     /// Word forms the fact's answer and `about` entries use.
     words: Vec<Vec<String>>,
+    /// Word forms of its plain cues ("high", "medium", "low").
+    cue_words: Vec<Vec<String>>,
     /// Whether the answer's object is a pronoun ("Bring it to me"), so that it can be
     /// about any of the task's things.
     pronoun_object: bool,
@@ -886,7 +888,13 @@ fn raw_clauses(question: &str) -> Vec<RawClause> {
 }
 
 /// Reads a noun phrase (or a list of them) from `at`: the items' token ranges.
-fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
+fn noun_phrases(tokens: &[Token], at: usize) -> Vec<(usize, usize)> {
+    phrases_from(tokens, at, true)
+}
+
+/// `noun_phrases`, reading "a lot of X" as X only when `measures` (once: the X is read
+/// without it, so that the reading stays linear).
+fn phrases_from(tokens: &[Token], mut at: usize, measures: bool) -> Vec<(usize, usize)> {
     let mut items = Vec::new();
     loop {
         // "one tea bag": "one" before a noun counts it; alone it is a pronoun.
@@ -934,10 +942,11 @@ fn noun_phrases(tokens: &[Token], mut at: usize) -> Vec<(usize, usize)> {
         }
         // "a lot of water", "what size of eggs": the measure names no thing; the item
         // is the thing after "of".
-        let measured = (at - start == 1
+        let measured = (measures
+            && at - start == 1
             && is(QUANTITIES, &tokens[start].word)
             && tokens.get(at).is_some_and(|t| t.word == "of"))
-        .then(|| noun_phrases(tokens, at + 1).first().map(|&(_, e)| e))
+        .then(|| phrases_from(tokens, at + 1, false).first().map(|&(_, e)| e))
         .flatten();
         if let Some(e) = measured {
             at = e + 1;
@@ -999,9 +1008,10 @@ fn intent_of(words: &[String], colon: usize) -> Intent {
         "what" if (1..colon).any(|i| w(i) == "do" && w(i + 1) == "with") => Intent::Destination,
         // "Are the eggs in the fridge?": where they are, asked as yes or no.
         "is" | "are" | "was" | "were" if w(1) != "there" && !is(SUBJECTS, w(1)) && !is(INDEFINITE, w(1)) => {
+            // A place after the preposition: "plugged in, or ..." says nothing of where.
             let placed = (2..colon)
                 .take_while(|&i| w(i) != "to" && !is(PLACING, w(i)))
-                .any(|i| is(LOCATING, w(i)));
+                .any(|i| is(LOCATING, w(i)) && !w(i + 1).is_empty() && !is(&["or", "and", ",", "first"], w(i + 1)));
             if placed { Intent::Location } else { Intent::Other }
         }
         _ => Intent::Other,
@@ -1151,9 +1161,17 @@ impl Clause {
                 }
             }
         }
+        let verb_at = (0..n)
+            .find(|&i| is(SUBJECTS, w(i)))
+            .map(|s| verb_after(&words, s))
+            .filter(|&v| v < n && !tokens[v].punct);
         if instrument {
-            for p in places.iter_mut().take(n).skip(1) {
-                *p = Place::Passing;
+            // "What should I clean the table with?": what the act needs, so the act itself
+            // ("clean") still names a fact ("cleaning" cloth).
+            for (j, p) in places.iter_mut().enumerate().take(n).skip(1) {
+                if Some(j) != verb_at {
+                    *p = Place::Passing;
+                }
             }
         }
         let mut items: Vec<String> = Vec::new();
@@ -1199,10 +1217,6 @@ impl Clause {
             }
             items.push(item.clone());
         }
-        let verb_at = (0..n)
-            .find(|&i| is(SUBJECTS, w(i)))
-            .map(|s| verb_after(&words, s))
-            .filter(|&v| v < n && !tokens[v].punct);
         let verb = verb_at.map(|v| tokens[v].stems.clone());
         let placing = verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)));
         let destination = focus
@@ -1358,7 +1372,20 @@ struct Answered {
     facts: Vec<usize>,
     /// What the person cannot say anything about ("the spatula"), each with the clause
     /// that asked it.
-    declined: Vec<(String, String)>,
+    declined: Vec<Declined>,
+}
+
+/// A part of a question no fact answered.
+#[derive(Debug, Clone)]
+struct Declined {
+    /// The thing asked about ("the spatula").
+    item: String,
+    /// The clause that asked it, as asked.
+    clause: String,
+    /// Whether the clause is asked of what it names without an act of its own ("Which
+    /// of them should I use?", "where is it?", or a clause another fact answered), so that
+    /// a thing the answers are about is no part left open.
+    settled_by_answers: bool,
 }
 
 /// Verbs that say nothing of what is asked ("should I do anything").
@@ -1432,6 +1459,7 @@ impl SimulatedPerson {
     /// The person who knows these facts; `command` tells what a first pronoun refers to.
     pub fn new(command: &str, facts: &[Fact]) -> Self {
         let compile = |ps: &[String]| ps.iter().filter_map(|p| Matcher::new(p)).collect::<Vec<_>>();
+        let plain = |c: &str| c.chars().all(|c| c.is_alphanumeric() || c == ' ');
         let words_of = |s: &str| {
             tokenize(&s.to_lowercase())
                 .into_iter()
@@ -1463,10 +1491,11 @@ impl SimulatedPerson {
                     amount,
                     only_amount: amount && f.answer.split_whitespace().count() <= 3,
                     duration: has_duration(&answer_words),
-                    locates: answer_words.windows(2).any(|p| is(&["from", "in", "on", "under", "above", "below", "inside", "behind", "beside", "next"], p[0]) && (is(DETS, p[1]) || p[1] == "to")),
+                    locates: answer_words.windows(2).any(|p| is(&["from", "in", "on", "at", "under", "above", "below", "inside", "behind", "beside", "next"], p[0]) && (is(DETS, p[1]) || p[1] == "to")),
                     answer: f.answer.clone(),
                     answer_stems,
                     words,
+                    cue_words: f.cues.iter().filter(|c| plain(c)).flat_map(|c| words_of(c)).collect(),
                     pronoun_object,
                 }
             })
@@ -1511,6 +1540,7 @@ impl SimulatedPerson {
             }
             any_clause = true;
             let (chosen, declined) = self.answer_clause(&clause, &before);
+            let chosen_here = chosen.clone();
             for &f in &chosen {
                 if !out.facts.contains(&f) {
                     out.facts.push(f);
@@ -1527,8 +1557,16 @@ impl SimulatedPerson {
                 .map(|w| if w == "i" { "I" } else { w })
                 .collect::<Vec<_>>()
                 .join(" ");
-            out.declined
-                .extend(declined.into_iter().map(|d| (d, asked.clone())));
+            let plain_act = clause
+                .verb
+                .as_ref()
+                .is_none_or(|v| v.iter().any(|f| is(GENERIC_VERBS, f) || is(PLAIN_ACTS, f)));
+            let settled_by_answers = !chosen_here.is_empty() || !clause.own_focus || plain_act;
+            out.declined.extend(declined.into_iter().map(|item| Declined {
+                item,
+                clause: asked.clone(),
+                settled_by_answers,
+            }));
             place = clause.destination.clone();
             if !clause.items.is_empty() || !clause.own_focus {
                 topic = Some(clause.items.clone());
@@ -1563,6 +1601,9 @@ impl SimulatedPerson {
         let mut head_named: Vec<Vec<usize>> = vec![Vec::new(); clause.items.len()];
         // (fact, best place, about length, cue length, about entries matched)
         let mut candidates: Vec<(usize, Place, usize, usize, usize)> = Vec::new();
+        // Every focus item each fact names (item, at its head): "milk, sugar or honey"
+        // are all one fact's.
+        let mut focus_hits: Vec<Vec<(usize, bool)>> = vec![Vec::new(); self.facts.len()];
         for (i, f) in self.facts.iter().enumerate() {
             if f.catch_all() {
                 candidates.push((i, Place::Plain, 0, 0, 0));
@@ -1589,10 +1630,11 @@ impl SimulatedPerson {
                     if place == Place::Passing && !a.is_phrase_word() && !a.is_any() {
                         continue;
                     }
-                    if let Place::Focus(k, true) = place {
-                        if !head_named[k].contains(&i) {
+                    if let Place::Focus(k, head) = place {
+                        if head && !head_named[k].contains(&i) {
                             head_named[k].push(i);
                         }
+                        focus_hits[i].push((k, head));
                     }
                     hit = true;
                     let place = if place == Place::Passing {
@@ -1615,7 +1657,13 @@ impl SimulatedPerson {
                 .iter()
                 .filter(|c| !c.find(&cue_text, &cue_tokens).is_empty())
                 .collect();
-            let Some(cue_len) = cues.iter().map(|c| c.len()).max() else {
+            // "Is the butter in the fridge?" is answered by "Butter only; it is in the
+            // fridge." whatever the fact's cues: its answer says where the thing is.
+            let locates_focus = clause.intent == Intent::Location
+                && f.locates
+                && matches!(place, Place::Focus(_, true))
+                && clause.heads.iter().any(|h| f.answer_stems.iter().any(|a| same_word(a, h)));
+            let Some(cue_len) = cues.iter().map(|c| c.len()).max().or(locates_focus.then_some(0)) else {
                 continue;
             };
             if !fits(clause.intent, f) {
@@ -1656,6 +1704,16 @@ impl SimulatedPerson {
 
         // "Should I take the tea bag out?" is answered by "..., then take the bag out": an
         // answer that does that very act to that very thing.
+        // Its things: the focus's heads, or what a pronoun stands for ("take it out").
+        let things: Vec<Vec<String>> = if clause.own_focus {
+            clause.heads.clone()
+        } else {
+            clause
+                .items
+                .iter()
+                .filter_map(|item| tokenize(item).pop().map(|t| t.stems))
+                .collect()
+        };
         if candidates.is_empty() && yes_no {
             if let Some(v) = clause
                 .verb
@@ -1665,12 +1723,23 @@ impl SimulatedPerson {
                 let doing: Vec<usize> = (0..self.facts.len())
                     .filter(|&i| {
                         let a = &self.facts[i].answer_stems;
-                        a.iter().any(|w| same_word(w, v)) && clause.heads.iter().any(|h| a.iter().any(|w| same_word(w, h)))
+                        a.iter().any(|w| same_word(w, v)) && things.iter().any(|h| a.iter().any(|w| same_word(w, h)))
                     })
                     .collect();
                 if let [i] = doing[..] {
                     candidates.push((i, Place::Plain, 0, 0, 0));
                 }
+            }
+        }
+        // "Where are you sitting?": where MASTER is, which only an answer that brings
+        // something "to me" somewhere tells.
+        let asks_where_you_are = clause.intent == Intent::Location
+            && clause.tokens.iter().take(3).any(|t| t.word == "you");
+        if candidates.is_empty() && asks_where_you_are {
+            if let Some(i) = self.facts.iter().position(|f| {
+                f.locates && f.answer_stems.windows(2).any(|p| p[0].first().is_some_and(|w| w == "to") && p[1].first().is_some_and(|w| w == "me"))
+            }) {
+                candidates.push((i, Place::Plain, 0, 0, 0));
             }
         }
         // "..., and if so how much?": a clause of a question word alone asks about what
@@ -1710,12 +1779,12 @@ impl SimulatedPerson {
         for k in 0..n_items {
             let best = candidates
                 .iter()
-                .filter_map(|&(i, p, a, c, _)| match p {
+                .filter_map(|&(i, _, a, c, _)| {
+                    let head = focus_hits[i].contains(&(k, true));
                     // A word before the head of an item another fact names by its head
                     // ("a cleaning spray") does not make the item this fact's.
-                    Place::Focus(item, false) if item == k && head_named[k].iter().any(|&j| j != i) => None,
-                    Place::Focus(item, head) if item == k => Some((head, a, c, std::cmp::Reverse(i), i)),
-                    _ => None,
+                    let before_head = focus_hits[i].contains(&(k, false)) && !head_named[k].iter().any(|&j| j != i);
+                    (head || before_head).then_some((head, a, c, std::cmp::Reverse(i), i))
                 })
                 .max();
             match best {
@@ -1822,21 +1891,40 @@ impl SimulatedPerson {
             return None;
         }
         let mut parts: Vec<String> = a.facts.iter().map(|&i| self.facts[i].answer.clone()).collect();
-        // Never decline what was just answered about ("The watering can is under the sink.
-        // I don't know about the watering can."), nor a measure alone ("grams"): such a
-        // part is declined as what it asked.
-        let said: Vec<Vec<String>> = a
+        // What the answers are about: their words, their facts' `about` and cue words and
+        // the command's. A part of a settled clause named there is answered ("Nothing
+        // added." answers "milk, sugar, honey or lemon", "Medium heat." "high, medium or
+        // low"), and so is "anything else". Elsewhere such a part, or a measure alone
+        // ("grams"), is declined as what it asked, never as a thing just answered about
+        // ("The watering can is under the sink. I don't know about the watering can.").
+        let covered: Vec<&Vec<String>> = a
             .facts
             .iter()
-            .flat_map(|&i| self.facts[i].answer_stems.iter().cloned())
+            .flat_map(|&i| self.facts[i].words.iter().chain(self.facts[i].cue_words.iter()))
+            .chain(self.command_words.iter())
             .collect();
         let (mut items, mut asked): (Vec<String>, Vec<String>) = (Vec::new(), Vec::new());
-        for (item, clause) in &a.declined {
+        for Declined {
+            item,
+            clause,
+            settled_by_answers,
+        } in &a.declined
+        {
             let words: Vec<Token> = tokenize(item)
                 .into_iter()
                 .filter(|t| !t.punct && !is(DETS, &t.word))
                 .collect();
-            let named = words.iter().any(|t| said.iter().any(|s| same_word(s, &t.stems)));
+            let vague = words.iter().all(|t| {
+                is(INDEFINITE, &t.word)
+                    || is(QUANTITIES, &t.word)
+                    || is(NUMBER_WORDS, &t.word)
+                    || is(&["else", "more", "elsewhere"], &t.word)
+            });
+            let covers = words.iter().any(|t| covered.iter().any(|s| same_word(s, &t.stems)));
+            if *settled_by_answers && (vague || covers) {
+                continue;
+            }
+            let named = covers;
             let measure = !words.is_empty() && words.iter().all(|t| is(MEASURES, &t.word));
             if named || measure {
                 if !asked.contains(clause) {
