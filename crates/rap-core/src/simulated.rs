@@ -423,6 +423,8 @@ fn has_duration(words: &[&str]) -> bool {
 fn fits(intent: Intent, f: &Known) -> bool {
     match intent {
         // "Yes, two glasses from the shelf above the sink" says where they are too.
+        // A time says nothing of where a thing is or goes.
+        _ if matches!(intent, Intent::Location | Intent::Destination) && f.duration => false,
         Intent::Location => match f.form {
             AnswerForm::YesNo => f.locates,
             AnswerForm::Placing | AnswerForm::Choice => false,
@@ -552,6 +554,8 @@ fn starts_clause(words: &[&str]) -> bool {
     match words {
         [] => false,
         [w, ..] if is(WH, w) => true,
+        // "(and) into what size of pieces?", "for how many people?"
+        [p, w, ..] if is(PREPS, p) && is(WH, w) => true,
         ["if", "so", ..] => true,
         [a, b, ..] if is(AUX, a) => {
             is(SUBJECTS, b)
@@ -638,6 +642,12 @@ fn strip_lead(mut s: &str) -> &str {
                 if let Some(r) = rest.strip_prefix(lead) {
                     rest = r;
                     break;
+                }
+            }
+            // "For how many people ...": the preposition says nothing of what is asked.
+            if let Some((p, r)) = rest.split_once(' ') {
+                if is(PREPS, p) && r.split(' ').next().is_some_and(|w| is(WH, w)) {
+                    rest = r;
                 }
             }
             rest
@@ -1154,9 +1164,14 @@ impl Clause {
                 break;
             }
             if is(PREPS, x) && !infinitive && !bare_pronoun && i > 0 {
-                for (s, e) in noun_phrases(&tokens[..n], i + 1) {
+                // "Do you take it with milk, sugar or lemon?": alternatives offered in a
+                // yes-or-no question are what it asks.
+                let phrases = noun_phrases(&tokens[..n], i + 1);
+                let offered = phrases.len() >= 2 && is(AUX, w(0));
+                let place = if offered { Place::Options } else { Place::Passing };
+                for (s, e) in phrases {
                     for p in &mut places[s..=e] {
-                        *p = Place::Passing;
+                        *p = place;
                     }
                 }
             }
@@ -1247,8 +1262,26 @@ impl Clause {
     /// The text cues are matched in: the clause with the ways people ask put in the words
     /// the scenario files use ("shall" for "should", "do you keep" for "kept" ...).
     fn cue_text(&self) -> String {
-        let mut t = self.text.clone();
-        let has = |p: &str| format!(" {} ", self.text).contains(&format!(" {p} "));
+        // A "where" inside the clause that is not asked ("put it back where I found it")
+        // is no cue.
+        let relative = self
+            .text
+            .split(' ')
+            .enumerate()
+            .any(|(i, w)| i > 0 && w == "where");
+        let mut t = if relative {
+            let mut words: Vec<&str> = self.text.split(' ').collect();
+            for (i, w) in words.iter_mut().enumerate() {
+                if i > 0 && *w == "where" {
+                    *w = "there";
+                }
+            }
+            words.join(" ")
+        } else {
+            self.text.clone()
+        };
+        let asked = format!(" {t} ");
+        let has = |p: &str| asked.contains(&format!(" {p} "));
         let mut add = |words: &str| {
             t.push_str(" | ");
             t.push_str(words);
@@ -1289,9 +1322,12 @@ impl Clause {
         let words: Vec<&str> = self.text.split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).collect();
         let counted = words.windows(2).any(|p| {
             let number = p[0].chars().all(|c| c.is_ascii_digit()) || is(COUNTS, p[0]);
-            number && !is(MEASURES, p[1]) && !is(&["of", "or", "and", "more", "less", "fewer"], p[1])
+            number && !is(MEASURES, p[1]) && !is(&["of", "or", "and", "to", "more", "less", "fewer"], p[1])
         }) || words.last().is_some_and(|w| is(COUNTS, w));
-        if counted || has("enough") || has("a lot") || has("a little") || has("a few") || has("a couple") {
+        // "a little" counts only as an amount ("a little of it", "or just a little"), not
+        // as "warm it a little first".
+        let a_little = has("a little of") || self.text.ends_with("a little");
+        if counted || has("enough") || has("a lot") || a_little || has("a few") || has("a couple") {
             add("how many number quantity amount");
         }
         // A yes-or-no question that offers alternatives of where or with what asks which
@@ -1299,7 +1335,7 @@ impl Clause {
         // thing ask where it goes, not which it is.
         let yes_no = words.first().is_some_and(|w| is(AUX, w));
         let placing = self.verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)));
-        let where_or_with = |w: &str| is(LOCATING, w) || w == "with";
+        let where_or_with = |w: &str| is(LOCATING, w) || w == "with" || w == "into";
         let offered = words.iter().enumerate().any(|(i, w)| {
             let next = at_word(&words, i + 1);
             let thing = !next.is_empty()
@@ -1312,7 +1348,12 @@ impl Clause {
                     || (thing && (i.saturating_sub(3)..i).any(|j| where_or_with(words[j]))))
         });
         if yes_no && !placing && offered {
-            add("which");
+            add("which what");
+        }
+        // "Should I use the plates from the cupboard left of the sink?" asks whether that
+        // is where they are.
+        if yes_no && self.verb.as_ref().is_some_and(|v| v[0] == "use") && has("from the") {
+            add("where location find kept stored");
         }
         // Asking whether a thing is there asks where it is and which to use.
         if ["is there", "are there", "do you have", "do we have", "have you got"].iter().any(|w| has(w)) {
@@ -1390,7 +1431,7 @@ struct Declined {
 
 /// Verbs that say nothing of what is asked ("should I do anything").
 const GENERIC_VERBS: &[&str] = &[
-    "do", "have", "get", "want", "like", "need", "know", "be", "make", "go", "say", "tell", "prefer",
+    "do", "have", "get", "want", "like", "need", "know", "be", "make", "go", "say", "tell", "prefer", "mean",
 ];
 
 /// Cues that any question may have, which alone say nothing of what it asks.
@@ -1604,6 +1645,9 @@ impl SimulatedPerson {
         // Every focus item each fact names (item, at its head): "milk, sugar or honey"
         // are all one fact's.
         let mut focus_hits: Vec<Vec<(usize, bool)>> = vec![Vec::new(); self.facts.len()];
+        // Facts asked about by a cued mention in passing ("on medium heat"), beside what
+        // the focus asks.
+        let mut extras: Vec<usize> = Vec::new();
         for (i, f) in self.facts.iter().enumerate() {
             if f.catch_all() {
                 candidates.push((i, Place::Plain, 0, 0, 0));
@@ -1611,6 +1655,7 @@ impl SimulatedPerson {
             }
             let mut best: Option<(Place, usize)> = None;
             let mut matched = 0;
+            let mut mentioned = false;
             for a in &f.about {
                 let mut hit = false;
                 for (s, e) in a.find(&clause.text, &clause.tokens) {
@@ -1627,7 +1672,16 @@ impl SimulatedPerson {
                         .map(|k| clause.places[k])
                         .min_by_key(|p| rank(*p))
                         .unwrap_or(Place::Plain);
-                    if place == Place::Passing && !a.is_phrase_word() && !a.is_any() {
+                    // "on medium heat", "in small pieces": a thing mentioned in passing
+                    // with a cue of its own fact before it is asked about too.
+                    let cued = place == Place::Passing
+                        && s > 0
+                        && f.cue_words.iter().any(|c| same_word(c, &clause.tokens[s - 1].stems))
+                        && f.cues.iter().any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], &clause.tokens[s - 1].stems)));
+                    if cued {
+                        mentioned = true;
+                    }
+                    if place == Place::Passing && !a.is_phrase_word() && !a.is_any() && !cued {
                         continue;
                     }
                     if let Place::Focus(k, head) = place {
@@ -1675,6 +1729,7 @@ impl SimulatedPerson {
             if !matches!(place, Place::Focus(..) | Place::Options)
                 && clause.own_focus
                 && !clause.heads.is_empty()
+                && !mentioned
             {
                 let agrees = clause.heads.iter().any(|h| {
                     let things = if f.form == AnswerForm::Placing {
@@ -1699,6 +1754,9 @@ impl SimulatedPerson {
                     continue;
                 }
             }
+            if mentioned {
+                extras.push(i);
+            }
             candidates.push((i, place, about_len, cue_len, matched));
         }
 
@@ -1722,8 +1780,12 @@ impl SimulatedPerson {
             {
                 let doing: Vec<usize> = (0..self.facts.len())
                     .filter(|&i| {
+                        // The act as a verb, not "the cut carrots".
                         let a = &self.facts[i].answer_stems;
-                        a.iter().any(|w| same_word(w, v)) && things.iter().any(|h| a.iter().any(|w| same_word(w, h)))
+                        let acts = (0..a.len()).any(|j| {
+                            same_word(&a[j], v) && !(j > 0 && a[j - 1].first().is_some_and(|w| is(DETS, w)))
+                        });
+                        acts && things.iter().any(|h| a.iter().any(|w| same_word(w, h)))
                     })
                     .collect();
                 if let [i] = doing[..] {
@@ -1731,10 +1793,57 @@ impl SimulatedPerson {
                 }
             }
         }
+        // "Is half a glass per pot enough?": a yes-or-no question that proposes what a
+        // fact's answer says: two words of it or more (not verbs, not -ing words) beyond
+        // what the fact is about, the most of any fact; unless it asks where to put a
+        // thing or about an act the answer does not name.
+        let placing = clause.verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)));
+        if candidates.is_empty() && yes_no && !placing {
+            let own: Vec<&Token> = clause
+                .tokens
+                .iter()
+                .take_while(|t| t.word != "|")
+                .filter(|t| {
+                    let w = t.word.as_str();
+                    !t.punct
+                        && !function_word(w)
+                        && !is(DETS, w)
+                        && !is(PRONOUNS, w)
+                        && !is(VERBS, w)
+                        && !is(PLACING, w)
+                        && !is(GENERIC_VERBS, w)
+                        && !w.ends_with("ing")
+                        && !t.stems.iter().any(|s| is(VERBS, s) || is(PLAIN_ACTS, s))
+                })
+                .collect();
+            let overlap = |f: &Known| {
+                let mut shared: Vec<&str> = own
+                    .iter()
+                    .filter(|t| f.answer_stems.iter().any(|a| same_word(a, &t.stems)))
+                    .filter(|t| !f.about.iter().any(|a| !a.find(&t.word, &tokenize(&t.word)).is_empty()))
+                    .map(|t| t.stems.last().map_or(t.word.as_str(), String::as_str))
+                    .collect();
+                shared.sort_unstable();
+                shared.dedup();
+                shared.len()
+            };
+            let counts: Vec<usize> = self.facts.iter().map(overlap).collect();
+            let top = counts.iter().copied().max().unwrap_or(0);
+            if top >= 2 && counts.iter().filter(|&&c| c == top).count() == 1 {
+                let i = counts.iter().position(|&c| c == top).unwrap_or_default();
+                let acts = act.is_none_or(|v| self.facts[i].answer_stems.iter().any(|a| same_word(a, v)));
+                if acts {
+                    candidates.push((i, Place::Plain, 0, 0, 0));
+                }
+            }
+        }
         // "Where are you sitting?": where MASTER is, which only an answer that brings
         // something "to me" somewhere tells.
+        let word = |i: usize| clause.tokens.get(i).map_or("", |t| t.word.as_str());
         let asks_where_you_are = clause.intent == Intent::Location
-            && clause.tokens.iter().take(3).any(|t| t.word == "you");
+            && is(&["are", "will", "would"], word(1))
+            && word(2) == "you"
+            && is(&["", "|", "be", "sitting", "seated", "now", "right", "located"], word(3));
         if candidates.is_empty() && asks_where_you_are {
             if let Some(i) = self.facts.iter().position(|f| {
                 f.locates && f.answer_stems.windows(2).any(|p| p[0].first().is_some_and(|w| w == "to") && p[1].first().is_some_and(|w| w == "me"))
@@ -1768,7 +1877,10 @@ impl SimulatedPerson {
                 }
             }
         }
-        if candidates.is_empty() && !clause.own_focus {
+        // "How hot should the pan be?": a degree or a time of the thing, which the fact
+        // with that cue tells.
+        let degree = matches!(clause.intent, Intent::Degree | Intent::Duration);
+        if candidates.is_empty() && (!clause.own_focus || degree) {
             if let Some(i) = self.by_own_cue(clause) {
                 candidates.push((i, Place::Plain, 0, 0, 0));
             }
@@ -1843,6 +1955,11 @@ impl SimulatedPerson {
                 declined.clear();
             }
         }
+        for i in extras {
+            if !chosen.contains(&i) {
+                chosen.push(i);
+            }
+        }
         declined.retain(|d| !d.trim().is_empty());
         (chosen, declined)
     }
@@ -1864,6 +1981,11 @@ impl SimulatedPerson {
                     Matcher::Words(w, _) if w.len() == 1 && !is(GENERIC_CUES, &w[0][0]) => {
                         own.iter().any(|t| same_word(&t.stems, &w[0]))
                     }
+                    // "how hot": a phrase with a word of its own, outside the focus.
+                    Matcher::Words(w, _) if w.iter().any(|x| !is(GENERIC_CUES, &x[0]) && !is(AUX, &x[0])) => c
+                        .find(&clause.text, &clause.tokens)
+                        .iter()
+                        .any(|&(s, e)| (s..=e).all(|k| !matches!(clause.places[k], Place::Focus(..)))),
                     _ => false,
                 })
             })
