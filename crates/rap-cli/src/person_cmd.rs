@@ -6,7 +6,7 @@ use crate::Fail;
 use crate::model_args::ModelArgs;
 use clap::Args;
 use rap_core::Scenario;
-use rap_core::model_person::ModelPerson;
+use rap_core::model_person::{ModelPerson, PersonError};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
@@ -59,12 +59,13 @@ fn scenario(name: &str, near: &Path, dirs: &[PathBuf]) -> Result<Scenario, Fail>
 }
 
 /// `rap person`: prints how many questions got exactly the labelled facts, how many wrong
-/// facts were given and how many were left out; exit 0, 2 for bad input, 1 when the
-/// person model fails.
+/// facts were given and how many were left out (and, for a person model, how many of its
+/// replies could not be read); exit 0, 2 for bad input, 1 when the person model cannot be
+/// reached.
 pub async fn person(args: PersonArgs) -> Result<i32, Fail> {
     let model = args.model.person_model(args.person_model.as_deref(), &[]).await?;
     let mut rows = Vec::new();
-    let (mut exact, mut wrong, mut missed) = (0usize, 0usize, 0usize);
+    let (mut exact, mut wrong, mut missed, mut bad) = (0usize, 0usize, 0usize, 0usize);
     for file in &args.labelled {
         let text = std::fs::read_to_string(file)
             .map_err(|e| Fail(2, format!("{} cannot be read: {e}.", file.display())))?;
@@ -91,21 +92,21 @@ pub async fn person(args: PersonArgs) -> Result<i32, Fail> {
                     ),
                 ));
             }
+            let mut unreadable = None;
             let (answer, given) = match &model {
-                Some(m) => {
-                    let a = ModelPerson::new(m.clone(), s)
-                        .ask(std::slice::from_ref(&q.question))
-                        .await
-                        .map_err(|why| Fail(1, format!("{why}.")))?;
-                    let a = a
-                        .into_iter()
-                        .next()
-                        .unwrap_or(rap_core::model_person::ModelAnswer {
-                            text: None,
-                            facts: Vec::new(),
-                        });
-                    (a.text, a.facts)
-                }
+                Some(m) => match ModelPerson::new(m.clone(), s)
+                    .ask(std::slice::from_ref(&q.question))
+                    .await
+                {
+                    Ok(a) => a.into_iter().next().map_or((None, Vec::new()), |a| (a.text, a.facts)),
+                    // A reply the person cannot be read from is a question it did not
+                    // answer, counted; a model that cannot be reached ends the measurement.
+                    Err(PersonError::Reply(why)) => {
+                        unreadable = Some(why);
+                        (None, Vec::new())
+                    }
+                    Err(PersonError::Model(why)) => return Err(Fail(1, format!("{why}."))),
+                },
                 None => {
                     let p = s.person();
                     let given = p.facts_for(&q.question).iter().map(|f| f.to_string()).collect();
@@ -117,9 +118,11 @@ pub async fn person(args: PersonArgs) -> Result<i32, Fail> {
             wrong += w;
             missed += m;
             exact += usize::from(w == 0 && m == 0);
+            bad += usize::from(unreadable.is_some());
             rows.push(json!({
                 "scenario": q.scenario, "question": q.question, "expected": q.facts,
                 "given": given, "answer": answer, "exact": w == 0 && m == 0,
+                "unreadable": unreadable,
             }));
         }
     }
@@ -131,7 +134,7 @@ pub async fn person(args: PersonArgs) -> Result<i32, Fail> {
     if args.json {
         println!(
             "{}",
-            json!({"person": who, "questions": n, "exact": exact, "wrong_facts": wrong, "missed_facts": missed, "answers": rows})
+            json!({"person": who, "questions": n, "exact": exact, "wrong_facts": wrong, "missed_facts": missed, "unreadable_replies": bad, "answers": rows})
         );
     } else {
         for r in rows.iter().filter(|r| r["exact"] == false) {
@@ -143,8 +146,13 @@ pub async fn person(args: PersonArgs) -> Result<i32, Fail> {
                 list(&r["given"])
             );
         }
+        let unread = if bad > 0 {
+            format!(", {bad} replies it could not be read from")
+        } else {
+            String::new()
+        };
         println!(
-            "{who}: {exact} of {n} exact ({:.1} %), {wrong} wrong facts given, {missed} facts left out.",
+            "{who}: {exact} of {n} exact ({:.1} %), {wrong} wrong facts given, {missed} facts left out{unread}.",
             if n == 0 {
                 0.0
             } else {

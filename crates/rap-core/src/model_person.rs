@@ -42,18 +42,22 @@ pub fn person_prompt(command: &str, facts: &[Fact]) -> String {
     p
 }
 
-/// The JSON Schema of the reply, for backends that hold the model to one.
-fn reply_schema() -> Value {
+/// The longest answer the person may give, in characters.
+const MAX_ANSWER: usize = 600;
+
+/// The JSON Schema of the reply to `n` questions, for backends that hold the model to
+/// one: exactly one answer a question, so that a small model cannot run on.
+fn reply_schema(n: usize) -> Value {
     json!({
         "type": "object",
         "required": ["answers"],
         "additionalProperties": false,
-        "properties": {"answers": {"type": "array", "items": {
+        "properties": {"answers": {"type": "array", "minItems": n, "maxItems": n, "items": {
             "type": "object",
             "required": ["answer", "facts"],
             "additionalProperties": false,
             "properties": {
-                "answer": {"type": ["string", "null"], "maxLength": 2000},
+                "answer": {"type": ["string", "null"], "maxLength": MAX_ANSWER},
                 "facts": {"type": "array", "items": {"type": "string"}, "maxItems": 20}
             }
         }}}
@@ -73,11 +77,13 @@ pub fn person_request(command: &str, facts: &[Fact], questions: &[String], json_
             ChatMessage::new(Role::User, format!("The robot asks:\n{listed}")),
         ],
         temperature: 0.0,
-        max_tokens: None,
+        // Room for every answer at its longest (about four characters a token) and its
+        // fact ids; a reply cut off at this bound is refused, not read.
+        max_tokens: Some(u32::try_from(64 + questions.len() * (MAX_ANSWER / 4 + 64)).unwrap_or(u32::MAX)),
         format: if json_schema {
             ReplyFormat::JsonSchema {
                 name: "person_answers".into(),
-                schema: reply_schema(),
+                schema: reply_schema(questions.len()),
             }
         } else {
             ReplyFormat::JsonObject
@@ -132,6 +138,17 @@ pub fn parse_person_reply(text: &str, facts: &[Fact], n: usize) -> Result<Vec<Mo
         .collect())
 }
 
+/// Why the person model gave no answers.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PersonError {
+    /// The model could not be reached or refused the request.
+    #[error("{0}")]
+    Model(String),
+    /// It replied, but not with one readable answer a question (or was cut off).
+    #[error("{0}")]
+    Reply(String),
+}
+
 /// MASTER played by a model, from a scenario's command and facts.
 pub struct ModelPerson {
     model: Arc<dyn Model>,
@@ -158,7 +175,7 @@ impl ModelPerson {
     }
 
     /// Asks the person model these questions.
-    pub async fn ask(&self, questions: &[String]) -> Result<Vec<ModelAnswer>, String> {
+    pub async fn ask(&self, questions: &[String]) -> Result<Vec<ModelAnswer>, PersonError> {
         if questions.is_empty() {
             return Ok(Vec::new());
         }
@@ -172,8 +189,13 @@ impl ModelPerson {
             .model
             .chat(&request)
             .await
-            .map_err(|e| format!("the person model failed: {}", e.message))?;
-        parse_person_reply(&reply.text, &self.facts, questions.len())
+            .map_err(|e| PersonError::Model(format!("the person model failed: {}", e.message)))?;
+        if reply.finish_reason.as_deref() == Some("length") {
+            return Err(PersonError::Reply(
+                "the person model's reply was cut off at its length limit".into(),
+            ));
+        }
+        parse_person_reply(&reply.text, &self.facts, questions.len()).map_err(PersonError::Reply)
     }
 }
 
@@ -185,7 +207,7 @@ impl Person for ModelPerson {
                 Ok(answers) => answers.into_iter().map(|a| a.text).collect(),
                 Err(why) => {
                     if let Ok(mut f) = self.failure.lock() {
-                        f.get_or_insert(why);
+                        f.get_or_insert(why.to_string());
                     }
                     vec![None; questions.len()]
                 }

@@ -181,6 +181,10 @@ fn stems(w: &str) -> Vec<String> {
     if let Some(s) = w.strip_suffix('d').filter(|s| s.ends_with('e')) {
         add(s.into());
     }
+    // "refill", "reheat": the act again.
+    if let Some(s) = w.strip_prefix("re").filter(|s| is(VERBS, s) || is(PLACING, s)) {
+        add(s.into());
+    }
     out
 }
 
@@ -459,6 +463,8 @@ struct Known {
     locates: bool,
     /// Word forms of the answer.
     answer_stems: Vec<Vec<String>>,
+    /// Word forms of the answer's first content word: its act in "Yes, peel them first".
+    act: Option<Vec<String>>,
     /// Word forms the fact's answer and `about` entries use.
     words: Vec<Vec<String>>,
     /// Word forms of its plain cues ("high", "medium", "low").
@@ -754,7 +760,9 @@ fn raw_clauses(question: &str) -> Vec<RawClause> {
                     let p = std::mem::take(&mut inner);
                     match parenthesis_kind(&p) {
                         Paren::Question => {
-                            let antecedent = Some(last_phrase(&main)).filter(|a| !a.is_empty());
+                            // "(if so, where is it)" follows up the clause, not its last word.
+                            let follow_up = p.trim_start().starts_with("if so");
+                            let antecedent = Some(last_phrase(&main)).filter(|a| !a.is_empty() && !follow_up);
                             let mut first = true;
                             for s in p.split(['?', ';']) {
                                 for part in split_sentence(s) {
@@ -1000,14 +1008,21 @@ fn intent_of(words: &[String], colon: usize) -> Intent {
     match w(0) {
         "where" => {
             let placing = (1..colon).any(|i| is(PLACING, w(i)) && !is(DETS, w(i - 1)));
-            if placing {
+            // "Where should I dry the clothes?": where to do an act, not where a thing is.
+            let acting = is(AUX, w(1))
+                && is(&["i", "we"], w(2))
+                && !w(3).is_empty()
+                && !is(&["find", "get", "look", "search", "see", "buy", "keep", "store", "be", "have", "start", "begin"], w(3))
+                && !is(AUX, w(3))
+                && !is(DETS, w(3));
+            if placing || acting {
                 Intent::Destination
             } else {
                 Intent::Location
             }
         }
         "how" => match w(1) {
-            "many" | "much" if w(2) == "time" => Intent::Duration,
+            "many" | "much" if is(&["time", "minutes", "seconds", "hours"], w(2)) => Intent::Duration,
             "many" | "much" => Intent::Amount,
             "long" => Intent::Duration,
             x if !x.is_empty() && !is(AUX, x) && !is(SUBJECTS, x) && x != "to" => Intent::Degree,
@@ -1095,7 +1110,13 @@ fn focus_of(tokens: &[Token], words: &[String], n: usize) -> Option<Vec<(usize, 
             // "Where can the robot find the eggs?": a noun followed by a verb and its
             // object is the subject; the object is what is asked about.
             let v = e + 1;
-            let verb = v < n && !tokens[v].punct && !is(PREPS, w(v)) && !is(AUX, w(v)) && !is(MARKERS, w(v));
+            // "the clothes that need washing": a relative clause, not a verb.
+            let verb = v < n
+                && !tokens[v].punct
+                && !is(PREPS, w(v))
+                && !is(AUX, w(v))
+                && !is(MARKERS, w(v))
+                && !is(&["that", "which", "who"], w(v));
             let object = if verb && !is(&["be", "been"], w(v)) {
                 noun_phrases(tokens, v + 1)
             } else {
@@ -1141,7 +1162,11 @@ impl Clause {
         let instrument = found.is_none();
         let elliptical = found.as_ref().is_some_and(Vec::is_empty) && n <= 3 && !(0..n).any(|i| is(SUBJECTS, w(i)));
         let focus = found.unwrap_or_default();
-        let pronoun = focus.iter().all(|&(s, e)| s == e && is(PRONOUNS, w(s)));
+        // "(for) how many minutes": a measure of time names no thing; the clause is about
+        // what the clause before it was.
+        let pronoun = focus
+            .iter()
+            .all(|&(s, e)| s == e && (is(PRONOUNS, w(s)) || is(&["minutes", "seconds", "hours", "minute"], w(s))));
         // "Do you want it with milk?": after a pronoun the phrase is what is asked.
         let bare_pronoun = !focus.is_empty() && pronoun;
         let mut places = vec![Place::Plain; tokens.len()];
@@ -1518,11 +1543,21 @@ impl SimulatedPerson {
                 for a in &f.about {
                     words.extend(words_of(a));
                 }
-                let pronoun_object = answer_words
-                    .iter()
-                    .position(|w| is(PLACING, w) || *w == "use" || is(VERBS, w))
+                // "Bring it to me", "Yes, peel them first", "No need to sort them": the
+                // answer's first act, and whether it is on a pronoun.
+                let first = answer_words.iter().position(|w| {
+                    w.chars().any(char::is_alphanumeric)
+                        && !function_word(w)
+                        && !is(DETS, w)
+                        && !is(&["yes", "no", "need", "please"], w)
+                });
+                let pronoun_object = first
                     .and_then(|i| answer_words.get(i + 1))
-                    .is_some_and(|o| is(&["it", "them", "they"], o));
+                    .is_some_and(|o| is(&["it", "them"], o));
+                // An act has an object after it ("peel them", "put the ...").
+                let act = first
+                    .filter(|&i| answer_words.get(i + 1).is_some_and(|o| is(&["it", "them"], o) || is(DETS, o)))
+                    .map(|i| answer_stems[i].clone());
                 let amount = has_amount(&answer_words);
                 Known {
                     id: f.id.clone(),
@@ -1534,6 +1569,7 @@ impl SimulatedPerson {
                     duration: has_duration(&answer_words),
                     locates: answer_words.windows(2).any(|p| is(&["from", "in", "on", "at", "under", "above", "below", "inside", "behind", "beside", "next"], p[0]) && (is(DETS, p[1]) || p[1] == "to")),
                     answer: f.answer.clone(),
+                    act,
                     answer_stems,
                     words,
                     cue_words: f.cues.iter().filter(|c| plain(c)).flat_map(|c| words_of(c)).collect(),
@@ -1573,7 +1609,9 @@ impl SimulatedPerson {
             // "Should I throw the tea bag into the bin, and where is it?": after where a
             // thing goes, "where is it" asks about that place.
             let mut clause = Clause::analyse(r, &topic);
-            if let Some(d) = place.take() {
+            // Only "it": "where are they" after "put glasses on the table" is the glasses.
+            let singular = r.text.split(|c: char| !c.is_alphanumeric()).any(|w| w == "it");
+            if let Some(d) = place.take().filter(|_| singular) {
                 let there = Clause::analyse(r, &Some(d));
                 if !clause.own_focus && there.intent == Intent::Location {
                     clause = there;
@@ -1665,7 +1703,14 @@ impl SimulatedPerson {
                         && matches!(clause.places[s], Place::Focus(_, false))
                         && clause.tokens[s].word.ends_with("ing")
                         && !a.is_exact(&clause.tokens[s].word);
-                    if modifier {
+                    // "throw the peel" is not "Yes, peel them first": the answer's act
+                    // named as a thing.
+                    let act_as_thing = s == e
+                        && f.form == AnswerForm::YesNo
+                        && s > 0
+                        && is(DETS, &clause.tokens[s - 1].word)
+                        && f.act.as_ref().is_some_and(|v| same_word(v, &clause.tokens[s].stems));
+                    if modifier || act_as_thing {
                         continue;
                     }
                     let place = (s..=e)
@@ -1816,20 +1861,24 @@ impl SimulatedPerson {
                         && !t.stems.iter().any(|s| is(VERBS, s) || is(PLAIN_ACTS, s))
                 })
                 .collect();
+            // Distinct shared words; none unless there are two and one is beyond `about`.
             let overlap = |f: &Known| {
-                let mut shared: Vec<&str> = own
+                let mut shared: Vec<(&str, bool)> = own
                     .iter()
                     .filter(|t| f.answer_stems.iter().any(|a| same_word(a, &t.stems)))
-                    .filter(|t| !f.about.iter().any(|a| !a.find(&t.word, &tokenize(&t.word)).is_empty()))
-                    .map(|t| t.stems.last().map_or(t.word.as_str(), String::as_str))
+                    .map(|t| {
+                        let about = f.about.iter().any(|a| !a.find(&t.word, &tokenize(&t.word)).is_empty());
+                        (t.stems.last().map_or(t.word.as_str(), String::as_str), about)
+                    })
                     .collect();
                 shared.sort_unstable();
-                shared.dedup();
-                shared.len()
+                shared.dedup_by(|a, b| a.0 == b.0);
+                let beyond = shared.iter().any(|(_, about)| !about);
+                if shared.len() >= 2 && beyond { shared.len() } else { 0 }
             };
             let counts: Vec<usize> = self.facts.iter().map(overlap).collect();
             let top = counts.iter().copied().max().unwrap_or(0);
-            if top >= 2 && counts.iter().filter(|&&c| c == top).count() == 1 {
+            if top >= 1 && counts.iter().filter(|&&c| c == top).count() == 1 {
                 let i = counts.iter().position(|&c| c == top).unwrap_or_default();
                 let acts = act.is_none_or(|v| self.facts[i].answer_stems.iter().any(|a| same_word(a, v)));
                 if acts {
@@ -1843,18 +1892,26 @@ impl SimulatedPerson {
         let asks_where_you_are = clause.intent == Intent::Location
             && is(&["are", "will", "would"], word(1))
             && word(2) == "you"
-            && is(&["", "|", "be", "sitting", "seated", "now", "right", "located"], word(3));
-        if candidates.is_empty() && asks_where_you_are {
-            if let Some(i) = self.facts.iter().position(|f| {
+            && (is(&["", "be", "sitting", "seated", "now", "right", "located"], word(3))
+                || (!clause.own_focus && matches!(clause.places.get(3), Some(Place::Focus(..)))));
+        if asks_where_you_are {
+            let to_me = self.facts.iter().position(|f| {
                 f.locates && f.answer_stems.windows(2).any(|p| p[0].first().is_some_and(|w| w == "to") && p[1].first().is_some_and(|w| w == "me"))
-            }) {
-                candidates.push((i, Place::Plain, 0, 0, 0));
-            }
+            });
+            return (to_me.into_iter().collect(), Vec::new());
         }
         // "..., and if so how much?": a clause of a question word alone asks about what
         // the clause before it was answered with, when that fits.
         if clause.elliptical && !before.is_empty() {
-            let fitting: Vec<usize> = before.iter().copied().filter(|&i| fits(clause.intent, &self.facts[i])).collect();
+            // A bare "where?" after "Shall I bring it to you" asks where it goes.
+            let fitting: Vec<usize> = before
+                .iter()
+                .copied()
+                .filter(|&i| {
+                    fits(clause.intent, &self.facts[i])
+                        || (clause.intent == Intent::Location && fits(Intent::Destination, &self.facts[i]))
+                })
+                .collect();
             if !fitting.is_empty() && !self.by_own_cue(clause).is_some_and(|i| !before.contains(&i)) {
                 return (fitting, Vec::new());
             }
@@ -1876,6 +1933,33 @@ impl SimulatedPerson {
                     candidates.push((i, Place::Plain, 0, 0, 0));
                 }
             }
+            // "Would you like anything on the toast?": the one fact that most of the
+            // clause's cues ask for, two at least, when the clause names nothing but the
+            // task's things ("anything with the eggs, such as toast" is not seasoning).
+            let names_other = clause.tokens.iter().zip(&clause.places).any(|(t, p)| {
+                !t.punct
+                    && !matches!(p, Place::Focus(..))
+                    && !function_word(&t.word)
+                    && !is(DETS, &t.word)
+                    && !is(VERBS, &t.word)
+                    && !is(GENERIC_VERBS, &t.word)
+                    && !is(&["would", "else", "such", "example"], &t.word)
+                    && !self.command_words.iter().any(|c| same_word(c, &t.stems))
+            });
+            if candidates.is_empty() && !names_other {
+                let counts: Vec<usize> = self
+                    .facts
+                    .iter()
+                    .map(|f| f.cues.iter().filter(|c| !c.find(&cue_text, &cue_tokens).is_empty()).count())
+                    .collect();
+                let top = counts.iter().copied().max().unwrap_or(0);
+                if top >= 2 && counts.iter().filter(|&&c| c == top).count() == 1 {
+                    let i = counts.iter().position(|&c| c == top).unwrap_or_default();
+                    if fits(clause.intent, &self.facts[i]) {
+                        candidates.push((i, Place::Plain, 0, 0, 0));
+                    }
+                }
+            }
         }
         // "How hot should the pan be?": a degree or a time of the thing, which the fact
         // with that cue tells.
@@ -1895,7 +1979,12 @@ impl SimulatedPerson {
                     let head = focus_hits[i].contains(&(k, true));
                     // A word before the head of an item another fact names by its head
                     // ("a cleaning spray") does not make the item this fact's.
-                    let before_head = focus_hits[i].contains(&(k, false)) && !head_named[k].iter().any(|&j| j != i);
+                    // ... unless its answer names the head too ("fill the water bowl").
+                    let head_in_answer = clause.tokens.iter().zip(&clause.places).any(|(t, p)| {
+                        *p == Place::Focus(k, true) && self.facts[i].answer_stems.iter().any(|a| same_word(a, &t.stems))
+                    });
+                    let before_head = focus_hits[i].contains(&(k, false))
+                        && (head_in_answer || !head_named[k].iter().any(|&j| j != i));
                     (head || before_head).then_some((head, a, c, std::cmp::Reverse(i), i))
                 })
                 .max();
@@ -1903,6 +1992,27 @@ impl SimulatedPerson {
                 Some((.., i)) => {
                     if !chosen.contains(&i) {
                         chosen.push(i);
+                    }
+                    // "a dark roast capsule": the fact its modifier names asks too, when that
+                    // fact's answer names the thing ("A dark roast capsule.").
+                    for &(j, ..) in &candidates {
+                        // The answer says the item as the question does: modifier, then head.
+                        let said = |f: &Known| {
+                            let item: Vec<&Token> = clause
+                                .tokens
+                                .iter()
+                                .zip(&clause.places)
+                                .filter(|(_, p)| matches!(p, Place::Focus(x, _) if *x == k))
+                                .map(|(t, _)| t)
+                                .collect();
+                            item.windows(2).any(|m| {
+                                f.answer_stems.windows(2).any(|a| same_word(&a[0], &m[0].stems) && same_word(&a[1], &m[1].stems))
+                            })
+                        };
+                        let modifier_named = j != i && focus_hits[j].contains(&(k, false)) && said(&self.facts[j]);
+                        if modifier_named && !chosen.contains(&j) {
+                            chosen.push(j);
+                        }
                     }
                 }
                 None => declined.push(clause.items[k].clone()),

@@ -3688,6 +3688,40 @@ fn a_person_played_by_a_model_knows_only_the_facts_and_answers_each_question() {
             .contains("3 answers to 2")
     );
     assert!(parse_person_reply("I think so.", &egg.facts, 1).is_err());
+    // The request holds a grammar-bound model to one answer a question and bounds the
+    // reply, so that a small model cannot run on.
+    let two = ["Where are the eggs?".to_string(), "How long?".to_string()];
+    let req = rap_core::model_person::person_request(&egg.command, &egg.facts, &two, true);
+    let ReplyFormat::JsonSchema { schema, .. } = &req.format else {
+        panic!("{:?}", req.format)
+    };
+    assert_eq!(schema["properties"]["answers"]["minItems"], 2);
+    assert_eq!(schema["properties"]["answers"]["maxItems"], 2);
+    assert!(req.max_tokens.is_some_and(|m| m > 64), "{:?}", req.max_tokens);
+    // A reply cut off at that bound is refused as a reply, not read.
+    struct CutOff;
+    impl Model for CutOff {
+        fn describe(&self) -> String {
+            "cut off".into()
+        }
+        fn supports_json_schema(&self) -> bool {
+            false
+        }
+        fn chat_streaming<'a>(
+            &'a self,
+            _: &'a ChatRequest,
+            _: TextSink<'a>,
+        ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+            let mut r = reply(r#"{"answers": [{"answer": "In the fridge.", "facts": ["egg-location"]}]}"#);
+            r.finish_reason = Some("length".into());
+            Box::pin(async move { Ok(r) })
+        }
+    }
+    let cut = ModelPerson::new(std::sync::Arc::new(CutOff), &egg);
+    match block_on(cut.ask(&two[..1])) {
+        Err(rap_core::model_person::PersonError::Reply(why)) => assert!(why.contains("cut off"), "{why}"),
+        other => panic!("{other:?}"),
+    }
 
     // In a session: the planner asks, the person model answers from its facts.
     let person_model = std::sync::Arc::new(ScriptedModel::new(&[
