@@ -302,7 +302,14 @@ impl Matcher {
                     let mut at = start;
                     let mut ok = true;
                     for w in &words[1..] {
-                        let limit = if *gaps { 3 } else { 1 };
+                        // "put the cloth and the spray back": a particle may come after a
+                        // whole list.
+                        let particle = words.last().is_some_and(|l| is(PARTICLES, &l[0]));
+                        let limit = match (*gaps, particle) {
+                            (false, _) => 1,
+                            (true, true) => 6,
+                            (true, false) => 3,
+                        };
                         match (1..=limit)
                             .map(|d| at + d)
                             .take_while(|&j| j < tokens.len() && !tokens[j].punct)
@@ -1007,7 +1014,9 @@ fn intent_of(words: &[String], colon: usize) -> Intent {
     let w = |i: usize| at(words, i);
     match w(0) {
         "where" => {
-            let placing = (1..colon).any(|i| is(PLACING, w(i)) && !is(DETS, w(i - 1)));
+            // "Where would you like the carrots?": where they go.
+            let wanted = is(&["would", "do"], w(1)) && w(2) == "you" && is(&["like", "want", "prefer"], w(3));
+            let placing = wanted || (1..colon).any(|i| is(PLACING, w(i)) && !is(DETS, w(i - 1)));
             // "Where should I dry the clothes?": where to do an act, not where a thing is.
             let acting = is(AUX, w(1))
                 && is(&["i", "we"], w(2))
@@ -1372,8 +1381,15 @@ impl Clause {
                 && (where_or_with(next)
                     || (thing && (i.saturating_sub(3)..i).any(|j| where_or_with(words[j]))))
         });
+        // "lengthwise or crosswise": alternatives of how.
+        let how = words.windows(3).any(|p| {
+            p[1] == "or" && [p[0], p[2]].iter().all(|w| w.ends_with("wise") || (w.ends_with("ly") && w.len() > 4))
+        });
         if yes_no && !placing && offered {
             add("which what");
+        }
+        if yes_no && how {
+            add("how what");
         }
         // "Should I use the plates from the cupboard left of the sink?" asks whether that
         // is where they are.
@@ -1381,7 +1397,7 @@ impl Clause {
             add("where location find kept stored");
         }
         // Asking whether a thing is there asks where it is and which to use.
-        if ["is there", "are there", "do you have", "do we have", "have you got"].iter().any(|w| has(w)) {
+        if yes_no && ["is there", "are there", "do you have", "do we have", "have you got"].iter().any(|w| has(w)) {
             add("where location find which have any");
         }
         if self.intent == Intent::Location {
@@ -1469,7 +1485,10 @@ const GENERIC_CUES: &[&str] = &[
 /// use the kettle?" asks which kettle).
 const PLAIN_ACTS: &[&str] = &["use", "add", "include", "serve", "prepare", "give"];
 /// Cues that only mark a question as asking what to do ("should", "want").
-const ASKING_CUES: &[&str] = &["should", "want", "like", "need", "prefer", "any", "also", "do", "can", "add", "use"];
+const ASKING_CUES: &[&str] = &[
+    "should", "want", "like", "need", "prefer", "any", "also", "do", "can", "add", "use", "after", "before", "when",
+    "first",
+];
 
 /// Number words that count things ("two carrots"); "one" is left out, it is mostly a
 /// pronoun ("one of the cupboards").
@@ -1729,11 +1748,16 @@ impl SimulatedPerson {
                     if place == Place::Passing && !a.is_phrase_word() && !a.is_any() && !cued {
                         continue;
                     }
-                    if let Place::Focus(k, head) = place {
-                        if head && !head_named[k].contains(&i) {
-                            head_named[k].push(i);
+                    // Every item the match spans ("put the cloth and the spray back").
+                    for p in &clause.places[s..=e] {
+                        if let Place::Focus(k, head) = *p {
+                            if head && !head_named[k].contains(&i) {
+                                head_named[k].push(i);
+                            }
+                            if !focus_hits[i].contains(&(k, head)) {
+                                focus_hits[i].push((k, head));
+                            }
                         }
-                        focus_hits[i].push((k, head));
                     }
                     hit = true;
                     let place = if place == Place::Passing {
@@ -1771,10 +1795,21 @@ impl SimulatedPerson {
             // A fact named only by the verb or a time word ("put", "after") must be about
             // the clause's own focus: "Should I put butter in the pan?" is not about
             // serving the eggs on a plate.
+            // The degree asked ("how *strong*") or a cue of its own that the verb is
+            // ("how should I *arrange* ...") says the fact is asked whatever the focus.
+            let degree_word = clause.intent == Intent::Degree
+                && f.about.iter().any(|a| a.find(&clause.text, &clause.tokens).iter().any(|&(s, _)| s == 1));
+            let verb_cue = clause.verb.as_ref().is_some_and(|v| {
+                !is(GENERIC_CUES, &v[0])
+                    && f.cues.iter().any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)))
+                    && f.uses(v)
+            });
             if !matches!(place, Place::Focus(..) | Place::Options)
                 && clause.own_focus
                 && !clause.heads.is_empty()
                 && !mentioned
+                && !degree_word
+                && !verb_cue
             {
                 let agrees = clause.heads.iter().any(|h| {
                     let things = if f.form == AnswerForm::Placing {
@@ -1795,7 +1830,9 @@ impl SimulatedPerson {
                     .iter()
                     .all(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && is(ASKING_CUES, &w[0][0])));
                 let knows = f.uses(v) || f.cues.iter().any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)));
-                if only_asking && !knows {
+                // "No napkins needed." answers any act on napkins.
+                let negates = f.answer_stems.first().is_some_and(|w| is(&["no", "nothing", "none"], &w[0]));
+                if only_asking && !knows && !negates {
                     continue;
                 }
             }
@@ -1842,7 +1879,8 @@ impl SimulatedPerson {
         // fact's answer says: two words of it or more (not verbs, not -ing words) beyond
         // what the fact is about, the most of any fact; unless it asks where to put a
         // thing or about an act the answer does not name.
-        let placing = clause.verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)));
+        let placing = clause.verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)))
+            && !clause.tokens.iter().any(|t| t.word == "from");
         if candidates.is_empty() && yes_no && !placing {
             let own: Vec<&Token> = clause
                 .tokens
@@ -1884,6 +1922,23 @@ impl SimulatedPerson {
                 if acts {
                     candidates.push((i, Place::Plain, 0, 0, 0));
                 }
+            }
+        }
+        // "What heat should I use?": the one fact about the heat whose answer names it
+        // ("Medium heat."), when no cue says more.
+        let which = clause.tokens.first().is_some_and(|t| is(&["what", "which"], &t.word));
+        if candidates.is_empty() && which && clause.own_focus && clause.intent == Intent::Other {
+            let naming: Vec<usize> = (0..self.facts.len())
+                .filter(|&i| {
+                    let f = &self.facts[i];
+                    focus_hits[i].iter().any(|&(_, head)| head)
+                        && matches!(f.form, AnswerForm::Other | AnswerForm::Use)
+                        && !f.only_amount
+                        && clause.heads.iter().any(|h| f.answer_stems.iter().any(|a| same_word(a, h)))
+                })
+                .collect();
+            if let [i] = naming[..] {
+                candidates.push((i, Place::Plain, 0, 0, 0));
             }
         }
         // "Where are you sitting?": where MASTER is, which only an answer that brings
@@ -2009,7 +2064,15 @@ impl SimulatedPerson {
                                 f.answer_stems.windows(2).any(|a| same_word(&a[0], &m[0].stems) && same_word(&a[1], &m[1].stems))
                             })
                         };
-                        let modifier_named = j != i && focus_hits[j].contains(&(k, false)) && said(&self.facts[j]);
+                        // Or the modifier is a cue of a fact about the head ("the *green* tea").
+                        let cue_modifier = focus_hits[j].contains(&(k, true))
+                            && clause.tokens.iter().zip(&clause.places).any(|(t, p)| {
+                                *p == Place::Focus(k, false)
+                                    && !is(GENERIC_CUES, &t.word)
+                                    && self.facts[j].cue_words.iter().any(|c| same_word(c, &t.stems))
+                            });
+                        let modifier_named = j != i
+                            && ((focus_hits[j].contains(&(k, false)) && said(&self.facts[j])) || cue_modifier);
                         if modifier_named && !chosen.contains(&j) {
                             chosen.push(j);
                         }
@@ -2035,7 +2098,11 @@ impl SimulatedPerson {
         }
         // A clause that asks where something goes, answered by no fact's words: the fact
         // that says where the thing goes, if its answer names the thing.
-        if chosen.is_empty() && clause.intent == Intent::Destination {
+        // "Should I leave the coffee on the counter?": where it goes, asked as yes or no.
+        let placed_yes_no = yes_no
+            && clause.verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)))
+            && clause.tokens.iter().any(|t| is(&["in", "on", "into", "onto", "at"], &t.word));
+        if chosen.is_empty() && (clause.intent == Intent::Destination || placed_yes_no) {
             // Not an -ing word before the head: "the cutting board" is not named by "the
             // cut carrots".
             let words: Vec<Vec<String>> = clause
@@ -2063,6 +2130,17 @@ impl SimulatedPerson {
             }) {
                 chosen.push(i);
                 declined.clear();
+            } else {
+                // "Should I leave the coffee on the counter?": where the command's thing
+                // goes is what the one answer that brings or puts "it" says.
+                let ours = clause.heads.iter().any(|h| self.command_words.iter().any(|c| same_word(c, h)));
+                let bringing: Vec<usize> = (0..self.facts.len())
+                    .filter(|&i| self.facts[i].form == AnswerForm::Placing && self.facts[i].pronoun_object)
+                    .collect();
+                if let ([i], true) = (&bringing[..], ours) {
+                    chosen.push(*i);
+                    declined.clear();
+                }
             }
         }
         for i in extras {
