@@ -60,6 +60,8 @@ const PREPS: &[&str] = &[
     "beside", "between", "by", "near", "inside", "next", "without", "over", "through", "off", "across",
     "around", "out", "to", "instead",
 ];
+/// Nouns of where a thing is ("which room", "what cupboard").
+const PLACE_NOUNS: &[&str] = &["room", "cupboard", "drawer", "shelf", "cabinet", "place", "part", "fridge"];
 /// Prepositions that say where a thing is.
 const LOCATING: &[&str] = &[
     "in", "on", "inside", "under", "above", "below", "behind", "beside", "near", "next", "at", "underneath",
@@ -552,6 +554,10 @@ fn normalise(question: &str) -> String {
         (" & ", " and "),
         ("*", " "),
         ("for how long", "how long"),
+        // Ways of saying how things are arranged.
+        ("laid out", "arranged"),
+        ("be placed", "be arranged"),
+        ("lay out the places", "arrange the places"),
     ] {
         q = q.replace(from, to);
     }
@@ -1038,6 +1044,8 @@ fn intent_of(words: &[String], colon: usize) -> Intent {
             _ => Intent::Other,
         },
         "when" => Intent::Duration,
+        // "Which room are the eggs in?": where they are.
+        "what" | "which" if is(PLACE_NOUNS, w(1)) && is(AUX, w(2)) => Intent::Location,
         // "What should I do with the peels?": where they go.
         "what" if (1..colon).any(|i| w(i) == "do" && w(i + 1) == "with") => Intent::Destination,
         // "Are the eggs in the fridge?": where they are, asked as yes or no.
@@ -1075,6 +1083,8 @@ fn focus_of(tokens: &[Token], words: &[String], n: usize) -> Option<Vec<(usize, 
     let w = |i: usize| at(words, i);
     let tokens = &tokens[..n];
     let after_wh = match (w(0), w(1)) {
+        // "Which room are the eggs in?": the eggs.
+        ("what" | "which", x) if is(PLACE_NOUNS, x) && is(AUX, w(2)) => Some(3),
         ("how", "many" | "much") => Some(2),
         ("what" | "which", "kind" | "type" | "sort") if w(2) == "of" => Some(3),
         // "what kind: chicken or duck?": the kind of what the clause before was about.
@@ -1314,6 +1324,13 @@ impl Clause {
         } else {
             self.text.clone()
         };
+        // "Should I store the carrots in the fridge?" is the robot's act, not where they
+        // are kept.
+        let acting = self.tokens.first().is_some_and(|f| is(AUX, &f.word))
+            && self.verb.as_ref().is_some_and(|v| is(&["store", "keep"], &v[0]));
+        if acting {
+            t = t.replacen(" store ", " put ", 1).replacen(" keep ", " put ", 1);
+        }
         let asked = format!(" {t} ");
         let has = |p: &str| asked.contains(&format!(" {p} "));
         let mut add = |words: &str| {
@@ -1395,6 +1412,11 @@ impl Clause {
         // is where they are.
         if yes_no && self.verb.as_ref().is_some_and(|v| v[0] == "use") && has("from the") {
             add("where location find kept stored");
+        }
+        // "Is it the dining table?": which one it is.
+        let named = words.len() <= 6 && words.get(2).is_some_and(|w| is(&["the", "a", "your", "this"], w));
+        if named && (words.starts_with(&["is", "it"]) || words.starts_with(&["is", "that"])) {
+            add("which");
         }
         // Asking whether a thing is there asks where it is and which to use.
         if yes_no && ["is there", "are there", "do you have", "do we have", "have you got"].iter().any(|w| has(w)) {
@@ -1812,12 +1834,22 @@ impl SimulatedPerson {
                 && !verb_cue
             {
                 let agrees = clause.heads.iter().any(|h| {
-                    let things = if f.form == AnswerForm::Placing {
+                    // Where to bring "it" is about any of the task's things when the
+                    // command's thing is in the clause outside its focus ("put the mug
+                    // when the coffee is ready"), else about the command's thing only
+                    // (not "the used tea bag").
+                    let served = clause.tokens.iter().zip(&clause.places).any(|(t, p)| {
+                        !matches!(p, Place::Focus(..)) && self.command_words.iter().any(|c| same_word(c, &t.stems))
+                    });
+                    let things = if f.form == AnswerForm::Placing && served {
                         &self.task_words
                     } else {
                         &self.command_words
                     };
-                    f.uses(h) || (f.pronoun_object && things.iter().any(|t| same_word(t, h)))
+                    // "What setting ...": the focus is the fact's own aspect, a cue of it.
+                    f.uses(h)
+                        || f.cue_words.iter().any(|c| same_word(c, h))
+                        || (f.pronoun_object && things.iter().any(|t| same_word(t, h)))
                 });
                 if !agrees {
                     continue;
@@ -1918,23 +1950,40 @@ impl SimulatedPerson {
             let top = counts.iter().copied().max().unwrap_or(0);
             if top >= 1 && counts.iter().filter(|&&c| c == top).count() == 1 {
                 let i = counts.iter().position(|&c| c == top).unwrap_or_default();
-                let acts = act.is_none_or(|v| self.facts[i].answer_stems.iter().any(|a| same_word(a, v)));
+                let acts = act.is_none_or(|v| self.facts[i].uses(v));
                 if acts {
                     candidates.push((i, Place::Plain, 0, 0, 0));
                 }
             }
         }
+        // "Should I use a paring knife?": which knife to use, which the fact whose answer
+        // says what to use about it tells.
+        let using = yes_no && clause.verb.as_ref().is_some_and(|v| v[0] == "use");
+        if candidates.is_empty() && using {
+            let to_use: Vec<usize> = (0..self.facts.len())
+                .filter(|&i| self.facts[i].form == AnswerForm::Use && focus_hits[i].iter().any(|&(_, head)| head))
+                .collect();
+            if let [i] = to_use[..] {
+                candidates.push((i, Place::Plain, 0, 0, 0));
+            }
+        }
         // "What heat should I use?": the one fact about the heat whose answer names it
         // ("Medium heat."), when no cue says more.
         let which = clause.tokens.first().is_some_and(|t| is(&["what", "which"], &t.word));
-        if candidates.is_empty() && which && clause.own_focus && clause.intent == Intent::Other {
+        if candidates.is_empty() && which && clause.intent == Intent::Other {
             let naming: Vec<usize> = (0..self.facts.len())
                 .filter(|&i| {
                     let f = &self.facts[i];
                     focus_hits[i].iter().any(|&(_, head)| head)
                         && matches!(f.form, AnswerForm::Other | AnswerForm::Use)
                         && !f.only_amount
-                        && clause.heads.iter().any(|h| f.answer_stems.iter().any(|a| same_word(a, h)))
+                        // Named as a thing, not as a modifier ("capsule machine").
+                        && things.iter().any(|h| {
+                            (0..f.answer_stems.len()).any(|j| {
+                                same_word(&f.answer_stems[j], h)
+                                    && f.answer_stems.get(j + 1).is_none_or(|n| n.is_empty() || function_word(&n[0]))
+                            })
+                        })
                 })
                 .collect();
             if let [i] = naming[..] {
@@ -1973,9 +2022,18 @@ impl SimulatedPerson {
         }
         // "Should I add anything?": nothing named, so the fact whose cue is the very verb
         // asked with ("add"), when only one fact has it.
+        // "How do you take your coffee?" names only the command's thing: the same.
+        let only_ours = clause.own_focus
+            && !clause.heads.is_empty()
+            && clause.heads.iter().all(|h| {
+                self.topic
+                    .iter()
+                    .flatten()
+                    .any(|t| tokenize(t).last().is_some_and(|l| same_word(&l.stems, h)))
+            });
         let indefinite = clause.own_focus && !clause.items.is_empty() && clause.heads.is_empty();
-        if candidates.is_empty() && indefinite {
-            if let Some(v) = clause.verb.as_ref().filter(|v| !is(GENERIC_VERBS, &v[0])) {
+        if candidates.is_empty() && (indefinite || only_ours) {
+            if let Some(v) = clause.verb.as_ref().filter(|v| indefinite && !is(GENERIC_VERBS, &v[0])) {
                 let by_verb: Vec<usize> = (0..self.facts.len())
                     .filter(|&i| {
                         self.facts[i]
@@ -2079,6 +2137,15 @@ impl SimulatedPerson {
                     }
                 }
                 None => declined.push(clause.items[k].clone()),
+            }
+        }
+        // "Would you like your tea plain, or with milk, sugar or lemon?": the offered
+        // options are asked too.
+        if !chosen.is_empty() {
+            for &(i, p, ..) in &candidates {
+                if p == Place::Options && !chosen.contains(&i) {
+                    chosen.push(i);
+                }
             }
         }
         if chosen.is_empty() {
