@@ -98,7 +98,10 @@ pub async fn person(args: PersonArgs) -> Result<i32, Fail> {
                     .ask(std::slice::from_ref(&q.question))
                     .await
                 {
-                    Ok(a) => a.into_iter().next().map_or((None, Vec::new()), |a| (a.text, a.facts)),
+                    Ok(a) => a
+                        .into_iter()
+                        .next()
+                        .map_or((None, Vec::new()), |a| (a.text, a.facts)),
                     // A reply the person cannot be read from is a question it did not
                     // answer, counted; a model that cannot be reached ends the measurement.
                     Err(PersonError::Reply(why)) => {

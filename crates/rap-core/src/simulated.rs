@@ -61,10 +61,23 @@ const PREPS: &[&str] = &[
     "around", "out", "to", "instead",
 ];
 /// Nouns of where a thing is ("which room", "what cupboard").
-const PLACE_NOUNS: &[&str] = &["room", "cupboard", "drawer", "shelf", "cabinet", "place", "part", "fridge"];
+const PLACE_NOUNS: &[&str] = &[
+    "room", "cupboard", "drawer", "shelf", "cabinet", "place", "part", "fridge",
+];
 /// Prepositions that say where a thing is.
 const LOCATING: &[&str] = &[
-    "in", "on", "inside", "under", "above", "below", "behind", "beside", "near", "next", "at", "underneath",
+    "in",
+    "on",
+    "inside",
+    "under",
+    "above",
+    "below",
+    "behind",
+    "beside",
+    "near",
+    "next",
+    "at",
+    "underneath",
 ];
 const MARKERS: &[&str] = &[
     "before", "after", "when", "while", "because", "until", "once", "than", "unless", "whether", "if", "so",
@@ -78,8 +91,27 @@ const PARTICIPLES: &[&str] = &[
     "sit", "sits", "lie", "lies", "hang", "hangs", "end", "live", "lives",
 ];
 const PARTICLES: &[&str] = &[
-    "out", "away", "up", "down", "back", "off", "first", "too", "again", "now", "then", "later", "directly",
-    "as", "well", "afterwards", "afterward", "beforehand", "together", "enough", "not",
+    "out",
+    "away",
+    "up",
+    "down",
+    "back",
+    "off",
+    "first",
+    "too",
+    "again",
+    "now",
+    "then",
+    "later",
+    "directly",
+    "as",
+    "well",
+    "afterwards",
+    "afterward",
+    "beforehand",
+    "together",
+    "enough",
+    "not",
 ];
 const VERBS: &[&str] = &[
     "add", "leave", "put", "bring", "take", "use", "make", "cut", "cook", "serve", "stir", "beat", "wash",
@@ -92,9 +124,9 @@ const WANTING: &[&str] = &["need", "needs", "want", "wants", "require", "require
 /// Words that measure or classify what follows their "of" ("a lot of water", "what size
 /// of eggs").
 const QUANTITIES: &[&str] = &[
-    "lot", "lots", "bit", "couple", "pinch", "dash", "handful", "piece", "pieces", "slice", "slices", "spoonful",
-    "amount", "number", "quantity", "kind", "kinds", "type", "types", "sort", "size", "variety", "brand", "drop",
-    "splash",
+    "lot", "lots", "bit", "couple", "pinch", "dash", "handful", "piece", "pieces", "slice", "slices",
+    "spoonful", "amount", "number", "quantity", "kind", "kinds", "type", "types", "sort", "size", "variety",
+    "brand", "drop", "splash",
 ];
 const NUMBER_WORDS: &[&str] = &[
     "one",
@@ -563,7 +595,13 @@ fn normalise(question: &str) -> String {
     }
     // A negated question asks about the same thing ("Shouldn't I peel them?"): the
     // auxiliary is kept, the negation dropped.
-    for (from, to) in [("won't", "will"), ("can't", "can"), ("cannot", "can"), ("shan't", "shall"), ("n't", "")] {
+    for (from, to) in [
+        ("won't", "will"),
+        ("can't", "can"),
+        ("cannot", "can"),
+        ("shan't", "shall"),
+        ("n't", ""),
+    ] {
         q = q.replace(from, to);
     }
     q
@@ -931,9 +969,9 @@ fn phrases_from(tokens: &[Token], mut at: usize, measures: bool) -> Vec<(usize, 
         // "one tea bag": "one" before a noun counts it; alone it is a pronoun.
         let counts_one = |at: usize| {
             tokens[at].word == "one"
-                && tokens
-                    .get(at + 1)
-                    .is_some_and(|t| !t.punct && !function_word(&t.word) && !is(&["and", "or", "that"], &t.word))
+                && tokens.get(at + 1).is_some_and(|t| {
+                    !t.punct && !function_word(&t.word) && !is(&["and", "or", "that"], &t.word)
+                })
         };
         while at < tokens.len()
             && !tokens[at].punct
@@ -1027,7 +1065,13 @@ fn intent_of(words: &[String], colon: usize) -> Intent {
             let acting = is(AUX, w(1))
                 && is(&["i", "we"], w(2))
                 && !w(3).is_empty()
-                && !is(&["find", "get", "look", "search", "see", "buy", "keep", "store", "be", "have", "start", "begin"], w(3))
+                && !is(
+                    &[
+                        "find", "get", "look", "search", "see", "buy", "keep", "store", "be", "have",
+                        "start", "begin",
+                    ],
+                    w(3),
+                )
                 && !is(AUX, w(3))
                 && !is(DETS, w(3));
             if placing || acting {
@@ -1045,7 +1089,9 @@ fn intent_of(words: &[String], colon: usize) -> Intent {
         },
         "when" => Intent::Duration,
         // "Which room are the eggs in?": where they are.
-        "what" | "which" if is(PLACE_NOUNS, w(1)) && is(AUX, w(2)) => Intent::Location,
+        "what" | "which" if is(PLACE_NOUNS, w(1)) && is(&["is", "are", "was", "were"], w(2)) => {
+            Intent::Location
+        }
         // "What should I do with the peels?": where they go.
         "what" if (1..colon).any(|i| w(i) == "do" && w(i + 1) == "with") => Intent::Destination,
         // "Are the eggs in the fridge?": where they are, asked as yes or no.
@@ -1053,7 +1099,9 @@ fn intent_of(words: &[String], colon: usize) -> Intent {
             // A place after the preposition: "plugged in, or ..." says nothing of where.
             let placed = (2..colon)
                 .take_while(|&i| w(i) != "to" && !is(PLACING, w(i)))
-                .any(|i| is(LOCATING, w(i)) && !w(i + 1).is_empty() && !is(&["or", "and", ",", "first"], w(i + 1)));
+                .any(|i| {
+                    is(LOCATING, w(i)) && !w(i + 1).is_empty() && !is(&["or", "and", ",", "first"], w(i + 1))
+                });
             if placed { Intent::Location } else { Intent::Other }
         }
         _ => Intent::Other,
@@ -1068,8 +1116,8 @@ fn verb_after(words: &[String], s: usize) -> usize {
     loop {
         match w(v) {
             x if is(AUX, x) => v += 1,
-            "please" | "me" | "to" | "not" | "also" | "just" | "still" | "really" | "first" | "then" | "maybe"
-            | "perhaps" | "actually" | "ever" => v += 1,
+            "please" | "me" | "to" | "not" | "also" | "just" | "still" | "really" | "first" | "then"
+            | "maybe" | "perhaps" | "actually" | "ever" => v += 1,
             "want" | "like" | "need" | "have" if matches!(w(v + 1), "me" | "to") => v += 1,
             _ => return v,
         }
@@ -1084,7 +1132,7 @@ fn focus_of(tokens: &[Token], words: &[String], n: usize) -> Option<Vec<(usize, 
     let tokens = &tokens[..n];
     let after_wh = match (w(0), w(1)) {
         // "Which room are the eggs in?": the eggs.
-        ("what" | "which", x) if is(PLACE_NOUNS, x) && is(AUX, w(2)) => Some(3),
+        ("what" | "which", x) if is(PLACE_NOUNS, x) && is(&["is", "are", "was", "were"], w(2)) => Some(3),
         ("how", "many" | "much") => Some(2),
         ("what" | "which", "kind" | "type" | "sort") if w(2) == "of" => Some(3),
         // "what kind: chicken or duck?": the kind of what the clause before was about.
@@ -1179,13 +1227,14 @@ impl Clause {
         let n = own_tokens.min(colon);
         let found = focus_of(&tokens, &words, n);
         let instrument = found.is_none();
-        let elliptical = found.as_ref().is_some_and(Vec::is_empty) && n <= 3 && !(0..n).any(|i| is(SUBJECTS, w(i)));
+        let elliptical =
+            found.as_ref().is_some_and(Vec::is_empty) && n <= 3 && !(0..n).any(|i| is(SUBJECTS, w(i)));
         let focus = found.unwrap_or_default();
         // "(for) how many minutes": a measure of time names no thing; the clause is about
         // what the clause before it was.
-        let pronoun = focus
-            .iter()
-            .all(|&(s, e)| s == e && (is(PRONOUNS, w(s)) || is(&["minutes", "seconds", "hours", "minute"], w(s))));
+        let pronoun = focus.iter().all(|&(s, e)| {
+            s == e && (is(PRONOUNS, w(s)) || is(&["minutes", "seconds", "hours", "minute"], w(s)))
+        });
         // "Do you want it with milk?": after a pronoun the phrase is what is asked.
         let bare_pronoun = !focus.is_empty() && pronoun;
         let mut places = vec![Place::Plain; tokens.len()];
@@ -1362,15 +1411,32 @@ impl Clause {
             add("how long time duration");
         }
         // Asking leave is asking what to do ("Can I spray it on the wood?").
-        if ["can i", "could i", "may i", "is it ok", "is it okay", "is it fine", "is it alright", "do i need", "must i", "do i have to", "is it safe", "am i allowed"]
-            .iter()
-            .any(|w| has(w))
+        if [
+            "can i",
+            "could i",
+            "may i",
+            "is it ok",
+            "is it okay",
+            "is it fine",
+            "is it alright",
+            "do i need",
+            "must i",
+            "do i have to",
+            "is it safe",
+            "am i allowed",
+        ]
+        .iter()
+        .any(|w| has(w))
         {
             add("should");
         }
         // Naming a number of things, or enough of one, asks how many ("Would two carrots be
         // enough?"); a number of minutes does not.
-        let words: Vec<&str> = self.text.split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).collect();
+        let words: Vec<&str> = self
+            .text
+            .split(|c: char| !c.is_alphanumeric())
+            .filter(|w| !w.is_empty())
+            .collect();
         let counted = words.windows(2).any(|p| {
             let number = p[0].chars().all(|c| c.is_ascii_digit()) || is(COUNTS, p[0]);
             number && !is(MEASURES, p[1]) && !is(&["of", "or", "and", "to", "more", "less", "fewer"], p[1])
@@ -1385,7 +1451,10 @@ impl Clause {
         // ("Should I boil it in the kettle or in a pot?"); alternatives of where to put a
         // thing ask where it goes, not which it is.
         let yes_no = words.first().is_some_and(|w| is(AUX, w));
-        let placing = self.verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)));
+        let placing = self
+            .verb
+            .as_ref()
+            .is_some_and(|v| v.iter().any(|f| is(PLACING, f)));
         let where_or_with = |w: &str| is(LOCATING, w) || w == "with" || w == "into";
         let offered = words.iter().enumerate().any(|(i, w)| {
             let next = at_word(&words, i + 1);
@@ -1400,7 +1469,10 @@ impl Clause {
         });
         // "lengthwise or crosswise": alternatives of how.
         let how = words.windows(3).any(|p| {
-            p[1] == "or" && [p[0], p[2]].iter().all(|w| w.ends_with("wise") || (w.ends_with("ly") && w.len() > 4))
+            p[1] == "or"
+                && [p[0], p[2]]
+                    .iter()
+                    .all(|w| w.ends_with("wise") || (w.ends_with("ly") && w.len() > 4))
         });
         if yes_no && !placing && offered {
             add("which what");
@@ -1419,13 +1491,26 @@ impl Clause {
             add("which");
         }
         // Asking whether a thing is there asks where it is and which to use.
-        if yes_no && ["is there", "are there", "do you have", "do we have", "have you got"].iter().any(|w| has(w)) {
+        if yes_no
+            && [
+                "is there",
+                "are there",
+                "do you have",
+                "do we have",
+                "have you got",
+            ]
+            .iter()
+            .any(|w| has(w))
+        {
             add("where location find which have any");
         }
         if self.intent == Intent::Location {
             add("where location find kept stored");
         }
-        if ["full", "maximum", "max", "high", "low", "medium", "gentle"].iter().any(|w| has(w)) {
+        if ["full", "maximum", "max", "high", "low", "medium", "gentle"]
+            .iter()
+            .any(|w| has(w))
+        {
             add("level setting");
         }
         t
@@ -1499,8 +1584,9 @@ const GENERIC_VERBS: &[&str] = &[
 
 /// Cues that any question may have, which alone say nothing of what it asks.
 const GENERIC_CUES: &[&str] = &[
-    "where", "what", "which", "how", "who", "when", "why", "location", "find", "kept", "stored", "use", "want",
-    "like", "need", "add", "any", "also", "have", "prefer", "before", "after", "should", "do", "can", "time",
+    "where", "what", "which", "how", "who", "when", "why", "location", "find", "kept", "stored", "use",
+    "want", "like", "need", "add", "any", "also", "have", "prefer", "before", "after", "should", "do", "can",
+    "time",
 ];
 
 /// Acts a yes-or-no question may name without asking about the act itself ("Should I
@@ -1508,14 +1594,15 @@ const GENERIC_CUES: &[&str] = &[
 const PLAIN_ACTS: &[&str] = &["use", "add", "include", "serve", "prepare", "give"];
 /// Cues that only mark a question as asking what to do ("should", "want").
 const ASKING_CUES: &[&str] = &[
-    "should", "want", "like", "need", "prefer", "any", "also", "do", "can", "add", "use", "after", "before", "when",
-    "first",
+    "should", "want", "like", "need", "prefer", "any", "also", "do", "can", "add", "use", "after", "before",
+    "when", "first",
 ];
 
 /// Number words that count things ("two carrots"); "one" is left out, it is mostly a
 /// pronoun ("one of the cupboards").
 const COUNTS: &[&str] = &[
-    "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve", "several", "dozen",
+    "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve", "several",
+    "dozen",
 ];
 
 /// Words that measure rather than name a thing: "how many grams of fertiliser" is
@@ -1597,7 +1684,11 @@ impl SimulatedPerson {
                     .is_some_and(|o| is(&["it", "them"], o));
                 // An act has an object after it ("peel them", "put the ...").
                 let act = first
-                    .filter(|&i| answer_words.get(i + 1).is_some_and(|o| is(&["it", "them"], o) || is(DETS, o)))
+                    .filter(|&i| {
+                        answer_words
+                            .get(i + 1)
+                            .is_some_and(|o| is(&["it", "them"], o) || is(DETS, o))
+                    })
                     .map(|i| answer_stems[i].clone());
                 let amount = has_amount(&answer_words);
                 Known {
@@ -1608,12 +1699,25 @@ impl SimulatedPerson {
                     amount,
                     only_amount: amount && f.answer.split_whitespace().count() <= 3,
                     duration: has_duration(&answer_words),
-                    locates: answer_words.windows(2).any(|p| is(&["from", "in", "on", "at", "under", "above", "below", "inside", "behind", "beside", "next"], p[0]) && (is(DETS, p[1]) || p[1] == "to")),
+                    locates: answer_words.windows(2).any(|p| {
+                        is(
+                            &[
+                                "from", "in", "on", "at", "under", "above", "below", "inside", "behind",
+                                "beside", "next",
+                            ],
+                            p[0],
+                        ) && (is(DETS, p[1]) || p[1] == "to")
+                    }),
                     answer: f.answer.clone(),
                     act,
                     answer_stems,
                     words,
-                    cue_words: f.cues.iter().filter(|c| plain(c)).flat_map(|c| words_of(c)).collect(),
+                    cue_words: f
+                        .cues
+                        .iter()
+                        .filter(|c| plain(c))
+                        .flat_map(|c| words_of(c))
+                        .collect(),
                     pronoun_object,
                 }
             })
@@ -1712,10 +1816,12 @@ impl SimulatedPerson {
         let yes_no = clause.tokens.first().is_some_and(|t| is(AUX, &t.word));
         // The act a yes-or-no question asks about, when it is more than wanting, using or
         // putting ("Should I *warm* the milk?").
-        let act = clause
-            .verb
-            .as_ref()
-            .filter(|v| yes_no && !v.iter().any(|f| is(GENERIC_VERBS, f) || is(PLACING, f) || is(PLAIN_ACTS, f)));
+        let act = clause.verb.as_ref().filter(|v| {
+            yes_no
+                && !v
+                    .iter()
+                    .any(|f| is(GENERIC_VERBS, f) || is(PLACING, f) || is(PLAIN_ACTS, f))
+        });
         // Which facts name each focus item's head, whatever their cues: an item named by
         // one fact ("a cleaning *spray*") is not another's for a word before its head.
         let mut head_named: Vec<Vec<usize>> = vec![Vec::new(); clause.items.len()];
@@ -1750,7 +1856,9 @@ impl SimulatedPerson {
                         && f.form == AnswerForm::YesNo
                         && s > 0
                         && is(DETS, &clause.tokens[s - 1].word)
-                        && f.act.as_ref().is_some_and(|v| same_word(v, &clause.tokens[s].stems));
+                        && f.act
+                            .as_ref()
+                            .is_some_and(|v| same_word(v, &clause.tokens[s].stems));
                     if modifier || act_as_thing {
                         continue;
                     }
@@ -1807,7 +1915,10 @@ impl SimulatedPerson {
             let locates_focus = clause.intent == Intent::Location
                 && f.locates
                 && matches!(place, Place::Focus(_, true))
-                && clause.heads.iter().any(|h| f.answer_stems.iter().any(|a| same_word(a, h)));
+                && clause
+                    .heads
+                    .iter()
+                    .any(|h| f.answer_stems.iter().any(|a| same_word(a, h)));
             let Some(cue_len) = cues.iter().map(|c| c.len()).max().or(locates_focus.then_some(0)) else {
                 continue;
             };
@@ -1820,10 +1931,14 @@ impl SimulatedPerson {
             // The degree asked ("how *strong*") or a cue of its own that the verb is
             // ("how should I *arrange* ...") says the fact is asked whatever the focus.
             let degree_word = clause.intent == Intent::Degree
-                && f.about.iter().any(|a| a.find(&clause.text, &clause.tokens).iter().any(|&(s, _)| s == 1));
+                && f.about
+                    .iter()
+                    .any(|a| a.find(&clause.text, &clause.tokens).iter().any(|&(s, _)| s == 1));
             let verb_cue = clause.verb.as_ref().is_some_and(|v| {
                 !is(GENERIC_CUES, &v[0])
-                    && f.cues.iter().any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)))
+                    && f.cues
+                        .iter()
+                        .any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)))
                     && f.uses(v)
             });
             if !matches!(place, Place::Focus(..) | Place::Options)
@@ -1839,7 +1954,8 @@ impl SimulatedPerson {
                     // when the coffee is ready"), else about the command's thing only
                     // (not "the used tea bag").
                     let served = clause.tokens.iter().zip(&clause.places).any(|(t, p)| {
-                        !matches!(p, Place::Focus(..)) && self.command_words.iter().any(|c| same_word(c, &t.stems))
+                        !matches!(p, Place::Focus(..))
+                            && self.command_words.iter().any(|c| same_word(c, &t.stems))
                     });
                     let things = if f.form == AnswerForm::Placing && served {
                         &self.task_words
@@ -1861,9 +1977,15 @@ impl SimulatedPerson {
                 let only_asking = cues
                     .iter()
                     .all(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && is(ASKING_CUES, &w[0][0])));
-                let knows = f.uses(v) || f.cues.iter().any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)));
+                let knows = f.uses(v)
+                    || f.cues
+                        .iter()
+                        .any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)));
                 // "No napkins needed." answers any act on napkins.
-                let negates = f.answer_stems.first().is_some_and(|w| is(&["no", "nothing", "none"], &w[0]));
+                let negates = f
+                    .answer_stems
+                    .first()
+                    .is_some_and(|w| is(&["no", "nothing", "none"], &w[0]));
                 if only_asking && !knows && !negates {
                     continue;
                 }
@@ -1911,7 +2033,10 @@ impl SimulatedPerson {
         // fact's answer says: two words of it or more (not verbs, not -ing words) beyond
         // what the fact is about, the most of any fact; unless it asks where to put a
         // thing or about an act the answer does not name.
-        let placing = clause.verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)))
+        let placing = clause
+            .verb
+            .as_ref()
+            .is_some_and(|v| v.iter().any(|f| is(PLACING, f)))
             && !clause.tokens.iter().any(|t| t.word == "from");
         if candidates.is_empty() && yes_no && !placing {
             let own: Vec<&Token> = clause
@@ -1937,14 +2062,21 @@ impl SimulatedPerson {
                     .iter()
                     .filter(|t| f.answer_stems.iter().any(|a| same_word(a, &t.stems)))
                     .map(|t| {
-                        let about = f.about.iter().any(|a| !a.find(&t.word, &tokenize(&t.word)).is_empty());
+                        let about = f
+                            .about
+                            .iter()
+                            .any(|a| !a.find(&t.word, &tokenize(&t.word)).is_empty());
                         (t.stems.last().map_or(t.word.as_str(), String::as_str), about)
                     })
                     .collect();
                 shared.sort_unstable();
                 shared.dedup_by(|a, b| a.0 == b.0);
                 let beyond = shared.iter().any(|(_, about)| !about);
-                if shared.len() >= 2 && beyond { shared.len() } else { 0 }
+                if shared.len() >= 2 && beyond {
+                    shared.len()
+                } else {
+                    0
+                }
             };
             let counts: Vec<usize> = self.facts.iter().map(overlap).collect();
             let top = counts.iter().copied().max().unwrap_or(0);
@@ -1961,7 +2093,9 @@ impl SimulatedPerson {
         let using = yes_no && clause.verb.as_ref().is_some_and(|v| v[0] == "use");
         if candidates.is_empty() && using {
             let to_use: Vec<usize> = (0..self.facts.len())
-                .filter(|&i| self.facts[i].form == AnswerForm::Use && focus_hits[i].iter().any(|&(_, head)| head))
+                .filter(|&i| {
+                    self.facts[i].form == AnswerForm::Use && focus_hits[i].iter().any(|&(_, head)| head)
+                })
                 .collect();
             if let [i] = to_use[..] {
                 candidates.push((i, Place::Plain, 0, 0, 0));
@@ -1969,7 +2103,10 @@ impl SimulatedPerson {
         }
         // "What heat should I use?": the one fact about the heat whose answer names it
         // ("Medium heat."), when no cue says more.
-        let which = clause.tokens.first().is_some_and(|t| is(&["what", "which"], &t.word));
+        let which = clause
+            .tokens
+            .first()
+            .is_some_and(|t| is(&["what", "which"], &t.word));
         if candidates.is_empty() && which && clause.intent == Intent::Other {
             let naming: Vec<usize> = (0..self.facts.len())
                 .filter(|&i| {
@@ -1996,11 +2133,16 @@ impl SimulatedPerson {
         let asks_where_you_are = clause.intent == Intent::Location
             && is(&["are", "will", "would"], word(1))
             && word(2) == "you"
-            && (is(&["", "be", "sitting", "seated", "now", "right", "located"], word(3))
-                || (!clause.own_focus && matches!(clause.places.get(3), Some(Place::Focus(..)))));
+            && (is(
+                &["", "be", "sitting", "seated", "now", "right", "located"],
+                word(3),
+            ) || (!clause.own_focus && matches!(clause.places.get(3), Some(Place::Focus(..)))));
         if asks_where_you_are {
             let to_me = self.facts.iter().position(|f| {
-                f.locates && f.answer_stems.windows(2).any(|p| p[0].first().is_some_and(|w| w == "to") && p[1].first().is_some_and(|w| w == "me"))
+                f.locates
+                    && f.answer_stems.windows(2).any(|p| {
+                        p[0].first().is_some_and(|w| w == "to") && p[1].first().is_some_and(|w| w == "me")
+                    })
             });
             return (to_me.into_iter().collect(), Vec::new());
         }
@@ -2033,7 +2175,11 @@ impl SimulatedPerson {
             });
         let indefinite = clause.own_focus && !clause.items.is_empty() && clause.heads.is_empty();
         if candidates.is_empty() && (indefinite || only_ours) {
-            if let Some(v) = clause.verb.as_ref().filter(|v| indefinite && !is(GENERIC_VERBS, &v[0])) {
+            if let Some(v) = clause
+                .verb
+                .as_ref()
+                .filter(|v| indefinite && !is(GENERIC_VERBS, &v[0]))
+            {
                 let by_verb: Vec<usize> = (0..self.facts.len())
                     .filter(|&i| {
                         self.facts[i]
@@ -2063,7 +2209,12 @@ impl SimulatedPerson {
                 let counts: Vec<usize> = self
                     .facts
                     .iter()
-                    .map(|f| f.cues.iter().filter(|c| !c.find(&cue_text, &cue_tokens).is_empty()).count())
+                    .map(|f| {
+                        f.cues
+                            .iter()
+                            .filter(|c| !c.find(&cue_text, &cue_tokens).is_empty())
+                            .count()
+                    })
                     .collect();
                 let top = counts.iter().copied().max().unwrap_or(0);
                 if top >= 2 && counts.iter().filter(|&&c| c == top).count() == 1 {
@@ -2094,7 +2245,8 @@ impl SimulatedPerson {
                     // ("a cleaning spray") does not make the item this fact's.
                     // ... unless its answer names the head too ("fill the water bowl").
                     let head_in_answer = clause.tokens.iter().zip(&clause.places).any(|(t, p)| {
-                        *p == Place::Focus(k, true) && self.facts[i].answer_stems.iter().any(|a| same_word(a, &t.stems))
+                        *p == Place::Focus(k, true)
+                            && self.facts[i].answer_stems.iter().any(|a| same_word(a, &t.stems))
                     });
                     let before_head = focus_hits[i].contains(&(k, false))
                         && (head_in_answer || !head_named[k].iter().any(|&j| j != i));
@@ -2119,7 +2271,9 @@ impl SimulatedPerson {
                                 .map(|(t, _)| t)
                                 .collect();
                             item.windows(2).any(|m| {
-                                f.answer_stems.windows(2).any(|a| same_word(&a[0], &m[0].stems) && same_word(&a[1], &m[1].stems))
+                                f.answer_stems
+                                    .windows(2)
+                                    .any(|a| same_word(&a[0], &m[0].stems) && same_word(&a[1], &m[1].stems))
                             })
                         };
                         // Or the modifier is a cue of a fact about the head ("the *green* tea").
@@ -2130,7 +2284,8 @@ impl SimulatedPerson {
                                     && self.facts[j].cue_words.iter().any(|c| same_word(c, &t.stems))
                             });
                         let modifier_named = j != i
-                            && ((focus_hits[j].contains(&(k, false)) && said(&self.facts[j])) || cue_modifier);
+                            && ((focus_hits[j].contains(&(k, false)) && said(&self.facts[j]))
+                                || cue_modifier);
                         if modifier_named && !chosen.contains(&j) {
                             chosen.push(j);
                         }
@@ -2167,8 +2322,14 @@ impl SimulatedPerson {
         // that says where the thing goes, if its answer names the thing.
         // "Should I leave the coffee on the counter?": where it goes, asked as yes or no.
         let placed_yes_no = yes_no
-            && clause.verb.as_ref().is_some_and(|v| v.iter().any(|f| is(PLACING, f)))
-            && clause.tokens.iter().any(|t| is(&["in", "on", "into", "onto", "at"], &t.word));
+            && clause
+                .verb
+                .as_ref()
+                .is_some_and(|v| v.iter().any(|f| is(PLACING, f)))
+            && clause
+                .tokens
+                .iter()
+                .any(|t| is(&["in", "on", "into", "onto", "at"], &t.word));
         if chosen.is_empty() && (clause.intent == Intent::Destination || placed_yes_no) {
             // Not an -ing word before the head: "the cutting board" is not named by "the
             // cut carrots".
@@ -2182,7 +2343,9 @@ impl SimulatedPerson {
                         .into_iter()
                         .enumerate()
                         .filter(move |(j, t)| {
-                            !t.word.contains('-') && !is(DETS, &t.word) && (*j == last || !t.word.ends_with("ing"))
+                            !t.word.contains('-')
+                                && !is(DETS, &t.word)
+                                && (*j == last || !t.word.ends_with("ing"))
                         })
                         .map(|(_, t)| t.stems)
                 })
@@ -2200,7 +2363,10 @@ impl SimulatedPerson {
             } else {
                 // "Should I leave the coffee on the counter?": where the command's thing
                 // goes is what the one answer that brings or puts "it" says.
-                let ours = clause.heads.iter().any(|h| self.command_words.iter().any(|c| same_word(c, h)));
+                let ours = clause
+                    .heads
+                    .iter()
+                    .any(|h| self.command_words.iter().any(|c| same_word(c, h)));
                 let bringing: Vec<usize> = (0..self.facts.len())
                     .filter(|&i| self.facts[i].form == AnswerForm::Placing && self.facts[i].pronoun_object)
                     .collect();
@@ -2237,10 +2403,11 @@ impl SimulatedPerson {
                         own.iter().any(|t| same_word(&t.stems, &w[0]))
                     }
                     // "how hot": a phrase with a word of its own, outside the focus.
-                    Matcher::Words(w, _) if w.iter().any(|x| !is(GENERIC_CUES, &x[0]) && !is(AUX, &x[0])) => c
-                        .find(&clause.text, &clause.tokens)
-                        .iter()
-                        .any(|&(s, e)| (s..=e).all(|k| !matches!(clause.places[k], Place::Focus(..)))),
+                    Matcher::Words(w, _) if w.iter().any(|x| !is(GENERIC_CUES, &x[0]) && !is(AUX, &x[0])) => {
+                        c.find(&clause.text, &clause.tokens)
+                            .iter()
+                            .any(|&(s, e)| (s..=e).all(|k| !matches!(clause.places[k], Place::Focus(..))))
+                    }
                     _ => false,
                 })
             })
@@ -2297,7 +2464,9 @@ impl SimulatedPerson {
                     || is(NUMBER_WORDS, &t.word)
                     || is(&["else", "more", "elsewhere"], &t.word)
             });
-            let covers = words.iter().any(|t| covered.iter().any(|s| same_word(s, &t.stems)));
+            let covers = words
+                .iter()
+                .any(|t| covered.iter().any(|s| same_word(s, &t.stems)));
             if *settled_by_answers && (vague || covers) {
                 continue;
             }
@@ -2340,26 +2509,5 @@ impl Person for SimulatedPerson {
     fn answer<'a>(&'a mut self, ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
         let answers = ask.questions.iter().map(|q| self.answer_one(&q.text)).collect();
         Box::pin(async move { answers })
-    }
-}
-
-#[cfg(test)]
-mod scratch {
-    #[test]
-    fn scratch() {
-        let path = std::env::var("Q").unwrap_or_default();
-        let sc = std::env::var("S").unwrap_or_default();
-        let text = std::fs::read_to_string(format!("../../../shared/scenarios/{sc}.toml"))
-            .or_else(|_| std::fs::read_to_string(format!("tests/person/{sc}.toml")))
-            .unwrap();
-        let s = crate::Scenario::from_toml(&text).unwrap();
-        let p = s.person();
-        for r in super::raw_clauses(&path) {
-            let c = super::Clause::analyse(&r, &p.topic);
-            eprintln!("{:?} {:?} items={:?} own={} heads={:?} cue={}", c.text, c.intent, c.items, c.own_focus, c.heads, c.cue_text());
-            eprintln!("  places {:?}", c.tokens.iter().zip(&c.places).map(|(t, p)| format!("{}:{:?}", t.word, p)).collect::<Vec<_>>());
-            eprintln!("  -> {:?}", p.answer_clause(&c, &[]));
-        }
-        eprintln!("{:?}", p.answer_one(&path));
     }
 }
