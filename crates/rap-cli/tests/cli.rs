@@ -3371,6 +3371,65 @@ async fn rap_person_measures_the_rule_based_person_and_a_person_model_on_labelle
     );
     assert_eq!(v["answers"][0]["answer"], "In the fridge, top shelf.");
     assert_eq!(v["person"], "a person played by person-m");
+    // Its request holds it to one answer a question and bounds the reply.
+    let sent: Value = serde_json::from_slice(&server.received_requests().await.unwrap()[0].body).unwrap();
+    assert!(sent["max_tokens"].as_u64().is_some_and(|m| m > 64), "{sent}");
+    // A person model whose replies cannot be read: each such question counts as
+    // unanswered, and the measurement goes on to the end.
+    let babbling = MockServer::start().await;
+    Mock::given(method("POST"))
+        .respond_with(ResponseTemplate::new(200).set_body_json(json!({
+            "choices": [{"message": {"content": "The answer is not available. The answer is"}, "finish_reason": "stop"}],
+            "usage": {"prompt_tokens": 50, "completion_tokens": 10}
+        })))
+        .mount(&babbling)
+        .await;
+    let mut a = base.clone();
+    a.extend(args(&[
+        "--person-model",
+        "person-m",
+        "--base-url",
+        &format!("{}/v1", babbling.uri()),
+    ]));
+    let out = rap(a.clone(), "", vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        (
+            v["unreadable_replies"].clone(),
+            v["exact"].clone(),
+            v["missed_facts"].clone()
+        ),
+        (json!(4), json!(1), json!(3)),
+        "{v}"
+    );
+    assert!(
+        v["answers"][0]["unreadable"]
+            .as_str()
+            .is_some_and(|w| w.contains("no answers")),
+        "{v}"
+    );
+    // Without --json the count is said in the summary line.
+    a.retain(|x| x != "--json");
+    let out = rap(a, "", vec![]).await;
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(text.contains("4 replies it could not be read from"), "{text}");
+    // A person model that cannot be reached ends the measurement: exit 1, one sentence.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let gone = format!("http://127.0.0.1:{port}/v1");
+    let mut a = base.clone();
+    a.extend(args(&["--person-model", "person-m", "--base-url", &gone]));
+    let out = rap(a, "", vec![]).await;
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("the person model failed"),
+        "{}",
+        stderr(&out)
+    );
     // Labels that name a fact the scenario lacks are bad input.
     std::fs::write(
         &labelled,

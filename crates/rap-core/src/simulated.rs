@@ -702,10 +702,11 @@ fn strip_lead(mut s: &str) -> &str {
                 }
             }
             // "For how many people ...": the preposition says nothing of what is asked.
-            if let Some((p, r)) = rest.split_once(' ') {
-                if is(PREPS, p) && r.split(' ').next().is_some_and(|w| is(WH, w)) {
-                    rest = r;
-                }
+            if let Some((p, r)) = rest.split_once(' ')
+                && is(PREPS, p)
+                && r.split(' ').next().is_some_and(|w| is(WH, w))
+            {
+                rest = r;
             }
             rest
         };
@@ -2008,25 +2009,25 @@ impl SimulatedPerson {
                 .filter_map(|item| tokenize(item).pop().map(|t| t.stems))
                 .collect()
         };
-        if candidates.is_empty() && yes_no {
-            if let Some(v) = clause
+        if candidates.is_empty()
+            && yes_no
+            && let Some(v) = clause
                 .verb
                 .as_ref()
                 .filter(|v| !v.iter().any(|f| is(GENERIC_VERBS, f) || is(PLAIN_ACTS, f)))
-            {
-                let doing: Vec<usize> = (0..self.facts.len())
-                    .filter(|&i| {
-                        // The act as a verb, not "the cut carrots".
-                        let a = &self.facts[i].answer_stems;
-                        let acts = (0..a.len()).any(|j| {
-                            same_word(&a[j], v) && !(j > 0 && a[j - 1].first().is_some_and(|w| is(DETS, w)))
-                        });
-                        acts && things.iter().any(|h| a.iter().any(|w| same_word(w, h)))
-                    })
-                    .collect();
-                if let [i] = doing[..] {
-                    candidates.push((i, Place::Plain, 0, 0, 0));
-                }
+        {
+            let doing: Vec<usize> = (0..self.facts.len())
+                .filter(|&i| {
+                    // The act as a verb, not "the cut carrots".
+                    let a = &self.facts[i].answer_stems;
+                    let acts = (0..a.len()).any(|j| {
+                        same_word(&a[j], v) && !(j > 0 && a[j - 1].first().is_some_and(|w| is(DETS, w)))
+                    });
+                    acts && things.iter().any(|h| a.iter().any(|w| same_word(w, h)))
+                })
+                .collect();
+            if let [i] = doing[..] {
+                candidates.push((i, Place::Plain, 0, 0, 0));
             }
         }
         // "Is half a glass per pot enough?": a yes-or-no question that proposes what a
@@ -2158,7 +2159,7 @@ impl SimulatedPerson {
                         || (clause.intent == Intent::Location && fits(Intent::Destination, &self.facts[i]))
                 })
                 .collect();
-            if !fitting.is_empty() && !self.by_own_cue(clause).is_some_and(|i| !before.contains(&i)) {
+            if !fitting.is_empty() && self.by_own_cue(clause).is_none_or(|i| before.contains(&i)) {
                 return (fitting, Vec::new());
             }
         }
@@ -2228,15 +2229,15 @@ impl SimulatedPerson {
         // "How hot should the pan be?": a degree or a time of the thing, which the fact
         // with that cue tells.
         let degree = matches!(clause.intent, Intent::Degree | Intent::Duration);
-        if candidates.is_empty() && (!clause.own_focus || degree) {
-            if let Some(i) = self.by_own_cue(clause) {
-                candidates.push((i, Place::Plain, 0, 0, 0));
-            }
+        if candidates.is_empty()
+            && (!clause.own_focus || degree)
+            && let Some(i) = self.by_own_cue(clause)
+        {
+            candidates.push((i, Place::Plain, 0, 0, 0));
         }
         let mut chosen = Vec::new();
         let mut declined = Vec::new();
-        let n_items = clause.items.len();
-        for k in 0..n_items {
+        for (k, item) in clause.items.iter().enumerate() {
             let best = candidates
                 .iter()
                 .filter_map(|&(i, _, a, c, _)| {
@@ -2291,7 +2292,7 @@ impl SimulatedPerson {
                         }
                     }
                 }
-                None => declined.push(clause.items[k].clone()),
+                None => declined.push(item.clone()),
             }
         }
         // "Would you like your tea plain, or with milk, sugar or lemon?": the offered
