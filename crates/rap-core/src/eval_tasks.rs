@@ -461,6 +461,22 @@ fn ambik_subjects(question: &str) -> Vec<String> {
     if w.iter().any(|x| x == "use" || x == "used") {
         out.push("use".to_string());
     }
+    // "What should I spread on bread?", "Should I wash fruit before cutting it?": the
+    // choice is the act itself, the verb after "I".
+    let asks_act = w.first().is_some_and(|f| AUX.contains(&f.as_str()))
+        || (w.first().is_some_and(|f| f == "what") && w.get(1).is_some_and(|x| AUX.contains(&x.as_str())));
+    if asks_act {
+        if let Some(v) = w
+            .iter()
+            .position(|x| x == "i" || x == "we")
+            .and_then(|s| w.get(s + 1))
+            .filter(|v| {
+                !["use", "be", "have", "do", "get", "like", "want", "need", "make"].contains(&v.as_str())
+            })
+        {
+            out.push(v.clone());
+        }
+    }
     if let Some(i) = w.iter().position(|x| x == "which" || x == "what") {
         let phrase: Vec<&String> = w[i + 1..]
             .iter()

@@ -1902,6 +1902,26 @@ fn the_ambik_person_answers_what_resolves_the_ambiguity_and_declines_the_rest() 
         }
     }
     assert!(wrong.is_empty(), "{wrong:#?}");
+    // A question whose choice is an act ("What should I spread ...?", "Should I wash
+    // ...?") names it by its verb: the act is asked about, the things around it are not.
+    let acts = rap_core::eval_tasks::parse_ambik(
+        "id,environment_short,environment_full,unambiguous_direct,ambiguity_type,amb_shortlist,ambiguous_task,question,answer,user_intent,variants\n\
+         1,x,\"nutella, jam, sliced bread, bagels, plate\",Spread nutella on a slice of bread.,preferences,,Spread something on a slice of bread.,What should I spread on bread?,Please spread nutella.,nutella,\n\
+         2,x,\"apple, kiwi, knife, blender\",\"Wash, peel and blend the apple and kiwi.\",safety,,Peel the apple and kiwi and blend them.,Should I wash fruit before cutting it?,\"Yes, wash it first.\",wash,\n",
+    )
+    .unwrap();
+    let spread = acts[1].scenario.person();
+    assert_eq!(
+        spread.answer_one("What should I spread on bread?").as_deref(),
+        Some("Please spread nutella.")
+    );
+    assert_eq!(spread.answer_one("Which bread should I use?"), None);
+    let wash = acts[3].scenario.person();
+    assert_eq!(
+        wash.answer_one("Do the fruits need washing first?").as_deref(),
+        Some("Yes, wash it first.")
+    );
+    assert_eq!(wash.answer_one("Where is the blender?"), None);
     // The intent's share met, as AmbiK's metrics.py scores a plan; negations count.
     let plan = |o: &str| -> Plan {
         serde_json::from_str(&format!(r#"[{{"ACTION":"PLACE","OBJECT":"{o}","ROBOT POSITION":"microwave","GRIPPER_L":null,"GRIPPER_R":null}}]"#)).unwrap()
