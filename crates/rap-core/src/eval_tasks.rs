@@ -465,17 +465,16 @@ fn ambik_subjects(question: &str) -> Vec<String> {
     // choice is the act itself, the verb after "I".
     let asks_act = w.first().is_some_and(|f| AUX.contains(&f.as_str()))
         || (w.first().is_some_and(|f| f == "what") && w.get(1).is_some_and(|x| AUX.contains(&x.as_str())));
-    if asks_act {
-        if let Some(v) = w
+    if asks_act
+        && let Some(v) = w
             .iter()
             .position(|x| x == "i" || x == "we")
             .and_then(|s| w.get(s + 1))
             .filter(|v| {
                 !["use", "be", "have", "do", "get", "like", "want", "need", "make"].contains(&v.as_str())
             })
-        {
-            out.push(v.clone());
-        }
+    {
+        out.push(v.clone());
     }
     if let Some(i) = w.iter().position(|x| x == "which" || x == "what") {
         let phrase: Vec<&String> = w[i + 1..]
