@@ -810,10 +810,7 @@ impl Sessions {
         drop(map);
         let Some(cal) = self.calibration.clone() else {
             let (session, started) = Session::new(cfg);
-            for e in &started {
-                live.record(e);
-            }
-            self.spawn(&live, session);
+            self.spawn(&live, session, started);
             return Ok(live);
         };
         // The options are scored first (a model call), then the session starts from
@@ -832,10 +829,7 @@ impl Sessions {
                 Ok(c) => {
                     cfg.clarify = Some(c);
                     let (session, started) = Session::new(cfg);
-                    for e in &started {
-                        l.record(e);
-                    }
-                    this.spawn(&l, session);
+                    this.spawn(&l, session, started);
                 }
                 Err(why) => {
                     let (session, started) = Session::new(cfg);
@@ -855,10 +849,7 @@ impl Sessions {
     fn resume(self: &Arc<Self>, live: &Arc<Live>, events: &[Event]) -> Result<(), String> {
         let cfg = self.config(&events[0]);
         let (session, missing) = Session::replay(cfg, events)?;
-        for e in &missing {
-            live.record(e);
-        }
-        self.spawn(live, session);
+        self.spawn(live, session, missing);
         Ok(())
     }
 
@@ -879,13 +870,24 @@ impl Sessions {
             .map_err(|why| Refusal::Conflict(format!("The session cannot be resumed: {why}.")))
     }
 
-    fn spawn(self: &Arc<Self>, live: &Arc<Live>, session: Session) {
+    /// Starts the session's task. Its first events (`first`: a new session's start, a
+    /// replay's missing ones) are recorded by the task itself, which cannot take the
+    /// session's lock before the task is registered here: a client that sees the first
+    /// question (a calibrated session's round 0) can always answer it.
+    fn spawn(self: &Arc<Self>, live: &Arc<Live>, session: Session, first: Vec<Event>) {
         let (stop_tx, stop_rx) = oneshot::channel();
         let (review_tx, review_rx) = mpsc::channel(1);
         let mut inner = live.lock();
         inner.control.stop = Some(stop_tx);
         inner.control.review = Some(review_tx);
-        let task = tokio::spawn(run(self.model.clone(), live.clone(), session, stop_rx, review_rx));
+        let task = tokio::spawn(run(
+            self.model.clone(),
+            live.clone(),
+            session,
+            first,
+            stop_rx,
+            review_rx,
+        ));
         inner.control.task = Some(task.abort_handle());
     }
 
@@ -908,9 +910,13 @@ async fn run(
     model: Arc<dyn Model>,
     live: Arc<Live>,
     mut session: Session,
+    first: Vec<Event>,
     mut stop: oneshot::Receiver<()>,
     mut reviews: mpsc::Receiver<ReviewMsg>,
 ) {
+    for e in &first {
+        live.record(e);
+    }
     let streamed = Streamed {
         inner: model.as_ref(),
         live: &live,
