@@ -2015,20 +2015,16 @@ impl SimulatedPerson {
                 .verb
                 .as_ref()
                 .filter(|v| !v.iter().any(|f| is(GENERIC_VERBS, f) || is(PLAIN_ACTS, f)))
+            && let Some(i) = self.the_one(|&i| {
+                // The act as a verb, not "the cut carrots".
+                let a = &self.facts[i].answer_stems;
+                let acts = (0..a.len()).any(|j| {
+                    same_word(&a[j], v) && !(j > 0 && a[j - 1].first().is_some_and(|w| is(DETS, w)))
+                });
+                acts && things.iter().any(|h| a.iter().any(|w| same_word(w, h)))
+            })
         {
-            let doing: Vec<usize> = (0..self.facts.len())
-                .filter(|&i| {
-                    // The act as a verb, not "the cut carrots".
-                    let a = &self.facts[i].answer_stems;
-                    let acts = (0..a.len()).any(|j| {
-                        same_word(&a[j], v) && !(j > 0 && a[j - 1].first().is_some_and(|w| is(DETS, w)))
-                    });
-                    acts && things.iter().any(|h| a.iter().any(|w| same_word(w, h)))
-                })
-                .collect();
-            if let [i] = doing[..] {
-                candidates.push((i, Place::Plain, 0, 0, 0));
-            }
+            candidates.push((i, Place::Plain, 0, 0, 0));
         }
         // "Is half a glass per pot enough?": a yes-or-no question that proposes what a
         // fact's answer says: two words of it or more (not verbs, not -ing words) beyond
@@ -2092,15 +2088,13 @@ impl SimulatedPerson {
         // "Should I use a paring knife?": which knife to use, which the fact whose answer
         // says what to use about it tells.
         let using = yes_no && clause.verb.as_ref().is_some_and(|v| v[0] == "use");
-        if candidates.is_empty() && using {
-            let to_use: Vec<usize> = (0..self.facts.len())
-                .filter(|&i| {
-                    self.facts[i].form == AnswerForm::Use && focus_hits[i].iter().any(|&(_, head)| head)
-                })
-                .collect();
-            if let [i] = to_use[..] {
-                candidates.push((i, Place::Plain, 0, 0, 0));
-            }
+        if candidates.is_empty()
+            && using
+            && let Some(i) = self.the_one(|&i| {
+                self.facts[i].form == AnswerForm::Use && focus_hits[i].iter().any(|&(_, head)| head)
+            })
+        {
+            candidates.push((i, Place::Plain, 0, 0, 0));
         }
         // "What heat should I use?": the one fact about the heat whose answer names it
         // ("Medium heat."), when no cue says more.
@@ -2108,9 +2102,10 @@ impl SimulatedPerson {
             .tokens
             .first()
             .is_some_and(|t| is(&["what", "which"], &t.word));
-        if candidates.is_empty() && which && clause.intent == Intent::Other {
-            let naming: Vec<usize> = (0..self.facts.len())
-                .filter(|&i| {
+        if candidates.is_empty()
+            && which
+            && clause.intent == Intent::Other
+            && let Some(i) = self.the_one(|&i| {
                     let f = &self.facts[i];
                     focus_hits[i].iter().any(|&(_, head)| head)
                         && matches!(f.form, AnswerForm::Other | AnswerForm::Use)
@@ -2123,10 +2118,8 @@ impl SimulatedPerson {
                             })
                         })
                 })
-                .collect();
-            if let [i] = naming[..] {
-                candidates.push((i, Place::Plain, 0, 0, 0));
-            }
+        {
+            candidates.push((i, Place::Plain, 0, 0, 0));
         }
         // "Where are you sitting?": where MASTER is, which only an answer that brings
         // something "to me" somewhere tells.
@@ -2180,18 +2173,14 @@ impl SimulatedPerson {
                 .verb
                 .as_ref()
                 .filter(|v| indefinite && !is(GENERIC_VERBS, &v[0]))
+                && let Some(i) = self.the_one(|&i| {
+                    self.facts[i]
+                        .cues
+                        .iter()
+                        .any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)))
+                })
             {
-                let by_verb: Vec<usize> = (0..self.facts.len())
-                    .filter(|&i| {
-                        self.facts[i]
-                            .cues
-                            .iter()
-                            .any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)))
-                    })
-                    .collect();
-                if let [i] = by_verb[..] {
-                    candidates.push((i, Place::Plain, 0, 0, 0));
-                }
+                candidates.push((i, Place::Plain, 0, 0, 0));
             }
             // "Would you like anything on the toast?": the one fact that most of the
             // clause's cues ask for, two at least, when the clause names nothing but the
@@ -2386,6 +2375,13 @@ impl SimulatedPerson {
         (chosen, declined)
     }
 
+    /// The one fact (by index) that `pred` holds for, when there is exactly one.
+    fn the_one(&self, pred: impl Fn(&usize) -> bool) -> Option<usize> {
+        let mut hits = (0..self.facts.len()).filter(|i| pred(i));
+        let first = hits.next()?;
+        hits.next().is_none().then_some(first)
+    }
+
     /// "..., and how thick?": the one fact whose distinctive cue (not a question word
     /// nor a generic verb) is among a clause's own words, when there is one.
     fn by_own_cue(&self, clause: &Clause) -> Option<usize> {
@@ -2396,10 +2392,9 @@ impl SimulatedPerson {
             .filter(|(t, p)| !t.punct && !matches!(p, Place::Focus(..)))
             .map(|(t, _)| t)
             .collect();
-        let by_cue: Vec<usize> = (0..self.facts.len())
-            .filter(|&i| fits(clause.intent, &self.facts[i]))
-            .filter(|&i| {
-                self.facts[i].cues.iter().any(|c| match c {
+        self.the_one(|&i| {
+            fits(clause.intent, &self.facts[i])
+                && self.facts[i].cues.iter().any(|c| match c {
                     Matcher::Words(w, _) if w.len() == 1 && !is(GENERIC_CUES, &w[0][0]) => {
                         own.iter().any(|t| same_word(&t.stems, &w[0]))
                     }
@@ -2411,12 +2406,7 @@ impl SimulatedPerson {
                     }
                     _ => false,
                 })
-            })
-            .collect();
-        match by_cue[..] {
-            [i] => Some(i),
-            _ => None,
-        }
+        })
     }
 
     /// The ids of the facts a question asks about, in the order it asks.
