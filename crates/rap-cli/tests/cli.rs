@@ -3350,14 +3350,13 @@ async fn rap_person_measures_the_rule_based_person_and_a_person_model_on_labelle
         .respond_with(PersonModel)
         .mount(&server)
         .await;
-    let mut a = base.clone();
-    a.extend(args(&[
-        "--person-model",
-        "person-m",
-        "--base-url",
-        &format!("{}/v1", server.uri()),
-    ]));
-    let out = rap(a, "", vec![]).await;
+    // The measurement with the person played by the model at `url`.
+    let played = |url: String| {
+        let mut a = base.clone();
+        a.extend(args(&["--person-model", "person-m", "--base-url", &url]));
+        a
+    };
+    let out = rap(played(format!("{}/v1", server.uri())), "", vec![]).await;
     assert!(out.status.success(), "{}", stderr(&out));
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(
@@ -3384,13 +3383,7 @@ async fn rap_person_measures_the_rule_based_person_and_a_person_model_on_labelle
         })))
         .mount(&babbling)
         .await;
-    let mut a = base.clone();
-    a.extend(args(&[
-        "--person-model",
-        "person-m",
-        "--base-url",
-        &format!("{}/v1", babbling.uri()),
-    ]));
+    let mut a = played(format!("{}/v1", babbling.uri()));
     let out = rap(a.clone(), "", vec![]).await;
     assert!(out.status.success(), "{}", stderr(&out));
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -3420,10 +3413,7 @@ async fn rap_person_measures_the_rule_based_person_and_a_person_model_on_labelle
         .local_addr()
         .unwrap()
         .port();
-    let gone = format!("http://127.0.0.1:{port}/v1");
-    let mut a = base.clone();
-    a.extend(args(&["--person-model", "person-m", "--base-url", &gone]));
-    let out = rap(a, "", vec![]).await;
+    let out = rap(played(format!("http://127.0.0.1:{port}/v1")), "", vec![]).await;
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     assert!(
         stderr(&out).contains("the person model failed"),
