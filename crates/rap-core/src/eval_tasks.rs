@@ -519,12 +519,9 @@ fn ambik_options(cells: &[&str]) -> Vec<String> {
 /// `variants`; the person means those that meet its `user_intent` keywords; each row
 /// gives its clear and its ambiguous twin.
 pub fn ambik_calibration(csv_text: &str) -> Result<Vec<crate::clarify::CalibTask>, AmbikError> {
-    let mut reader = csv::ReaderBuilder::new()
-        .flexible(true)
-        .from_reader(csv_text.as_bytes());
-    let headers = reader.headers().map_err(|e| AmbikError(e.to_string()))?.clone();
-    let col = |name: &str| headers.iter().position(|h| h.trim() == name);
-    let need = |name: &str| col(name).ok_or_else(|| AmbikError(format!("it has no '{name}' column")));
+    let mut table = AmbikTable::read(csv_text)?;
+    let col = |name: &str| table.col(name);
+    let need = |name: &str| table.need(name);
     let (c_id, c_env, c_clear, c_task, c_intent) = (
         need("id")?,
         need("environment_full")?,
@@ -539,9 +536,9 @@ pub fn ambik_calibration(csv_text: &str) -> Result<Vec<crate::clarify::CalibTask
         ));
     }
     let mut out = Vec::new();
-    for (n, row) in reader.records().enumerate() {
-        let row = row.map_err(|e| AmbikError(format!("row {}: {e}", n + 2)))?;
-        let get = |i: usize| row.get(i).unwrap_or_default().trim().to_string();
+    for row in table.rows() {
+        let row = row?;
+        let get = |i: usize| cell(&row, i);
         let opt = |c: Option<usize>| c.map(get).unwrap_or_default();
         let choices = ambik_options(&[&opt(c_shortlist), &opt(c_variants)]);
         if choices.is_empty() {
@@ -574,6 +571,47 @@ pub fn ambik_calibration(csv_text: &str) -> Result<Vec<crate::clarify::CalibTask
     Ok(out)
 }
 
+/// An AmbiK CSV: its header, read at once, and its rows, read as they are asked for
+/// (quoted cells may hold line breaks), so that a missing column is said before a bad row.
+struct AmbikTable<'a> {
+    headers: csv::StringRecord,
+    reader: csv::Reader<&'a [u8]>,
+}
+
+impl<'a> AmbikTable<'a> {
+    fn read(csv_text: &'a str) -> Result<Self, AmbikError> {
+        let mut reader = csv::ReaderBuilder::new()
+            .flexible(true)
+            .from_reader(csv_text.as_bytes());
+        let headers = reader.headers().map_err(|e| AmbikError(e.to_string()))?.clone();
+        Ok(AmbikTable { headers, reader })
+    }
+
+    /// The column of that name, if the file has it.
+    fn col(&self, name: &str) -> Option<usize> {
+        self.headers.iter().position(|h| h.trim() == name)
+    }
+
+    /// The column of that name, which the file must have.
+    fn need(&self, name: &str) -> Result<usize, AmbikError> {
+        self.col(name)
+            .ok_or_else(|| AmbikError(format!("it has no '{name}' column")))
+    }
+
+    /// The rows, each a record or the error of its line.
+    fn rows(&mut self) -> impl Iterator<Item = Result<csv::StringRecord, AmbikError>> + '_ {
+        self.reader
+            .records()
+            .enumerate()
+            .map(|(n, row)| row.map_err(|e| AmbikError(format!("row {}: {e}", n + 2))))
+    }
+}
+
+/// A row's cell, trimmed; empty past the row's end.
+fn cell(row: &csv::StringRecord, i: usize) -> String {
+    row.get(i).unwrap_or_default().trim().to_string()
+}
+
 /// An AmbiK file that could not be read.
 #[derive(Debug, thiserror::Error)]
 #[error("the AmbiK file is not valid: {0}")]
@@ -583,12 +621,9 @@ pub struct AmbikError(String);
 /// tasks: the clear one (`unambiguous_direct`, should not need questions) and the
 /// ambiguous one (`ambiguous_task`), both answered from the row's `answer`.
 pub fn parse_ambik(csv_text: &str) -> Result<Vec<EvalTask>, AmbikError> {
-    let mut reader = csv::ReaderBuilder::new()
-        .flexible(true)
-        .from_reader(csv_text.as_bytes());
-    let headers = reader.headers().map_err(|e| AmbikError(e.to_string()))?.clone();
-    let col = |name: &str| headers.iter().position(|h| h.trim() == name);
-    let need = |name: &str| col(name).ok_or_else(|| AmbikError(format!("it has no '{name}' column")));
+    let mut table = AmbikTable::read(csv_text)?;
+    let col = |name: &str| table.col(name);
+    let need = |name: &str| table.need(name);
     let (c_id, c_env, c_clear, c_type, c_task, c_answer, c_intent) = (
         need("id")?,
         need("environment_full")?,
@@ -601,9 +636,9 @@ pub fn parse_ambik(csv_text: &str) -> Result<Vec<EvalTask>, AmbikError> {
     // In the published CSV and its splits; without them the person has nothing to tell.
     let (c_shortlist, c_question, c_variants) = (col("amb_shortlist"), col("question"), col("variants"));
     let mut tasks = Vec::new();
-    for (n, row) in reader.records().enumerate() {
-        let row = row.map_err(|e| AmbikError(format!("row {}: {e}", n + 2)))?;
-        let get = |i: usize| row.get(i).unwrap_or_default().trim().to_string();
+    for row in table.rows() {
+        let row = row?;
+        let get = |i: usize| cell(&row, i);
         let id = get(c_id);
         let answer = get(c_answer);
         let rule = KeywordRule::parse_ambik(&get(c_intent));
