@@ -285,17 +285,27 @@ fn strategies(name: &str) -> Vec<Strategy> {
     }
 }
 
-/// Runs one session and turns it into a stored record (never fails: a failed session is
-/// a failed record).
-async fn run_one(
-    job: Job,
+/// What every run of an experiment shares: the planner, the person model if one plays
+/// the person, the robot, the budget and the command's arguments.
+#[derive(Clone)]
+struct RunContext {
     model: Arc<dyn Model>,
     person_model: Option<Arc<dyn Model>>,
     profile: RobotProfile,
     budget: Budget,
     args: Arc<RunArgs>,
-    memory: Option<&rap_memory::Shared>,
-) -> RunRecord {
+}
+
+/// Runs one session and turns it into a stored record (never fails: a failed session is
+/// a failed record).
+async fn run_one(job: Job, ctx: RunContext, memory: Option<&rap_memory::Shared>) -> RunRecord {
+    let RunContext {
+        model,
+        person_model,
+        profile,
+        budget,
+        args,
+    } = ctx;
     let task = &job.task;
     let s = &task.scenario;
     // Where the person model failed, if it plays the person: such a run is not a fair one.
@@ -634,19 +644,18 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_message("0 failed");
-    let budget = args.budget.budget();
-    let args = Arc::new(args);
+    let ctx = RunContext {
+        model,
+        person_model,
+        profile,
+        budget: args.budget.budget(),
+        args: Arc::new(args),
+    };
+    let args = ctx.args.clone();
     let limit = Arc::new(Semaphore::new(args.concurrency as usize));
     let (tx, mut rx) = mpsc::unbounded_channel::<RunRecord>();
     for (i, job) in jobs.into_iter().enumerate() {
-        let (model, person_model, profile, args, limit, tx) = (
-            model.clone(),
-            person_model.clone(),
-            profile.clone(),
-            args.clone(),
-            limit.clone(),
-            tx.clone(),
-        );
+        let (ctx, limit, tx) = (ctx.clone(), limit.clone(), tx.clone());
         // The first wave starts a millisecond apart rather than all at once: the server
         // sees a stream instead of a burst, and the replies come back spread out, so
         // that handling one does not wait for handling the others (at 64 a burst cost
@@ -659,20 +668,13 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
             if first_wave {
                 tokio::time::sleep(Duration::from_millis(i as u64)).await;
             }
-            let rec = run_one(job, model, person_model, profile, budget, args, None).await;
+            let rec = run_one(job, ctx, None).await;
             let _ = tx.send(rec);
         });
     }
     // Each household sequence is one task: its runs one after another, one memory.
     for seq in sequences {
-        let (model, person_model, profile, args, limit, tx) = (
-            model.clone(),
-            person_model.clone(),
-            profile.clone(),
-            args.clone(),
-            limit.clone(),
-            tx.clone(),
-        );
+        let (ctx, limit, tx) = (ctx.clone(), limit.clone(), tx.clone());
         tokio::spawn(async move {
             let memory = match seq.memory() {
                 Ok(m) => m,
@@ -687,16 +689,7 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
                 let Ok(_permit) = limit.acquire().await else {
                     return;
                 };
-                let rec = run_one(
-                    job,
-                    model.clone(),
-                    person_model.clone(),
-                    profile.clone(),
-                    budget,
-                    args.clone(),
-                    Some(&memory),
-                )
-                .await;
+                let rec = run_one(job, ctx.clone(), Some(&memory)).await;
                 let _ = tx.send(rec);
             }
         });
