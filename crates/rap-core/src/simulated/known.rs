@@ -119,4 +119,11 @@ impl Known {
     pub(super) fn uses(&self, stems: &[String]) -> bool {
         self.words.iter().any(|w| same_word(w, stems))
     }
+
+    /// Whether one of its cues is this one word ("add", "medium").
+    pub(super) fn cued_by(&self, stems: &[String]) -> bool {
+        self.cues
+            .iter()
+            .any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], stems)))
+    }
 }

@@ -180,11 +180,13 @@ impl SimulatedPerson {
             let mut clause = Clause::analyse(r, &topic);
             // Only "it": "where are they" after "put glasses on the table" is the glasses.
             let singular = r.text.split(|c: char| !c.is_alphanumeric()).any(|w| w == "it");
-            if let Some(d) = place.take().filter(|_| singular) {
-                let there = Clause::analyse(r, &Some(d));
-                if !clause.own_focus && there.intent == Intent::Location {
-                    clause = there;
-                }
+            // (A clause's intent and whether its focus is its own do not depend on the
+            // topic, so it is read again only when it would take the place.)
+            if let Some(d) = place.take().filter(|_| singular)
+                && !clause.own_focus
+                && clause.intent == Intent::Location
+            {
+                clause = Clause::analyse(r, &Some(d));
             }
             any_clause = true;
             let (chosen, declined) = self.answer_clause(&clause, &before);
@@ -257,6 +259,12 @@ impl SimulatedPerson {
         // Facts asked about by a cued mention in passing ("on medium heat"), beside what
         // the focus asks.
         let mut extras: Vec<usize> = Vec::new();
+        // Where to bring "it" is about any of the task's things when the command's thing is
+        // in the clause outside its focus ("put the mug when the coffee is ready"), else
+        // about the command's thing only (not "the used tea bag").
+        let served = clause.tokens.iter().zip(&clause.places).any(|(t, p)| {
+            !matches!(p, Place::Focus(..)) && self.command_words.iter().any(|c| same_word(c, &t.stems))
+        });
         for (i, f) in self.facts.iter().enumerate() {
             if f.catch_all() {
                 candidates.push((i, Place::Plain, 0, 0, 0));
@@ -265,9 +273,12 @@ impl SimulatedPerson {
             let mut best: Option<(Place, usize)> = None;
             let mut matched = 0;
             let mut mentioned = false;
+            // Whether an entry names the clause's second word ("how *strong*").
+            let mut second_word = false;
             for a in &f.about {
                 let mut hit = false;
                 for (s, e) in a.find(&clause.text, &clause.tokens) {
+                    second_word |= s == 1;
                     // "the cutting board", "the frying pan": the -ing word names the
                     // thing, not the act ("cut", "fry").
                     let modifier = s == e
@@ -294,8 +305,10 @@ impl SimulatedPerson {
                     // with a cue of its own fact before it is asked about too.
                     let cued = place == Place::Passing
                         && s > 0
-                        && f.cue_words.iter().any(|c| same_word(c, &clause.tokens[s - 1].stems))
-                        && f.cues.iter().any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], &clause.tokens[s - 1].stems)));
+                        && f.cue_words
+                            .iter()
+                            .any(|c| same_word(c, &clause.tokens[s - 1].stems))
+                        && f.cued_by(&clause.tokens[s - 1].stems);
                     if cued {
                         mentioned = true;
                     }
@@ -354,17 +367,11 @@ impl SimulatedPerson {
             // serving the eggs on a plate.
             // The degree asked ("how *strong*") or a cue of its own that the verb is
             // ("how should I *arrange* ...") says the fact is asked whatever the focus.
-            let degree_word = clause.intent == Intent::Degree
-                && f.about
-                    .iter()
-                    .any(|a| a.find(&clause.text, &clause.tokens).iter().any(|&(s, _)| s == 1));
-            let verb_cue = clause.verb.as_ref().is_some_and(|v| {
-                !is(GENERIC_CUES, &v[0])
-                    && f.cues
-                        .iter()
-                        .any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)))
-                    && f.uses(v)
-            });
+            let degree_word = clause.intent == Intent::Degree && second_word;
+            let verb_cue = clause
+                .verb
+                .as_ref()
+                .is_some_and(|v| !is(GENERIC_CUES, &v[0]) && f.cued_by(v) && f.uses(v));
             if !matches!(place, Place::Focus(..) | Place::Options)
                 && clause.own_focus
                 && !clause.heads.is_empty()
@@ -373,14 +380,6 @@ impl SimulatedPerson {
                 && !verb_cue
             {
                 let agrees = clause.heads.iter().any(|h| {
-                    // Where to bring "it" is about any of the task's things when the
-                    // command's thing is in the clause outside its focus ("put the mug
-                    // when the coffee is ready"), else about the command's thing only
-                    // (not "the used tea bag").
-                    let served = clause.tokens.iter().zip(&clause.places).any(|(t, p)| {
-                        !matches!(p, Place::Focus(..))
-                            && self.command_words.iter().any(|c| same_word(c, &t.stems))
-                    });
                     let things = if f.form == AnswerForm::Placing && served {
                         &self.task_words
                     } else {
@@ -401,10 +400,7 @@ impl SimulatedPerson {
                 let only_asking = cues
                     .iter()
                     .all(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && is(ASKING_CUES, &w[0][0])));
-                let knows = f.uses(v)
-                    || f.cues
-                        .iter()
-                        .any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)));
+                let knows = f.uses(v) || f.cued_by(v);
                 // "No napkins needed." answers any act on napkins.
                 let negates = f
                     .answer_stems
@@ -596,12 +592,7 @@ impl SimulatedPerson {
                 .verb
                 .as_ref()
                 .filter(|v| indefinite && !is(GENERIC_VERBS, &v[0]))
-                && let Some(i) = self.the_one(|&i| {
-                    self.facts[i]
-                        .cues
-                        .iter()
-                        .any(|c| matches!(c, Matcher::Words(w, _) if w.len() == 1 && same_word(&w[0], v)))
-                })
+                && let Some(i) = self.the_one(|&i| self.facts[i].cued_by(v))
             {
                 candidates.push((i, Place::Plain, 0, 0, 0));
             }
