@@ -4,7 +4,7 @@
 //! tables; the Markdown and HTML renderers of `report.rs` write them.
 
 use crate::store::RunRecord;
-use rap_core::eval_tasks::Source;
+use rap_eval::tasks::Source;
 use std::collections::BTreeMap;
 
 /// A table of the report: a title, a note that says what its columns mean, and rows.

@@ -6,7 +6,8 @@ use crate::Fail;
 use crate::model_args::ModelArgs;
 use clap::Args;
 use rap_core::Model;
-use rap_core::clarify::{self, CalibTask, Calibration, Method};
+use rap_core::clarify::{self, Calibration, Method};
+use rap_eval::calibration::{self, CalibTask};
 use serde_json::json;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -216,9 +217,9 @@ fn read_tasks(path: &std::path::Path) -> Result<Vec<CalibTask>, Fail> {
             .map_err(|e| Fail(2, format!("The tasks file {} cannot be read: {e}.", p.display())))
     };
     let scenario = |p: &std::path::Path| -> Result<Option<CalibTask>, Fail> {
-        let s = rap_core::Scenario::from_toml(&read(p)?)
+        let s = rap_eval::Scenario::from_toml(&read(p)?)
             .map_err(|e| Fail(2, format!("{}: {e}.", p.display())))?;
-        Ok(clarify::scenario_task(&s))
+        Ok(calibration::scenario_task(&s))
     };
     let ext = |p: &std::path::Path| {
         p.extension()
@@ -240,11 +241,9 @@ fn read_tasks(path: &std::path::Path) -> Result<Vec<CalibTask>, Fail> {
         out
     } else {
         match ext(path).as_str() {
-            "csv" => {
-                rap_core::eval_tasks::ambik_calibration(&read(path)?).map_err(|e| bad(format!("{e}.")))?
-            }
+            "csv" => rap_eval::tasks::ambik_calibration(&read(path)?).map_err(|e| bad(format!("{e}.")))?,
             "toml" => scenario(path)?.into_iter().collect(),
-            _ => clarify::parse_labelled(&read(path)?)
+            _ => rap_eval::tasks::parse_labelled(&read(path)?)
                 .iter()
                 .map(|l| l.task())
                 .collect(),
@@ -348,12 +347,12 @@ pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
     if let Some(test) = test {
         eprintln!("Scoring {} test task(s).", test.len());
         let scores = score_all(model, test, method, temperature, args.concurrency as usize).await?;
-        let judged: Vec<clarify::Judged> = test
+        let judged: Vec<calibration::Judged> = test
             .iter()
             .zip(&scores)
-            .map(|(t, s)| clarify::judge(s, &t.truth, qhat, t.ambiguous))
+            .map(|(t, s)| calibration::judge(s, &t.truth, qhat, t.ambiguous))
             .collect();
-        let f = clarify::figures(&judged);
+        let f = calibration::figures(&judged);
         if !args.json {
             println!(
                 "Test on {} tasks: coverage {:.3} (95 % {:.3} to {:.3}; promised at least {:.3}), help rate {:.3}, mean set size {:.2}, success rate {:.3}, over-ask rate {:.3}, over-step rate {:.3}.",

@@ -5,8 +5,8 @@
 use crate::Fail;
 use crate::model_args::ModelArgs;
 use clap::Args;
-use rap_core::Scenario;
-use rap_core::model_person::{ModelPerson, PersonError};
+use rap_eval::Scenario;
+use rap_eval::model_person::{ModelPerson, PersonError};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 

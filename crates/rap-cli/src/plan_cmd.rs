@@ -8,8 +8,9 @@ use crate::{Fail, read_profile};
 use clap::Args;
 use rap_core::session::SkipReason;
 use rap_core::{
-    Action, Event, FinishReason, Model, Outcome, Person, Scenario, Session, SessionConfig, Strategy, drive,
+    Action, Event, FinishReason, Model, Outcome, Person, Session, SessionConfig, Strategy, drive,
 };
+use rap_eval::Scenario;
 use rap_log::SessionLog;
 use serde_json::{Value, json};
 use std::io::IsTerminal;
@@ -380,7 +381,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         ));
     }
     if let Some(url) = &args.publish {
-        crate::ros_cmd::check_url(url)?;
+        rap_ros::check_url(url).map_err(|e| Fail(2, e))?;
     }
     let profile = read_profile(args.world.profile.as_deref())?;
     let vocab = profile.vocabulary.clone();

@@ -41,26 +41,9 @@ pub struct RosArgs {
     pub clarify: crate::calibrate_cmd::ClarifyArgs,
 }
 
-/// Checks a rosbridge address: `ws://` or `wss://` with a host.
-pub fn check_url(url: &str) -> Result<(), Fail> {
-    let rest = url
-        .strip_prefix("ws://")
-        .or_else(|| url.strip_prefix("wss://"))
-        .ok_or_else(|| {
-            Fail(
-                2,
-                format!("{url:?} is not a rosbridge address: use ws://HOST:9090."),
-            )
-        })?;
-    if rest.trim_matches('/').is_empty() {
-        return Err(Fail(2, format!("{url:?} names no host: use ws://HOST:9090.")));
-    }
-    Ok(())
-}
-
 /// Runs the bridge until Ctrl-C.
 pub async fn ros(args: RosArgs) -> Result<i32, Fail> {
-    check_url(&args.rosbridge)?;
+    rap_ros::check_url(&args.rosbridge).map_err(|e| Fail(2, e))?;
     let prefix = args.prefix.trim_end_matches('/');
     if !prefix.starts_with('/') {
         return Err(Fail(

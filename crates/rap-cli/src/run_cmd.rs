@@ -6,12 +6,13 @@ use crate::store::{RunKey, RunRecord, Store};
 use crate::{Fail, read_profile};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use rap_core::eval_tasks::{EvalTask, parse_ambik, parse_introplan};
-use rap_core::model_person::ModelPerson;
 use rap_core::{
-    Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Scenario, Scorer, Session,
-    SessionConfig, Strategy, drive,
+    Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Session, SessionConfig,
+    Strategy, drive,
 };
+use rap_eval::model_person::ModelPerson;
+use rap_eval::tasks::{EvalTask, parse_ambik, parse_introplan};
+use rap_eval::{Scenario, Scorer};
 use rap_log::{SessionLog, event_line};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -51,9 +52,9 @@ pub struct RunArgs {
     pub retry_failed: bool,
     /// Do only shard K of N (`--shard 2/3`): every N-th job of the whole experiment, so
     /// that N processes on N machines share it; join their databases with `rap merge`.
-    /// `--shard auto/N` takes K from the scheduler: a Slurm job array's
-    /// SLURM_ARRAY_TASK_ID (from SLURM_ARRAY_TASK_MIN up) or a Kubernetes Indexed Job's
-    /// JOB_COMPLETION_INDEX (from 0).
+    /// `--shard auto/N` takes K from the task's own id: a Slurm job array's
+    /// SLURM_ARRAY_TASK_ID (submit it as `--array=1-N`; a task resubmitted alone keeps its
+    /// shard) or a Kubernetes Indexed Job's JOB_COMPLETION_INDEX (from 0).
     #[arg(long, value_name = "K/N", value_parser = parse_shard)]
     pub shard: Option<(u32, u32)>,
     /// Limits.
@@ -160,8 +161,11 @@ fn parse_shard_with(s: &str, env: &dyn Fn(&str) -> Option<String>) -> Result<(u3
     Ok((k, n))
 }
 
-/// K (from 1) of a job array's task: Kubernetes' JOB_COMPLETION_INDEX counts from 0,
-/// Slurm's SLURM_ARRAY_TASK_ID from SLURM_ARRAY_TASK_MIN (`--array=0-3` or `1-4`).
+/// K (from 1) of a job array's task, from the task's own id and never from the
+/// submission: Kubernetes' JOB_COMPLETION_INDEX counts from 0, Slurm's
+/// SLURM_ARRAY_TASK_ID is K itself (the array written `--array=1-N`). Slurm's
+/// SLURM_ARRAY_TASK_MIN is the smallest id of the *submission*: `--array=2` to redo task
+/// 2 alone sets it to 2, so counting from it would give that task shard 1's runs.
 fn shard_from_scheduler(n: u32, env: &dyn Fn(&str) -> Option<String>) -> Result<u32, String> {
     let number = |name: &str| -> Result<Option<u32>, String> {
         env(name)
@@ -175,8 +179,12 @@ fn shard_from_scheduler(n: u32, env: &dyn Fn(&str) -> Option<String>) -> Result<
     let (k, from) = if let Some(i) = number("JOB_COMPLETION_INDEX")? {
         (i + 1, "JOB_COMPLETION_INDEX")
     } else if let Some(id) = number("SLURM_ARRAY_TASK_ID")? {
-        let min = number("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
-        (id.saturating_sub(min) + 1, "SLURM_ARRAY_TASK_ID")
+        if id == 0 || id > n {
+            return Err(format!(
+                "SLURM_ARRAY_TASK_ID={id} is outside 1-{n}: --shard auto/{n} takes the task's own id as its shard, so submit the array as --array=1-{n}"
+            ));
+        }
+        (id, "SLURM_ARRAY_TASK_ID")
     } else {
         return Err(
             "--shard auto/N reads SLURM_ARRAY_TASK_ID (a Slurm job array) or JOB_COMPLETION_INDEX (a Kubernetes Indexed Job); neither is set".into(),
@@ -362,7 +370,7 @@ async fn run_one(job: Job, ctx: RunContext, memory: Option<&rap_memory::Shared>)
                 let set = rap_core::clarify::prediction_set(&scores, cal.qhat);
                 let covered = task.success.as_ref().map(|rule| {
                     let texts: Vec<String> = (0..options.listed()).filter_map(|i| options.text(i)).collect();
-                    let truth = rap_core::clarify::written_truth(&texts, |t| rule.met_by_text(t));
+                    let truth = rap_eval::calibration::written_truth(&texts, |t| rule.met_by_text(t));
                     set.iter().any(|i| truth.contains(i))
                 });
                 clarify_record = Some(crate::store::ClarifyRecord {
@@ -573,6 +581,9 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
     let done = store
         .done()
         .map_err(|m| Fail(1, format!("The results database cannot be read: {m}.")))?;
+    let stored: HashSet<RunKey> = done.iter().map(|(k, _)| k.clone()).collect();
+    // This shard's runs, stored or not (every run without --shard).
+    let mut mine: HashSet<RunKey> = HashSet::new();
     let skip: HashSet<RunKey> = done
         .into_iter()
         .filter(|(_, failed)| !(args.retry_failed && *failed))
@@ -606,6 +617,7 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
                     if args.shard.is_some_and(|(k, n)| index % n != k - 1) {
                         continue;
                     }
+                    mine.insert(job.key());
                     if !skip.contains(&job.key()) {
                         jobs.push(job);
                     }
@@ -618,11 +630,25 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
     // order within each experiment).
     jobs.sort_by_key(|j| j.experiment);
     let sequences = if args.memory_sequence {
-        sequences(&in_order, &args, &skip, &mut all_jobs, &store)?
+        sequences(&in_order, &args, &skip, &mut all_jobs, &store, &mut mine)?
     } else {
         Vec::new()
     };
     let in_sequences: usize = sequences.iter().map(|s| s.jobs.len() - s.start).sum();
+    if let Some((k, n)) = args.shard {
+        // A shard's database holds that shard's runs only: a task resubmitted with another
+        // shard, or a database of the whole experiment, would mix two shards' runs.
+        let others = stored.iter().filter(|key| !mine.contains(*key)).count();
+        if others > 0 {
+            return Err(Fail(
+                2,
+                format!(
+                    "{} holds {others} runs that are not shard {k} of {n}'s (another shard's, or a run without --shard): give each shard its own --db.",
+                    args.db.display()
+                ),
+            ));
+        }
+    }
     let already = skip.len();
     if jobs.is_empty() && in_sequences == 0 {
         eprintln!(
@@ -632,8 +658,10 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
         return Ok(0);
     }
     eprintln!(
-        "{} runs to do ({already} already stored) with {}, {} at a time.",
+        "{} runs to do, {already} stored already{}, with {}, {} at a time.",
         jobs.len() + in_sequences,
+        args.shard
+            .map_or_else(String::new, |(k, n)| format!(" (shard {k} of {n})")),
         model.describe(),
         args.concurrency
     );
@@ -758,7 +786,7 @@ impl Sequence {
                 })
                 .collect();
             let answered = Event::Answered { round: 0, answers };
-            for change in rap_core::memory::Learner::new().observe(&answered) {
+            for change in rap_core::learn::Learner::new().observe(&answered) {
                 store
                     .apply(SEQUENCE_HOUSEHOLD, &rec.scenario, 0, &change)
                     .map_err(|e| e.to_string())?;
@@ -781,6 +809,7 @@ fn sequences(
     skip: &HashSet<RunKey>,
     all_jobs: &mut u32,
     store: &Store,
+    mine: &mut HashSet<RunKey>,
 ) -> Result<Vec<Sequence>, Fail> {
     let stored = store
         .all()
@@ -805,6 +834,7 @@ fn sequences(
                     position: Some(i as u32 + 1),
                 })
                 .collect();
+            mine.extend(jobs.iter().map(Job::key));
             let Some(start) = jobs.iter().position(|j| !skip.contains(&j.key())) else {
                 continue;
             };
@@ -856,13 +886,34 @@ mod tests {
             parse_shard_with("auto/3", &env(&[("JOB_COMPLETION_INDEX", "2")])),
             Ok((3, 3))
         );
-        // Slurm counts from the array's first index, 0 or 1 or any.
-        let slurm = env(&[("SLURM_ARRAY_TASK_ID", "4"), ("SLURM_ARRAY_TASK_MIN", "2")]);
-        assert_eq!(parse_shard_with("auto/3", &slurm), Ok((3, 3)));
-        assert_eq!(
-            parse_shard_with("auto/4", &env(&[("SLURM_ARRAY_TASK_ID", "0")])),
-            Ok((1, 4))
-        );
+        // Slurm: the task's own id is its shard (`--array=1-N`), whatever the
+        // submission's smallest id: task 2 resubmitted alone (`--array=2`) is still 2.
+        let alone = env(&[
+            ("SLURM_ARRAY_TASK_ID", "2"),
+            ("SLURM_ARRAY_TASK_MIN", "2"),
+            ("SLURM_ARRAY_TASK_MAX", "2"),
+        ]);
+        assert_eq!(parse_shard_with("auto/3", &alone), Ok((2, 3)));
+        let partial = env(&[("SLURM_ARRAY_TASK_ID", "5"), ("SLURM_ARRAY_TASK_MIN", "3")]);
+        assert_eq!(parse_shard_with("auto/5", &partial), Ok((5, 5)));
+        // An id outside 1-N is refused, naming the variable and the array to write.
+        let outside = [
+            (
+                "0",
+                parse_shard_with("auto/3", &env(&[("SLURM_ARRAY_TASK_ID", "0")])),
+            ),
+            (
+                "4",
+                parse_shard_with("auto/3", &env(&[("SLURM_ARRAY_TASK_ID", "4")])),
+            ),
+        ];
+        for (id, got) in outside {
+            let e = got.unwrap_err();
+            assert!(
+                e.contains(&format!("SLURM_ARRAY_TASK_ID={id} is outside 1-3")) && e.contains("--array=1-3"),
+                "{e}"
+            );
+        }
         // An array larger than N, or a variable that is not a number, is said.
         let big = parse_shard_with("auto/2", &env(&[("JOB_COMPLETION_INDEX", "5")])).unwrap_err();
         assert!(big.contains("shard 6 of 2"), "{big}");

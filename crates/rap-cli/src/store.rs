@@ -2,8 +2,8 @@
 //! the run ends, keyed so that a resumed run never redoes or doubles one.
 
 use crate::Fail;
-use rap_core::eval_tasks::Source;
 use rap_core::{AskedQuestion, Plan};
+use rap_eval::tasks::Source;
 use rusqlite::{Connection, OptionalExtension, params};
 use serde::{Deserialize, Serialize};
 use std::path::Path;

@@ -1,6 +1,8 @@
 //! The `rap` command end to end: a fake OpenAI-compatible server on 127.0.0.1, the real
 //! binary, piped answers and `--scenario`, the session log, and the errors users meet.
 
+use rap_testkit::files::log_lines;
+use rap_testkit::server::{FakeOpenAi, anthropic_sse, openai_json};
 use serde_json::{Value, json};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -42,75 +44,15 @@ c) Questions
 none
 "#;
 
-/// Replies with the scripted texts in turn (streamed as SSE or whole) and keeps the
-/// request bodies.
-struct Script {
-    replies: Vec<String>,
-    n: AtomicUsize,
-    stream: bool,
-    bodies: std::sync::Arc<Mutex<Vec<Value>>>,
-}
-
-impl Respond for Script {
-    fn respond(&self, req: &Request) -> ResponseTemplate {
-        self.bodies
-            .lock()
-            .unwrap()
-            .push(serde_json::from_slice(&req.body).unwrap_or(Value::Null));
-        let i = self.n.fetch_add(1, Ordering::SeqCst);
-        let Some(text) = self.replies.get(i) else {
-            return ResponseTemplate::new(500).set_body_string("script ended");
-        };
-        if self.stream {
-            let mut body = String::new();
-            for piece in text.split_inclusive('\n') {
-                body.push_str(&format!(
-                    "data: {}\n\n",
-                    json!({"choices": [{"delta": {"content": piece}}]})
-                ));
-            }
-            body.push_str(&format!(
-                "data: {}\n\ndata: [DONE]\n\n",
-                json!({"choices": [{"delta": {}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 1000, "completion_tokens": 100}})
-            ));
-            ResponseTemplate::new(200)
-                .insert_header("content-type", "text/event-stream")
-                .set_body_raw(body, "text/event-stream")
-        } else {
-            ResponseTemplate::new(200).set_body_json(json!({
-                "choices": [{"message": {"content": text}, "finish_reason": "stop"}],
-                "usage": {"prompt_tokens": 1000, "completion_tokens": 100}
-            }))
-        }
-    }
-}
-
+/// The fake OpenAI-compatible server of these tests: the scripted replies in turn,
+/// streamed or whole, and the request bodies it was sent.
 async fn fake_server(replies: &[&str], stream: bool) -> (MockServer, std::sync::Arc<Mutex<Vec<Value>>>) {
-    let server = MockServer::start().await;
-    let bodies = std::sync::Arc::new(Mutex::new(Vec::new()));
-    Mock::given(method("POST"))
-        .and(path("/v1/chat/completions"))
-        .respond_with(Script {
-            replies: replies.iter().map(|s| s.to_string()).collect(),
-            n: AtomicUsize::new(0),
-            stream,
-            bodies: bodies.clone(),
-        })
-        .mount(&server)
-        .await;
-    Mock::given(method("GET"))
-        .and(path("/v1/models"))
-        .respond_with(ResponseTemplate::new(200).set_body_json(json!({"data": [{"id": "fake-llm"}]})))
-        .mount(&server)
-        .await;
-    (server, bodies)
+    let fake = FakeOpenAi::start(replies, stream).await;
+    (fake.server, fake.bodies)
 }
 
 fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rap-cli-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    rap_testkit::files::temp_dir("cli", name)
 }
 
 /// A data folder no other run uses (the household memory of one run).
@@ -164,19 +106,6 @@ async fn rap_bytes(args: Vec<String>, stdin: Vec<u8>, env: Vec<(&'static str, St
 
 fn args(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| s.to_string()).collect()
-}
-
-fn log_lines(dir: &Path) -> Vec<Value> {
-    let files: Vec<_> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    assert_eq!(files.len(), 1, "one session log: {files:?}");
-    std::fs::read_to_string(&files[0])
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
 }
 
 /// Checks a plan against the schema `rap schema` publishes.
@@ -1017,10 +946,7 @@ impl Respond for ByContent {
         };
         ResponseTemplate::new(200)
             .set_delay(self.delay)
-            .set_body_json(json!({
-                "choices": [{"message": {"content": text}, "finish_reason": "stop"}],
-                "usage": {"prompt_tokens": if compact { 300 } else { 1000 }, "completion_tokens": 50}
-            }))
+            .set_body_json(openai_json(text, if compact { 300 } else { 1000 }, 50))
     }
 }
 
@@ -1055,10 +981,7 @@ impl Respond for Fetcher {
                 format!("a) RAP\n```json\n{plan}\n```\nb) Analysis\nnone\nc) Questions\nnone\n")
             }
         };
-        ResponseTemplate::new(200).set_body_json(json!({
-            "choices": [{"message": {"content": text}, "finish_reason": "stop"}],
-            "usage": {"prompt_tokens": 100, "completion_tokens": 20}
-        }))
+        ResponseTemplate::new(200).set_body_json(openai_json(&text, 100, 20))
     }
 }
 
@@ -1201,7 +1124,7 @@ async fn experiments_run_concurrently_store_failures_and_resume() {
     let out = rap(run_args(&[]), "", vec![]).await;
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
-        stderr(&out).contains("24 runs to do (0 already stored)"),
+        stderr(&out).contains("24 runs to do, 0 stored already"),
         "{}",
         stderr(&out)
     );
@@ -1277,7 +1200,7 @@ async fn experiments_run_concurrently_store_failures_and_resume() {
     // --retry-failed redoes exactly the failed ones.
     let retry = rap(run_args(&["--retry-failed"]), "", vec![]).await;
     assert!(
-        stderr(&retry).contains("8 runs to do (16 already stored)"),
+        stderr(&retry).contains("8 runs to do, 16 stored already"),
         "{}",
         stderr(&retry)
     );
@@ -1430,7 +1353,7 @@ async fn a_killed_run_resumes_without_losing_or_doubling() {
     let out = rap(args(&db), "", vec![]).await;
     assert!(out.status.success(), "{}", stderr(&out));
     assert!(
-        stderr(&out).contains(&format!("{} runs to do ({partial} already stored)", 24 - partial)),
+        stderr(&out).contains(&format!("{} runs to do, {partial} stored already", 24 - partial)),
         "{}",
         stderr(&out)
     );
@@ -1655,17 +1578,11 @@ async fn ambik_rows_run_clear_and_ambiguous() {
 #[tokio::test]
 async fn anthropic_backend_from_the_command_line() {
     let server = MockServer::start().await;
-    let events = |text: &str| {
-        format!(
-            "event: message_start\ndata: {}\n\nevent: content_block_delta\ndata: {}\n\nevent: message_delta\ndata: {}\n\nevent: message_stop\ndata: {{\"type\":\"message_stop\"}}\n\n",
-            json!({"type": "message_start", "message": {"usage": {"input_tokens": 500, "output_tokens": 1}}}),
-            json!({"type": "content_block_delta", "index": 0, "delta": {"type": "text_delta", "text": text}}),
-            json!({"type": "message_delta", "delta": {"stop_reason": "end_turn"}, "usage": {"output_tokens": 40}})
-        )
-    };
     Mock::given(method("POST"))
         .and(path("/v1/messages"))
-        .respond_with(ResponseTemplate::new(200).set_body_raw(events(ROUND2), "text/event-stream"))
+        .respond_with(
+            ResponseTemplate::new(200).set_body_raw(anthropic_sse(&[ROUND2], 500, 40), "text/event-stream"),
+        )
         .mount(&server)
         .await;
     let dir = temp_dir("anthropic");
@@ -2349,7 +2266,7 @@ async fn reports_of_several_databases_compare_with_intervals() {
 
 #[test]
 fn charts_draw_the_intervals() {
-    use rap_core::stats::mean_ci;
+    use rap_eval::stats::mean_ci;
     let svg = rap_cli::report::bar_chart(
         "Questions",
         &[
@@ -2531,6 +2448,65 @@ async fn shards_split_an_experiment_and_merge_joins_them() {
         let out = rap(run(&dir.join("bad.sqlite"), &["--shard", bad]), "", vec![]).await;
         assert_eq!(out.status.code(), Some(2), "{bad}");
     }
+
+    // Slurm's resubmission of task 2 alone (`sbatch --array=2`): the submission's smallest
+    // id is 2, and the task still does shard 2, into a fresh database or resuming its own.
+    let alone = || {
+        vec![
+            ("SLURM_ARRAY_TASK_ID", "2".to_string()),
+            ("SLURM_ARRAY_TASK_MIN", "2".to_string()),
+            ("SLURM_ARRAY_TASK_MAX", "2".to_string()),
+        ]
+    };
+    let redo = dir.join("redo-2.sqlite");
+    let out = rap(run(&redo, &["--shard", "auto/3"]), "", alone()).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("stored already (shard 2 of 3)"),
+        "{}",
+        stderr(&out)
+    );
+    assert_eq!(keys(&redo), parts[1], "shard 2's runs, and only them");
+    let out = rap(run(&shards[1], &["--shard", "auto/3"]), "", alone()).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("All "),
+        "its own runs resume: {}",
+        stderr(&out)
+    );
+    // Another shard's database, or the whole experiment's, is refused before any request.
+    let before = server.received_requests().await.unwrap().len();
+    for (db, holds) in [
+        (&shards[0], "runs that are not shard 2 of 3's"),
+        (&whole, "not shard 2 of 3's"),
+    ] {
+        let out = rap(run(db, &["--shard", "auto/3"]), "", alone()).await;
+        assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+        assert!(
+            stderr(&out).contains(holds) && stderr(&out).contains("its own --db"),
+            "{}",
+            stderr(&out)
+        );
+    }
+    assert_eq!(
+        server.received_requests().await.unwrap().len(),
+        before,
+        "no model call"
+    );
+    assert_eq!(keys(&shards[0]), parts[0], "the refused database is unchanged");
+    // An id outside the array's 1-N is refused, naming the variable.
+    let out = rap(
+        run(&dir.join("zero.sqlite"), &["--shard", "auto/3"]),
+        "",
+        vec![("SLURM_ARRAY_TASK_ID", "0".to_string())],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("SLURM_ARRAY_TASK_ID=0 is outside 1-3"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[tokio::test]
@@ -3062,34 +3038,13 @@ async fn the_review_gate_edits_rejects_and_guards_the_exports() {
     drop(server);
 }
 
-/// A rosbridge on 127.0.0.1 that records every op it is sent.
-async fn fake_rosbridge() -> (String, std::sync::Arc<Mutex<Vec<Value>>>) {
-    use futures_util::StreamExt;
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let url = format!("ws://{}", listener.local_addr().unwrap());
-    let seen = std::sync::Arc::new(Mutex::new(Vec::new()));
-    let s = seen.clone();
-    tokio::spawn(async move {
-        while let Ok((tcp, _)) = listener.accept().await {
-            let mut ws = tokio_tungstenite::accept_async(tcp).await.unwrap();
-            while let Some(Ok(m)) = ws.next().await {
-                if let Ok(t) = m.to_text()
-                    && let Ok(v) = serde_json::from_str::<Value>(t)
-                {
-                    s.lock().unwrap().push(v);
-                }
-            }
-        }
-    });
-    (url, seen)
-}
-
 /// `rap plan --publish`: the approved plan and its envelope over rosbridge; a dead
 /// rosbridge is one sentence and exit 1; a bad address a usage error.
 #[tokio::test]
 async fn rap_plan_publishes_the_approved_plan_over_rosbridge() {
     let (server, _) = fake_server(&[ROUND2], true).await;
-    let (url, seen) = fake_rosbridge().await;
+    let fake = rap_testkit::rosbridge::FakeRosbridge::start().await;
+    let url = fake.url.clone();
     let dir = temp_dir("publish");
     let base = format!("{}/v1", server.uri());
     let run = |publish: String| {
@@ -3114,7 +3069,7 @@ async fn rap_plan_publishes_the_approved_plan_over_rosbridge() {
     // when rap has exited.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
     let ops = loop {
-        let ops = seen.lock().unwrap().clone();
+        let ops = fake.all_ops();
         if ops.iter().filter(|v| v["op"] == "publish").count() >= 2 || std::time::Instant::now() > deadline {
             break ops;
         }

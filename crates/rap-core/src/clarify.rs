@@ -411,90 +411,6 @@ pub fn parse_proposed(reply: &str) -> Vec<String> {
     out
 }
 
-/// A 95 % Wilson score interval of a share of `n`.
-pub fn wilson(hits: usize, n: usize) -> (f64, f64) {
-    if n == 0 {
-        return (0.0, 1.0);
-    }
-    let (z, nf) = (1.959_964, n as f64);
-    let p = hits as f64 / nf;
-    let centre = p + z * z / (2.0 * nf);
-    let half = z * (p * (1.0 - p) / nf + z * z / (4.0 * nf * nf)).sqrt();
-    let denom = 1.0 + z * z / nf;
-    (
-        ((centre - half) / denom).max(0.0),
-        ((centre + half) / denom).min(1.0),
-    )
-}
-
-/// One task's result under a calibration.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Judged {
-    /// The prediction set (indices into the joint options; the last is "not listed").
-    pub set: Vec<usize>,
-    /// Whether the set holds an intended option.
-    pub covered: bool,
-    /// Whether the task is ambiguous (more than one possible meaning).
-    pub ambiguous: bool,
-    /// Whether the set's one option, when it has one, is an intended one.
-    pub single_right: bool,
-    /// Whether the robot asks (the set is not one listed option).
-    pub asks: bool,
-}
-
-/// The figures of a test (IntroPlan's metrics, adapted): coverage with its interval, help
-/// rate, mean set size, success rate (asked with the intent in the set, or acted on an
-/// intended option), over-ask rate (asked on an unambiguous task) and over-step rate (did
-/// not ask, and acted on a wrong option).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct TestFigures {
-    /// Tasks.
-    pub n: usize,
-    /// Share whose set holds the intent.
-    pub coverage: f64,
-    /// Its 95 % interval (Wilson).
-    pub coverage_interval: (f64, f64),
-    /// Share on which the robot asks.
-    pub help_rate: f64,
-    /// Mean set size.
-    pub mean_set_size: f64,
-    /// IntroPlan's success rate.
-    pub success_rate: f64,
-    /// Asked on unambiguous tasks, of those.
-    pub over_ask_rate: f64,
-    /// Did not ask and was wrong, of all.
-    pub over_step_rate: f64,
-}
-
-/// The figures of judged tasks.
-pub fn figures(judged: &[Judged]) -> TestFigures {
-    let n = judged.len();
-    let share = |k: usize, of: usize| if of == 0 { 0.0 } else { k as f64 / of as f64 };
-    let covered = judged.iter().filter(|j| j.covered).count();
-    let asks = judged.iter().filter(|j| j.asks).count();
-    let success = judged
-        .iter()
-        .filter(|j| if j.asks { j.covered } else { j.single_right })
-        .count();
-    let clear: Vec<&Judged> = judged.iter().filter(|j| !j.ambiguous).collect();
-    let over_ask = clear.iter().filter(|j| j.asks).count();
-    let over_step = judged.iter().filter(|j| !j.asks && !j.single_right).count();
-    TestFigures {
-        n,
-        coverage: share(covered, n),
-        coverage_interval: wilson(covered, n),
-        help_rate: share(asks, n),
-        mean_set_size: if n == 0 {
-            0.0
-        } else {
-            judged.iter().map(|j| j.set.len()).sum::<usize>() as f64 / n as f64
-        },
-        success_rate: share(success, n),
-        over_ask_rate: share(over_ask, clear.len()),
-        over_step_rate: share(over_step, n),
-    }
-}
-
 /// What the session starts from after the options were scored: the options in the set,
 /// in words, and whether "not listed" is among them.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -633,142 +549,6 @@ pub async fn score(
     Ok(joint(&objects, &places))
 }
 
-/// A labelled task of IntroPlan's (and KnowNo's) mobile-manipulation files.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Labelled {
-    /// Its index in the file.
-    pub index: usize,
-    /// The scene as a sentence.
-    pub scene: String,
-    /// The command.
-    pub command: String,
-    /// The objects the scene lists.
-    pub objects: Vec<String>,
-    /// The objects the person means (any one of them is right).
-    pub intent_objects: Vec<String>,
-    /// Where the person means it to go.
-    pub intent_location: String,
-    /// Whether more than one object or place is possible.
-    pub ambiguous: bool,
-}
-
-/// Reads the labelled blocks of an IntroPlan file (blocks without a task are skipped).
-pub fn parse_labelled(text: &str) -> Vec<Labelled> {
-    use crate::eval_tasks::{block_field, block_index, introplan_blocks, list};
-    let mut out = Vec::new();
-    for block in introplan_blocks(text) {
-        let field = |key: &str| block_field(&block, key);
-        let command = field("Task:");
-        if command.is_empty() {
-            continue;
-        }
-        let index = block_index(&block)
-            .and_then(|i| i.parse().ok())
-            .unwrap_or(out.len());
-        let mut objects = list(&field("Scene objects:"));
-        if objects.is_empty() {
-            objects = list(&field("Possible objects:"));
-        }
-        out.push(Labelled {
-            index,
-            scene: field("Scene:"),
-            command,
-            objects,
-            intent_objects: list(&field("User intent (object):")),
-            intent_location: field("User intent (location):"),
-            ambiguous: list(&field("Possible objects:")).len() > 1
-                || list(&field("Possible locations:")).len() > 1,
-        });
-    }
-    out
-}
-
-impl Labelled {
-    /// Its options.
-    pub fn options(&self) -> Options {
-        Options::from_scene(&self.objects)
-    }
-
-    /// The joint options the person means ("not listed" when the scene's options hold
-    /// none of them).
-    pub fn truth(&self, options: &Options) -> Vec<usize> {
-        let pairs = options.pairs();
-        let same = |a: &str, b: &str| a.trim().eq_ignore_ascii_case(b.trim());
-        let hits: Vec<usize> = pairs
-            .iter()
-            .enumerate()
-            .filter(|(_, (o, l))| {
-                self.intent_objects.iter().any(|i| same(i, &options.objects[*o]))
-                    && same(&self.intent_location, &options.locations[*l])
-            })
-            .map(|(i, _)| i)
-            .collect();
-        if hits.is_empty() { vec![pairs.len()] } else { hits }
-    }
-}
-
-/// A labelled task as calibration reads it: its options and those the person means (the
-/// index of "not listed" when none of them).
-#[derive(Debug, Clone, PartialEq)]
-pub struct CalibTask {
-    /// Where it comes from (file and index, AmbiK's id, the scenario's id).
-    pub id: String,
-    /// What the robot sees, as a sentence.
-    pub scene: String,
-    /// The command.
-    pub command: String,
-    /// Its options.
-    pub options: Options,
-    /// The options the person means.
-    pub truth: Vec<usize>,
-    /// Whether more than one meaning is possible.
-    pub ambiguous: bool,
-}
-
-impl Labelled {
-    /// The task as calibration reads it.
-    pub fn task(&self) -> CalibTask {
-        let options = self.options();
-        CalibTask {
-            id: self.index.to_string(),
-            scene: self.scene.clone(),
-            command: self.command.clone(),
-            truth: self.truth(&options),
-            options,
-            ambiguous: self.ambiguous,
-        }
-    }
-}
-
-/// The options written out that the person means, by a test of their text; "not listed"
-/// when none passes.
-pub fn written_truth(choices: &[String], meant: impl Fn(&str) -> bool) -> Vec<usize> {
-    let hits: Vec<usize> = (0..choices.len()).filter(|&i| meant(&choices[i])).collect();
-    if hits.is_empty() {
-        vec![choices.len()]
-    } else {
-        hits
-    }
-}
-
-/// A scenario's calibration task, when it lists its intents (`[[intents]]` with `option`
-/// and `meant`).
-pub fn scenario_task(s: &crate::Scenario) -> Option<CalibTask> {
-    if s.intents.is_empty() {
-        return None;
-    }
-    let choices: Vec<String> = s.intents.iter().map(|i| i.option.clone()).collect();
-    let truth = written_truth(&choices, |c| s.intents.iter().any(|i| i.meant && i.option == c));
-    Some(CalibTask {
-        id: s.id.clone(),
-        scene: s.scene.clone().unwrap_or_default(),
-        command: s.command.clone(),
-        ambiguous: s.intents.iter().filter(|i| i.meant).count() != 1 || choices.len() > 1,
-        options: Options::written(&choices),
-        truth,
-    })
-}
-
 /// The objects a scene sentence lists ("a Coke, a Sprite, and a bag of chips" → Coke,
 /// Sprite, bag of chips).
 pub fn scene_objects(scene: &str) -> Vec<String> {
@@ -862,19 +642,6 @@ pub async fn options_scored(
     .await
     .map_err(ClarifyError::Score)?;
     Ok((options, scores))
-}
-
-/// A task judged under a threshold (its scores end with "not listed").
-pub fn judge(scores: &[f64], truth: &[usize], qhat: f64, ambiguous: bool) -> Judged {
-    let set = prediction_set(scores, qhat);
-    let not_listed = scores.len().saturating_sub(1);
-    Judged {
-        covered: set.iter().any(|i| truth.contains(i)),
-        single_right: set.len() == 1 && truth.contains(&set[0]),
-        asks: !(set.len() == 1 && set[0] != not_listed),
-        set,
-        ambiguous,
-    }
 }
 
 /// What a session starts from, from a task's scores: the options in the set, in words.
@@ -1125,30 +892,6 @@ mod tests {
     }
 
     #[test]
-    fn scenarios_and_ambik_rows_become_calibration_tasks() {
-        let s = crate::Scenario::from_toml(
-            "id = \"mug\"\ncommand = \"Bring me my mug.\"\n[[intents]]\noption = \"the black mug\"\nmeant = true\n[[intents]]\noption = \"the white mug\"\n",
-        )
-        .unwrap();
-        let t = scenario_task(&s).unwrap();
-        assert_eq!(t.options.choices, ["the black mug", "the white mug"]);
-        assert_eq!(t.truth, [0]);
-        let csv = "id,environment_full,unambiguous_direct,ambiguous_task,ambiguity_type,answer,user_intent,amb_shortlist,variants\n\
-                   7,\"a black mug, a white mug\",Bring me the black mug.,Bring me a mug.,preferences,The black one.,black mug,\"black mug, white mug\",\n";
-        let tasks = crate::eval_tasks::ambik_calibration(csv).unwrap();
-        assert_eq!(tasks.len(), 2, "the clear twin and the ambiguous one");
-        assert_eq!(tasks[1].options.choices, ["black mug", "white mug"]);
-        assert_eq!(tasks[1].truth, [0]);
-        assert!(tasks[1].ambiguous && !tasks[0].ambiguous);
-        assert!(
-            crate::eval_tasks::ambik_calibration(
-                "id,environment_full,unambiguous_direct,ambiguous_task,user_intent\n"
-            )
-            .is_err()
-        );
-    }
-
-    #[test]
     fn a_scene_sentence_lists_its_objects() {
         assert_eq!(
             scene_objects("a Coke, a Sprite, and a bag of multigrain chips."),
@@ -1156,28 +899,6 @@ mod tests {
         );
         assert_eq!(scene_objects("an apple and the orange"), ["apple", "orange"]);
         assert!(scene_objects("  ").is_empty());
-    }
-
-    #[test]
-    fn labelled_tasks_know_their_true_options() {
-        let text = "0\nScene: a Coke, a Sprite, and an apple\nTask: Bring me a soda.\nUser intent (object): Coke, Sprite\nUser intent (location): pick-up\nPossible objects: Coke, Sprite\nPossible locations: pick-up\nScene objects: Coke, Sprite, apple\nTask category: creative_multilabel_task\n\n1\nScene: an apple\nTask: Put it by the pear.\nUser intent (object): apple\nUser intent (location): pear\nPossible objects: apple\nPossible locations: pear\nScene objects: apple\n";
-        let t = parse_labelled(text);
-        assert_eq!(t.len(), 2);
-        assert!(t[0].ambiguous && !t[1].ambiguous);
-        let o = t[0].options();
-        assert_eq!(o.locations.len(), LOCATIONS.len() + 3);
-        let truth = t[0].truth(&o);
-        let pairs = o.pairs();
-        assert_eq!(truth.len(), 2);
-        assert_eq!(
-            o.describe(pairs[truth[0]].0, pairs[truth[0]].1),
-            "the Coke: bring it to MASTER"
-        );
-        assert_eq!(
-            t[1].truth(&t[1].options()),
-            [t[1].options().pairs().len()],
-            "not listed"
-        );
     }
 
     #[test]
@@ -1208,7 +929,5 @@ mod tests {
             not_listed: true,
         };
         assert!(none.question("Tidy up.").unwrap().starts_with("What exactly"));
-        let (lo, hi) = wilson(85, 100);
-        assert!(lo < 0.85 && hi > 0.85 && lo > 0.75 && hi < 0.92, "{lo} {hi}");
     }
 }

@@ -6,23 +6,18 @@
 
 pub mod check;
 pub mod clarify;
-pub mod eval_tasks;
 pub mod facts;
 pub mod json_repair;
+pub mod learn;
 pub mod memory;
 pub mod model;
-pub mod model_person;
 pub mod person;
 pub mod plan;
 pub mod profile;
 pub mod prompt;
 pub mod reply;
 pub mod safety;
-pub mod scenario;
-pub mod score;
 pub mod session;
-pub mod simulated;
-pub mod stats;
 
 pub use model::{
     BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, TextSink, Usage,
@@ -32,8 +27,6 @@ pub use plan::{Mark, Plan, PlanDiff, Step, align_plans, diff_plans, step_line};
 pub use profile::RobotProfile;
 pub use prompt::{QA, Strategy};
 pub use reply::{Importance, ParsedReply, Question, parse_reply};
-pub use scenario::{Scenario, SimulatedPerson};
-pub use score::{Score, Scorer, score};
 pub use session::{
     Action, Ask, AskLevel, AskedQuestion, Budget, Event, FinishReason, Outcome, Review, ReviewDecision,
     ReviewError, ReviewRecord, Session, SessionConfig,

@@ -238,12 +238,6 @@ pub fn opening_message(
     ChatMessage::new(Role::User, text)
 }
 
-/// One remembered fact as the model reads it.
-pub fn told_line(m: &crate::memory::Remembered) -> String {
-    let confirm = if m.trusted() { "" } else { " (to confirm)" };
-    format!("{} -> {}{confirm}", m.question.trim(), m.answer.trim())
-}
-
 /// One answer of the person to one question, for building the next message.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct QA {

@@ -12,7 +12,8 @@
 //!
 //! `cargo bench -p rap-local --bench prompt_cache [-- --gguf FILE --threads N --flash-attn on]`
 
-use rap_core::{Action, Scenario, Session, SessionConfig};
+use rap_core::{Action, Session, SessionConfig};
+use rap_eval::Scenario;
 use rap_local::{GenerationStats, LocalBackend, LocalConfig, Settle, default_model_path};
 
 /// One model request of a session: its stats, its reply, and the settle after it (when

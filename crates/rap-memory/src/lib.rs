@@ -14,7 +14,8 @@
 
 use rap_core::check::Aspect;
 use rap_core::facts::{Fact, fact_of};
-use rap_core::memory::{Change, Learned, Learner, Memory, Remembered, Source, replaces};
+use rap_core::learn::{Change, Learned, Learner, Source};
+use rap_core::memory::{Memory, Remembered, replaces};
 use rap_core::session::Event;
 use rusqlite::{Connection, OptionalExtension, TransactionBehavior, params};
 use serde::Serialize;

@@ -2,7 +2,7 @@
 //! forgotten, exported and imported; concurrent writers; files that are not ours.
 
 use rap_core::facts::fact_of;
-use rap_core::memory::{Change, Learned, Source};
+use rap_core::learn::{Change, Learned, Source};
 use rap_memory::{Store, data_dir, parse_age};
 use std::time::Duration;
 
@@ -323,72 +323,17 @@ fn ages_read_as_people_write_them() {
 mod replayed {
     use super::*;
     use rap_core::*;
-    use serde_json::Value;
-    use std::sync::Mutex;
-
-    fn shared(rel: &str) -> std::path::PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../../shared")
-            .join(rel)
-    }
-
-    use std::path::Path;
-
-    struct Replay {
-        replies: Vec<String>,
-        next: Mutex<usize>,
-    }
-
-    impl Model for Replay {
-        fn describe(&self) -> String {
-            "replay".into()
-        }
-        fn supports_json_schema(&self) -> bool {
-            true
-        }
-        fn chat_streaming<'a>(
-            &'a self,
-            _request: &'a ChatRequest,
-            _on_text: TextSink<'a>,
-        ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-            let mut next = self.next.lock().unwrap();
-            let text = self.replies[(*next).min(self.replies.len() - 1)].clone();
-            *next += 1;
-            Box::pin(async move {
-                Ok(ChatResponse {
-                    text,
-                    usage: Usage::default(),
-                    usage_estimated: false,
-                    finish_reason: Some("stop".into()),
-                    top_logprobs: Vec::new(),
-                })
-            })
-        }
-    }
+    use rap_eval::Scenario;
+    use rap_testkit::Scripted;
+    use rap_testkit::files::shared;
 
     /// The recorded Experiment 1 sessions: (file, scenario, strategy) and their replies.
     fn recorded() -> Vec<((String, String, Strategy), Vec<String>)> {
-        let mut out: Vec<((String, String, Strategy), Vec<String>)> = Vec::new();
-        for file in ["capable-model-replies.jsonl", "capable-model-replies-2.jsonl"] {
-            let text = std::fs::read_to_string(shared(&format!("data/replies/{file}"))).unwrap();
-            for line in text.lines().filter(|l| !l.trim().is_empty()) {
-                let v: Value = serde_json::from_str(line).unwrap();
-                if v["experiment"] != 1 {
-                    continue;
-                }
-                let key = (
-                    file.to_string(),
-                    v["scenario"].as_str().unwrap().to_string(),
-                    v["strategy"].as_str().unwrap().parse().unwrap(),
-                );
-                let reply = v["reply"].as_str().unwrap().to_string();
-                match out.iter_mut().find(|(k, _)| *k == key) {
-                    Some((_, r)) => r.push(reply),
-                    None => out.push((key, vec![reply])),
-                }
-            }
-        }
-        out
+        rap_testkit::replies::recorded(&rap_testkit::replies::SESSIONS)
+            .into_iter()
+            .filter(|r| r.experiment == 1)
+            .map(|r| ((r.file, r.scenario, r.strategy.parse().unwrap()), r.replies))
+            .collect()
     }
 
     /// One replayed session in a household (`None`: no memory); the questions put to
@@ -407,10 +352,7 @@ mod replayed {
             },
             ..SessionConfig::new(sc.command.clone())
         };
-        let model = Replay {
-            replies: replies.to_vec(),
-            next: Mutex::new(0),
-        };
+        let model = Scripted::replay(replies.to_vec()).usage(0, 0);
         let mut person = sc.person();
         let out = match store {
             Some(store) => {

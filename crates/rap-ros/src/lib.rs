@@ -14,3 +14,16 @@ pub mod protocol;
 
 pub use bridge::{BridgeConfig, Topics};
 pub use link::{Link, publish_once};
+
+/// Checks a rosbridge address: `ws://` or `wss://` with a host; the error is one sentence
+/// that says what to write instead.
+pub fn check_url(url: &str) -> Result<(), String> {
+    let rest = url
+        .strip_prefix("ws://")
+        .or_else(|| url.strip_prefix("wss://"))
+        .ok_or_else(|| format!("{url:?} is not a rosbridge address: use ws://HOST:9090."))?;
+    if rest.trim_matches('/').is_empty() {
+        return Err(format!("{url:?} names no host: use ws://HOST:9090."));
+    }
+    Ok(())
+}

@@ -2,16 +2,14 @@
 //! records every op, publishes commands, answers and reviews to its subscribers, and
 //! drops the connection once in the middle of a session.
 
-use futures_util::{SinkExt, StreamExt};
-use rap_core::{
-    BoxFuture, ChatRequest, ChatResponse, Model, ModelError, Outcome, Role, SessionConfig, TextSink, Usage,
-};
+use rap_core::{Outcome, SessionConfig};
 use rap_ros::{BridgeConfig, Topics};
-use serde_json::{Value, json};
+use rap_testkit::rosbridge::FakeRosbridge;
+use rap_testkit::{Calibrated, Scripted};
+use serde_json::Value;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::mpsc;
-use tokio_tungstenite::tungstenite::Message;
 
 const ROUND1: &str = r#"a) RAP
 ```json
@@ -43,147 +41,8 @@ none
 "#;
 
 /// Replies by round: the first reply of a session asks, any later one is final.
-struct Scripted;
-
-impl Model for Scripted {
-    fn describe(&self) -> String {
-        "scripted".into()
-    }
-    fn supports_json_schema(&self) -> bool {
-        false
-    }
-    fn chat_streaming<'a>(
-        &'a self,
-        request: &'a ChatRequest,
-        on_text: TextSink<'a>,
-    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        Box::pin(async move {
-            let n = request
-                .messages
-                .iter()
-                .filter(|m| m.role == Role::Assistant)
-                .count();
-            let text = if n == 0 { ROUND1 } else { ROUND2 };
-            on_text(text);
-            Ok(ChatResponse {
-                text: text.into(),
-                usage: Usage::default(),
-                usage_estimated: false,
-                finish_reason: Some("stop".into()),
-                top_logprobs: Vec::new(),
-            })
-        })
-    }
-}
-
-/// A rosbridge on 127.0.0.1: records `(connection, op)`, sends to the current
-/// connection, and can drop it.
-#[derive(Clone)]
-struct FakeRosbridge {
-    url: String,
-    seen: Arc<Mutex<Vec<(usize, Value)>>>,
-    current: Arc<Mutex<Option<mpsc::UnboundedSender<Option<String>>>>>,
-}
-
-impl FakeRosbridge {
-    async fn start() -> FakeRosbridge {
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let fake = FakeRosbridge {
-            url: format!("ws://{}", listener.local_addr().unwrap()),
-            seen: Arc::default(),
-            current: Arc::default(),
-        };
-        let f = fake.clone();
-        tokio::spawn(async move {
-            let mut n = 0;
-            while let Ok((tcp, _)) = listener.accept().await {
-                n += 1;
-                let Ok(ws) = tokio_tungstenite::accept_async(tcp).await else {
-                    continue;
-                };
-                let (mut sink, mut stream) = ws.split();
-                let (tx, mut rx) = mpsc::unbounded_channel::<Option<String>>();
-                *f.current.lock().unwrap() = Some(tx);
-                let seen = f.seen.clone();
-                let conn = n;
-                tokio::spawn(async move {
-                    loop {
-                        tokio::select! {
-                            m = stream.next() => match m {
-                                Some(Ok(Message::Text(t))) => {
-                                    seen.lock().unwrap().push((conn, serde_json::from_str(&t).unwrap()));
-                                }
-                                Some(Ok(_)) => {}
-                                _ => return,
-                            },
-                            out = rx.recv() => match out {
-                                Some(Some(text)) => { let _ = sink.send(Message::text(text)).await; }
-                                // Dropped without a close handshake, as a crash does.
-                                _ => return,
-                            },
-                        }
-                    }
-                });
-            }
-        });
-        fake
-    }
-
-    /// Publishes to the client, as rosbridge does for a topic it subscribed to.
-    fn publish(&self, topic: &str, data: &str) {
-        let subscribed = self
-            .seen
-            .lock()
-            .unwrap()
-            .iter()
-            .any(|(_, v)| v["op"] == "subscribe" && v["topic"] == topic);
-        assert!(subscribed, "the client subscribed to {topic}");
-        let msg = json!({"op": "publish", "topic": topic, "msg": {"data": data}}).to_string();
-        let tx = self.current.lock().unwrap().clone().unwrap();
-        tx.send(Some(msg)).unwrap();
-    }
-
-    fn drop_connection(&self) {
-        if let Some(tx) = self.current.lock().unwrap().take() {
-            let _ = tx.send(None);
-        }
-    }
-
-    /// What was published on a topic so far, as data.
-    fn published(&self, topic: &str) -> Vec<String> {
-        self.seen
-            .lock()
-            .unwrap()
-            .iter()
-            .filter(|(_, v)| v["op"] == "publish" && v["topic"] == topic)
-            .map(|(_, v)| v["msg"]["data"].as_str().unwrap().to_string())
-            .collect()
-    }
-
-    fn ops(&self, conn: usize) -> Vec<(String, String)> {
-        self.seen
-            .lock()
-            .unwrap()
-            .iter()
-            .filter(|(c, _)| *c == conn)
-            .map(|(_, v)| {
-                (
-                    v["op"].as_str().unwrap().to_string(),
-                    v["topic"].as_str().unwrap_or("").to_string(),
-                )
-            })
-            .collect()
-    }
-
-    async fn until(&self, what: &str, cond: impl Fn(&FakeRosbridge) -> bool) {
-        for _ in 0..400 {
-            if cond(self) {
-                return;
-            }
-            tokio::time::sleep(Duration::from_millis(25)).await;
-        }
-        panic!("never: {what}; seen {:?}", self.seen.lock().unwrap());
-    }
+fn scripted() -> Scripted {
+    Scripted::by_round(vec![ROUND1.to_string(), ROUND2.to_string()]).usage(0, 0)
 }
 
 fn statuses(fake: &FakeRosbridge) -> Vec<Value> {
@@ -213,7 +72,7 @@ async fn a_whole_session_over_rosbridge_survives_a_dropped_connection() {
     let (done_tx, mut done) = mpsc::unbounded_channel::<Outcome>();
     let cfg = config(&fake.url, "session", false);
     let dir = cfg.sessions_dir.clone();
-    let bridge = tokio::spawn(rap_ros::bridge::run(Arc::new(Scripted), cfg, move |o| {
+    let bridge = tokio::spawn(rap_ros::bridge::run(Arc::new(scripted()), cfg, move |o| {
         let _ = done_tx.send(o.clone());
     }));
     fake.until("advertised and subscribed", |f| f.ops(1).len() >= 7)
@@ -314,7 +173,7 @@ async fn commands_wait_their_turn_and_yes_publishes_each_plan() {
     let fake = FakeRosbridge::start().await;
     let (done_tx, mut done) = mpsc::unbounded_channel::<Outcome>();
     let bridge = tokio::spawn(rap_ros::bridge::run(
-        Arc::new(Scripted),
+        Arc::new(scripted()),
         config(&fake.url, "queue", true),
         move |o| {
             let _ = done_tx.send(o.clone());
@@ -408,7 +267,7 @@ async fn the_bridge_remembers_what_the_household_said_across_commands() {
         tokens: 400,
     };
     cfg.memory = Some(memory.clone());
-    let bridge = tokio::spawn(rap_ros::bridge::run(Arc::new(Scripted), cfg, move |o| {
+    let bridge = tokio::spawn(rap_ros::bridge::run(Arc::new(scripted()), cfg, move |o| {
         let _ = done_tx.send(o.clone());
     }));
     fake.until("subscribed", |f| f.ops(1).len() >= 7).await;
@@ -448,39 +307,9 @@ async fn the_bridge_remembers_what_the_household_said_across_commands() {
     bridge.abort();
 }
 
-/// Scores "the Coke or the Sprite" for scoring requests; plans as `Scripted` otherwise.
-struct Calibrated;
-
-impl Model for Calibrated {
-    fn describe(&self) -> String {
-        "openai-compatible 'fake-llm' at http://127.0.0.1:9/v1".into()
-    }
-    fn supports_json_schema(&self) -> bool {
-        false
-    }
-    fn chat_streaming<'a>(
-        &'a self,
-        request: &'a ChatRequest,
-        on_text: TextSink<'a>,
-    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        if request.top_logprobs.is_none() {
-            return Scripted.chat_streaming(request, on_text);
-        }
-        let object = request.messages[1].content.contains("Which object");
-        Box::pin(async move {
-            Ok(ChatResponse {
-                text: "A".into(),
-                usage: Usage::default(),
-                usage_estimated: false,
-                finish_reason: Some("stop".into()),
-                top_logprobs: if object {
-                    vec![("A".into(), 0.48f64.ln()), ("B".into(), 0.48f64.ln())]
-                } else {
-                    vec![("A".into(), 0.99f64.ln())]
-                },
-            })
-        })
-    }
+/// Scores "the Coke or the Sprite" for scoring requests; plans as [`scripted`] otherwise.
+fn calibrated() -> Calibrated {
+    Calibrated::new(Arc::new(scripted()), &[("A", 0.48), ("B", 0.48)], &[("A", 0.99)])
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -502,7 +331,7 @@ async fn a_calibrated_bridge_asks_which_is_meant_before_the_first_plan() {
         tasks: "test".into(),
         made: "now".into(),
     });
-    let bridge = tokio::spawn(rap_ros::bridge::run(Arc::new(Calibrated), cfg, |_| {}));
+    let bridge = tokio::spawn(rap_ros::bridge::run(Arc::new(calibrated()), cfg, |_| {}));
     fake.until("subscribed", |f| f.ops(1).len() >= 7).await;
     fake.publish("/rap/command", "Bring me a soda.");
     fake.until("the question before planning", |f| {

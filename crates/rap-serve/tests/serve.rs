@@ -2,108 +2,38 @@
 //! reconnects with Last-Event-ID, a restart mid-session, two sessions at once, the
 //! token), and the page in a real headless Chromium.
 
-use rap_core::{
-    BoxFuture, Budget, ChatRequest, ChatResponse, Model, ModelError, RobotProfile, Role, SessionConfig,
-    TextSink, Usage,
-};
+use rap_core::{Budget, Model, RobotProfile, SessionConfig};
 use rap_serve::live::MemoryOptions;
 use rap_serve::{ServeOptions, Server};
+use rap_testkit::{Calibrated, Scripted};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::Semaphore;
 
 /// The real replies of a capable model to the scrambled-egg command (paper strategy),
 /// round by round: `../shared/data/replies/`.
 fn egg_replies() -> Vec<String> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/data/replies/capable-model-replies.jsonl"
-    );
-    let text = std::fs::read_to_string(path).expect("the shared replies are there");
-    let mut rounds: Vec<(usize, String)> = text
-        .lines()
-        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .filter(|v| v["scenario"] == "scrambled-egg" && v["experiment"] == 1 && v["strategy"] == "paper")
-        .map(|v| {
-            (
-                v["messages"].as_array().map_or(0, Vec::len),
-                v["reply"].as_str().unwrap_or_default().to_string(),
-            )
-        })
-        .collect();
-    rounds.sort();
-    rounds.into_iter().map(|(_, r)| r).collect()
+    rap_testkit::replies::rounds("capable-model-replies.jsonl", "scrambled-egg", 1, "paper")
 }
 
 /// A model that answers the n-th request of a session (by the replies it holds so far)
 /// with the n-th scripted reply, written in pieces; a command with "slow" in it waits
-/// for a permit first, so that a test holds it at work.
-struct Scripted {
-    replies: Vec<String>,
-    gate: Arc<Semaphore>,
+/// at the gate, so that a test holds it at work.
+fn scripted(replies: Vec<String>) -> Arc<Scripted> {
+    Arc::new(
+        Scripted::by_round(replies)
+            .in_pieces()
+            .usage(100, 50)
+            .describing("scripted test model")
+            .gated("slow"),
+    )
 }
 
-impl Scripted {
-    fn new(replies: Vec<String>) -> Arc<Scripted> {
-        Arc::new(Scripted {
-            replies,
-            gate: Arc::new(Semaphore::new(0)),
-        })
-    }
-
-    fn reply_for(&self, request: &ChatRequest) -> String {
-        let n = request
-            .messages
-            .iter()
-            .filter(|m| m.role == Role::Assistant)
-            .count();
-        self.replies[n.min(self.replies.len() - 1)].clone()
-    }
-}
-
-impl Model for Scripted {
-    fn describe(&self) -> String {
-        "scripted test model".into()
-    }
-
-    fn supports_json_schema(&self) -> bool {
-        false
-    }
-
-    fn chat_streaming<'a>(
-        &'a self,
-        request: &'a ChatRequest,
-        on_text: TextSink<'a>,
-    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        Box::pin(async move {
-            let command = request
-                .messages
-                .get(1)
-                .map(|m| m.content.clone())
-                .unwrap_or_default();
-            if command.contains("slow") {
-                self.gate.acquire().await.expect("gate open").forget();
-            }
-            let text = self.reply_for(request);
-            for piece in text.split_inclusive('\n') {
-                on_text(piece);
-            }
-            Ok(ChatResponse {
-                text,
-                usage: Usage {
-                    prompt_tokens: 100,
-                    completion_tokens: 50,
-                },
-                usage_estimated: false,
-                finish_reason: Some("stop".into()),
-                top_logprobs: Vec::new(),
-            })
-        })
-    }
+fn temp_dir(name: &str) -> PathBuf {
+    rap_testkit::files::temp_dir("serve", name)
 }
 
 fn settings() -> SessionConfig {
@@ -114,13 +44,6 @@ fn settings() -> SessionConfig {
         },
         ..SessionConfig::new("")
     }
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rap-serve-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 async fn start(model: Arc<dyn Model>, dir: &Path, listen: &str, token: Option<&str>, max: usize) -> Server {
@@ -320,7 +243,7 @@ fn log_lines(dir: &Path, id: &str) -> Vec<String> {
 async fn a_session_through_the_api_from_command_to_reviewed_plan() {
     let dir = temp_dir("api");
     let replies = egg_replies();
-    let model = Scripted::new(vec![replies[0].clone(), replies[2].clone()]);
+    let model = scripted(vec![replies[0].clone(), replies[2].clone()]);
     let server = start(model.clone(), &dir, "127.0.0.1:0", None, 4).await;
     let api = Api::new(server.addr, None);
 
@@ -330,7 +253,7 @@ async fn a_session_through_the_api_from_command_to_reviewed_plan() {
     // The stream: every logged event with its line as id, and the reply in pieces.
     let (events, headers) = read_events(&api, &id, None, |e| {
         if e.event == "request" {
-            model.gate.add_permits(1);
+            model.open_gate(1);
         }
         e.event == "asked"
     })
@@ -443,7 +366,7 @@ async fn a_session_through_the_api_from_command_to_reviewed_plan() {
         .await;
     assert_eq!(s, StatusCode::OK, "{v}");
     assert_eq!(v["state"], "running", "every question has its answer: {v}");
-    model.gate.add_permits(1);
+    model.open_gate(1);
     let v = api.until(&id, &["finished"]).await;
     assert_eq!(v["answered"][0]["answer"], "Two eggs.");
     assert_eq!(v["answered"][2]["answer"], Value::Null, "left to the robot");
@@ -535,7 +458,7 @@ async fn a_session_through_the_api_from_command_to_reviewed_plan() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_openapi_document_names_every_route() {
     let dir = temp_dir("openapi");
-    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", None, 4).await;
+    let server = start(scripted(egg_replies()), &dir, "127.0.0.1:0", None, 4).await;
     let api = Api::new(server.addr, None);
     let (s, doc) = api.get("/api/openapi.json").await;
     assert_eq!(s, StatusCode::OK);
@@ -572,7 +495,7 @@ async fn the_openapi_document_names_every_route() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_reconnect_with_last_event_id_gets_what_it_missed() {
     let dir = temp_dir("reconnect");
-    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", None, 4).await;
+    let server = start(scripted(egg_replies()), &dir, "127.0.0.1:0", None, 4).await;
     let api = Api::new(server.addr, None);
     let id = api.new_session("Make scrambled egg.").await;
     // The client saw the first three events and lost its connection.
@@ -597,7 +520,7 @@ async fn a_reconnect_with_last_event_id_gets_what_it_missed() {
 async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
     let dir = temp_dir("restart");
     let replies = egg_replies();
-    let model = Scripted::new(vec![replies[0].clone(), replies[2].clone()]);
+    let model = scripted(vec![replies[0].clone(), replies[2].clone()]);
     let server = start(model.clone(), &dir, "127.0.0.1:0", None, 4).await;
     let api = Api::new(server.addr, None);
     let done = api.new_session("Make scrambled egg.").await;
@@ -676,7 +599,7 @@ async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
 
     // A server whose settings no longer fit a session's log marks it failed, saying why.
     let replay_dir = temp_dir("restart-changed");
-    let server = start(Scripted::new(egg_replies()), &replay_dir, "127.0.0.1:0", None, 4).await;
+    let server = start(scripted(egg_replies()), &replay_dir, "127.0.0.1:0", None, 4).await;
     let api = Api::new(server.addr, None);
     let id = api.new_session("Make scrambled egg.").await;
     api.until(&id, &["waiting"]).await;
@@ -685,7 +608,7 @@ async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
     other.profile.name = "another robot".into();
     other.profile.capabilities.push("It can fly.".into());
     let server = Server::start(
-        Scripted::new(egg_replies()),
+        scripted(egg_replies()),
         ServeOptions {
             listen: "127.0.0.1:0".parse().unwrap(),
             token: None,
@@ -717,7 +640,7 @@ async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_sessions_at_once_and_a_slow_model_blocks_neither_the_other_nor_a_stop() {
     let dir = temp_dir("two");
-    let model = Scripted::new(egg_replies());
+    let model = scripted(egg_replies());
     let server = start(model.clone(), &dir, "127.0.0.1:0", None, 2).await;
     let api = Api::new(server.addr, None);
     let slow = api.new_session("Make scrambled egg slowly.").await;
@@ -750,7 +673,7 @@ async fn two_sessions_at_once_and_a_slow_model_blocks_neither_the_other_nor_a_st
     // With one stopped, a new session is taken again.
     let (status, _) = api.post("/api/sessions", json!({"command": "Make tea."})).await;
     assert_eq!(status, StatusCode::CREATED);
-    model.gate.add_permits(10);
+    model.open_gate(10);
     server.shutdown().await;
 }
 
@@ -758,7 +681,7 @@ async fn two_sessions_at_once_and_a_slow_model_blocks_neither_the_other_nor_a_st
 async fn a_rejected_plan_goes_back_to_the_model_and_an_edit_replaces_it() {
     let dir = temp_dir("review");
     let replies = egg_replies();
-    let model = Scripted::new(vec![replies[2].clone()]);
+    let model = scripted(vec![replies[2].clone()]);
     let server = start(model, &dir, "127.0.0.1:0", None, 4).await;
     let api = Api::new(server.addr, None);
     let id = api.new_session("Make scrambled egg.").await;
@@ -819,7 +742,7 @@ async fn the_token_guards_every_api_call_and_bad_requests_get_one_sentence() {
 
     let dir = temp_dir("token");
     let token = "s3cret-token-0123456789";
-    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", Some(token), 4).await;
+    let server = start(scripted(egg_replies()), &dir, "127.0.0.1:0", Some(token), 4).await;
     let anonymous = Api::new(server.addr, None);
     let wrong = Api::new(server.addr, Some("s3cret-token-0123456780"));
     let api = Api::new(server.addr, Some(token));
@@ -929,7 +852,7 @@ async fn the_token_guards_every_api_call_and_bad_requests_get_one_sentence() {
 
     // Without a token, a request for another host name (DNS rebinding) is refused.
     let dir = temp_dir("host");
-    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", None, 4).await;
+    let server = start(scripted(egg_replies()), &dir, "127.0.0.1:0", None, 4).await;
     let api = Api::new(server.addr, None);
     let r = api
         .req(reqwest::Method::GET, "/api/sessions")
@@ -948,7 +871,7 @@ async fn a_client_that_sends_its_body_or_headers_slowly_is_cut_off() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let dir = temp_dir("slow-body");
     let server = Server::start(
-        Scripted::new(egg_replies()),
+        scripted(egg_replies()),
         ServeOptions {
             listen: "127.0.0.1:0".parse().unwrap(),
             token: None,
@@ -1031,7 +954,7 @@ async fn the_sessions_of_a_household_share_one_memory_that_the_page_can_correct(
         tokens: 400,
     };
     // The real replies of a capable model to the scrambled-egg task.
-    let model = Scripted::new(egg_replies());
+    let model = scripted(egg_replies());
     let server = start_remembering(
         model,
         &dir.join("sessions"),
@@ -1116,7 +1039,7 @@ async fn the_sessions_of_a_household_share_one_memory_that_the_page_can_correct(
 
     // A server without memory says so.
     let server = start(
-        Scripted::new(egg_replies()),
+        scripted(egg_replies()),
         &temp_dir("memory-off"),
         "127.0.0.1:0",
         None,
@@ -1139,14 +1062,7 @@ async fn the_sessions_of_a_household_share_one_memory_that_the_page_can_correct(
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_left_waiting_is_parked_and_answering_it_resumes_it() {
     let dir = temp_dir("idle");
-    let server = start_remembering(
-        Scripted::new(egg_replies()),
-        &dir,
-        1,
-        None,
-        Duration::from_millis(150),
-    )
-    .await;
+    let server = start_remembering(scripted(egg_replies()), &dir, 1, None, Duration::from_millis(150)).await;
     let api = Api::new(server.addr, None);
     let a = api.new_session("Make scrambled egg.").await;
     api.until(&a, &["waiting"]).await;
@@ -1196,56 +1112,15 @@ async fn a_session_left_waiting_is_parked_and_answering_it_resumes_it() {
     server.shutdown().await;
 }
 
-/// Scores "the Coke or the Sprite, to MASTER" for scoring requests; plans with the real
-/// replies otherwise.
-struct Calibrated {
-    plans: Arc<Scripted>,
-}
-
-impl Model for Calibrated {
-    fn describe(&self) -> String {
-        "openai-compatible 'fake-llm' at http://127.0.0.1:9/v1".into()
-    }
-    fn supports_json_schema(&self) -> bool {
-        false
-    }
-    fn chat_streaming<'a>(
-        &'a self,
-        request: &'a ChatRequest,
-        on_text: TextSink<'a>,
-    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
-        if request.top_logprobs.is_none() {
-            return self.plans.chat_streaming(request, on_text);
-        }
-        let user = request.messages[1].content.clone();
-        Box::pin(async move {
-            let object = user.contains("Which object");
-            let top = if object {
-                vec![
-                    ("A".to_string(), 0.48f64.ln()),
-                    ("B".to_string(), 0.48f64.ln()),
-                    ("D".to_string(), 0.04f64.ln()),
-                ]
-            } else {
-                vec![("A".to_string(), 0.99f64.ln()), ("L".to_string(), 0.01f64.ln())]
-            };
-            Ok(ChatResponse {
-                text: "A".into(),
-                usage: Usage::default(),
-                usage_estimated: false,
-                finish_reason: Some("stop".into()),
-                top_logprobs: top,
-            })
-        })
-    }
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
     let dir = temp_dir("calibrated");
-    let model = Arc::new(Calibrated {
-        plans: Scripted::new(egg_replies()),
-    });
+    // Scores "the Coke or the Sprite" for the object, the pick-up for the place.
+    let model = Arc::new(Calibrated::new(
+        scripted(egg_replies()),
+        &[("A", 0.48), ("B", 0.48), ("D", 0.04)],
+        &[("A", 0.99), ("L", 0.01)],
+    ));
     let calibration = rap_core::clarify::Calibration {
         format: rap_core::clarify::FORMAT.into(),
         model: "fake-llm".into(),

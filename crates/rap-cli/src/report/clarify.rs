@@ -26,7 +26,7 @@ pub fn table(records: &[RunRecord]) -> Option<Table> {
                 .filter_map(|r| r.clarify.as_ref().and_then(|c| c.covered))
                 .collect();
             let covered = judged.iter().filter(|c| **c).count();
-            let (lo, hi) = rap_core::clarify::wilson(covered, judged.len());
+            let (lo, hi) = rap_eval::stats::wilson(covered, judged.len());
             let asked = runs
                 .iter()
                 .filter(|r| r.clarify.as_ref().is_some_and(|c| c.asked))

@@ -5,14 +5,16 @@
 //! writes as Markdown and as HTML. Rendering is pure: records in, text out.
 
 use crate::store::RunRecord;
-use rap_core::stats::{Interval, mean_ci, paired};
 use rap_core::{Mark, Plan, align_plans, step_line};
+use rap_eval::stats::{Interval, mean_ci, paired};
 use std::collections::BTreeMap;
 
 mod clarify;
+mod document;
 mod memory;
 mod render;
-pub use render::{bar_chart, html, html_many, markdown, markdown_many};
+use document::{Block, Comparison, Document, Section};
+pub use render::bar_chart;
 
 /// The paper's figures, to compare with: questions per task (both tasks) and rounds.
 pub fn paper_figures(scenario: &str) -> Option<(f64, f64)> {
@@ -156,16 +158,6 @@ fn representative<'a>(
                 && r.final_plan.is_some()
         })
         .min_by_key(|r| r.trial)
-}
-
-/// One comparison of two plans, ready for either output format.
-struct Comparison {
-    title: String,
-    left_title: String,
-    right_title: String,
-    rows: Vec<(Mark, String, String)>,
-    /// The world check's findings on (b), one line each (Experiment 1's final RAP).
-    findings: Option<Vec<String>>,
 }
 
 fn finding_lines(r: &RunRecord) -> Vec<String> {
@@ -527,33 +519,62 @@ fn question_table(dbs: &[Db]) -> (Vec<String>, Vec<Vec<String>>) {
     (head, rows)
 }
 
-/// One piece of a report section, as both renderings show it.
-enum Block {
-    /// A paragraph; `*x*` is emphasis.
-    Para(String),
-    /// A sub-heading.
-    Heading(String),
-    /// A table.
-    Table(Vec<String>, Vec<Vec<String>>),
-    /// A bulleted list.
-    List(Vec<String>),
-    /// Two plans side by side with what changed (folded in HTML).
-    Plans(Comparison),
-    /// The strategies' bar charts with their legend (HTML only: inline SVG).
-    Charts(Vec<String>),
+/// The whole report as Markdown.
+pub fn markdown(records: &[RunRecord]) -> String {
+    markdown_many(&[Db {
+        label: String::new(),
+        settings: None,
+        records: records.to_vec(),
+    }])
 }
 
-/// A section of the report: a title and its blocks.
-struct Section {
-    title: String,
-    blocks: Vec<Block>,
+/// The whole report as one HTML file with inline styles and SVG: it opens offline.
+pub fn html(records: &[RunRecord]) -> String {
+    html_many(&[Db {
+        label: String::new(),
+        settings: None,
+        records: records.to_vec(),
+    }])
 }
 
-/// The report as a document: its opening lines and its sections, built once from the
-/// databases; [`markdown_many`] and [`html_many`] render it.
-struct Document {
-    opening: Vec<String>,
-    sections: Vec<Section>,
+/// The Markdown report of several databases side by side (the first one's plans shown).
+pub fn markdown_many(dbs: &[Db]) -> String {
+    render::markdown(&document(dbs))
+}
+
+/// The HTML report of several databases side by side (the first one's plans shown).
+pub fn html_many(dbs: &[Db]) -> String {
+    render::html(&document(dbs))
+}
+
+/// The strategies' bar charts of Experiment 1.
+fn charts(records: &[RunRecord]) -> Vec<String> {
+    let sums: Vec<Summary> = summaries(records)
+        .into_iter()
+        .filter(|s| s.experiment == 1)
+        .collect();
+    let label = |s: &Summary| format!("{} · {}", s.scenario, s.strategy);
+    let bars = |f: &dyn Fn(&Summary) -> Interval| sums.iter().map(|s| (label(s), f(s))).collect::<Vec<_>>();
+    vec![
+        bar_chart(
+            "Prompt tokens per finished plan (Experiment 1)",
+            &bars(&|s| s.prompt_tokens),
+            &|v| format!("{v:.0}"),
+        ),
+        bar_chart("Questions asked", &bars(&|s| s.questions), &|v| format!("{v:.2}")),
+        bar_chart("Rounds", &bars(&|s| s.rounds), &|v| format!("{v:.2}")),
+        bar_chart(
+            "Critical recall",
+            &bars(&|s| {
+                s.critical_recall.unwrap_or(Interval {
+                    mean: 0.0,
+                    half: None,
+                    n: 0,
+                })
+            }),
+            &|v| format!("{:.0}%", v * 100.0),
+        ),
+    ]
 }
 
 const FIGURES_NOTE: &str = "Mean ± half the 95 % confidence interval (Student's t) over the runs that made a final plan; \"runs (ok)\" gives their number. The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for *Make scrambled egg*, 2.00 for *Cut carrots*.";
@@ -591,7 +612,7 @@ fn document(dbs: &[Db]) -> Document {
     }
     sections.push(Section {
         title: "Strategies compared".into(),
-        blocks: vec![Block::Charts(render::charts(records))],
+        blocks: vec![Block::Charts(charts(records))],
     });
     for t in crate::benchmarks::tables(records)
         .into_iter()

@@ -1,8 +1,10 @@
 //! The renderings of a report: Markdown, and one offline HTML file with inline SVG charts
-//! and a contents list. Both write the [`Document`](super::Document) that `report/mod.rs`
-//! builds once.
+//! and a contents list. Both write the [`Document`] that `report/mod.rs` builds once; they
+//! decide nothing of what it says.
 
-use super::*;
+use super::document::{Block, Document};
+use rap_core::Mark;
+use rap_eval::stats::Interval;
 use std::fmt::Write;
 
 fn esc_md(s: &str) -> String {
@@ -35,15 +37,6 @@ fn md_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
             r.iter().map(|c| esc_md(c)).collect::<Vec<_>>().join(" | ")
         );
     }
-}
-
-/// The whole report as Markdown.
-pub fn markdown(records: &[RunRecord]) -> String {
-    markdown_many(&[Db {
-        label: String::new(),
-        settings: None,
-        records: records.to_vec(),
-    }])
 }
 
 /// A horizontal bar chart as SVG: one bar per (label, value).
@@ -108,35 +101,6 @@ pub fn bar_chart(title: &str, bars: &[(String, Interval)], fmt: &dyn Fn(f64) -> 
     svg
 }
 
-pub(super) fn charts(records: &[RunRecord]) -> Vec<String> {
-    let sums: Vec<Summary> = summaries(records)
-        .into_iter()
-        .filter(|s| s.experiment == 1)
-        .collect();
-    let label = |s: &Summary| format!("{} · {}", s.scenario, s.strategy);
-    let bars = |f: &dyn Fn(&Summary) -> Interval| sums.iter().map(|s| (label(s), f(s))).collect::<Vec<_>>();
-    vec![
-        bar_chart(
-            "Prompt tokens per finished plan (Experiment 1)",
-            &bars(&|s| s.prompt_tokens),
-            &|v| format!("{v:.0}"),
-        ),
-        bar_chart("Questions asked", &bars(&|s| s.questions), &|v| format!("{v:.2}")),
-        bar_chart("Rounds", &bars(&|s| s.rounds), &|v| format!("{v:.2}")),
-        bar_chart(
-            "Critical recall",
-            &bars(&|s| {
-                s.critical_recall.unwrap_or(Interval {
-                    mean: 0.0,
-                    half: None,
-                    n: 0,
-                })
-            }),
-            &|v| format!("{:.0}%", v * 100.0),
-        ),
-    ]
-}
-
 fn html_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
     out.push_str("<table><thead><tr>");
     for h in head {
@@ -151,15 +115,6 @@ fn html_table(out: &mut String, head: &[&str], rows: &[Vec<String>]) {
         out.push_str("</tr>");
     }
     out.push_str("</tbody></table>");
-}
-
-/// The whole report as one HTML file with inline styles and SVG: it opens offline.
-pub fn html(records: &[RunRecord]) -> String {
-    html_many(&[Db {
-        label: String::new(),
-        settings: None,
-        records: records.to_vec(),
-    }])
 }
 
 /// An id for an anchor, from a title: lowercase letters, digits and dashes, unique
@@ -231,9 +186,8 @@ fn md_block(b: &Block) -> Option<String> {
     Some(out)
 }
 
-/// The Markdown report of several databases side by side (the first one's plans shown).
-pub fn markdown_many(dbs: &[Db]) -> String {
-    let doc = document(dbs);
+/// The report as Markdown.
+pub fn markdown(doc: &Document) -> String {
     let mut out = String::from("# rap experiment report\n");
     for line in &doc.opening {
         let _ = write!(out, "\n{line}\n");
@@ -335,10 +289,9 @@ fn html_block(out: &mut String, b: &Block) {
     }
 }
 
-/// The HTML report of several databases side by side (the first one's plans shown): a
-/// contents list of its sections, the per-scenario plan comparisons folded.
-pub fn html_many(dbs: &[Db]) -> String {
-    let doc = document(dbs);
+/// The report as one HTML file with inline styles and SVG (it opens offline): a contents
+/// list of its sections, the per-scenario plan comparisons folded.
+pub fn html(doc: &Document) -> String {
     let mut out = String::from(
         "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\">\
          <meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\

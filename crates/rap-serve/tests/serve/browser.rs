@@ -178,7 +178,7 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
         1,
     );
     assert_ne!(last, replies[2]);
-    let model = Scripted::new(vec![replies[0].clone(), last]);
+    let model = scripted(vec![replies[0].clone(), last]);
     let server = start(model.clone(), &dir, "127.0.0.1:0", None, 4).await;
     let addr = server.addr;
     let (client, _driver) = browser(&dir.join("chromium-profile")).await;
@@ -367,7 +367,7 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
     let assumes = "a) RAP\n```json\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null, \"ASSUMED\": \"the kitchen door is open\"}]\n```\nb) Analysis\nnone\nc) Questions\nnone\n";
     let checked_dir = dir.join("checked");
     let checked = start_with(
-        Scripted::new(vec![assumes.to_string()]),
+        scripted(vec![assumes.to_string()]),
         &checked_dir,
         "127.0.0.1:0",
         None,
@@ -395,7 +395,7 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
 
     // A server with a token: the page asks once and keeps it for the tab only.
     let token = "page-token-0123456789abcdef";
-    let server = start(Scripted::new(egg_replies()), &dir, "127.0.0.1:0", Some(token), 4).await;
+    let server = start(scripted(egg_replies()), &dir, "127.0.0.1:0", Some(token), 4).await;
     client.goto(&format!("http://{}/", server.addr)).await.unwrap();
     until(&client, "!document.getElementById('token-form').hidden").await;
     client
@@ -430,11 +430,11 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
                 "home",
                 "s1",
                 1_000,
-                &rap_core::memory::Change::Learn(rap_core::memory::Learned {
+                &rap_core::learn::Change::Learn(rap_core::learn::Learned {
                     question: q.into(),
                     answer: a.into(),
                     fact,
-                    source: rap_core::memory::Source::Answer,
+                    source: rap_core::learn::Source::Answer,
                 }),
             )
             .unwrap();
@@ -446,7 +446,7 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
         tokens: 400,
     };
     let server = start_remembering(
-        Scripted::new(egg_replies()),
+        scripted(egg_replies()),
         &dir.join("memory-sessions"),
         4,
         Some(memory.clone()),

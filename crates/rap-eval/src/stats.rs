@@ -80,3 +80,18 @@ pub fn paired(pairs: &[(Option<f64>, Option<f64>)]) -> Option<Interval> {
         .collect();
     mean_ci(&diffs)
 }
+/// A 95 % Wilson score interval of a share of `n`.
+pub fn wilson(hits: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (z, nf) = (1.959_964, n as f64);
+    let p = hits as f64 / nf;
+    let centre = p + z * z / (2.0 * nf);
+    let half = z * (p * (1.0 - p) / nf + z * z / (4.0 * nf * nf)).sqrt();
+    let denom = 1.0 + z * z / nf;
+    (
+        ((centre - half) / denom).max(0.0),
+        ((centre + half) / denom).min(1.0),
+    )
+}

@@ -2,9 +2,11 @@
 //! mobile-manipulation blocks, and AmbiK rows, each turned into a [`Scenario`] (so the same
 //! simulated person answers) plus what success means for it.
 
-use crate::plan::Plan;
-use crate::reply::Importance;
+use crate::calibration::CalibTask;
 use crate::scenario::{Fact, Scenario};
+use rap_core::clarify::Options;
+use rap_core::plan::Plan;
+use rap_core::reply::Importance;
 use serde::{Deserialize, Serialize};
 
 /// Where a task came from, which decides its extra figures.
@@ -141,7 +143,7 @@ fn plan_values(plan: &Plan) -> String {
             out.push('\n');
         }
         for v in step.extra.values() {
-            if let Some(t) = crate::plan::value_text(v) {
+            if let Some(t) = rap_core::plan::value_text(v) {
                 out.push_str(&t);
                 out.push('\n');
             }
@@ -181,7 +183,7 @@ fn hands_over(plan: &Plan) -> bool {
             ) + &words(
                 &s.extra
                     .values()
-                    .filter_map(crate::plan::value_text)
+                    .filter_map(rap_core::plan::value_text)
                     .collect::<Vec<_>>()
                     .join(" "),
             );
@@ -518,7 +520,7 @@ fn ambik_options(cells: &[&str]) -> Vec<String> {
 /// AmbiK's rows as calibration tasks: the options are the row's `amb_shortlist` and
 /// `variants`; the person means those that meet its `user_intent` keywords; each row
 /// gives its clear and its ambiguous twin.
-pub fn ambik_calibration(csv_text: &str) -> Result<Vec<crate::clarify::CalibTask>, AmbikError> {
+pub fn ambik_calibration(csv_text: &str) -> Result<Vec<CalibTask>, AmbikError> {
     let mut table = AmbikTable::read(csv_text)?;
     let col = |name: &str| table.col(name);
     let need = |name: &str| table.need(name);
@@ -552,17 +554,17 @@ pub fn ambik_calibration(csv_text: &str) -> Result<Vec<crate::clarify::CalibTask
                 .any(|alts| alts.iter().any(|a| t.contains(a.as_str())))
                 && !rule.absent.iter().any(|a| t.contains(a.as_str()))
         };
-        let truth = crate::clarify::written_truth(&choices, meant);
+        let truth = crate::calibration::written_truth(&choices, meant);
         for (suffix, command, ambiguous) in [("clear", get(c_clear), false), ("ambiguous", get(c_task), true)]
         {
             if command.is_empty() {
                 continue;
             }
-            out.push(crate::clarify::CalibTask {
+            out.push(CalibTask {
                 id: format!("ambik-{}-{suffix}", get(c_id)),
                 scene: get(c_env),
                 command,
-                options: crate::clarify::Options::written(&choices),
+                options: Options::written(&choices),
                 truth: truth.clone(),
                 ambiguous,
             });
@@ -691,4 +693,140 @@ pub fn parse_ambik(csv_text: &str) -> Result<Vec<EvalTask>, AmbikError> {
         }
     }
     Ok(tasks)
+}
+/// A labelled task of IntroPlan's (and KnowNo's) mobile-manipulation files.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Labelled {
+    /// Its index in the file.
+    pub index: usize,
+    /// The scene as a sentence.
+    pub scene: String,
+    /// The command.
+    pub command: String,
+    /// The objects the scene lists.
+    pub objects: Vec<String>,
+    /// The objects the person means (any one of them is right).
+    pub intent_objects: Vec<String>,
+    /// Where the person means it to go.
+    pub intent_location: String,
+    /// Whether more than one object or place is possible.
+    pub ambiguous: bool,
+}
+
+/// Reads the labelled blocks of an IntroPlan file (blocks without a task are skipped).
+pub fn parse_labelled(text: &str) -> Vec<Labelled> {
+    let mut out = Vec::new();
+    for block in introplan_blocks(text) {
+        let field = |key: &str| block_field(&block, key);
+        let command = field("Task:");
+        if command.is_empty() {
+            continue;
+        }
+        let index = block_index(&block)
+            .and_then(|i| i.parse().ok())
+            .unwrap_or(out.len());
+        let mut objects = list(&field("Scene objects:"));
+        if objects.is_empty() {
+            objects = list(&field("Possible objects:"));
+        }
+        out.push(Labelled {
+            index,
+            scene: field("Scene:"),
+            command,
+            objects,
+            intent_objects: list(&field("User intent (object):")),
+            intent_location: field("User intent (location):"),
+            ambiguous: list(&field("Possible objects:")).len() > 1
+                || list(&field("Possible locations:")).len() > 1,
+        });
+    }
+    out
+}
+
+impl Labelled {
+    /// Its options.
+    pub fn options(&self) -> Options {
+        Options::from_scene(&self.objects)
+    }
+
+    /// The joint options the person means ("not listed" when the scene's options hold
+    /// none of them).
+    pub fn truth(&self, options: &Options) -> Vec<usize> {
+        let pairs = options.pairs();
+        let same = |a: &str, b: &str| a.trim().eq_ignore_ascii_case(b.trim());
+        let hits: Vec<usize> = pairs
+            .iter()
+            .enumerate()
+            .filter(|(_, (o, l))| {
+                self.intent_objects.iter().any(|i| same(i, &options.objects[*o]))
+                    && same(&self.intent_location, &options.locations[*l])
+            })
+            .map(|(i, _)| i)
+            .collect();
+        if hits.is_empty() { vec![pairs.len()] } else { hits }
+    }
+}
+
+impl Labelled {
+    /// The task as calibration reads it.
+    pub fn task(&self) -> CalibTask {
+        let options = self.options();
+        CalibTask {
+            id: self.index.to_string(),
+            scene: self.scene.clone(),
+            command: self.command.clone(),
+            truth: self.truth(&options),
+            options,
+            ambiguous: self.ambiguous,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rap_core::clarify::LOCATIONS;
+
+    #[test]
+    fn scenarios_and_ambik_rows_become_calibration_tasks() {
+        let s = Scenario::from_toml(
+            "id = \"mug\"\ncommand = \"Bring me my mug.\"\n[[intents]]\noption = \"the black mug\"\nmeant = true\n[[intents]]\noption = \"the white mug\"\n",
+        )
+        .unwrap();
+        let t = crate::calibration::scenario_task(&s).unwrap();
+        assert_eq!(t.options.choices, ["the black mug", "the white mug"]);
+        assert_eq!(t.truth, [0]);
+        let csv = "id,environment_full,unambiguous_direct,ambiguous_task,ambiguity_type,answer,user_intent,amb_shortlist,variants\n\
+                   7,\"a black mug, a white mug\",Bring me the black mug.,Bring me a mug.,preferences,The black one.,black mug,\"black mug, white mug\",\n";
+        let tasks = ambik_calibration(csv).unwrap();
+        assert_eq!(tasks.len(), 2, "the clear twin and the ambiguous one");
+        assert_eq!(tasks[1].options.choices, ["black mug", "white mug"]);
+        assert_eq!(tasks[1].truth, [0]);
+        assert!(tasks[1].ambiguous && !tasks[0].ambiguous);
+        assert!(
+            ambik_calibration("id,environment_full,unambiguous_direct,ambiguous_task,user_intent\n").is_err()
+        );
+    }
+
+    #[test]
+    fn labelled_tasks_know_their_true_options() {
+        let text = "0\nScene: a Coke, a Sprite, and an apple\nTask: Bring me a soda.\nUser intent (object): Coke, Sprite\nUser intent (location): pick-up\nPossible objects: Coke, Sprite\nPossible locations: pick-up\nScene objects: Coke, Sprite, apple\nTask category: creative_multilabel_task\n\n1\nScene: an apple\nTask: Put it by the pear.\nUser intent (object): apple\nUser intent (location): pear\nPossible objects: apple\nPossible locations: pear\nScene objects: apple\n";
+        let t = parse_labelled(text);
+        assert_eq!(t.len(), 2);
+        assert!(t[0].ambiguous && !t[1].ambiguous);
+        let o = t[0].options();
+        assert_eq!(o.locations.len(), LOCATIONS.len() + 3);
+        let truth = t[0].truth(&o);
+        let pairs = o.pairs();
+        assert_eq!(truth.len(), 2);
+        assert_eq!(
+            o.describe(pairs[truth[0]].0, pairs[truth[0]].1),
+            "the Coke: bring it to MASTER"
+        );
+        assert_eq!(
+            t[1].truth(&t[1].options()),
+            [t[1].options().pairs().len()],
+            "not listed"
+        );
+    }
 }

@@ -1,8 +1,8 @@
 //! Evaluation scenarios (`../shared/scenarios/README.md`); the simulated person who
-//! answers from their facts is in [`crate::simulated`].
+//! answers from their facts is the `simulated` module's (which also gives
+//! `Scenario::person`).
 
-use crate::reply::Importance;
-pub use crate::simulated::SimulatedPerson;
+use rap_core::reply::Importance;
 use regex::{Regex, RegexBuilder};
 use serde::{Deserialize, Serialize};
 
@@ -107,10 +107,5 @@ impl Scenario {
             pattern(p)?;
         }
         Ok(s)
-    }
-
-    /// The simulated person who knows this scenario's facts.
-    pub fn person(&self) -> SimulatedPerson {
-        SimulatedPerson::new(&self.command, &self.facts)
     }
 }

@@ -1,10 +1,11 @@
 //! Scoring a finished session against its scenario (`../shared/scenarios/README.md`):
 //! recall of critical and useful facts in the final plan, unimportant questions, leaps.
 
-use crate::plan::Plan;
-use crate::reply::Importance;
-use crate::scenario::{Scenario, SimulatedPerson, pattern};
-use crate::session::Outcome;
+use crate::scenario::{Scenario, pattern};
+use crate::simulated::SimulatedPerson;
+use rap_core::plan::Plan;
+use rap_core::reply::Importance;
+use rap_core::session::Outcome;
 use regex::Regex;
 use serde::{Deserialize, Serialize};
 

@@ -29,13 +29,20 @@ mod clauses;
 mod known;
 mod words;
 
-use crate::model::BoxFuture;
-use crate::person::Person;
-use crate::scenario::Fact;
-use crate::session::Ask;
+use crate::scenario::{Fact, Scenario};
 use clauses::*;
 use known::*;
+use rap_core::model::BoxFuture;
+use rap_core::person::Person;
+use rap_core::session::Ask;
 use words::*;
+
+impl Scenario {
+    /// The simulated person who knows this scenario's facts.
+    pub fn person(&self) -> SimulatedPerson {
+        SimulatedPerson::new(&self.command, &self.facts)
+    }
+}
 
 /// Answers questions from a scenario's facts and declines the rest.
 #[derive(Debug, Clone)]

@@ -4,10 +4,10 @@
 //! weak link. The prompt and the reply's reading are pure functions; the call goes
 //! through the [`Model`] trait like the planner's.
 
-use crate::model::{BoxFuture, ChatMessage, ChatRequest, Model, ReplyFormat, Role};
-use crate::person::Person;
 use crate::scenario::{Fact, Scenario};
-use crate::session::Ask;
+use rap_core::model::{BoxFuture, ChatMessage, ChatRequest, Model, ReplyFormat, Role};
+use rap_core::person::Person;
+use rap_core::session::Ask;
 use serde_json::{Value, json};
 use std::sync::{Arc, Mutex};
 
@@ -97,7 +97,7 @@ pub fn person_request(command: &str, facts: &[Fact], questions: &[String], json_
 /// reply without the answers, or with
 /// another number of them, is an error that says so.
 pub fn parse_person_reply(text: &str, facts: &[Fact], n: usize) -> Result<Vec<ModelAnswer>, String> {
-    let found = crate::json_repair::find_json(text);
+    let found = rap_core::json_repair::find_json(text);
     let answers = found
         .iter()
         .find_map(|f| f.value.get("answers").and_then(Value::as_array).cloned())

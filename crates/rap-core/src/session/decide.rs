@@ -1,0 +1,315 @@
+//! What of a reply reaches the person: the questions kept after the round's limits,
+//! deduplication and what the robot finds itself, those answered from memory, and the
+//! check's facts nobody asked about.
+
+use super::*;
+
+impl Session {
+    /// Stage 4: what reaches the person. The check's missing facts go to the model (or,
+    /// with `check_asks`, to the person as the check's questions); questions the round
+    /// limit deferred come first; one question per fact; what the robot can find itself,
+    /// or `ask` leaves to the model, is not asked, and the model is told all of it.
+    pub(super) fn decide_stage(
+        &mut self,
+        round: u32,
+        plan: Plan,
+        parsed: ParsedReply,
+        findings: Vec<Finding>,
+        events: &mut Vec<Event>,
+    ) {
+        let mut questions = parsed.questions;
+        // What the household told before about the things this plan names is told too.
+        if !self.cfg.memory.is_empty() {
+            let more: Vec<i64> = self
+                .cfg
+                .memory
+                .relevant(&plan.to_json_text(), &self.given)
+                .iter()
+                .map(|m| m.id)
+                .collect();
+            self.given.extend(&more);
+            self.newly_given.extend(more);
+        }
+        let model_facts: Vec<Fact> = questions.iter().map(|q| fact_of(&q.text)).collect();
+        let open = self.open_facts(&findings, &questions);
+        let from_check: Vec<Question> = if self.cfg.check_asks {
+            open.iter()
+                .filter_map(|f| {
+                    Some(Question {
+                        id: String::new(),
+                        text: f.question.clone()?,
+                        importance: Some(Importance::Critical),
+                        reason: Some(f.message.clone()),
+                        from_check: true,
+                        confirms: None,
+                    })
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        self.unstated = if self.cfg.check_asks { Vec::new() } else { open };
+        let safety_asks = std::mem::take(&mut self.safety_asks);
+        let nothing_missing = parsed.nothing_missing && from_check.is_empty() && safety_asks.is_empty();
+        self.accept_plan(
+            round,
+            plan.clone(),
+            &parsed.analysis,
+            nothing_missing,
+            findings,
+            events,
+        );
+        self.told_back.clear();
+
+        // What the round limit deferred comes first, unless the new reply settles it: the
+        // model asks it again, assumes it, or no longer says it is missing.
+        let deferred = std::mem::take(&mut self.deferred);
+        let mut carried = Vec::new();
+        if !nothing_missing {
+            let assumed = assumed_text(&plan).to_lowercase();
+            let analysis = parsed.analysis.to_lowercase();
+            for q in deferred {
+                let fact = fact_of(&q.text);
+                let again = model_facts.iter().any(|m| m.covers(&fact) || fact.covers(m));
+                let settled = fact.things.iter().any(|t| assumed.contains(t.as_str()));
+                let still = fact.things.iter().any(|t| analysis.contains(t.as_str()));
+                if !again && !settled && still {
+                    carried.push(q);
+                }
+            }
+        }
+        carried.append(&mut questions);
+        // Safety first: the person hears what could go wrong before anything else.
+        questions = safety_asks;
+        questions.append(&mut carried);
+        questions.extend(from_check);
+
+        if questions.is_empty() || nothing_missing {
+            let reason = if nothing_missing {
+                FinishReason::NothingMissing
+            } else {
+                FinishReason::NoQuestions
+            };
+            self.finish_or_follow_up(round, reason, events);
+            return;
+        }
+        if round >= self.cfg.budget.max_rounds {
+            events.push(self.finish(FinishReason::MaxRounds));
+            return;
+        }
+
+        // No question twice: against every fact asked before and within this reply.
+        let mut seen: Vec<(String, Fact)> = self
+            .questions
+            .iter()
+            .map(|q| q.text.as_str())
+            .chain(self.recalled.iter().map(|r| r.question.as_str()))
+            .map(|t| (question_key(t), fact_of(t)))
+            .collect();
+        let mut fresh = Vec::new();
+        for q in questions {
+            let key = question_key(&q.text);
+            let fact = fact_of(&q.text);
+            if seen.iter().any(|(k, f)| *k == key || f.covers(&fact)) {
+                self.skip(round, q, SkipReason::AlreadyAsked, events);
+            } else {
+                seen.push((key, fact));
+                fresh.push(q);
+            }
+        }
+        if fresh.is_empty() {
+            self.finish_or_follow_up(round, FinishReason::NoNewQuestions, events);
+            return;
+        }
+        fresh = self.recall_stage(round, fresh, events);
+        // Where a thing the scene lists is: the robot searches for it itself.
+        if self.cfg.profile.can_search && self.cfg.budget.ask != AskLevel::All {
+            let scene = self.cfg.scene.clone().unwrap_or_default();
+            let (own, keep): (Vec<Question>, Vec<Question>) =
+                fresh.into_iter().partition(|q| robot_finds(&scene, &q.text));
+            fresh = keep;
+            for q in own {
+                self.skip(round, q, SkipReason::RobotFinds, events);
+            }
+        }
+        // A question the model gave no importance (the paper's prompt asks for none) counts
+        // as useful, and says so: one vocabulary in the log, --json and the API.
+        for q in &mut fresh {
+            q.importance.get_or_insert(Importance::Useful);
+        }
+        // Critical questions first, so that a tight budget spends on them; the deferred
+        // keep their place ahead of new ones of the same importance (the sort is stable).
+        fresh.sort_by_key(|q| q.importance.unwrap_or(Importance::Useful));
+        // What `ask` does not admit is left to the model's default (it is told so).
+        let ask_level = self.cfg.budget.ask;
+        let (admitted, below): (Vec<Question>, Vec<Question>) =
+            fresh.into_iter().partition(|q| ask_level.admits(q.importance));
+        fresh = admitted;
+        for q in below {
+            if !self
+                .settled_all
+                .iter()
+                .any(|t| question_key(t) == question_key(&q.text))
+            {
+                self.settled_all.push(q.text.clone());
+            }
+            self.skip(round, q, SkipReason::BelowAsk, events);
+        }
+        if let Some(max) = self.cfg.budget.max_questions {
+            let left = max.saturating_sub(self.questions.len() as u32) as usize;
+            if left == 0 && !fresh.is_empty() {
+                events.push(self.finish(FinishReason::MaxQuestions));
+                return;
+            }
+            for q in fresh.drain(left.min(fresh.len())..) {
+                self.skip(round, q, SkipReason::OverBudget, events);
+            }
+        }
+        if let Some(n) = self.cfg.budget.questions_per_round {
+            for q in fresh.drain((n as usize).min(fresh.len())..) {
+                // Kept, to be asked first next round.
+                self.deferred.push(q.clone());
+                self.skip(round, q, SkipReason::OverRoundLimit, events);
+            }
+        }
+        if fresh.is_empty() {
+            // Nothing worth asking: the plan stands with the model's defaults.
+            self.finish_or_follow_up(round, FinishReason::NoQuestions, events);
+            return;
+        }
+        for (n, q) in fresh.iter_mut().enumerate() {
+            q.id = format!("r{round}q{}", n + 1);
+        }
+        let ask = Ask {
+            round,
+            plan,
+            analysis: parsed.analysis,
+            questions: fresh.clone(),
+        };
+        events.push(Event::Asked {
+            round,
+            questions: fresh,
+        });
+        self.state = State::NeedAnswers(ask);
+    }
+
+    /// What the household told before answers: a question a trusted remembered fact
+    /// answers is answered from it (logged as recalled, told to the model as such); one
+    /// whose fact is to be confirmed is asked as a confirmation. The questions left.
+    pub(super) fn recall_stage(
+        &mut self,
+        round: u32,
+        fresh: Vec<Question>,
+        events: &mut Vec<Event>,
+    ) -> Vec<Question> {
+        if self.cfg.memory.is_empty() {
+            return fresh;
+        }
+        let mut keep = Vec::new();
+        let mut recalled = Vec::new();
+        for mut q in fresh {
+            if q.text.starts_with(SAFETY_PREFIX) {
+                keep.push(q);
+                continue;
+            }
+            match self.cfg.memory.recall(&q.text).cloned() {
+                Some(m) if m.trusted() => recalled.push(Recall {
+                    question: q.text,
+                    answer: m.answer,
+                    memory: m.id,
+                }),
+                Some(m) => {
+                    q.text = crate::memory::confirmation_question(&q.text, &m);
+                    q.confirms = Some(m.id);
+                    keep.push(q);
+                }
+                None => keep.push(q),
+            }
+        }
+        if !recalled.is_empty() {
+            for r in &recalled {
+                if !self.given.contains(&r.memory) {
+                    self.given.push(r.memory);
+                }
+                self.recalled_now.push(QA {
+                    question: r.question.clone(),
+                    answer: Some(r.answer.clone()),
+                    from_check: false,
+                    confirms: None,
+                    remembered: true,
+                });
+            }
+            self.recalled.extend(recalled.iter().cloned());
+            events.push(Event::Recalled {
+                round,
+                answers: recalled,
+            });
+        }
+        keep
+    }
+
+    /// The remembered facts told to the model, as lines.
+    pub(super) fn told_lines(&self, ids: &[i64]) -> Vec<String> {
+        ids.iter()
+            .filter_map(|id| self.cfg.memory.get(*id))
+            .map(Remembered::told_line)
+            .collect()
+    }
+
+    /// The check's missing facts that nobody has asked about before, nor these questions
+    /// of the model's ask about.
+    pub(super) fn open_facts(&self, findings: &[Finding], questions: &[Question]) -> Vec<Finding> {
+        let asked: Vec<Fact> = self
+            .questions
+            .iter()
+            .map(|q| fact_of(&q.text))
+            .chain(self.recalled.iter().map(|r| fact_of(&r.question)))
+            .chain(questions.iter().map(|q| fact_of(&q.text)))
+            .collect();
+        findings
+            .iter()
+            .filter(|f| f.kind == FindingKind::MissingFact)
+            .filter(|f| {
+                let fact = fact_of_finding(f);
+                !asked.iter().any(|q| fact.asked_by(q))
+            })
+            .cloned()
+            .collect()
+    }
+
+    /// A question not put to the person: logged, and told to the model.
+    pub(super) fn skip(&mut self, round: u32, q: Question, reason: SkipReason, events: &mut Vec<Event>) {
+        if !q.from_check {
+            self.told_back.push((q.text.clone(), reason));
+        }
+        events.push(Event::Skipped {
+            round,
+            question: q.text,
+            reason,
+        });
+    }
+
+    /// The model asks nothing more (or nothing that reaches the person): the session ends,
+    /// unless facts the check finds missing are still open and no such request has been
+    /// made yet (at most one in a session): then the model hears of them once.
+    pub(super) fn finish_or_follow_up(&mut self, round: u32, reason: FinishReason, events: &mut Vec<Event>) {
+        if !self.recalled_now.is_empty() && round < self.cfg.budget.max_rounds {
+            // Every question left was answered from memory: the model gets the answers.
+            self.next_round_message(&[]);
+            self.state = State::NeedModel;
+            return;
+        }
+        self.recalled_now.clear();
+        if self.unstated.is_empty() || self.followed_up || round >= self.cfg.budget.max_rounds {
+            events.push(self.finish(reason));
+            return;
+        }
+        self.followed_up = true;
+        events.push(Event::Unstated {
+            round,
+            facts: self.unstated.iter().map(|f| f.message.clone()).collect(),
+        });
+        self.next_round_message(&[]);
+        self.state = State::NeedModel;
+    }
+}
