@@ -37,6 +37,13 @@ has_pip() {
   command -v python3 >/dev/null 2>&1 && python3 -m pip --version >/dev/null 2>&1
 }
 
+# True when a Python (python3, or the one named) can make a virtual environment with
+# pip in it, as `rap sim setup` does (Debian ships ensurepip as python3-venv).
+has_venv() {
+  local python="${1:-python3}"
+  command -v "$python" >/dev/null 2>&1 && "$python" -c "import ensurepip, venv" >/dev/null 2>&1
+}
+
 # How to run apt-get: nothing as root, "sudo" where sudo exists; fails when neither.
 apt_runner() {
   if [ "$(id -u)" = 0 ]; then

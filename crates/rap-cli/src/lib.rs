@@ -19,6 +19,7 @@ pub mod review;
 pub mod ros_cmd;
 pub mod run_cmd;
 pub mod serve_cmd;
+pub mod sim_cmd;
 pub mod store;
 
 use clap::{Parser, Subcommand};
@@ -77,6 +78,12 @@ pub enum Command {
     /// What a household has told before: list, show, edit, forget, export, import.
     #[command(override_usage = "rap memory list|show|edit|forget|export|import [OPTIONS]")]
     Memory(memory_cmd::MemoryCmdArgs),
+    /// Set up the household simulator (VirtualHome's executor), or list its tasks.
+    #[command(override_usage = "rap sim setup|tasks")]
+    Sim(sim_cmd::SimArgs),
+    /// Run a plan in a VirtualHome task: each step ok or failed, whether the goal is reached.
+    #[command(override_usage = "rap execute PLAN --virtualhome TASK_ID [--json]")]
+    Execute(sim_cmd::ExecuteArgs),
     /// Bridge to ROS over rosbridge: commands and answers from topics, plans to one.
     #[command(override_usage = "rap ros --rosbridge ws://HOST:9090 [OPTIONS]")]
     Ros(Box<ros_cmd::RosArgs>),
@@ -234,5 +241,7 @@ pub fn run() -> i32 {
         Command::Person(args) => block_on(person_cmd::person(*args)),
         Command::Memory(args) => memory_cmd::run(&args),
         Command::Calibrate(args) => block_on(calibrate_cmd::calibrate(*args)),
+        Command::Sim(args) => sim_cmd::sim(&args),
+        Command::Execute(args) => sim_cmd::execute(&args),
     }
 }

@@ -66,6 +66,9 @@ pub struct PlanArgs {
     /// Calibrated clarification.
     #[command(flatten)]
     pub clarify: crate::calibrate_cmd::ClarifyArgs,
+    /// A VirtualHome task to plan in, and whether to run the final plan there.
+    #[command(flatten)]
+    pub virtualhome: crate::sim_cmd::VirtualHomeArgs,
     /// Folder for session logs (one `<id>.jsonl` per session).
     #[arg(long, default_value = "sessions", value_name = "DIR")]
     pub sessions: PathBuf,
@@ -137,6 +140,7 @@ pub fn session_template(
         paper_importance: budget.importance(),
         memory: rap_core::memory::Memory::default(),
         clarify: None,
+        execute_feedback: 2,
     }
 }
 
@@ -171,6 +175,15 @@ struct Task {
     command: String,
     scene: Option<String>,
     person: Box<dyn Person>,
+    /// The VirtualHome task planned in: its executor, its id and its robot.
+    sim: Option<Sim>,
+}
+
+/// The simulator a `--virtualhome` session plans in.
+struct Sim {
+    executor: rap_sim::VirtualHome,
+    task: String,
+    profile: rap_core::RobotProfile,
 }
 
 fn task(args: &PlanArgs, width: Option<u16>) -> Result<Task, Fail> {
@@ -183,9 +196,32 @@ fn task(args: &PlanArgs, width: Option<u16>) -> Result<Task, Fail> {
             scene: args.world.scene.clone().or(s.scene.clone()),
             person: Box::new(s.person()),
             typed: None,
+            sim: None,
         });
     }
-    let command = args.command.as_deref().map(str::trim).unwrap_or_default();
+    let mut sim = None;
+    let mut given = args
+        .command
+        .as_deref()
+        .map(str::trim)
+        .unwrap_or_default()
+        .to_string();
+    let mut scene = args.world.scene.clone();
+    if let Some(id) = &args.virtualhome.virtualhome {
+        use rap_sim::Simulator;
+        let mut executor = crate::sim_cmd::start()?;
+        let setting = executor.setting(id).map_err(crate::sim_cmd::sim_fail)?;
+        if args.command.is_none() {
+            given = setting.command;
+        }
+        scene = scene.or(Some(setting.scene));
+        sim = Some(Sim {
+            executor,
+            task: id.clone(),
+            profile: setting.profile,
+        });
+    }
+    let command = given.as_str();
     if command.is_empty() {
         return Err(Fail(
             2,
@@ -195,7 +231,8 @@ fn task(args: &PlanArgs, width: Option<u16>) -> Result<Task, Fail> {
     let typed = Typed::default();
     Ok(Task {
         command: command.to_string(),
-        scene: args.world.scene.clone(),
+        scene,
+        sim,
         person: Box::new(ConsolePerson::new(
             std::io::stdin().is_terminal(),
             width,
@@ -384,7 +421,6 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         rap_ros::check_url(url).map_err(|e| Fail(2, e))?;
     }
     let profile = read_profile(args.world.profile.as_deref())?;
-    let vocab = profile.vocabulary.clone();
     // A memory file that is not rap's fails before the model is asked anything.
     let store = args.memory.open()?;
     let memory = match &store {
@@ -396,7 +432,14 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         scene,
         mut person,
         typed,
+        mut sim,
     } = task(&args, width)?;
+    // A VirtualHome task brings its robot, unless a profile was given.
+    let profile = match (&sim, &args.world.profile) {
+        (Some(sim), None) => sim.profile.clone(),
+        _ => profile,
+    };
+    let vocab = profile.vocabulary.clone();
     let backend = args.model.build().await?;
     // Read and checked before anything is asked: a calibration for another model is bad
     // input.
@@ -436,6 +479,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         scene,
         memory,
         clarify,
+        execute_feedback: args.virtualhome.execute_feedback,
         ..session_template(
             &args.world,
             &args.budget,
@@ -450,8 +494,14 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     }
     eprintln!("Planning with {}.", backend.describe());
 
-    // The rounds, then the review gate: a rejection is one more round, then the new
-    // plan is reviewed.
+    // The rounds, then the review gate (a rejection is one more round, then the new
+    // plan is reviewed), then the run in the simulator (a failure is one more round too).
+    let gate = Gate {
+        review,
+        yes: args.yes,
+        leaves,
+        width,
+    };
     let outcome = loop {
         let Some(outcome) = rounds(&mut session, backend.as_ref(), person.as_mut(), &mut log).await else {
             return Ok(interrupted(
@@ -462,37 +512,22 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
                 backend.as_ref(),
             ));
         };
-        if outcome.final_plan.is_none() || !(review || args.yes) {
-            break outcome;
-        }
-        let decision = if args.yes {
-            Some(rap_core::Review::Approve)
-        } else {
-            crate::review::at_console(&outcome, &mut review_input, width).await
+        let Some(outcome) = gate
+            .review(&mut session, outcome, &mut review_input, &mut log)
+            .await?
+        else {
+            eprintln!("Rejected; asking the model again.");
+            continue;
         };
-        let Some(decision) = decision else {
-            let nothing = if leaves {
-                ": nothing is exported or published"
-            } else {
-                ""
-            };
-            eprintln!("The plan was not approved{nothing}.");
-            break outcome;
-        };
-        let rejected = matches!(decision, rap_core::Review::Reject { .. });
-        match session.on_review(decision) {
-            Ok(events) => events.iter().for_each(|e| {
-                log.write(e);
-            }),
-            Err(e) => return Err(Fail(1, format!("The review was not taken: {e}."))),
+        let runs = args.virtualhome.execute && (outcome.approved() || !(review || args.yes));
+        match (&mut sim, &outcome.final_plan) {
+            (Some(sim), Some(plan)) if runs => {
+                if let Some(outcome) = run_in_simulator(&mut session, sim, plan, &mut log)? {
+                    break outcome;
+                }
+            }
+            _ => break outcome,
         }
-        if !rejected {
-            break match session.next_action() {
-                Action::Done(o) => *o,
-                _ => outcome,
-            };
-        }
-        eprintln!("Rejected; asking the model again.");
     };
     if let Some(err) = log.log.error() {
         eprintln!("warning: {err}");
@@ -522,10 +557,92 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         }
     }
     let reviewed_as_asked = approved || !(review || args.yes);
-    Ok(if outcome.final_plan.is_some() && reviewed_as_asked {
-        0
-    } else {
-        1
+    let goal_reached = outcome.execution.as_ref().is_none_or(|e| e.run.goal_success);
+    Ok(
+        if outcome.final_plan.is_some() && reviewed_as_asked && goal_reached {
+            0
+        } else {
+            1
+        },
+    )
+}
+
+/// The review gate of `rap plan`: whether the plan is reviewed, approved by `--yes`,
+/// and leaves (export, publish).
+struct Gate {
+    review: bool,
+    yes: bool,
+    leaves: bool,
+    width: Option<u16>,
+}
+
+impl Gate {
+    /// Reviews a final plan when asked to: the outcome to go on with, or `None` when the
+    /// plan was rejected and the model is asked again.
+    async fn review(
+        &self,
+        session: &mut Session,
+        outcome: Outcome,
+        input: &mut crate::review::Input,
+        log: &mut Recorder,
+    ) -> Result<Option<Outcome>, Fail> {
+        if outcome.final_plan.is_none() || !(self.review || self.yes) {
+            return Ok(Some(outcome));
+        }
+        let decision = if self.yes {
+            Some(rap_core::Review::Approve)
+        } else {
+            crate::review::at_console(&outcome, input, self.width).await
+        };
+        let Some(decision) = decision else {
+            let nothing = if self.leaves {
+                ": nothing is exported or published"
+            } else {
+                ""
+            };
+            eprintln!("The plan was not approved{nothing}.");
+            return Ok(Some(outcome));
+        };
+        let rejected = matches!(decision, rap_core::Review::Reject { .. });
+        match session.on_review(decision) {
+            Ok(events) => events.iter().for_each(|e| log.write(e)),
+            Err(e) => return Err(Fail(1, format!("The review was not taken: {e}."))),
+        }
+        if rejected {
+            return Ok(None);
+        }
+        Ok(Some(match session.next_action() {
+            Action::Done(o) => *o,
+            _ => outcome,
+        }))
+    }
+}
+
+/// Runs the final plan in the simulator and feeds the result to the session: the
+/// outcome when it is over (the goal reached, or no repair left), `None` when the failure
+/// went back to the model. A simulator that dies is one sentence; the log stays.
+fn run_in_simulator(
+    session: &mut Session,
+    sim: &mut Sim,
+    plan: &rap_core::Plan,
+    log: &mut Recorder,
+) -> Result<Option<Outcome>, Fail> {
+    use rap_sim::Simulator;
+    let run = sim
+        .executor
+        .execute(&sim.task, plan)
+        .map_err(|e| Fail(1, format!("The plan was not run: {e}; the session log is kept.")))?;
+    eprintln!("Ran the plan: {}.", run.summary());
+    let events = session
+        .on_execution(run)
+        .map_err(|e| Fail(1, format!("The run was not taken: {e}.")))?;
+    events.iter().for_each(|e| log.write(e));
+    Ok(match session.next_action() {
+        Action::Done(o) => Some(*o),
+        _ => {
+            eprintln!("Sent the failure back to the model for a repair.");
+            None
+        }
     })
 }
 

@@ -356,6 +356,7 @@ async fn run_one(job: Job, ctx: RunContext, memory: Option<&rap_memory::Shared>)
             None => rap_core::memory::Memory::default(),
         },
         clarify: None,
+        execute_feedback: 0,
     };
     let mut cfg = cfg;
     let mut clarify_record = None;

@@ -2,6 +2,9 @@
 //! binary, piped answers and `--scenario`, the session log, and the errors users meet.
 
 use rap_testkit::files::log_lines;
+
+#[path = "cli/virtualhome.rs"]
+mod virtualhome;
 use rap_testkit::server::{FakeOpenAi, anthropic_sse, openai_json};
 use serde_json::{Value, json};
 use std::io::Write;

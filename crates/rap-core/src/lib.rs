@@ -6,6 +6,7 @@
 
 pub mod check;
 pub mod clarify;
+pub mod execution;
 pub mod facts;
 pub mod json_repair;
 pub mod learn;
@@ -19,6 +20,7 @@ pub mod reply;
 pub mod safety;
 pub mod session;
 
+pub use execution::Execution;
 pub use model::{
     BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, TextSink, Usage,
 };

@@ -790,8 +790,13 @@ fn canonical_key(k: &str) -> Option<&'static str> {
 fn step_from_object(obj: &Map<String, Value>, n: usize, out: &mut ParsedReply) -> Step {
     let mut step = Step::default();
     let mut seen = [false; 5];
+    // "TARGET" stands for OBJECT only in a step without OBJECT: beside it, it is the
+    // second object (PUTIN's container), kept as its own key.
+    let has_object = obj.keys().any(|k| k.trim().eq_ignore_ascii_case("OBJECT"));
     for (k, v) in obj {
-        let Some(canon) = canonical_key(k) else {
+        let canon = canonical_key(k)
+            .filter(|c| !(*c == "OBJECT" && has_object && !k.trim().eq_ignore_ascii_case("OBJECT")));
+        let Some(canon) = canon else {
             step.extra.insert(k.clone(), v.clone());
             continue;
         };

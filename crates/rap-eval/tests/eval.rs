@@ -114,6 +114,7 @@ fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
         review: None,
         still_open: None,
         safety: Vec::new(),
+        execution: None,
         final_analysis: String::new(),
         questions: questions
             .iter()

@@ -180,6 +180,14 @@ fn setup_finds_libclang_and_certificates_as_their_users_do() {
     assert!(!detect(&format!("has_ca_bundle '{}' /nonexistent", ca.display())));
     std::fs::write(&ca, b"-----BEGIN CERTIFICATE-----").unwrap();
     assert!(detect(&format!("has_ca_bundle /nonexistent '{}'", ca.display())));
+    // A Python that can make a venv (the simulator's), and one without ensurepip, as
+    // Debian's python3 is until python3-venv is installed.
+    assert!(detect("has_venv python3"));
+    let bin = root.join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    stub(&bin, "python3", "case \"$*\" in *ensurepip*) exit 1;; esac\nexit 0\n");
+    assert!(!detect(&format!("has_venv '{}'", bin.join("python3").display())));
+    assert!(!detect("has_venv /nonexistent/python3"));
     // Several folders: one with libclang is enough.
     let dirs = format!(
         "'{}' '{}'",

@@ -151,6 +151,11 @@ impl View {
                     self.state = State::Running;
                 }
             }
+            // A run that failed goes back to the model (a `finished` follows otherwise).
+            Event::Executed { .. } => {
+                self.outcome = None;
+                self.state = State::Running;
+            }
             Event::Finished { outcome } => {
                 self.waiting.clear();
                 self.given.clear();

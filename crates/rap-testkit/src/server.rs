@@ -85,6 +85,22 @@ impl Respond for Script {
     }
 }
 
+/// Replies with what a function of the request body says (a model whose reply depends
+/// on what it is asked: the task in the prompt, the feedback in the last message).
+struct ByRequest<F> {
+    reply: F,
+    bodies: Arc<Mutex<Vec<Value>>>,
+}
+
+impl<F: Fn(&Value) -> String + Send + Sync + 'static> Respond for ByRequest<F> {
+    fn respond(&self, req: &Request) -> ResponseTemplate {
+        let body = serde_json::from_slice(&req.body).unwrap_or(Value::Null);
+        let text = (self.reply)(&body);
+        self.bodies.lock().expect("not poisoned").push(body);
+        ResponseTemplate::new(200).set_body_json(openai_json(&text, 1000, 100))
+    }
+}
+
 /// An OpenAI-compatible server on 127.0.0.1 that replies from a script
 /// (`POST /v1/chat/completions`) and lists one model, `fake-llm` (`GET /v1/models`).
 pub struct FakeOpenAi {
@@ -112,6 +128,21 @@ impl FakeOpenAi {
         Mock::given(method("GET"))
             .and(path("/v1/models"))
             .respond_with(ResponseTemplate::new(200).set_body_json(json!({"data": [{"id": "fake-llm"}]})))
+            .mount(&server)
+            .await;
+        FakeOpenAi { server, bodies }
+    }
+
+    /// Starts one whose every reply is `reply(request body)`, whole.
+    pub async fn responding(reply: impl Fn(&Value) -> String + Send + Sync + 'static) -> FakeOpenAi {
+        let server = MockServer::start().await;
+        let bodies = Arc::new(Mutex::new(Vec::new()));
+        Mock::given(method("POST"))
+            .and(path("/v1/chat/completions"))
+            .respond_with(ByRequest {
+                reply,
+                bodies: bodies.clone(),
+            })
             .mount(&server)
             .await;
         FakeOpenAi { server, bodies }

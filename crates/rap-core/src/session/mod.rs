@@ -81,6 +81,8 @@ pub struct Session {
     recalled_now: Vec<QA>,
     /// What the calibrated options settled before the first plan, told every round.
     settled: Option<String>,
+    /// How many times a final plan was run.
+    executions: u32,
 }
 
 impl Session {
@@ -134,6 +136,7 @@ impl Session {
             history: Vec::new(),
             system_prompt,
             settled,
+            executions: 0,
             state: pre.map_or(State::NeedModel, State::NeedAnswers),
             round: 0,
             attempt: 0,
@@ -702,6 +705,7 @@ impl Session {
                 .map(|p| crate::safety::safety_check(p, &self.cfg.profile.safety))
                 .unwrap_or_default(),
             recalled: self.recalled.clone(),
+            execution: None,
         }
     }
 

@@ -46,29 +46,7 @@ impl Session {
                     return Err(ReviewError::NoReason);
                 }
                 let text = prompt::rejection_message(self.cfg.strategy, &reason);
-                match self.cfg.strategy {
-                    Strategy::Paper => self.history.push(ChatMessage::new(Role::User, text)),
-                    Strategy::Compact => {
-                        let ledger = self.ledger();
-                        let state = prompt::compact_state_message(
-                            &self.cfg.command,
-                            &ledger,
-                            &RoundNotes {
-                                told_before: self.told_lines(&self.given),
-                                settled: self.settled.clone(),
-                                ..RoundNotes::default()
-                            },
-                            self.last_plan.as_ref(),
-                        );
-                        self.history = vec![ChatMessage::new(
-                            Role::User,
-                            format!("{}\n\n{text}", state.content),
-                        )];
-                    }
-                }
-                self.attempt = 0;
-                self.cfg.budget.max_rounds = self.cfg.budget.max_rounds.max(self.round + 1);
-                self.state = State::NeedModel;
+                self.one_more_round(text);
                 return Ok(vec![Event::Reviewed {
                     decision: ReviewDecision::Rejected,
                     edits: Vec::new(),
@@ -92,6 +70,68 @@ impl Session {
         outcome.review = Some(record);
         self.state = State::Done(outcome.clone());
         Ok(vec![event, Event::Finished { outcome }])
+    }
+
+    /// Feeds how the final plan fared when a front-end ran it. A failure goes back to the
+    /// model as one more round (the executor's message, the missing precondition, the
+    /// world around it), while `execute_feedback` repairs remain; otherwise the session
+    /// ends again, its outcome carrying the run. A plan still to be reviewed is reviewed
+    /// first: only a final plan that may leave is run.
+    pub fn on_execution(&mut self, run: crate::execution::Execution) -> Result<Vec<Event>, ReviewError> {
+        let State::Done(outcome) = &self.state else {
+            return Err(ReviewError::NoFinalPlan);
+        };
+        if outcome.final_plan.is_none() {
+            return Err(ReviewError::NoFinalPlan);
+        }
+        let mut outcome = outcome.clone();
+        self.executions += 1;
+        let executed = Executed {
+            attempts: self.executions,
+            run,
+        };
+        let event = Event::Executed {
+            execution: executed.clone(),
+        };
+        if !executed.run.goal_success && self.executions <= self.cfg.execute_feedback {
+            let ask = match self.cfg.strategy {
+                Strategy::Paper => "Write the revised a) RAP, b) Analysis and c) Questions.",
+                Strategy::Compact => "Revise the plan accordingly and reply with the JSON object.",
+            };
+            self.one_more_round(crate::execution::feedback_message(&executed.run, ask));
+            return Ok(vec![event]);
+        }
+        outcome.execution = Some(executed);
+        self.state = State::Done(outcome.clone());
+        Ok(vec![event, Event::Finished { outcome }])
+    }
+
+    /// Sends `text` to the model as one more round after the session had ended (a
+    /// rejection, a plan that failed when it was run), beyond `max_rounds` if need be.
+    fn one_more_round(&mut self, text: String) {
+        match self.cfg.strategy {
+            Strategy::Paper => self.history.push(ChatMessage::new(Role::User, text)),
+            Strategy::Compact => {
+                let ledger = self.ledger();
+                let state = prompt::compact_state_message(
+                    &self.cfg.command,
+                    &ledger,
+                    &RoundNotes {
+                        told_before: self.told_lines(&self.given),
+                        settled: self.settled.clone(),
+                        ..RoundNotes::default()
+                    },
+                    self.last_plan.as_ref(),
+                );
+                self.history = vec![ChatMessage::new(
+                    Role::User,
+                    format!("{}\n\n{text}", state.content),
+                )];
+            }
+        }
+        self.attempt = 0;
+        self.cfg.budget.max_rounds = self.cfg.budget.max_rounds.max(self.round + 1);
+        self.state = State::NeedModel;
     }
 
     /// Rebuilds a session from its log's events, as it stood after the last of them:
@@ -147,6 +187,9 @@ impl Session {
                         .on_review(review)
                         .map_err(|e| format!("a review in the log: {e}"))?
                 }
+                Event::Executed { execution } => session
+                    .on_execution(execution.run.clone())
+                    .map_err(|e| format!("a run in the log: {e}"))?,
                 _ => continue,
             };
             made.extend(events);

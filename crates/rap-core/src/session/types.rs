@@ -116,6 +116,10 @@ pub struct SessionConfig {
     /// one meaning, which the plan starts from, or several, which become one
     /// multiple-choice question to the person first.
     pub clarify: Option<crate::clarify::Clarified>,
+    /// How many times a final plan that failed when it was run goes back to the model
+    /// for a repair (`--execute-feedback`; 0 is EAI's open loop). Only front-ends that run
+    /// plans (`Session::on_execution`) use it.
+    pub execute_feedback: u32,
 }
 
 impl SessionConfig {
@@ -136,6 +140,7 @@ impl SessionConfig {
             paper_importance: false,
             memory: Memory::default(),
             clarify: None,
+            execute_feedback: 2,
         }
     }
 }
@@ -252,6 +257,20 @@ pub struct Outcome {
     /// The model's questions answered from the household's memory instead of the person.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub recalled: Vec<Recall>,
+    /// How the final plan fared when it was run (`--execute`), with the number of runs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub execution: Option<Executed>,
+}
+
+/// The last run of the final plan, as `--json`'s `execution` and the `executed` event
+/// give it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Executed {
+    /// How many times a final plan of this session was run, this one included.
+    pub attempts: u32,
+    /// What the run gave.
+    #[serde(flatten)]
+    pub run: crate::execution::Execution,
 }
 
 impl Outcome {
@@ -511,6 +530,12 @@ pub enum Event {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         reason: Option<String>,
     },
+    /// The final plan was run (`--execute`); a failure goes back to the model as one
+    /// more round while `execute_feedback` allows, else a new `finished` event follows.
+    Executed {
+        /// The run, with its attempt number.
+        execution: Executed,
+    },
     /// The session ended.
     Finished {
         /// The result.
@@ -534,6 +559,7 @@ impl Event {
             Event::Asked { .. } => "asked",
             Event::Answered { .. } => "answered",
             Event::Reviewed { .. } => "reviewed",
+            Event::Executed { .. } => "executed",
             Event::Finished { .. } => "finished",
         }
     }
