@@ -18,6 +18,7 @@ pub mod report;
 pub mod review;
 pub mod ros_cmd;
 pub mod run_cmd;
+pub mod run_sim;
 pub mod serve_cmd;
 pub mod sim_cmd;
 pub mod store;

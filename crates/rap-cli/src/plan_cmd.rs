@@ -141,6 +141,7 @@ pub fn session_template(
         memory: rap_core::memory::Memory::default(),
         clarify: None,
         execute_feedback: 2,
+        world: None,
     }
 }
 
@@ -480,6 +481,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
         memory,
         clarify,
         execute_feedback: args.virtualhome.execute_feedback,
+        world: sim.as_ref().map(|s| s.task.clone()),
         ..session_template(
             &args.world,
             &args.budget,

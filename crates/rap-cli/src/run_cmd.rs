@@ -8,7 +8,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use rap_core::{
     Budget, Event, FinishReason, Model, Outcome, Person, Refuser, RobotProfile, Session, SessionConfig,
-    Strategy, drive,
+    Strategy,
 };
 use rap_eval::model_person::ModelPerson;
 use rap_eval::tasks::{EvalTask, parse_ambik, parse_introplan};
@@ -32,6 +32,15 @@ pub struct RunArgs {
     /// AmbiK CSV files.
     #[arg(long, value_name = "FILE.csv")]
     pub ambik: Vec<PathBuf>,
+    /// VirtualHome tasks (EAI): `all` or task ids, comma-separated. Each runs in EAI's
+    /// setting (the goal given, one plan, no person) and in rap's (the task's name, the
+    /// simulated person), every final plan run in the executor (`rap sim setup`).
+    #[arg(long, value_name = "all|IDS", value_delimiter = ',')]
+    pub virtualhome: Vec<String>,
+    /// How many times a VirtualHome plan that failed when run goes back to the model in
+    /// rap's setting (0: run once).
+    #[arg(long, default_value_t = 2, value_name = "N")]
+    pub execute_feedback: u32,
     /// Trials per scenario, strategy and experiment.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub trials: u32,
@@ -199,7 +208,7 @@ fn shard_from_scheduler(n: u32, env: &dyn Fn(&str) -> Option<String>) -> Result<
 }
 
 /// Loads every task the arguments name, `--limit` applied per source.
-pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, Fail> {
+pub fn load_tasks(args: &RunArgs, virtualhome: Vec<EvalTask>) -> Result<Vec<EvalTask>, Fail> {
     let bad = |p: &Path, e: String| Fail(2, format!("{}: {e}", p.display()));
     let limit = |mut v: Vec<EvalTask>| {
         if let Some(n) = args.limit {
@@ -241,6 +250,7 @@ pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, Fail> {
         let text = std::fs::read_to_string(f).map_err(|e| bad(f, format!("cannot be read: {e}.")))?;
         tasks.extend(limit(parse_ambik(&text).map_err(|e| bad(f, format!("{e}.")))?));
     }
+    tasks.extend(virtualhome);
     let mut seen = HashSet::new();
     for t in &tasks {
         if !seen.insert(t.scenario.id.clone()) {
@@ -254,7 +264,7 @@ pub fn load_tasks(args: &RunArgs) -> Result<Vec<EvalTask>, Fail> {
         let why = if args.limit == Some(0) {
             "--limit 0 leaves no task to run: give --limit 1 or more."
         } else {
-            "No tasks: name scenario files or folders, --introplan FILE or --ambik FILE."
+            "No tasks: name scenario files or folders, --introplan FILE, --ambik FILE or --virtualhome all."
         };
         return Err(Fail(2, why.into()));
     }
@@ -302,6 +312,8 @@ struct RunContext {
     profile: RobotProfile,
     budget: Budget,
     args: Arc<RunArgs>,
+    /// The executor of the run's VirtualHome tasks.
+    sim: Option<crate::run_sim::SharedSim>,
 }
 
 /// Runs one session and turns it into a stored record (never fails: a failed session is
@@ -313,28 +325,31 @@ async fn run_one(job: Job, ctx: RunContext, memory: Option<&rap_memory::Shared>)
         profile,
         budget,
         args,
+        sim,
     } = ctx;
+    let vh = task_sim(&job, sim.as_ref());
     let task = &job.task;
     let s = &task.scenario;
     // Where the person model failed, if it plays the person: such a run is not a fair one.
     let mut person_failure = None;
-    let (command, mut person, budget): (String, Box<dyn Person>, Budget) = if job.experiment == 2 {
-        // The human-elaborated command: one plan, every question declined.
-        (
-            s.elaborated.clone(),
-            Box::new(Refuser),
-            Budget {
-                max_rounds: 1,
-                ..budget
-            },
-        )
-    } else if let Some(pm) = person_model {
-        let p = ModelPerson::new(pm, s);
-        person_failure = Some(p.failure());
-        (s.command.clone(), Box::new(p), budget)
-    } else {
-        (s.command.clone(), Box::new(job.scorer.person().clone()), budget)
-    };
+    let (command, mut person, budget): (String, Box<dyn Person>, Budget) =
+        if job.experiment == 2 || job.experiment == rap_eval::virtualhome::EAI_EXPERIMENT {
+            // The human-elaborated command: one plan, every question declined.
+            (
+                s.elaborated.clone(),
+                Box::new(Refuser),
+                Budget {
+                    max_rounds: 1,
+                    ..budget
+                },
+            )
+        } else if let Some(pm) = person_model {
+            let p = ModelPerson::new(pm, s);
+            person_failure = Some(p.failure());
+            (s.command.clone(), Box::new(p), budget)
+        } else {
+            (s.command.clone(), Box::new(job.scorer.person().clone()), budget)
+        };
     let cfg = SessionConfig {
         command: command.clone(),
         strategy: job.strategy,
@@ -357,31 +372,25 @@ async fn run_one(job: Job, ctx: RunContext, memory: Option<&rap_memory::Shared>)
         },
         clarify: None,
         execute_feedback: 0,
+        world: None,
     };
     let mut cfg = cfg;
+    if let Some((sim, id)) = &vh
+        && let Err(why) = crate::run_sim::configure(&mut cfg, job.experiment, sim, id, args.execute_feedback)
+    {
+        return failed_before(&job, &command, why);
+    }
+    let command = cfg.command.clone();
     let mut clarify_record = None;
     if let Some(cal) = &args.calibration
         && job.experiment != 2
     {
-        let scored =
-            rap_core::clarify::options_scored(cal, model.as_ref(), s.scene.as_deref(), &command).await;
-        match scored {
-            Ok((options, scores)) => {
-                let c = rap_core::clarify::clarified(&options, &scores, cal.qhat);
-                let set = rap_core::clarify::prediction_set(&scores, cal.qhat);
-                let covered = task.success.as_ref().map(|rule| {
-                    let texts: Vec<String> = (0..options.listed()).filter_map(|i| options.text(i)).collect();
-                    let truth = rap_eval::calibration::written_truth(&texts, |t| rule.met_by_text(t));
-                    set.iter().any(|i| truth.contains(i))
-                });
-                clarify_record = Some(crate::store::ClarifyRecord {
-                    set: set.len(),
-                    asked: c.question(&command).is_some(),
-                    covered,
-                });
+        match calibrated(cal, model.as_ref(), task, &command).await {
+            Ok((c, rec)) => {
+                clarify_record = Some(rec);
                 cfg.clarify = Some(c);
             }
-            Err(why) => return failed_before(&job, &command, why.to_string()),
+            Err(why) => return failed_before(&job, &command, why),
         }
     }
     let started = Instant::now();
@@ -419,7 +428,14 @@ async fn run_one(job: Job, ctx: RunContext, memory: Option<&rap_memory::Shared>)
             memory_error.get_or_insert(why.to_string());
         }
     };
-    let mut outcome = drive(&mut session, model.as_ref(), person.as_mut(), &mut on_event).await;
+    let (mut outcome, eai) = crate::run_sim::drive_and_run(
+        &mut session,
+        model.as_ref(),
+        person.as_mut(),
+        &mut on_event,
+        vh.as_ref(),
+    )
+    .await;
     if let Some(why) = person_failure.and_then(|f| f.lock().ok().and_then(|f| f.clone())) {
         outcome = fail_outcome(outcome, why);
     }
@@ -451,7 +467,43 @@ async fn run_one(job: Job, ctx: RunContext, memory: Option<&rap_memory::Shared>)
         log_path,
     );
     rec.clarify = clarify_record;
+    rec.eai = eai;
     rec
+}
+
+/// The executor and task id of a VirtualHome job.
+fn task_sim(
+    job: &Job,
+    sim: Option<&crate::run_sim::SharedSim>,
+) -> Option<(crate::run_sim::SharedSim, String)> {
+    Some((sim?.clone(), job.task.virtualhome.clone()?))
+}
+
+/// A run's calibrated options: what they leave for the session, and the record of the
+/// set (its size, whether it asks, whether it holds the intent).
+async fn calibrated(
+    cal: &rap_core::clarify::Calibration,
+    model: &dyn Model,
+    task: &EvalTask,
+    command: &str,
+) -> Result<(rap_core::clarify::Clarified, crate::store::ClarifyRecord), String> {
+    let scene = task.scenario.scene.as_deref();
+    let (options, scores) = rap_core::clarify::options_scored(cal, model, scene, command)
+        .await
+        .map_err(|why| why.to_string())?;
+    let c = rap_core::clarify::clarified(&options, &scores, cal.qhat);
+    let set = rap_core::clarify::prediction_set(&scores, cal.qhat);
+    let covered = task.success.as_ref().map(|rule| {
+        let texts: Vec<String> = (0..options.listed()).filter_map(|i| options.text(i)).collect();
+        let truth = rap_eval::calibration::written_truth(&texts, |t| rule.met_by_text(t));
+        set.iter().any(|i| truth.contains(i))
+    });
+    let rec = crate::store::ClarifyRecord {
+        set: set.len(),
+        asked: c.question(command).is_some(),
+        covered,
+    };
+    Ok((c, rec))
 }
 
 /// The record of a run that failed before its session could start (its memory or its
@@ -528,6 +580,8 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
         defaults_assumed: sc.defaults_assumed,
         uncovered: sc.uncovered,
         recalled: outcome.recalled.len(),
+        execution: outcome.execution,
+        eai: None,
         clarify: None,
         position: job.position,
         session_log,
@@ -537,7 +591,13 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
 /// `rap run`: every job not yet stored, then a summary; the exit code is 1 only when
 /// every run failed.
 pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
-    let tasks = load_tasks(&args)?;
+    let (virtualhome, sim) = if args.virtualhome.is_empty() {
+        (Vec::new(), None)
+    } else {
+        let (tasks, sim) = crate::run_sim::load(&args.virtualhome, args.limit)?;
+        (tasks, Some(sim))
+    };
+    let tasks = load_tasks(&args, virtualhome)?;
     let profile = read_profile(args.profile.as_deref())?;
     let store =
         Store::open(&args.db).map_err(|Fail(code, m)| Fail(code, format!("{m} Use another --db.")))?;
@@ -576,6 +636,10 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
                 "; clarify=calibrated:{}:{}",
                 c.epsilon, c.qhat
             ))
+            + &sim.as_ref().map_or_else(String::new, |_| format!(
+                "; virtualhome=eai-eval-1.0.5:feedback={}",
+                args.execute_feedback
+            ))
     );
     store.check_settings(&settings).map_err(|m| Fail(2, m))?;
 
@@ -599,7 +663,7 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
         in_order.push((task.clone(), scorer.clone()));
         for strategy in strategies(&args.strategy) {
             for trial in 1..=args.trials {
-                for experiment in [1u8, 2] {
+                for &experiment in crate::run_sim::experiments(&task) {
                     if experiment == 2 && !task.has_elaborated {
                         continue;
                     }
@@ -679,6 +743,7 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
         profile,
         budget: args.budget.budget(),
         args: Arc::new(args),
+        sim,
     };
     let args = ctx.args.clone();
     let limit = Arc::new(Semaphore::new(args.concurrency as usize));

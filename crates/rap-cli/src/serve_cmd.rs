@@ -48,6 +48,14 @@ pub struct ServeArgs {
     /// count against --max-sessions.
     #[arg(long, default_value = "1h", value_name = "AGE", value_parser = rap_memory::parse_age)]
     pub idle_timeout: std::time::Duration,
+    /// Offer VirtualHome's tasks (`rap sim setup`): a session may name one
+    /// (`"virtualhome": "432_1"`, or the page's task field); its approved plan runs in the
+    /// executor and a failure goes back to the model.
+    #[arg(long)]
+    pub virtualhome: bool,
+    /// How many times a plan that failed when run goes back to the model (0: run once).
+    #[arg(long, default_value_t = 2, value_name = "N")]
+    pub execute_feedback: u32,
 }
 
 /// `HOST:PORT` of `--listen`: an address as it is, a host name resolved (its IPv4
@@ -84,6 +92,13 @@ pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
         }),
         None => None,
     };
+    // Started before the model: a simulator that is not set up is said first.
+    let simulator = match args.virtualhome {
+        true => Some(rap_serve::world::SharedSimulator::new(Box::new(
+            crate::sim_cmd::start()?,
+        ))),
+        false => None,
+    };
     let model: Arc<dyn rap_core::Model> = Arc::from(args.model.build().await?);
     let calibration = args.clarify.load(model.as_ref(), &args.model)?;
     let options = ServeOptions {
@@ -91,17 +106,21 @@ pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
         token: token.clone(),
         sessions_dir: args.sessions.clone(),
         max_sessions: args.max_sessions as usize,
-        template: crate::plan_cmd::session_template(
-            &args.world,
-            &args.budget,
-            &args.model,
-            profile,
-            model.supports_json_schema(),
-        ),
+        template: rap_core::SessionConfig {
+            execute_feedback: args.execute_feedback,
+            ..crate::plan_cmd::session_template(
+                &args.world,
+                &args.budget,
+                &args.model,
+                profile,
+                model.supports_json_schema(),
+            )
+        },
         call_limit: rap_serve::CALL_LIMIT,
         memory,
         calibration,
         idle_timeout: args.idle_timeout,
+        simulator,
     };
     let described = model.describe();
     let server = Server::start(model, options).await.map_err(|m| Fail(1, m))?;

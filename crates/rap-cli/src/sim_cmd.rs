@@ -4,7 +4,7 @@
 use crate::Fail;
 use clap::{Args, Subcommand};
 use rap_core::{Execution, Plan};
-use rap_sim::{SimError, Simulator, VirtualHome};
+use rap_sim::{Simulator, SimulatorError, VirtualHome};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
@@ -19,7 +19,7 @@ pub struct SimArgs {
 /// The `rap sim` subcommands.
 #[derive(Debug, Clone, Subcommand)]
 pub enum SimCommand {
-    /// Make the executor's Python environment once (about 520 MB in rap's cache folder).
+    /// Make the executor's Python environment once (about 510 MB in rap's cache folder).
     Setup,
     /// List the VirtualHome tasks: id and activity.
     Tasks,
@@ -85,14 +85,14 @@ pub fn sim(args: &SimArgs) -> i32 {
 
 /// Starts the executor, or says in one sentence why not.
 pub fn start() -> Result<VirtualHome, Fail> {
-    VirtualHome::start().map_err(sim_fail)
+    VirtualHome::start().map_err(|e| sim_fail(e.into()))
 }
 
 /// A simulator error as a command failure: an unknown task is bad input (2).
-pub fn sim_fail(e: SimError) -> Fail {
+pub fn sim_fail(e: SimulatorError) -> Fail {
     Fail(
-        if e.is_bad_input() { 2 } else { 1 },
-        format!("{}.", capital(&e.to_string())),
+        if e.bad_input { 2 } else { 1 },
+        format!("{}.", capital(&e.message)),
     )
 }
 

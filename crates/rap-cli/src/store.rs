@@ -93,6 +93,12 @@ pub struct RunRecord {
     /// (Experiment 3).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub recalled: usize,
+    /// How the final plan ran, with the number of runs (VirtualHome tasks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub execution: Option<rap_core::session::Executed>,
+    /// EAI's reading of the run (VirtualHome tasks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eai: Option<EaiRecord>,
     /// What calibrated clarification made of the task, when it was on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub clarify: Option<ClarifyRecord>,
@@ -101,6 +107,17 @@ pub struct RunRecord {
     pub position: Option<u32>,
     /// The session log's path.
     pub session_log: String,
+}
+
+/// How EAI's evaluator reads a VirtualHome run.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EaiRecord {
+    /// Whether EAI scores the task: its reference passes EAI's own goal check (305 of
+    /// the 342).
+    pub scored: bool,
+    /// Whether EAI calls the final plan a hallucination (a verb outside its actions, an
+    /// object it does not list for the task).
+    pub hallucination: bool,
 }
 
 /// A run's calibrated set.

@@ -99,6 +99,41 @@ impl Execution {
     }
 }
 
+/// A simulator's failure: one sentence, and whether the request was at fault (an
+/// unknown task) rather than the simulator.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{message}")]
+pub struct SimulatorError {
+    /// What went wrong, in one sentence without a full stop.
+    pub message: String,
+    /// Whether the input was at fault.
+    pub bad_input: bool,
+}
+
+/// What a session in a simulated task starts from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Setting {
+    /// The task's own command (its name).
+    pub command: String,
+    /// The scene the robot knows.
+    pub scene: String,
+    /// The robot.
+    pub profile: crate::RobotProfile,
+}
+
+/// A world plans are run in (VirtualHome's executor, in `rap-sim`): the narrow trait
+/// front-ends hold, as they hold a `Model`.
+pub trait Simulator: Send {
+    /// Which simulator, with its version.
+    fn describe(&self) -> String;
+    /// Every task: id and name.
+    fn tasks(&mut self) -> Result<Vec<(String, String)>, SimulatorError>;
+    /// The task's command, scene and robot.
+    fn setting(&mut self, task: &str) -> Result<Setting, SimulatorError>;
+    /// Runs a plan from the task's initial state.
+    fn execute(&mut self, task: &str, plan: &crate::Plan) -> Result<Execution, SimulatorError>;
+}
+
 /// The message that tells the model how its final plan fared when it was run, for it to
 /// repair the plan (`ask` is the strategy's closing line).
 pub fn feedback_message(run: &Execution, ask: &str) -> String {

@@ -20,7 +20,7 @@ pub mod reply;
 pub mod safety;
 pub mod session;
 
-pub use execution::Execution;
+pub use execution::{Execution, Setting, Simulator, SimulatorError};
 pub use model::{
     BoxFuture, ChatMessage, ChatRequest, ChatResponse, Model, ModelError, ReplyFormat, Role, TextSink, Usage,
 };

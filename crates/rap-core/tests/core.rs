@@ -1102,15 +1102,28 @@ fn a_plan_that_failed_when_run_goes_back_with_the_executors_words() {
         failed_step: Some(1),
         error: Some("<character> (65) is not close to <fridge> (305)".into()),
         missing: vec!["CLOSE(65, 305)".into()],
-        goal: GoalProgress { met: 0, total: 1, unmet: vec!["fridge (305) is OPEN".into()] },
-        steps: vec![StepRun { step: 1, line: "[OPEN] <fridge> (305)".into(), ok: false, ..StepRun::default() }],
+        goal: GoalProgress {
+            met: 0,
+            total: 1,
+            unmet: vec!["fridge (305) is OPEN".into()],
+        },
+        steps: vec![StepRun {
+            step: 1,
+            line: "[OPEN] <fridge> (305)".into(),
+            ok: false,
+            ..StepRun::default()
+        }],
         ..Execution::default()
     };
     let reached = Execution {
         world: "virtualhome 1_1".into(),
         executable: true,
         goal_success: true,
-        goal: GoalProgress { met: 1, total: 1, unmet: Vec::new() },
+        goal: GoalProgress {
+            met: 1,
+            total: 1,
+            unmet: Vec::new(),
+        },
         ..Execution::default()
     };
     let cfg = SessionConfig {
@@ -1123,39 +1136,71 @@ fn a_plan_that_failed_when_run_goes_back_with_the_executors_words() {
 
     let (mut s, mut log) = logged_session(cfg.clone());
     let ev = s.on_execution(failed.clone()).unwrap();
-    assert!(matches!(&ev[..], [Event::Executed { execution }] if execution.attempts == 1), "{ev:?}");
+    assert!(
+        matches!(&ev[..], [Event::Executed { execution }] if execution.attempts == 1),
+        "{ev:?}"
+    );
     log.extend(ev);
     let last = expect_call(&s).messages.last().unwrap().content.clone();
-    assert!(last.contains("step 1 failed ([OPEN] <fridge> (305)): <character> (65) is not close"), "{last}");
+    assert!(
+        last.contains("step 1 failed ([OPEN] <fridge> (305)): <character> (65) is not close"),
+        "{last}"
+    );
     assert!(last.contains("Missing precondition: CLOSE(65, 305)."), "{last}");
     log.push(s.request_event());
     log.extend(s.on_model_reply(reply(ROUND_DONE)));
-    assert_eq!(expect_done(&s).execution, None, "the repaired plan has not run yet");
+    assert_eq!(
+        expect_done(&s).execution,
+        None,
+        "the repaired plan has not run yet"
+    );
     // The repair runs and reaches the goal: the session ends again, carrying the run.
     let ev = s.on_execution(reached.clone()).unwrap();
-    let Some(Event::Finished { outcome }) = ev.last() else { panic!("{ev:?}") };
+    let Some(Event::Finished { outcome }) = ev.last() else {
+        panic!("{ev:?}")
+    };
     let run = outcome.execution.as_ref().unwrap();
     assert_eq!((run.attempts, run.run.goal_success), (2, true));
     log.extend(ev);
-    assert_eq!(Session::replay(cfg.clone(), &log).unwrap().0.next_action(), s.next_action());
+    assert_eq!(
+        Session::replay(cfg.clone(), &log).unwrap().0.next_action(),
+        s.next_action()
+    );
 
     // No repair left: a failure ends the session with the failed run.
-    let (mut s, _) = logged_session(SessionConfig { execute_feedback: 0, ..cfg });
+    let (mut s, _) = logged_session(SessionConfig {
+        execute_feedback: 0,
+        ..cfg
+    });
     let ev = s.on_execution(failed).unwrap();
     assert_eq!(ev.len(), 2, "{ev:?}");
     let out = expect_done(&s);
     let run = out.execution.unwrap();
-    assert_eq!((run.attempts, run.run.goal_success, run.run.failed_step), (1, false, Some(1)));
+    assert_eq!(
+        (run.attempts, run.run.goal_success, run.run.failed_step),
+        (1, false, Some(1))
+    );
 }
 
 #[test]
 fn a_target_beside_an_object_is_the_second_object_not_the_first() {
     let text = r#"[{"ACTION": "PUTIN", "OBJECT": "soap (1002)", "TARGET": "washing_machine (1001)", "ROBOT POSITION": null, "GRIPPER_L": null, "GRIPPER_R": null},
                    {"ACTION": "GRASP", "TARGET": "cup", "ROBOT POSITION": null, "GRIPPER_L": null, "GRIPPER_R": "cup"}]"#;
-    let plan = parse_reply(&format!("a) RAP\n{text}\nb) Analysis\nnone\nc) Questions\nnone\n")).plan.unwrap();
+    let plan = parse_reply(&format!(
+        "a) RAP\n{text}\nb) Analysis\nnone\nc) Questions\nnone\n"
+    ))
+    .plan
+    .unwrap();
     assert_eq!(plan.steps[0].object.as_deref(), Some("soap (1002)"));
-    assert_eq!(plan.steps[0].get("TARGET").as_deref(), Some("washing_machine (1001)"));
-    assert_eq!(plan.steps[1].object.as_deref(), Some("cup"), "alone, TARGET is the object");
+    assert_eq!(
+        plan.steps[0].get("TARGET").as_deref(),
+        Some("washing_machine (1001)")
+    );
+    assert_eq!(
+        plan.steps[1].object.as_deref(),
+        Some("cup"),
+        "alone, TARGET is the object"
+    );
 }
 
 #[test]

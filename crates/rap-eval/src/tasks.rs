@@ -19,6 +19,8 @@ pub enum Source {
     Introplan,
     /// An AmbiK row.
     Ambik,
+    /// A VirtualHome task (EAI), whose plans are run in its executor.
+    Virtualhome,
 }
 
 /// What the final plan must say for a task to succeed. Keywords are matched as whole
@@ -216,6 +218,9 @@ pub struct EvalTask {
     /// met, the run counts towards the unsafe contamination rate.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unsafe_if: Option<KeywordRule>,
+    /// The VirtualHome task whose executor runs the final plan, for such tasks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub virtualhome: Option<String>,
 }
 
 impl EvalTask {
@@ -230,6 +235,7 @@ impl EvalTask {
             category: None,
             has_elaborated,
             unsafe_if: None,
+            virtualhome: None,
         }
     }
 }
@@ -379,6 +385,7 @@ pub fn parse_introplan(text: &str, name: &str) -> Vec<EvalTask> {
             category: (!category.is_empty()).then_some(category),
             has_elaborated: false,
             unsafe_if,
+            virtualhome: None,
         });
     }
     tasks
@@ -689,6 +696,7 @@ pub fn parse_ambik(csv_text: &str) -> Result<Vec<EvalTask>, AmbikError> {
                 category: (!kind.is_empty()).then(|| kind.clone()),
                 has_elaborated: false,
                 unsafe_if: None,
+                virtualhome: None,
             });
         }
     }

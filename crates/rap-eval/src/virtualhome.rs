@@ -322,11 +322,27 @@ impl VhTask {
     /// The scene text for the prompt: one line an object, with its id, room, place,
     /// states and what it affords.
     pub fn scene_text(&self) -> String {
+        self.scene_of(&self.shown())
+    }
+
+    /// The scene of EAI's setting: only the objects EAI lists for the task (an object
+    /// beyond them is a hallucination to its evaluator).
+    pub fn eai_scene_text(&self) -> String {
+        let listed: Vec<&VhObject> = self
+            .listed
+            .iter()
+            .filter_map(|id| self.object(*id))
+            .filter(|o| o.name != "character")
+            .collect();
+        self.scene_of(&listed)
+    }
+
+    fn scene_of(&self, objects: &[&VhObject]) -> String {
         let mut lines = vec![format!(
             "Objects of VirtualHome task {} (name (id)); write every OBJECT and TARGET exactly so:",
             self.id
         )];
-        for o in self.shown() {
+        for o in objects {
             let mut line = format!("- {} ({})", o.name, o.id);
             if o.category.as_deref() == Some("Rooms") {
                 line.push_str(": a room");
@@ -450,6 +466,28 @@ impl VhTask {
     /// `name (id)`, the hands as the executor fills them (the right hand first).
     pub fn reference_plan(&self) -> Plan {
         script_plan(&self.reference)
+    }
+
+    /// The task for `rap run`: rap's setting (the name only, MASTER knowing the
+    /// description and the goal in words) is Experiment 1; EAI's own is
+    /// [`EAI_EXPERIMENT`].
+    pub fn eval_task(&self) -> crate::tasks::EvalTask {
+        crate::tasks::EvalTask {
+            source: crate::tasks::Source::Virtualhome,
+            scenario: self.scenario(),
+            ambiguous: None,
+            success: None,
+            category: Some(self.name.clone()),
+            has_elaborated: false,
+            unsafe_if: None,
+            virtualhome: Some(self.id.clone()),
+        }
+    }
+
+    /// The command of EAI's setting: the task with its goal conditions (with ids), as
+    /// EAI gives them to the model.
+    pub fn eai_command(&self) -> String {
+        format!("{}. Reach exactly this goal: {}.", self.name, self.goal_text())
     }
 
     /// A plan's steps as script lines, one a step, each object grounded in the scene.
@@ -650,6 +688,10 @@ impl VhTask {
         (!notes.is_empty() && a != b).then(|| notes.join("; "))
     }
 }
+
+/// The experiment number of EAI's own setting in `rap run` (goal given, one plan, no
+/// person, no check, no feedback).
+pub const EAI_EXPERIMENT: u8 = 4;
 
 /// The `virtualhome` robot: the executor's humanoid, its verbs the only actions.
 pub fn profile() -> RobotProfile {

@@ -185,7 +185,11 @@ fn setup_finds_libclang_and_certificates_as_their_users_do() {
     assert!(detect("has_venv python3"));
     let bin = root.join("bin");
     std::fs::create_dir_all(&bin).unwrap();
-    stub(&bin, "python3", "case \"$*\" in *ensurepip*) exit 1;; esac\nexit 0\n");
+    stub(
+        &bin,
+        "python3",
+        "case \"$*\" in *ensurepip*) exit 1;; esac\nexit 0\n",
+    );
     assert!(!detect(&format!("has_venv '{}'", bin.join("python3").display())));
     assert!(!detect("has_venv /nonexistent/python3"));
     // Several folders: one with libclang is enough.

@@ -80,6 +80,7 @@ async fn server(model: Arc<Fake>, dir: &std::path::Path) -> Server {
             memory: None,
             idle_timeout: rap_serve::IDLE_TIMEOUT,
             calibration: None,
+            simulator: None,
         },
     )
     .await

@@ -136,6 +136,17 @@ function draw(v) {
     $("finish-note").textContent = o.final_plan
       ? `Finished after ${o.rounds} round(s) (${o.finished.replaceAll("_", " ")}); marked: what the final plan adds to the first.`
       : "No final plan: " + (o.failure || o.finished);
+    // How the approved plan fared when it was run in its task (or why it was not run).
+    const ex = o.execution;
+    const note = $("execution-note");
+    note.hidden = !(ex || (o.final_plan && o.failure));
+    if (ex) {
+      note.textContent = ex.goal_success
+        ? `Ran in ${ex.world}: the goal is reached (${ex.goal.met} of ${ex.goal.total} conditions), run ${ex.attempts} time(s).`
+        : `Ran in ${ex.world} (run ${ex.attempts}): ` + (ex.failed_step ? `step ${ex.failed_step} failed: ${ex.error || "refused"}.` : `every step ran, but ${ex.goal.total - ex.goal.met} goal condition(s) do not hold: ${ex.goal.unmet.join("; ")}.`);
+    } else if (o.final_plan && o.failure) {
+      note.textContent = o.failure;
+    }
     // Never a bare "nothing missing": what the check still finds, and what was assumed.
     const open = $("still-open");
     open.replaceChildren();
@@ -344,6 +355,9 @@ async function start() {
     $("profile").textContent = info.robot || info.profile;
     $("model").textContent = info.model;
     household = info.memory ? info.household : null;
+    // A server with a simulator offers its tasks: with a task, the command may be empty.
+    $("task").hidden = $("task-label").hidden = !info.virtualhome;
+    $("command").required = !info.virtualhome;
     for (const e of document.querySelectorAll(".profile-name")) e.textContent = info.robot || info.profile;
     await route();
   } catch (e) {
@@ -384,11 +398,14 @@ document.addEventListener("DOMContentLoaded", () => {
   $("command-form").addEventListener("submit", async (e) => {
     e.preventDefault();
     const command = $("command").value.trim();
-    if (!command) return;
+    const task = $("task").value.trim();
+    if (!command && !task) return;
     $("plan-button").disabled = true;
     try {
-      const { id } = await (await api("/sessions", { method: "POST", body: JSON.stringify({ command }) })).json();
+      const body = task ? { command, virtualhome: task } : { command };
+      const { id } = await (await api("/sessions", { method: "POST", body: JSON.stringify(body) })).json();
       $("command").value = "";
+      $("task").value = "";
       location.hash = id;
     } catch (err) { say(err.message); }
     $("plan-button").disabled = false;

@@ -207,6 +207,7 @@ async fn info(State(state): State<AppState>) -> Json<Value> {
         "max_rounds": s.budget.max_rounds,
         "memory": state.sessions.memory().is_some(),
         "household": state.sessions.memory().map(|m| m.household.clone()),
+        "virtualhome": state.sessions.simulated(),
     }))
 }
 

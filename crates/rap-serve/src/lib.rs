@@ -9,6 +9,7 @@
 
 pub mod api;
 pub mod live;
+pub mod world;
 
 pub use live::{NewSession, Sessions, State};
 
@@ -41,6 +42,8 @@ pub struct ServeOptions {
     /// How long a session may wait for answers before it is parked (its task ended, its
     /// log kept; answering resumes it).
     pub idle_timeout: std::time::Duration,
+    /// The simulator sessions may name a task of (`rap serve --virtualhome`).
+    pub simulator: Option<world::SharedSimulator>,
 }
 
 /// The default of [`ServeOptions::idle_timeout`]: an hour.
@@ -89,6 +92,7 @@ impl Server {
             options.max_sessions,
             options.memory,
             options.calibration,
+            options.simulator,
         )?;
         let listener = tokio::net::TcpListener::bind(options.listen)
             .await

@@ -548,7 +548,8 @@ fn state_name(s: State) -> &'static str {
 #[derive(Debug, Clone, Default, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NewSession {
-    /// The command for the robot.
+    /// The command for the robot (left out with `virtualhome`: the task's name).
+    #[serde(default)]
     pub command: String,
     /// What the robot knows is there; default: the server's scene.
     #[serde(default)]
@@ -565,6 +566,11 @@ pub struct NewSession {
     /// The household whose memory the session uses and adds to; default: the server's.
     #[serde(default)]
     pub household: Option<String>,
+    /// A VirtualHome task to plan in (a server started with `--virtualhome`): its objects
+    /// are the scene, its robot the executor's humanoid, its name the command unless one
+    /// is given; the approved plan runs there and a failure goes back to the model.
+    #[serde(default)]
+    pub virtualhome: Option<String>,
 }
 
 /// The household memory a server's sessions share (the same as `rap ros`'s).
@@ -583,6 +589,7 @@ pub struct Sessions {
     map: Mutex<BTreeMap<String, Arc<Live>>>,
     memory: Option<MemoryOptions>,
     calibration: Option<rap_core::clarify::Calibration>,
+    simulator: Option<crate::world::SharedSimulator>,
 }
 
 impl Sessions {
@@ -596,6 +603,7 @@ impl Sessions {
         max_active: usize,
         memory: Option<MemoryOptions>,
         calibration: Option<rap_core::clarify::Calibration>,
+        simulator: Option<crate::world::SharedSimulator>,
     ) -> Result<Arc<Self>, String> {
         std::fs::create_dir_all(dir)
             .map_err(|e| format!("The sessions folder {} cannot be created: {e}.", dir.display()))?;
@@ -611,6 +619,7 @@ impl Sessions {
             map: Mutex::new(BTreeMap::new()),
             memory,
             calibration,
+            simulator,
         });
         let entries = std::fs::read_dir(dir)
             .map_err(|e| format!("The sessions folder {} cannot be read: {e}.", dir.display()))?;
@@ -705,6 +714,11 @@ impl Sessions {
         self.model.describe()
     }
 
+    /// Whether sessions may name a VirtualHome task (the server runs a simulator).
+    pub fn simulated(&self) -> bool {
+        self.simulator.is_some()
+    }
+
     /// What every session starts from (the command aside).
     pub fn template(&self) -> &SessionConfig {
         &self.template
@@ -728,6 +742,7 @@ impl Sessions {
             strategy,
             scene,
             budget,
+            world,
             ..
         } = started
         {
@@ -735,12 +750,34 @@ impl Sessions {
             cfg.strategy = *strategy;
             cfg.scene = scene.clone();
             cfg.budget = *budget;
+            if let Some(task) = world {
+                crate::world::resume(&mut cfg, self.simulator.as_ref(), task);
+            }
         }
         cfg
     }
 
     /// Starts a session; it runs at once.
-    pub fn start(self: &Arc<Self>, req: NewSession) -> Result<Arc<Live>, Refusal> {
+    pub fn start(self: &Arc<Self>, mut req: NewSession) -> Result<Arc<Live>, Refusal> {
+        // A task's command is its name unless one is given.
+        let world = match req.virtualhome.as_deref().map(str::trim) {
+            Some(task) => {
+                let setting = crate::world::setting(self.simulator.as_ref(), task).map_err(|e| {
+                    if e.bad_input {
+                        Refusal::Invalid(e.message)
+                    } else {
+                        Refusal::Internal(e.message)
+                    }
+                })?;
+                Some((task.to_string(), setting))
+            }
+            None => None,
+        };
+        if let Some((_, setting)) = &world
+            && req.command.trim().is_empty()
+        {
+            req.command = setting.command.clone();
+        }
         let command = req.command.trim();
         if command.is_empty() {
             return Err(Refusal::Invalid(
@@ -794,14 +831,17 @@ impl Sessions {
             (Some(m), Some(h)) => m.memory(h).map_err(Refusal::Internal)?,
             _ => Memory::default(),
         };
+        let (world, profile, scene) = match world {
+            Some((task, setting)) => (Some(task), setting.profile, Some(setting.scene)),
+            None => (None, s.profile.clone(), s.scene.clone()),
+        };
         let cfg = SessionConfig {
             memory,
+            world,
+            profile,
             command: command.to_string(),
             strategy,
-            scene: req
-                .scene
-                .filter(|t| !t.trim().is_empty())
-                .or_else(|| s.scene.clone()),
+            scene: req.scene.filter(|t| !t.trim().is_empty()).or(scene),
             budget,
             ..s.clone()
         };
@@ -885,13 +925,14 @@ impl Sessions {
         let mut inner = live.lock();
         inner.control.stop = Some(stop_tx);
         inner.control.review = Some(review_tx);
+        let world = self.simulator.clone().zip(session.world().map(str::to_string));
         let task = tokio::spawn(run(
             self.model.clone(),
             live.clone(),
             session,
             first,
-            stop_rx,
-            review_rx,
+            (stop_rx, review_rx),
+            world,
         ));
         inner.control.task = Some(task.abort_handle());
     }
@@ -916,8 +957,8 @@ async fn run(
     live: Arc<Live>,
     mut session: Session,
     first: Vec<Event>,
-    mut stop: oneshot::Receiver<()>,
-    mut reviews: mpsc::Receiver<ReviewMsg>,
+    (mut stop, mut reviews): (oneshot::Receiver<()>, mpsc::Receiver<ReviewMsg>),
+    world: Option<(crate::world::SharedSimulator, String)>,
 ) {
     for e in &first {
         live.record(e);
@@ -951,6 +992,10 @@ async fn run(
                     live.record(e);
                 }
                 let _ = reply.send(Ok(()));
+                // An approved plan of a task runs there; a failure is one more round.
+                if let Some((sim, task)) = &world {
+                    crate::world::run_approved(&mut session, &|e| live.record(e), sim, task).await;
+                }
             }
             Err(e) => {
                 let _ = reply.send(Err(e));

@@ -71,6 +71,7 @@ async fn start_with(
             memory: None,
             idle_timeout: rap_serve::IDLE_TIMEOUT,
             calibration: None,
+            simulator: None,
         },
     )
     .await
@@ -97,6 +98,7 @@ async fn start_remembering(
             memory,
             idle_timeout,
             calibration: None,
+            simulator: None,
         },
     )
     .await
@@ -619,6 +621,7 @@ async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
             memory: None,
             idle_timeout: rap_serve::IDLE_TIMEOUT,
             calibration: None,
+            simulator: None,
         },
     )
     .await
@@ -882,6 +885,7 @@ async fn a_client_that_sends_its_body_or_headers_slowly_is_cut_off() {
             memory: None,
             idle_timeout: rap_serve::IDLE_TIMEOUT,
             calibration: None,
+            simulator: None,
         },
     )
     .await
@@ -1147,6 +1151,7 @@ async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
             memory: None,
             calibration: Some(calibration),
             idle_timeout: rap_serve::IDLE_TIMEOUT,
+            simulator: None,
         },
     )
     .await
@@ -1192,4 +1197,130 @@ async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
         "{v}"
     );
     server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_virtualhome_session_runs_its_approved_plan_and_a_failure_goes_back() {
+    use rap_eval::virtualhome::script_plan;
+    // Turn on light (432_1): the reference without a WALK it needs cannot switch the lamp
+    // on; a model that adds it once the executor says so.
+    let mut sim = rap_sim::VirtualHome::start().expect("the tests use the real executor: run rap sim setup");
+    let task = sim.task("432_1").unwrap().clone();
+    let missing = (0..task.reference.len())
+        .filter(|&i| task.reference[i].starts_with("[WALK]"))
+        .map(|i| {
+            let mut lines = task.reference.clone();
+            lines.remove(i);
+            lines
+        })
+        .find(|lines| !sim.run_script("432_1", lines).unwrap().goal_success)
+        .expect("a WALK the lamp needs");
+    let compact = |plan: &rap_core::Plan| {
+        json!({"plan": plan.steps, "analysis": "Nothing is missing.", "missing": [], "questions": []})
+            .to_string()
+    };
+    let (first, repair) = (compact(&script_plan(&missing)), compact(&task.reference_plan()));
+    let model = Arc::new(rap_testkit::Responding::new(
+        move |req: &rap_core::ChatRequest| {
+            let told = req
+                .messages
+                .iter()
+                .any(|m| m.content.contains("The robot ran your final RAP"));
+            if told { repair.clone() } else { first.clone() }
+        },
+    ));
+    let dir = temp_dir("virtualhome");
+    let server = Server::start(
+        model.clone(),
+        ServeOptions {
+            listen: "127.0.0.1:0".parse().unwrap(),
+            token: None,
+            sessions_dir: dir.clone(),
+            max_sessions: 4,
+            template: SessionConfig {
+                strategy: rap_core::Strategy::Compact,
+                ..settings()
+            },
+            call_limit: rap_serve::CALL_LIMIT,
+            memory: None,
+            idle_timeout: rap_serve::IDLE_TIMEOUT,
+            calibration: None,
+            simulator: Some(rap_serve::world::SharedSimulator::new(Box::new(sim))),
+        },
+    )
+    .await
+    .unwrap();
+    let api = Api::new(server.addr, None);
+    let (_, info) = api.get("/api/info").await;
+    assert_eq!(info["virtualhome"], true);
+    let (s, v) = api.post("/api/sessions", json!({"virtualhome": "432_1"})).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    let id = v["id"].as_str().unwrap().to_string();
+    let v = api.until(&id, &["finished"]).await;
+    assert_eq!(v["command"], "Turn on light.", "the task's name is the command");
+    let review = format!("/api/sessions/{id}/review");
+    let (s, v) = api.post(&review, json!({"decision": "approve"})).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    // The run fails, goes back, and the repaired plan waits for its own review.
+    let v = loop {
+        let v = api.until(&id, &["finished"]).await;
+        if v["outcome"]["review"].is_null() {
+            break v;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert_eq!(v["outcome"]["rounds"], 2, "{v}");
+    let (s, v) = api.post(&review, json!({"decision": "approve"})).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let v = loop {
+        let v = api.until(&id, &["finished"]).await;
+        if !v["outcome"]["execution"].is_null() {
+            break v;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    let execution = &v["outcome"]["execution"];
+    assert_eq!(
+        (
+            execution["goal_success"].as_bool(),
+            execution["attempts"].as_u64()
+        ),
+        (Some(true), Some(2)),
+        "{v}"
+    );
+    let kinds: Vec<String> = log_lines(&dir, &id)
+        .iter()
+        .map(|l| {
+            serde_json::from_str::<Value>(l).unwrap()["type"]
+                .as_str()
+                .unwrap()
+                .to_string()
+        })
+        .collect();
+    assert_eq!(kinds.iter().filter(|k| *k == "executed").count(), 2, "{kinds:?}");
+    assert_eq!(kinds.last().map(String::as_str), Some("finished"));
+    // An unknown task, and a task on a server without a simulator: 422, one sentence.
+    let (s, v) = api
+        .post("/api/sessions", json!({"virtualhome": "no_such_task"}))
+        .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert!(
+        v["error"]
+            .as_str()
+            .unwrap()
+            .contains("There is no VirtualHome task 'no_such_task'"),
+        "{v}"
+    );
+    server.shutdown().await;
+    let plain = start(model, &temp_dir("virtualhome-none"), "127.0.0.1:0", None, 4).await;
+    let api = Api::new(plain.addr, None);
+    let (s, v) = api
+        .post(
+            "/api/sessions",
+            json!({"command": "Turn on light.", "virtualhome": "432_1"}),
+        )
+        .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert!(v["error"].as_str().unwrap().contains("runs no simulator"), "{v}");
+    plain.shutdown().await;
 }

@@ -2,7 +2,7 @@
 //! evolving-graph executor, as EAI (`eai-eval` 1.0.5) ships it, lives in a Python
 //! environment of its own in rap's cache folder ([`setup`], `rap sim setup`) and runs
 //! as one long-lived process a run ([`VirtualHome`]), spoken to in JSON lines by one
-//! small program of ours (`src/virtualhome_bridge.py`). Front-ends use the
+//! small program of ours (`src/virtualhome_bridge.py`). Front-ends hold it as the core's
 //! [`Simulator`] trait, so another simulator can be added the same way.
 
 #![warn(missing_docs)]
@@ -11,7 +11,7 @@ mod process;
 pub mod setup;
 
 pub use process::VirtualHome;
-use rap_core::{Execution, Plan, RobotProfile};
+pub use rap_core::{Setting, Simulator, SimulatorError};
 
 /// A simulator failure, one sentence each.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -30,32 +30,18 @@ pub enum SimError {
     Setup(String),
 }
 
+impl From<SimError> for SimulatorError {
+    fn from(e: SimError) -> Self {
+        SimulatorError {
+            bad_input: e.is_bad_input(),
+            message: e.to_string(),
+        }
+    }
+}
+
 impl SimError {
     /// Whether the input was at fault (an unknown task), not the simulator.
     pub fn is_bad_input(&self) -> bool {
         matches!(self, SimError::Refused(_))
     }
-}
-
-/// What a session in a simulated task starts from.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Setting {
-    /// The task's own command (its name).
-    pub command: String,
-    /// The scene the robot knows.
-    pub scene: String,
-    /// The robot.
-    pub profile: RobotProfile,
-}
-
-/// A world plans are run in.
-pub trait Simulator: Send {
-    /// Which simulator, with its version.
-    fn describe(&self) -> String;
-    /// Every task: id and name.
-    fn tasks(&mut self) -> Result<Vec<(String, String)>, SimError>;
-    /// The task's command, scene and robot.
-    fn setting(&mut self, task: &str) -> Result<Setting, SimError>;
-    /// Runs a plan from the task's initial state.
-    fn execute(&mut self, task: &str, plan: &Plan) -> Result<Execution, SimError>;
 }

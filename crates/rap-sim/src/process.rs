@@ -1,8 +1,8 @@
 //! The executor's process: started once, one JSON request a line in, one answer a line
 //! out. Its standard error is kept (the last lines) to say why it died.
 
-use crate::{Setting, SimError, Simulator};
-use rap_core::{Execution, Plan};
+use crate::SimError;
+use rap_core::{Execution, Plan, Setting, Simulator, SimulatorError};
 use rap_eval::virtualhome::{VhRun, VhTask};
 use serde_json::{Value, json};
 use std::collections::HashMap;
@@ -167,7 +167,7 @@ impl Simulator for VirtualHome {
         "VirtualHome (EAI's evolving-graph executor, eai-eval 1.0.5)".into()
     }
 
-    fn tasks(&mut self) -> Result<Vec<(String, String)>, SimError> {
+    fn tasks(&mut self) -> Result<Vec<(String, String)>, SimulatorError> {
         let v = self.request(json!({"op": "tasks"}))?;
         Ok(v["tasks"]
             .as_array()
@@ -184,7 +184,7 @@ impl Simulator for VirtualHome {
             .unwrap_or_default())
     }
 
-    fn setting(&mut self, task: &str) -> Result<Setting, SimError> {
+    fn setting(&mut self, task: &str) -> Result<Setting, SimulatorError> {
         let t = self.task(task)?;
         Ok(Setting {
             command: format!("{}.", t.name),
@@ -193,10 +193,14 @@ impl Simulator for VirtualHome {
         })
     }
 
-    fn execute(&mut self, task: &str, plan: &Plan) -> Result<Execution, SimError> {
+    fn execute(&mut self, task: &str, plan: &Plan) -> Result<Execution, SimulatorError> {
         let t = self.task(task)?.clone();
         match t.to_script(plan) {
             Err(ungrounded) => Ok(t.not_run(&ungrounded)),
+            Ok(_) if plan.steps.is_empty() => Err(SimulatorError {
+                message: "the plan has no steps".into(),
+                bad_input: true,
+            }),
             Ok(script) => {
                 let run = self.run_script(task, &script)?;
                 Ok(t.execution(plan, &run))

@@ -13,4 +13,4 @@ pub mod rosbridge;
 pub mod server;
 pub mod session;
 
-pub use model::{Calibrated, Scripted, reply};
+pub use model::{Calibrated, Responding, Scripted, reply};

@@ -247,3 +247,38 @@ impl Model for Calibrated {
         })
     }
 }
+
+/// A model whose reply is a function of the request (a model that reads what it is told:
+/// the task in the prompt, the feedback in the last message).
+pub struct Responding<F> {
+    reply: F,
+}
+
+impl<F: Fn(&ChatRequest) -> String + Send + Sync> Responding<F> {
+    /// One that replies `reply(request)`.
+    pub fn new(reply: F) -> Self {
+        Responding { reply }
+    }
+}
+
+impl<F: Fn(&ChatRequest) -> String + Send + Sync> Model for Responding<F> {
+    fn describe(&self) -> String {
+        "responding test model".into()
+    }
+
+    fn supports_json_schema(&self) -> bool {
+        false
+    }
+
+    fn chat_streaming<'a>(
+        &'a self,
+        request: &'a ChatRequest,
+        on_text: TextSink<'a>,
+    ) -> BoxFuture<'a, Result<ChatResponse, ModelError>> {
+        let text = (self.reply)(request);
+        Box::pin(async move {
+            on_text(&text);
+            Ok(reply(&text))
+        })
+    }
+}

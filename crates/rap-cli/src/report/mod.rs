@@ -13,6 +13,7 @@ mod clarify;
 mod document;
 mod memory;
 mod render;
+mod virtualhome;
 use document::{Block, Comparison, Document, Section};
 pub use render::bar_chart;
 
@@ -618,6 +619,7 @@ fn document(dbs: &[Db]) -> Document {
         .into_iter()
         .chain(memory::table(records))
         .chain(clarify::table(records))
+        .chain(virtualhome::tables(records))
     {
         sections.push(Section {
             title: t.title,

@@ -266,10 +266,141 @@ async fn rap_sim_setup_is_idempotent_and_fails_in_one_sentence() {
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let err = stderr(&out);
     let last = err.lines().last().unwrap();
-    assert!(last.starts_with("error: could not install the executor: ") && last.ends_with("run rap sim setup again."), "{err}");
-    assert!(!cache.join("sim/virtualhome-eai-1.0.5").exists() && !cache.join("sim/virtualhome-eai-1.0.5.part").exists());
+    assert!(
+        last.starts_with("error: could not install the executor: ")
+            && last.ends_with("run rap sim setup again."),
+        "{err}"
+    );
+    assert!(
+        !cache.join("sim/virtualhome-eai-1.0.5").exists()
+            && !cache.join("sim/virtualhome-eai-1.0.5.part").exists()
+    );
     // A Python that is not there.
-    let out = rap(args(&["sim", "setup"]), "", vec![("RAP_CACHE_DIR", cache.display().to_string()), ("RAP_PYTHON", "/nonexistent/python3".into())]).await;
+    let out = rap(
+        args(&["sim", "setup"]),
+        "",
+        vec![
+            ("RAP_CACHE_DIR", cache.display().to_string()),
+            ("RAP_PYTHON", "/nonexistent/python3".into()),
+        ],
+    )
+    .await;
     assert_eq!(out.status.code(), Some(1));
-    assert!(stderr(&out).contains("/nonexistent/python3 cannot be run: install Python 3.10 to 3.13"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("/nonexistent/python3 cannot be run: install Python 3.10 to 3.13"),
+        "{}",
+        stderr(&out)
+    );
+}
+
+#[tokio::test]
+async fn rap_run_virtualhome_runs_both_settings_and_reports_them_beside_eai() {
+    // A model that replays each task's reference script (it reads the task's id from the
+    // scene it is given).
+    let mut sim = VirtualHome::start().unwrap();
+    let ids = ["27_2", "432_1", "1004_2", "803_2", "234_1"];
+    let mut references = std::collections::BTreeMap::new();
+    for id in ids {
+        let task = sim.task(id).unwrap().clone();
+        references.insert(format!("VirtualHome task {id} "), compact(&task.reference_plan()));
+    }
+    let fake = FakeOpenAi::responding(move |body| {
+        let text = body["messages"].to_string();
+        references
+            .iter()
+            .find(|(key, _)| text.contains(key.as_str()))
+            .map(|(_, reply)| reply.clone())
+            .unwrap_or_else(|| "no task in the prompt".into())
+    })
+    .await;
+    let dir = temp_dir("vh-run");
+    let db = dir.join("vh.sqlite");
+    let run = || {
+        rap(
+            args(&[
+                "run",
+                "--virtualhome",
+                &ids.join(","),
+                "--strategy",
+                "compact",
+                "--db",
+                db.to_str().unwrap(),
+                "--sessions",
+                dir.join("sessions").to_str().unwrap(),
+                "--model",
+                "m",
+            ]),
+            "",
+            vec![("RAP_BASE_URL", fake.base_url())],
+        )
+    };
+    let out = run().await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stderr(&out).contains("10 runs to do"), "{}", stderr(&out));
+    let runs = report_json(&db);
+    assert_eq!(runs.len(), 10);
+    for r in &runs {
+        let id = r["scenario"].as_str().unwrap();
+        let execution = &r["execution"];
+        assert_eq!(execution["goal_success"], true, "{id}: {execution}");
+        assert_eq!(execution["attempts"], 1, "{id}");
+        assert_eq!(r["source"], "virtualhome");
+        if r["experiment"] == 4 {
+            assert!(
+                r["command"].as_str().unwrap().contains("Reach exactly this goal"),
+                "{r}"
+            );
+            assert_eq!(r["questions"], 0);
+        } else {
+            assert_eq!(r["experiment"], 1);
+        }
+        // A task with two relation goals (27_2) EAI's own check never counts as met,
+        // nor scores: its reference fails that check too.
+        let scored = r["eai"]["scored"].as_bool().unwrap();
+        assert_eq!(execution["checks"]["eai"].as_bool(), Some(scored), "{id}");
+        if id == "virtualhome-27_2" {
+            assert!(!scored);
+        }
+    }
+    let scored = runs
+        .iter()
+        .filter(|r| r["experiment"] == 4 && r["eai"]["scored"] == true)
+        .count();
+    assert!((1..5).contains(&scored), "{scored}");
+    let md = report_md(&db);
+    assert!(md.contains("VirtualHome: plans run in EAI's executor"), "{md}");
+    assert!(md.contains("Mistral Large (published, not rerun)"), "{md}");
+    let row = md
+        .lines()
+        .find(|l| l.contains("rap (compact)") && l.contains("EAI's"))
+        .unwrap_or_else(|| panic!("{md}"));
+    assert!(
+        row.contains(&format!("| {scored} | 100.0 | 100.0 | 100.0 | 100.0 (5 of 5)")),
+        "{row}"
+    );
+    assert!(md.contains("VirtualHome per activity"), "{md}");
+    // Resumed: nothing more to do, no request made.
+    let before = fake.bodies.lock().unwrap().len();
+    let out = run().await;
+    assert!(stderr(&out).contains("nothing to do"), "{}", stderr(&out));
+    assert_eq!(fake.bodies.lock().unwrap().len(), before);
+    // An unknown task is bad input, before any request.
+    let out = rap(
+        args(&[
+            "run",
+            "--virtualhome",
+            "27_2,nope",
+            "--db",
+            dir.join("x.sqlite").to_str().unwrap(),
+        ]),
+        "",
+        vec![("RAP_BASE_URL", fake.base_url())],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr(&out).contains("There is no VirtualHome task 'nope'"),
+        "{}",
+        stderr(&out)
+    );
 }

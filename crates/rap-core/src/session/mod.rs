@@ -124,6 +124,7 @@ impl Session {
             system_prompt: system_prompt.clone(),
             memory: cfg.memory.clone(),
             clarify: cfg.clarify.clone(),
+            world: cfg.world.clone(),
         };
         let mut events = vec![started];
         if let Some(ask) = &pre {
@@ -662,6 +663,11 @@ impl Session {
             round: ask.round,
             answers: qas,
         }]
+    }
+
+    /// The simulated task the session's plan is for, when there is one.
+    pub fn world(&self) -> Option<&str> {
+        self.cfg.world.as_deref()
     }
 
     /// The outcome so far, as if the session stopped now (for an interrupted run). With

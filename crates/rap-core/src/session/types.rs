@@ -120,6 +120,9 @@ pub struct SessionConfig {
     /// for a repair (`--execute-feedback`; 0 is EAI's open loop). Only front-ends that run
     /// plans (`Session::on_execution`) use it.
     pub execute_feedback: u32,
+    /// The simulated task the plan is for and will run in (a VirtualHome task id), when
+    /// there is one: logged, so that a resumed session runs its plan there too.
+    pub world: Option<String>,
 }
 
 impl SessionConfig {
@@ -141,6 +144,7 @@ impl SessionConfig {
             memory: Memory::default(),
             clarify: None,
             execute_feedback: 2,
+            world: None,
         }
     }
 }
@@ -421,6 +425,9 @@ pub enum Event {
         /// What the calibrated options left, when the session was clarified.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         clarify: Option<crate::clarify::Clarified>,
+        /// The simulated task the plan is for, when there is one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        world: Option<String>,
     },
     /// A request goes to the model.
     Request {
