@@ -330,26 +330,7 @@ async fn run_one(job: Job, ctx: RunContext, memory: Option<&rap_memory::Shared>)
     let vh = task_sim(&job, sim.as_ref());
     let task = &job.task;
     let s = &task.scenario;
-    // Where the person model failed, if it plays the person: such a run is not a fair one.
-    let mut person_failure = None;
-    let (command, mut person, budget): (String, Box<dyn Person>, Budget) =
-        if job.experiment == 2 || job.experiment == rap_eval::virtualhome::EAI_EXPERIMENT {
-            // The human-elaborated command: one plan, every question declined.
-            (
-                s.elaborated.clone(),
-                Box::new(Refuser),
-                Budget {
-                    max_rounds: 1,
-                    ..budget
-                },
-            )
-        } else if let Some(pm) = person_model {
-            let p = ModelPerson::new(pm, s);
-            person_failure = Some(p.failure());
-            (s.command.clone(), Box::new(p), budget)
-        } else {
-            (s.command.clone(), Box::new(job.scorer.person().clone()), budget)
-        };
+    let (command, mut person, budget, person_failure) = who_answers(&job, person_model, budget);
     let cfg = SessionConfig {
         command: command.clone(),
         strategy: job.strategy,
@@ -477,6 +458,38 @@ fn task_sim(
     sim: Option<&crate::run_sim::SharedSim>,
 ) -> Option<(crate::run_sim::SharedSim, String)> {
     Some((sim?.clone(), job.task.virtualhome.clone()?))
+}
+
+/// Where the person model failed, when it plays the person (such a run is not fair).
+type PersonFailure = Option<Arc<std::sync::Mutex<Option<String>>>>;
+
+/// A run's command, who answers, and its limits: Experiment 2 and EAI's setting one plan
+/// with every question declined (the elaborated command; EAI's setting gets its own from
+/// `run_sim::configure`), else the person model or the scenario's simulated person.
+fn who_answers(
+    job: &Job,
+    person_model: Option<Arc<dyn Model>>,
+    budget: Budget,
+) -> (String, Box<dyn Person>, Budget, PersonFailure) {
+    let s = &job.task.scenario;
+    if job.experiment == 2 || job.experiment == rap_eval::virtualhome::EAI_EXPERIMENT {
+        let one = Budget {
+            max_rounds: 1,
+            ..budget
+        };
+        (s.elaborated.clone(), Box::new(Refuser), one, None)
+    } else if let Some(pm) = person_model {
+        let p = ModelPerson::new(pm, s);
+        let failure = Some(p.failure());
+        (s.command.clone(), Box::new(p), budget, failure)
+    } else {
+        (
+            s.command.clone(),
+            Box::new(job.scorer.person().clone()),
+            budget,
+            None,
+        )
+    }
 }
 
 /// A run's calibrated options: what they leave for the session, and the record of the
