@@ -1199,11 +1199,11 @@ async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
     server.shutdown().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_virtualhome_session_runs_its_approved_plan_and_a_failure_goes_back() {
+/// A server planning in VirtualHome (the real executor) with a model whose plan for
+/// Turn on light (432_1) lacks a WALK the lamp needs, until the executor's words tell it;
+/// and the model.
+async fn start_simulated(dir: &Path) -> (Server, Arc<dyn Model>) {
     use rap_eval::virtualhome::script_plan;
-    // Turn on light (432_1): the reference without a WALK it needs cannot switch the lamp
-    // on; a model that adds it once the executor says so.
     let mut sim = rap_sim::VirtualHome::start().expect("the tests use the real executor: run rap sim setup");
     let task = sim.task("432_1").unwrap().clone();
     let missing = (0..task.reference.len())
@@ -1220,7 +1220,7 @@ async fn a_virtualhome_session_runs_its_approved_plan_and_a_failure_goes_back() 
             .to_string()
     };
     let (first, repair) = (compact(&script_plan(&missing)), compact(&task.reference_plan()));
-    let model = Arc::new(rap_testkit::Responding::new(
+    let model: Arc<dyn Model> = Arc::new(rap_testkit::Responding::new(
         move |req: &rap_core::ChatRequest| {
             let told = req
                 .messages
@@ -1229,13 +1229,12 @@ async fn a_virtualhome_session_runs_its_approved_plan_and_a_failure_goes_back() 
             if told { repair.clone() } else { first.clone() }
         },
     ));
-    let dir = temp_dir("virtualhome");
     let server = Server::start(
         model.clone(),
         ServeOptions {
             listen: "127.0.0.1:0".parse().unwrap(),
             token: None,
-            sessions_dir: dir.clone(),
+            sessions_dir: dir.to_path_buf(),
             max_sessions: 4,
             template: SessionConfig {
                 strategy: rap_core::Strategy::Compact,
@@ -1250,6 +1249,13 @@ async fn a_virtualhome_session_runs_its_approved_plan_and_a_failure_goes_back() 
     )
     .await
     .unwrap();
+    (server, model)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_virtualhome_session_runs_its_approved_plan_and_a_failure_goes_back() {
+    let dir = temp_dir("virtualhome");
+    let (server, model) = start_simulated(&dir).await;
     let api = Api::new(server.addr, None);
     let (_, info) = api.get("/api/info").await;
     assert_eq!(info["virtualhome"], true);

@@ -1,7 +1,8 @@
 //! The page in a real headless Chromium, driven through chromedriver: a person plans
 //! "Make scrambled egg.", answers two questions and leaves one to the robot, the server
-//! restarts in between, and the final plan shows the steps it added. Chromium and
-//! chromedriver are Debian's `chromium` and `chromium-driver` (`.ci/run` installs them);
+//! restarts in between, and the final plan shows the steps it added; a person plans in a
+//! VirtualHome task and sees its approved plan fail, the repair, and the goal reached.
+//! Chromium and chromedriver are Debian's `chromium` and `chromium-driver` (`.ci/run` installs them);
 //! `CHROMIUM` and `CHROMEDRIVER` name others.
 
 use super::*;
@@ -507,4 +508,62 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
     );
     server.shutdown().await;
     client.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_person_plans_in_a_virtualhome_task_and_sees_how_the_plan_ran() {
+    let dir = temp_dir("browser-virtualhome");
+    let (server, _) = start_simulated(&dir).await;
+    let (client, _driver) = browser(&dir.join("chromium-profile")).await;
+    client.goto(&format!("http://{}/", server.addr)).await.unwrap();
+    // The server offers its tasks: a task alone is enough, its name is the command.
+    until(&client, "!document.getElementById('task').hidden").await;
+    client
+        .find(Locator::Css("#task"))
+        .await
+        .unwrap()
+        .send_keys("432_1")
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("#plan-button"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(&client, "!document.getElementById('review-form').hidden").await;
+    assert_eq!(
+        eval(&client, "document.getElementById('session-title').textContent").await,
+        "Turn on light."
+    );
+    client
+        .find(Locator::Css("#approve"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    // The run fails, the model repairs, and the repaired plan is reviewed again.
+    until(&client, "!document.getElementById('review-form').hidden && document.getElementById('finish-note').textContent.includes('2 round')").await;
+    client
+        .find(Locator::Css("#approve"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(
+        &client,
+        "document.getElementById('execution-note').textContent.includes('the goal is reached')",
+    )
+    .await;
+    let note = eval(&client, "document.getElementById('execution-note').textContent").await;
+    assert!(
+        note.as_str().unwrap().contains("Ran in virtualhome 432_1")
+            && note.as_str().unwrap().contains("run 2 time(s)"),
+        "{note}"
+    );
+    client.close().await.unwrap();
+    server.shutdown().await;
 }
