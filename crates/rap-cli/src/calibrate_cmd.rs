@@ -336,7 +336,7 @@ pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
     eprintln!("Wrote {}.", args.output.display());
     let mut out = json!({ "calibration": calibration });
     if !args.json {
-        println!(
+        outln!(
             "Calibrated on {} tasks at ε = {}: q̂ = {:.4} (an option is in the set when its score is at least {:.4}).",
             calibration.n,
             args.epsilon,
@@ -354,7 +354,7 @@ pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
             .collect();
         let f = calibration::figures(&judged);
         if !args.json {
-            println!(
+            outln!(
                 "Test on {} tasks: coverage {:.3} (95 % {:.3} to {:.3}; promised at least {:.3}), help rate {:.3}, mean set size {:.2}, success rate {:.3}, over-ask rate {:.3}, over-step rate {:.3}.",
                 f.n,
                 f.coverage,
@@ -371,7 +371,7 @@ pub async fn calibrate(args: CalibrateArgs) -> Result<i32, Fail> {
         out["test"] = serde_json::to_value(&f).unwrap_or_default();
     }
     if args.json {
-        println!("{out}");
+        outln!("{out}");
     }
     Ok(0)
 }

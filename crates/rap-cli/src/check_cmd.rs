@@ -183,22 +183,22 @@ pub fn run(args: &CheckArgs) -> i32 {
     let findings = check(&plan, &profile.vocabulary, known);
     let safety = safety_check(&plan, &profile.safety);
     if args.json {
-        println!("{}", findings_json(&findings, &safety));
+        outln!("{}", findings_json(&findings, &safety));
     } else if findings.is_empty() && safety.is_empty() {
-        println!(
+        outln!(
             "No findings: the plan of {} steps runs as written.",
             plan.steps.len()
         );
     } else {
         if !findings.is_empty() {
-            println!("{}", findings_table(&findings));
+            outln!("{}", findings_table(&findings));
         }
         for f in &safety {
-            println!("safety [{}] {}: {}", f.level.as_str(), f.rule, f.message);
+            outln!("safety [{}] {}: {}", f.level.as_str(), f.rule, f.message);
         }
         let defects = findings.iter().filter(|f| is_defect(f)).count();
         let acting = safety.iter().filter(|f| acts(f)).count();
-        println!(
+        outln!(
             "{defects} finding(s), {} assumption(s) and {acting} safety finding(s) that refuse or ask ({} note(s)) in a plan of {} steps.",
             findings.len() - defects,
             safety.len() - acting,

@@ -83,7 +83,7 @@ fn export_file(args: &ExportArgs) -> Result<(), crate::Fail> {
         }
         None => {
             for (_, text) in export(source, format, &vocab) {
-                print!("{text}");
+                out!("{text}");
             }
             Ok(())
         }

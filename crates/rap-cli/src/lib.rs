@@ -3,6 +3,17 @@
 
 #![warn(missing_docs)]
 
+/// Prints a line to standard output; a reader that went away (`rap report --json | head`)
+/// ends the command quietly with 141, as Unix tools end on a closed pipe, never a panic.
+macro_rules! outln {
+    ($($t:tt)*) => { $crate::to_stdout(format_args!($($t)*), true) };
+}
+
+/// [`outln!`] without the newline.
+macro_rules! out {
+    ($($t:tt)*) => { $crate::to_stdout(format_args!($($t)*), false) };
+}
+
 pub mod benchmarks;
 pub mod calibrate_cmd;
 pub mod check_cmd;
@@ -156,7 +167,7 @@ fn report(args: &ReportArgs) -> i32 {
         } else {
             serde_json::to_string_pretty(&json)
         };
-        println!("{}", out.unwrap_or_else(|_| "[]".into()));
+        outln!("{}", out.unwrap_or_else(|_| "[]".into()));
     }
     for (path, text) in [
         (&args.md, report::markdown_many(&dbs)),
@@ -171,7 +182,7 @@ fn report(args: &ReportArgs) -> i32 {
         }
     }
     if !args.json && args.md.is_none() && args.html.is_none() {
-        print!("{}", report::markdown_many(&dbs));
+        out!("{}", report::markdown_many(&dbs));
     }
     0
 }
@@ -203,6 +214,39 @@ pub fn block_on(command: impl std::future::Future<Output = Result<i32, Fail>>) -
     }
 }
 
+/// Writes to standard output for [`outln!`] and [`out!`]: on a closed pipe the process
+/// ends at once with 141 (128 + SIGPIPE), what a shell shows for `yes | head`.
+pub fn to_stdout(args: std::fmt::Arguments<'_>, newline: bool) {
+    use std::io::Write;
+    let mut o = std::io::stdout().lock();
+    let written = o
+        .write_fmt(args)
+        .and_then(|_| if newline { o.write_all(b"\n") } else { Ok(()) })
+        .and_then(|_| o.flush());
+    if let Err(e) = written
+        && e.kind() == std::io::ErrorKind::BrokenPipe
+    {
+        std::process::exit(141);
+    }
+}
+
+/// Resolves when the process is asked to stop: Ctrl-C (SIGINT) or SIGTERM, which is how
+/// Kubernetes, Slurm and systemd stop a job. Every command ends the same way on either.
+pub async fn stop_requested() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        if let Ok(mut term) = signal(SignalKind::terminate()) {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+            return;
+        }
+    }
+    let _ = tokio::signal::ctrl_c().await;
+}
+
 /// Reads a robot profile file, or gives the paper's robot when there is none.
 pub fn read_profile(path: Option<&std::path::Path>) -> Result<rap_core::RobotProfile, Fail> {
     let Some(p) = path else {
@@ -227,7 +271,7 @@ pub fn run() -> i32 {
             } else {
                 rap_core::plan::plan_schema()
             };
-            println!("{}", serde_json::to_string_pretty(&schema).unwrap_or_default());
+            outln!("{}", serde_json::to_string_pretty(&schema).unwrap_or_default());
             0
         }
         Command::Export(args) => export_cmd::run(&args),

@@ -157,14 +157,14 @@ fn memory(args: &MemoryCmdArgs) -> Result<i32, Fail> {
         MemoryAction::List { json } => {
             let rows = store.facts(&household).map_err(fail)?;
             if *json {
-                println!(
+                outln!(
                     "{}",
                     serde_json::to_string_pretty(&rows).unwrap_or_else(|_| "[]".into())
                 );
             } else if rows.is_empty() {
-                println!("The household {household} remembers nothing yet.");
+                outln!("The household {household} remembers nothing yet.");
             } else {
-                println!("{}", facts_table(&rows));
+                outln!("{}", facts_table(&rows));
             }
         }
         MemoryAction::Show { id, json } => {
@@ -175,20 +175,20 @@ fn memory(args: &MemoryCmdArgs) -> Result<i32, Fail> {
             if *json {
                 let mut v = serde_json::to_value(&row).unwrap_or_default();
                 v["history"] = serde_json::to_value(&history).unwrap_or_default();
-                println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+                outln!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
             } else {
-                println!("Fact {} of {household} ({}):", row.id, row.status);
-                println!("  about:    {}", row.about());
-                println!("  question: {}", row.question);
-                println!("  answer:   {}", row.answer);
-                println!("  said:     {} in {} ({})", row.said, row.session, row.source);
-                println!(
+                outln!("Fact {} of {household} ({}):", row.id, row.status);
+                outln!("  about:    {}", row.about());
+                outln!("  question: {}", row.question);
+                outln!("  answer:   {}", row.answer);
+                outln!("  said:     {} in {} ({})", row.said, row.session, row.source);
+                outln!(
                     "  used:     {} time{}",
                     row.uses,
                     if row.uses == 1 { "" } else { "s" }
                 );
                 for h in &history {
-                    println!("  before:   {} ({}, {})", h.answer, h.said, h.session);
+                    outln!("  before:   {} ({}, {})", h.answer, h.said, h.session);
                 }
             }
         }
@@ -227,7 +227,7 @@ fn memory(args: &MemoryCmdArgs) -> Result<i32, Fail> {
                     })?;
                     eprintln!("Wrote {}.", p.display());
                 }
-                None => println!("{text}"),
+                None => outln!("{text}"),
             }
         }
         MemoryAction::Import { file } => {

@@ -135,13 +135,13 @@ pub async fn person(args: PersonArgs) -> Result<i32, Fail> {
     );
     let n = rows.len();
     if args.json {
-        println!(
+        outln!(
             "{}",
             json!({"person": who, "questions": n, "exact": exact, "wrong_facts": wrong, "missed_facts": missed, "unreadable_replies": bad, "answers": rows})
         );
     } else {
         for r in rows.iter().filter(|r| r["exact"] == false) {
-            println!(
+            outln!(
                 "{} | {} | expected {} | given {}",
                 r["scenario"].as_str().unwrap_or_default(),
                 r["question"].as_str().unwrap_or_default(),
@@ -154,7 +154,7 @@ pub async fn person(args: PersonArgs) -> Result<i32, Fail> {
         } else {
             String::new()
         };
-        println!(
+        outln!(
             "{who}: {exact} of {n} exact ({:.1} %), {wrong} wrong facts given, {missed} facts left out{unread}.",
             if n == 0 {
                 0.0

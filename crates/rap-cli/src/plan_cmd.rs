@@ -158,7 +158,7 @@ pub fn print_prompt(args: &PromptArgs) -> i32 {
             };
             let (_, events) = Session::new(cfg);
             if let Some(Event::Started { system_prompt, .. }) = events.first() {
-                print!("{system_prompt}");
+                out!("{system_prompt}");
             }
             0
         }
@@ -396,7 +396,7 @@ pub async fn plan(args: PlanArgs) -> Result<i32, Fail> {
         let mut v = result_json(&outcome, "", "");
         v["model"] = Value::Null;
         v["session_log"] = Value::Null;
-        println!("{v}");
+        outln!("{v}");
     }
     result
 }
@@ -684,7 +684,7 @@ impl Recorder {
 }
 
 /// Runs the session's rounds to their end, logging and showing each event; `None` when
-/// Ctrl-C came first.
+/// Ctrl-C or SIGTERM came first.
 async fn rounds(
     session: &mut Session,
     backend: &dyn Model,
@@ -698,11 +698,11 @@ async fn rounds(
     };
     tokio::select! {
         outcome = drive(session, backend, person, &mut on_event) => Some(outcome),
-        _ = tokio::signal::ctrl_c() => None,
+        _ = crate::stop_requested() => None,
     }
 }
 
-/// After Ctrl-C: the answers typed in the round and the interrupted finish are logged, and
+/// After Ctrl-C or SIGTERM: the answers typed in the round and the interrupted finish are logged, and
 /// the exit code is 130.
 fn interrupted(
     session: &Session,
@@ -722,12 +722,15 @@ fn interrupted(
             });
         }
     }
-    let o = session.snapshot(FinishReason::Interrupted, Some("interrupted by Ctrl-C".into()));
+    let o = session.snapshot(
+        FinishReason::Interrupted,
+        Some("interrupted (Ctrl-C or SIGTERM)".into()),
+    );
     log.write(&Event::Finished {
         outcome: Box::new(o.clone()),
     });
     if args.json {
-        println!("{}", result_json(&o, &log_path, &backend.describe()));
+        outln!("{}", result_json(&o, &log_path, &backend.describe()));
     }
     eprintln!("\nInterrupted; everything so far is in {log_path}.");
     130
@@ -735,9 +738,9 @@ fn interrupted(
 
 fn print_outcome(outcome: &Outcome, log_path: &str, backend: &dyn Model, json: bool, width: Option<u16>) {
     if json {
-        println!("{}", result_json(outcome, log_path, &backend.describe()));
+        outln!("{}", result_json(outcome, log_path, &backend.describe()));
     } else {
-        print!(
+        out!(
             "{}",
             outcome_report(
                 outcome,

@@ -101,7 +101,7 @@ pub async fn ros(args: RosArgs) -> Result<i32, Fail> {
     });
     tokio::select! {
         _ = bridge => {}
-        _ = tokio::signal::ctrl_c() => eprintln!("Stopping."),
+        _ = crate::stop_requested() => eprintln!("Stopping."),
     }
     Ok(0)
 }

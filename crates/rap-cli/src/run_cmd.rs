@@ -816,7 +816,7 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
                 bar.inc(1);
                 bar.set_message(format!("{failed} failed"));
             }
-            _ = tokio::signal::ctrl_c() => break true,
+            _ = crate::stop_requested() => break true,
         }
     };
     bar.finish_and_clear();

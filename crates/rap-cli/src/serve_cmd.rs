@@ -139,7 +139,7 @@ pub async fn serve(args: ServeArgs) -> Result<i32, Fail> {
         },
         args.sessions.display()
     );
-    let _ = tokio::signal::ctrl_c().await;
+    crate::stop_requested().await;
     eprintln!(
         "Stopping; sessions not over are resumed by the next rap serve on {}.",
         args.sessions.display()

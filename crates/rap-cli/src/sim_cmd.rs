@@ -71,7 +71,7 @@ pub fn sim(args: &SimArgs) -> i32 {
         SimCommand::Tasks => match start().and_then(|mut s| s.tasks().map_err(sim_fail)) {
             Ok(tasks) => {
                 for (id, name) in tasks {
-                    println!("{id}\t{name}");
+                    outln!("{id}\t{name}");
                 }
                 0
             }
@@ -116,15 +116,15 @@ pub fn execute(args: &ExecuteArgs) -> i32 {
     match run() {
         Ok(execution) => {
             if args.json {
-                println!("{}", execution_json(&args.virtualhome, &execution));
+                outln!("{}", execution_json(&args.virtualhome, &execution));
             } else {
-                print!("{}", execution_text(&execution));
+                out!("{}", execution_text(&execution));
             }
             if execution.goal_success { 0 } else { 1 }
         }
         Err(Fail(code, m)) => {
             if args.json {
-                println!(
+                outln!(
                     "{}",
                     json!({"task": args.virtualhome, "error": m, "executable": false, "goal_success": false})
                 );

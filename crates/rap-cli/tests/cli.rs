@@ -3,6 +3,8 @@
 
 use rap_testkit::files::log_lines;
 
+#[path = "cli/terminal.rs"]
+mod terminal;
 #[path = "cli/virtualhome.rs"]
 mod virtualhome;
 use rap_testkit::server::{FakeOpenAi, anthropic_sse, openai_json};
@@ -1665,9 +1667,22 @@ async fn embedded_model_runs_a_whole_scenario_session() {
 
 #[tokio::test]
 async fn ctrl_c_mid_round_keeps_the_typed_answers() {
+    interrupted_mid_round("-INT", "ctrlc").await;
+}
+
+/// SIGTERM, as Kubernetes, Slurm and systemd stop a job, ends a session as Ctrl-C does.
+#[tokio::test]
+async fn sigterm_mid_round_ends_like_ctrl_c() {
+    interrupted_mid_round("-TERM", "sigterm").await;
+}
+
+/// A session stopped by `signal` while the second question waits: the typed answer, the
+/// interrupted result and the log's `finished` event.
+async fn interrupted_mid_round(signal: &str, name: &str) {
     use std::io::{BufRead, BufReader, Read};
     let (server, _) = fake_server(&[ROUND1, ROUND2], false).await;
-    let sessions = temp_dir("ctrlc");
+    let sessions = temp_dir(name);
+    let signal = signal.to_string();
     let mut child = Command::new(env!("CARGO_BIN_EXE_rap"))
         .env("RAP_DATA_DIR", fresh_data_dir())
         .args([
@@ -1710,7 +1725,7 @@ async fn ctrl_c_mid_round_keeps_the_typed_answers() {
         }
         assert!(
             Command::new("kill")
-                .args(["-INT", &pid.to_string()])
+                .args([signal.as_str(), &pid.to_string()])
                 .status()
                 .unwrap()
                 .success()

@@ -233,6 +233,10 @@ async fn a_failed_step_goes_back_to_the_model_and_the_repair_reaches_the_goal() 
             }
         }
     }
+    eprintln!(
+        "goal reached on {} of 10 tasks with --execute-feedback 2, on {} of 10 with 0",
+        reached[0], reached[1]
+    );
     assert!(
         reached[0] >= 9,
         "with feedback {} of 10 reach the goal",

@@ -1,0 +1,61 @@
+//! The terminal as a newcomer meets it: a reader that goes away (`| head`) and a
+//! scheduler's SIGTERM.
+
+use super::*;
+
+/// Runs rap with its standard output's reader gone at once, as `rap ... | head -0`
+/// would leave it: the exit code and standard error.
+fn with_closed_stdout(args: &[&str], env: &[(&str, &Path)]) -> (Option<i32>, String) {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_rap"));
+    cmd.args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let mut child = cmd.spawn().unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).to_string(),
+    )
+}
+
+#[tokio::test]
+async fn a_closed_pipe_ends_quietly_never_a_panic() {
+    let server = content_server(0).await;
+    let dir = temp_dir("closed-pipe");
+    let db = dir.join("r.sqlite");
+    let mut run = run_against(&server, &dir, &db, &[&shared_scenarios()]);
+    run.extend(args(&["--trials", "3", "--strategy", "both"]));
+    let out = rap(run, "", vec![]).await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    // More than a pipe holds (64 KiB), so that the writes meet the closed end.
+    let json = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .args(["report", db.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(json.stdout.len() > 65_536, "{}", json.stdout.len());
+    let data = dir.join("data");
+    let env = [("RAP_DATA_DIR", data.as_path())];
+    let db = db.to_str().unwrap();
+    for args in [
+        &["report", db, "--json"][..],
+        &["report", db],
+        &["schema"],
+        &["memory", "list", "--json"],
+        &["memory", "export"],
+    ] {
+        let (code, err) = with_closed_stdout(args, &env);
+        assert!(
+            !err.contains("panicked") && !err.contains("Broken pipe"),
+            "{args:?}: {err}"
+        );
+        assert!(matches!(code, Some(0) | Some(141)), "{args:?}: {code:?} {err}");
+        if args.starts_with(&["report", db]) {
+            assert_eq!(code, Some(141), "{args:?}: the writes met the closed pipe");
+        }
+    }
+}
