@@ -34,6 +34,11 @@ pub struct Execution {
     /// knows: which of several objects is meant).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub settle_by: Option<String>,
+    /// The question that settles it, when only MASTER can ("Which light do you mean:
+    /// light (411) in the bedroom or light (245) in the kitchen?"): the session puts it
+    /// to the person before the repair.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub question: Option<String>,
     /// The goal conditions met.
     pub goal: GoalProgress,
     /// Each step as it was run.

@@ -1183,6 +1183,56 @@ fn a_plan_that_failed_when_run_goes_back_with_the_executors_words() {
 }
 
 #[test]
+fn a_failure_only_master_can_settle_is_asked_before_the_repair() {
+    use rap_core::execution::Execution;
+    let ambiguous = Execution {
+        world: "virtualhome 120_1".into(),
+        failed_step: Some(2),
+        error: Some("step 2: \"light\" could be any of light (245), light (411): say which by its id".into()),
+        error_kind: Some("ambiguous".into()),
+        settle_by: Some("person".into()),
+        question: Some(
+            "Which light do you mean: light (245) in the kitchen or light (411) in the bedroom?".into(),
+        ),
+        ..Execution::default()
+    };
+    let cfg = SessionConfig::new("Turn on light.");
+    let (mut s, mut log) = logged_session(cfg.clone());
+    let ev = s.on_execution(ambiguous).unwrap();
+    let [Event::Executed { .. }, Event::Asked { questions, .. }] = &ev[..] else {
+        panic!("{ev:?}")
+    };
+    assert_eq!(questions[0].id, "r2e1", "apart from the round's own question ids");
+    assert_eq!(questions[0].importance, Some(Importance::Critical));
+    log.extend(ev);
+    let ask = expect_ask(&s);
+    assert!(ask.questions[0].text.starts_with("Which light do you mean"));
+    log.extend(s.on_answers(vec![Some("The one in the kitchen.".into())]));
+    let last = expect_call(&s).messages.last().unwrap().content.clone();
+    assert!(
+        last.contains("MASTER answered: The one in the kitchen."),
+        "{last}"
+    );
+    assert!(
+        last.contains("step 2 failed") && last.contains("could be any of light (245)"),
+        "{last}"
+    );
+    // The answer is one of the session's questions, and the log replays.
+    log.push(s.request_event());
+    log.extend(s.on_model_reply(reply(ROUND_DONE)));
+    let out = expect_done(&s);
+    assert!(
+        out.questions
+            .iter()
+            .any(|q| q.answer.as_deref() == Some("The one in the kitchen."))
+    );
+    assert_eq!(
+        Session::replay(cfg, &log).unwrap().0.next_action(),
+        s.next_action()
+    );
+}
+
+#[test]
 fn a_target_beside_an_object_is_the_second_object_not_the_first() {
     let text = r#"[{"ACTION": "PUTIN", "OBJECT": "soap (1002)", "TARGET": "washing_machine (1001)", "ROBOT POSITION": null, "GRIPPER_L": null, "GRIPPER_R": null},
                    {"ACTION": "GRASP", "TARGET": "cup", "ROBOT POSITION": null, "GRIPPER_L": null, "GRIPPER_R": "cup"}]"#;

@@ -289,6 +289,8 @@ pub struct Ungrounded {
     pub why: String,
     /// `unknown_action`, `hallucination` (no such object), `ambiguous`, `parameters`.
     pub kind: &'static str,
+    /// For an ambiguous name, the question to MASTER that settles it.
+    pub question: Option<String>,
 }
 
 impl VhTask {
@@ -500,7 +502,12 @@ impl VhTask {
     }
 
     fn line(&self, n: usize, step: &Step) -> Result<String, Ungrounded> {
-        let fail = |kind, why: String| Ungrounded { step: n, why, kind };
+        let fail = |kind, why: String| Ungrounded {
+            step: n,
+            why,
+            kind,
+            question: None,
+        };
         let verb = step
             .action
             .trim()
@@ -538,7 +545,10 @@ impl VhTask {
         objects.truncate(*arity);
         let mut line = format!("[{verb}]");
         for text in &objects {
-            let o = self.ground(text).map_err(|(kind, why)| fail(kind, why))?;
+            let o = self.ground(text).map_err(|(kind, why)| Ungrounded {
+                question: (kind == "ambiguous").then(|| self.which(text)),
+                ..fail(kind, why)
+            })?;
             line.push_str(&format!(" <{}> ({})", o.name, o.id));
         }
         Ok(line)
@@ -573,6 +583,28 @@ impl VhTask {
         }
     }
 
+    /// The question that settles an ambiguous name: each object of that name with its
+    /// id and room ("Which light do you mean: light (245) in the kitchen or light (411)
+    /// in the bedroom?").
+    fn which(&self, text: &str) -> String {
+        let key = class_key(&split_id(text).0);
+        let named: Vec<String> = self
+            .objects
+            .iter()
+            .filter(|o| o.name == key)
+            .map(|o| match &o.room {
+                Some(room) => format!("{} ({}) in the {}", o.name, o.id, room.replace('_', " ")),
+                None => format!("{} ({})", o.name, o.id),
+            })
+            .collect();
+        let (last, rest) = named.split_last().map_or(("", &[][..]), |(l, r)| (l.as_str(), r));
+        format!(
+            "Which {} do you mean: {} or {last}?",
+            key.replace('_', " "),
+            rest.join(", ")
+        )
+    }
+
     /// The executor's answer for a plan's script, as the core's [`Execution`]: the
     /// failed line is the RAP step of the same number, the hands the plan declares are
     /// compared with the executor's (a difference is a note, not a failure).
@@ -602,6 +634,7 @@ impl VhTask {
             error_kind: failed.and_then(|(_, l)| l.error_type.clone()),
             missing: failed.map(|(_, l)| l.missing.clone()).unwrap_or_default(),
             settle_by: failed.map(|_| "model".to_string()),
+            question: None,
             goal: GoalProgress {
                 met: run.goal.met,
                 total: run.goal.total,
@@ -634,13 +667,14 @@ impl VhTask {
             error: Some(format!("step {}: {}", ungrounded.step, ungrounded.why)),
             error_kind: Some(ungrounded.kind.to_string()),
             settle_by: Some(
-                if ungrounded.kind == "ambiguous" {
+                if ungrounded.question.is_some() {
                     "person"
                 } else {
                     "model"
                 }
                 .into(),
             ),
+            question: ungrounded.question.clone(),
             goal: GoalProgress {
                 met: 0,
                 total: self.goal.nodes.len() + self.goal.edges.len() + self.goal.actions.len(),

@@ -127,6 +127,19 @@ fn what_the_executor_cannot_run_is_said_in_one_sentence() {
         (run.error_kind.as_deref(), run.settle_by.as_deref()),
         (Some("ambiguous"), Some("person"))
     );
+    // Only MASTER can say which: the question names each one with its id and room.
+    let question = run.question.unwrap();
+    assert!(
+        question.starts_with("Which light do you mean: light ("),
+        "{question}"
+    );
+    for o in task.objects.iter().filter(|o| o.name == "light") {
+        assert!(question.contains(&format!("light ({})", o.id)), "{question}");
+    }
+    assert!(
+        question.contains(" in the ") && question.ends_with('?'),
+        "{question}"
+    );
     let run = sim
         .execute("27_2", &plan(&[step("PUTBACK", "soap (1002)")]))
         .unwrap();

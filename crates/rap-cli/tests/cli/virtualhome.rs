@@ -408,3 +408,67 @@ async fn rap_run_virtualhome_runs_both_settings_and_reports_them_beside_eai() {
         stderr(&out)
     );
 }
+
+#[tokio::test]
+async fn a_name_only_master_can_settle_becomes_a_question_then_the_repair_runs() {
+    // Turn on light (120_1): the first plan walks to "light", which the apartment has
+    // several of; the executor is not asked, MASTER is.
+    let mut sim = VirtualHome::start().unwrap();
+    let task = sim.task("120_1").unwrap().clone();
+    let reference = task.reference_plan();
+    let mut first = reference.clone();
+    let walk = first
+        .steps
+        .iter()
+        .position(|s| s.object.as_deref().is_some_and(|o| o.starts_with("light (")))
+        .unwrap();
+    first.steps[walk].object = Some("light".into());
+    let (first, repair) = (compact(&first), compact(&reference));
+    let fake = FakeOpenAi::responding(move |body| {
+        let answered = body["messages"]
+            .to_string()
+            .contains("MASTER answered: The one in the dining room.");
+        if answered { repair.clone() } else { first.clone() }
+    })
+    .await;
+    let sessions = temp_dir("vh-which");
+    let out = rap(
+        args(&[
+            "plan",
+            "--virtualhome",
+            "120_1",
+            "--execute",
+            "--json",
+            "--sessions",
+            sessions.to_str().unwrap(),
+            "--model",
+            "m",
+        ]),
+        "The one in the dining room.\n",
+        vec![("RAP_BASE_URL", fake.base_url())],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let asked = v["questions"].as_array().unwrap().last().unwrap().clone();
+    assert!(
+        asked["text"]
+            .as_str()
+            .unwrap()
+            .starts_with("Which light do you mean: light ("),
+        "{asked}"
+    );
+    assert_eq!(asked["answer"], "The one in the dining room.");
+    assert_eq!(v["execution"]["attempts"], 2);
+    assert_eq!(v["execution"]["goal_success"], true);
+    let kinds: Vec<String> = log_lines(&sessions)
+        .iter()
+        .map(|l| l["type"].as_str().unwrap().to_string())
+        .collect();
+    let run = kinds.iter().position(|k| k == "executed").unwrap();
+    assert_eq!(
+        &kinds[run..run + 3],
+        ["executed", "asked", "answered"],
+        "{kinds:?}"
+    );
+}

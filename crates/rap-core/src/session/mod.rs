@@ -83,6 +83,8 @@ pub struct Session {
     settled: Option<String>,
     /// How many times a final plan was run.
     executions: u32,
+    /// A run's failure waiting for MASTER's answer before it goes to the model.
+    feedback: Option<String>,
 }
 
 impl Session {
@@ -138,6 +140,7 @@ impl Session {
             system_prompt,
             settled,
             executions: 0,
+            feedback: None,
             state: pre.map_or(State::NeedModel, State::NeedAnswers),
             round: 0,
             attempt: 0,
@@ -652,7 +655,17 @@ impl Session {
                 answer: qa.answer.clone(),
             });
         }
-        if ask.round == 0 {
+        if let Some(feedback) = self.feedback.take() {
+            // The question a failed run asked: its answer goes back with the failure.
+            let said = qas.first().map_or(String::new(), |qa| {
+                format!(
+                    "MASTER was asked: {}\nMASTER answered: {}\n\n",
+                    qa.question,
+                    qa.answer.as_deref().unwrap_or("(no answer: choose yourself)")
+                )
+            });
+            self.one_more_round(format!("{said}{feedback}"));
+        } else if ask.round == 0 {
             // The question before the first plan: its answer opens the session.
             self.history = vec![self.opening(qas.first())];
         } else {

@@ -98,7 +98,37 @@ impl Session {
                 Strategy::Paper => "Write the revised a) RAP, b) Analysis and c) Questions.",
                 Strategy::Compact => "Revise the plan accordingly and reply with the JSON object.",
             };
-            self.one_more_round(crate::execution::feedback_message(&executed.run, ask));
+            let feedback = crate::execution::feedback_message(&executed.run, ask);
+            // Only MASTER can settle it (which of several objects): asked first, the
+            // answer goes back with the failure.
+            if let Some(text) = executed.run.question.clone() {
+                let question = Question {
+                    // Apart from the round's own questions (r2q1, ...): r2e1, the first run's.
+                    id: format!("r{}e{}", self.round, self.executions),
+                    text,
+                    importance: Some(Importance::Critical),
+                    reason: Some(format!(
+                        "the plan failed when it was run: {}",
+                        executed.run.summary()
+                    )),
+                    from_check: false,
+                    confirms: None,
+                };
+                let ask = Ask {
+                    round: self.round,
+                    plan: outcome.final_plan.clone().unwrap_or_default(),
+                    analysis: self.last_analysis.clone(),
+                    questions: vec![question.clone()],
+                };
+                self.feedback = Some(feedback);
+                self.state = State::NeedAnswers(ask);
+                let asked = Event::Asked {
+                    round: self.round,
+                    questions: vec![question],
+                };
+                return Ok(vec![event, asked]);
+            }
+            self.one_more_round(feedback);
             return Ok(vec![event]);
         }
         outcome.execution = Some(executed);
@@ -108,7 +138,7 @@ impl Session {
 
     /// Sends `text` to the model as one more round after the session had ended (a
     /// rejection, a plan that failed when it was run), beyond `max_rounds` if need be.
-    fn one_more_round(&mut self, text: String) {
+    pub(super) fn one_more_round(&mut self, text: String) {
         match self.cfg.strategy {
             Strategy::Paper => self.history.push(ChatMessage::new(Role::User, text)),
             Strategy::Compact => {
