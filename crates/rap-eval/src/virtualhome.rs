@@ -429,7 +429,8 @@ impl VhTask {
         let mut facts = vec![Fact {
             id: "description".into(),
             importance: Importance::Critical,
-            about: vec![r"\b(task|want|goal|mean|done|should|like|how|what|which)\b".into()],
+            // Asked about the task itself (what it should come to), not about any question.
+            about: vec![r"\b(task|goal|want|mean|done|finished|end up|result)\b".into()],
             cues: vec![".".into()],
             answer: self.description.clone(),
             evidence: Vec::new(),

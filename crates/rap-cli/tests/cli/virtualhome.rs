@@ -472,3 +472,56 @@ async fn a_name_only_master_can_settle_becomes_a_question_then_the_repair_runs()
         "{kinds:?}"
     );
 }
+
+#[tokio::test]
+async fn rap_run_sends_a_failed_run_back_in_raps_setting_only() {
+    // A model whose plan uses a verb the executor lacks until the executor's words come.
+    let mut sim = VirtualHome::start().unwrap();
+    let repair = compact(&sim.task("432_1").unwrap().reference_plan());
+    let bad = json!({"plan": [{"ACTION": "TELEPORT", "OBJECT": "floor_lamp (1000)", "ROBOT POSITION": null, "GRIPPER_L": null, "GRIPPER_R": null}],
+        "analysis": "Nothing is missing.", "missing": [], "questions": []})
+    .to_string();
+    let fake = FakeOpenAi::responding(move |body| {
+        let told = body["messages"]
+            .to_string()
+            .contains("The robot ran your final RAP");
+        if told { repair.clone() } else { bad.clone() }
+    })
+    .await;
+    let dir = temp_dir("vh-run-feedback");
+    let db = dir.join("f.sqlite");
+    let out = rap(
+        args(&[
+            "run",
+            "--virtualhome",
+            "432_1",
+            "--strategy",
+            "compact",
+            "--check",
+            "off",
+            "--db",
+            db.to_str().unwrap(),
+            "--sessions",
+            dir.join("s").to_str().unwrap(),
+            "--model",
+            "m",
+        ]),
+        "",
+        vec![("RAP_BASE_URL", fake.base_url())],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let runs = report_json(&db);
+    let of = |e: u64| runs.iter().find(|r| r["experiment"] == e).unwrap()["execution"].clone();
+    assert_eq!(
+        (of(1)["attempts"].as_u64(), of(1)["goal_success"].as_bool()),
+        (Some(2), Some(true)),
+        "rap's setting repairs"
+    );
+    assert_eq!(
+        (of(4)["attempts"].as_u64(), of(4)["goal_success"].as_bool()),
+        (Some(1), Some(false)),
+        "EAI's runs once"
+    );
+    assert_eq!(of(4)["error_kind"], "unknown_action");
+}
