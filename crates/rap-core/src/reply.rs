@@ -896,6 +896,28 @@ impl Default for ReplyBounds {
     }
 }
 
+/// The reply schema with ACTION held to these names (a robot that can do only its
+/// listed actions): a constrained model, even a small one, then writes only actions the
+/// robot has. No names: the schema as it is.
+pub fn with_actions(mut schema: Value, actions: &[String]) -> Value {
+    if !actions.is_empty()
+        && let Some(action) = schema.pointer_mut("/properties/plan/items/properties/ACTION")
+    {
+        *action = serde_json::json!({"enum": actions});
+    }
+    schema
+}
+
+/// The ACTION names a reply schema holds plans to, when it holds them to some (what
+/// [`with_actions`] put there).
+pub fn schema_actions(schema: &Value) -> Vec<String> {
+    schema
+        .pointer("/properties/plan/items/properties/ACTION/enum")
+        .and_then(Value::as_array)
+        .map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_string)).collect())
+        .unwrap_or_default()
+}
+
 /// Step keys the structured reply may add beyond the five, each optional text.
 pub const EXTRA_STEP_KEYS: [&str; 5] = ["TIME", "LOCATION", "AMOUNT", "NOTE", "ASSUMED"];
 

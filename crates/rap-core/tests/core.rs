@@ -1233,6 +1233,56 @@ fn a_failure_only_master_can_settle_is_asked_before_the_repair() {
 }
 
 #[test]
+fn a_robot_that_can_do_only_its_actions_holds_the_models_actions_to_them() {
+    let mut profile = RobotProfile::paper();
+    profile
+        .vocabulary
+        .actions
+        .insert("WALK".into(), rap_core::check::ActionKind::Move);
+    profile
+        .vocabulary
+        .actions
+        .insert("SWITCHON".into(), rap_core::check::ActionKind::Press);
+    let request = |profile: &RobotProfile| {
+        let cfg = SessionConfig {
+            strategy: Strategy::Compact,
+            json_schema: true,
+            profile: profile.clone(),
+            ..SessionConfig::new("Turn on light.")
+        };
+        let (s, _) = Session::new(cfg);
+        let ReplyFormat::JsonSchema { schema, .. } = expect_call(&s).format else {
+            panic!()
+        };
+        (
+            rap_core::reply::schema_actions(&schema),
+            expect_call(&s).messages[0].content.clone(),
+        )
+    };
+    // Open (the default): any ACTION.
+    assert!(request(&profile).0.is_empty());
+    // Closed: its actions and the defaults; own_only: its actions alone, in the prompt too.
+    profile.vocabulary.closed = true;
+    let (actions, _) = request(&profile);
+    assert!(
+        actions.contains(&"WALK".to_string()) && actions.contains(&"GRASP".to_string()),
+        "{actions:?}"
+    );
+    profile.vocabulary.own_only = true;
+    let (actions, prompt) = request(&profile);
+    assert_eq!(actions, ["SWITCHON", "WALK"]);
+    assert!(
+        prompt.contains("The robot can do only these actions (ACTION values): SWITCHON, WALK."),
+        "{prompt}"
+    );
+    assert_eq!(
+        profile.vocabulary.kind("GRASP"),
+        None,
+        "GRASP is no action of this robot"
+    );
+}
+
+#[test]
 fn a_target_beside_an_object_is_the_second_object_not_the_first() {
     let text = r#"[{"ACTION": "PUTIN", "OBJECT": "soap (1002)", "TARGET": "washing_machine (1001)", "ROBOT POSITION": null, "GRIPPER_L": null, "GRIPPER_R": null},
                    {"ACTION": "GRASP", "TARGET": "cup", "ROBOT POSITION": null, "GRIPPER_L": null, "GRIPPER_R": "cup"}]"#;

@@ -761,6 +761,7 @@ pub fn profile() -> RobotProfile {
         vocabulary.actions.entry(verb.into()).or_insert(K::Other);
     }
     vocabulary.closed = true;
+    vocabulary.own_only = true;
     RobotProfile {
         name: s("virtualhome"),
         description: Some(s("VirtualHome's humanoid in EAI's apartment")),

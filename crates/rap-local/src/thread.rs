@@ -245,7 +245,10 @@ pub(crate) fn generate_in<'m>(
     let schema = match &request.format {
         // The reply schema with this model's bounds, sized so that a reply fits in
         // `max_tokens`: a reply cut off at the limit is never taken as final.
-        ReplyFormat::JsonSchema { name, .. } if name == REPLY_SCHEMA_NAME => reply_schema(cfg.bounds),
+        // The actions the session holds plans to, when it holds them to some.
+        ReplyFormat::JsonSchema { name, schema } if name == REPLY_SCHEMA_NAME => {
+            rap_core::reply::with_actions(reply_schema(cfg.bounds), &rap_core::reply::schema_actions(schema))
+        }
         ReplyFormat::JsonSchema { schema, .. } => schema.clone(),
         // Free text from a tiny model rarely parses: always hold it to the reply shape.
         _ => reply_schema(cfg.bounds),

@@ -83,6 +83,44 @@ async fn a_constrained_reply_always_parses() {
 }
 
 #[tokio::test]
+async fn a_robot_with_its_own_actions_gets_only_those_from_the_model() {
+    let _one = GENERATING.lock().await;
+    let m = model();
+    // VirtualHome's robot can do only the executor's verbs: the session holds the
+    // model's ACTION values to them, and even SmolLM2 writes no other.
+    let cfg = SessionConfig {
+        strategy: rap_core::Strategy::Compact,
+        json_schema: true,
+        profile: rap_eval::virtualhome::profile(),
+        ..SessionConfig::new("Turn on light.")
+    };
+    let (session, _) = Session::new(cfg);
+    let rap_core::Action::CallModel(req) = session.next_action() else {
+        panic!()
+    };
+    let ReplyFormat::JsonSchema { schema, .. } = &req.format else {
+        panic!("{:?}", req.format)
+    };
+    let verbs = rap_core::reply::schema_actions(schema);
+    assert!(
+        verbs.contains(&"SWITCHON".to_string()) && !verbs.contains(&"GRASP".to_string()),
+        "{verbs:?}"
+    );
+    let reply = m.chat(&req).await.expect("a reply");
+    let plan = parse_reply(&reply.text)
+        .plan
+        .unwrap_or_else(|| panic!("{}", reply.text));
+    for step in &plan.steps {
+        assert!(
+            verbs.contains(&step.action),
+            "{} is not a verb of the robot: {}",
+            step.action,
+            reply.text
+        );
+    }
+}
+
+#[tokio::test]
 async fn an_absurd_token_limit_fails_clearly_and_the_model_keeps_working() {
     let _one = GENERATING.lock().await;
     let m = model();

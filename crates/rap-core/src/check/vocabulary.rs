@@ -59,6 +59,11 @@ pub struct Vocabulary {
     /// Off by default: the prompts never tell the model it may not use another action.
     #[serde(default)]
     pub closed: bool,
+    /// Whether the robot's actions are the ones listed here only, not the defaults as
+    /// well (`own_only = true`: a simulator whose verbs are its own, where MOVE or GRASP
+    /// would be unknown).
+    #[serde(default)]
+    pub own_only: bool,
 }
 
 pub(super) const DEFAULT_ACTIONS: &[(&str, ActionKind)] = &[
@@ -184,12 +189,19 @@ impl Vocabulary {
         if let Some(k) = self.actions.get(&name) {
             return Some(*k);
         }
+        if self.own_only {
+            return None;
+        }
         DEFAULT_ACTIONS.iter().find(|(n, _)| *n == name).map(|(_, k)| *k)
     }
 
-    /// Every action name the robot knows, the profile's first, then the defaults.
+    /// Every action name the robot knows, the profile's first, then the defaults (unless
+    /// `own_only`).
     pub fn action_names(&self) -> Vec<String> {
         let mut out: Vec<String> = self.actions.keys().cloned().collect();
+        if self.own_only {
+            return out;
+        }
         for (n, _) in DEFAULT_ACTIONS {
             if !out.iter().any(|o| o == n) {
                 out.push((*n).to_string());

@@ -218,9 +218,18 @@ impl Session {
         messages.extend(self.history.iter().cloned());
         let format = match (self.cfg.strategy, self.cfg.json_schema) {
             (Strategy::Paper, _) => ReplyFormat::Text,
+            // A robot that can do only its listed actions gets them as the only ACTION
+            // values a schema-held model may write.
             (Strategy::Compact, true) => ReplyFormat::JsonSchema {
                 name: REPLY_SCHEMA_NAME.into(),
-                schema: reply_schema(ReplyBounds::default()),
+                schema: crate::reply::with_actions(
+                    reply_schema(ReplyBounds::default()),
+                    &if self.cfg.profile.vocabulary.closed {
+                        self.cfg.profile.vocabulary.action_names()
+                    } else {
+                        Vec::new()
+                    },
+                ),
             },
             (Strategy::Compact, false) => ReplyFormat::JsonObject,
         };
