@@ -35,13 +35,30 @@ impl VirtualHome {
 
     /// Starts the bridge with this Python (one that has `virtualhome_eval`).
     pub fn start_with(python: &Path) -> Result<Self, SimError> {
-        let mut child = Command::new(python)
-            .args(["-u", "-c", BRIDGE])
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .map_err(|e| SimError::Died(format!("could not start ({}: {e})", python.display())))?;
+        let spawn = || {
+            Command::new(python)
+                .args(["-u", "-c", BRIDGE])
+                .stdin(Stdio::piped())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+        };
+        // A program written a moment ago can be "busy" (ETXTBSY) while another thread's
+        // child, forked before it closed, still holds it open: that passes, so try again.
+        let mut tries = 0;
+        let mut child = loop {
+            match spawn() {
+                Err(e) if e.raw_os_error() == Some(26) && tries < 20 => {
+                    tries += 1;
+                    std::thread::sleep(std::time::Duration::from_millis(25));
+                }
+                other => {
+                    break other.map_err(|e| {
+                        SimError::Died(format!("could not start ({}: {e})", python.display()))
+                    })?;
+                }
+            }
+        };
         let (Some(stdin), Some(stdout), Some(mut err)) =
             (child.stdin.take(), child.stdout.take(), child.stderr.take())
         else {
