@@ -430,7 +430,7 @@ impl VhTask {
             id: "description".into(),
             importance: Importance::Critical,
             // Asked about the task itself (what it should come to), not about any question.
-            about: vec![r"\b(task|goal|want|mean|done|finished|end up|result)\b".into()],
+            about: vec![r"\b(task|goal|want|done|finished|end up|result)\b".into()],
             cues: vec![".".into()],
             answer: self.description.clone(),
             evidence: Vec::new(),
