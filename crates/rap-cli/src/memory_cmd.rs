@@ -235,13 +235,10 @@ fn memory(args: &MemoryCmdArgs) -> Result<i32, Fail> {
                 .map_err(|e| Fail(2, format!("The export {} cannot be read: {e}.", file.display())))?;
             let v: serde_json::Value = serde_json::from_str(&text)
                 .map_err(|e| Fail(2, format!("{} is not JSON: {e}.", file.display())))?;
-            let n = store
+            let done = store
                 .import(&household, &v)
                 .map_err(|e| Fail(2, format!("{}: {e}.", file.display())))?;
-            eprintln!(
-                "Imported {n} fact{} into {household}.",
-                if n == 1 { "" } else { "s" }
-            );
+            eprintln!("Imported into {household}: {}.", done.summary());
         }
     }
     Ok(0)

@@ -3673,7 +3673,7 @@ async fn a_household_remembers_what_it_was_told_and_forgets_on_request() {
     )
     .await;
     assert!(
-        stderr(&out).contains("Imported 3 facts into flat."),
+        stderr(&out).contains("Imported into flat: 3 added."),
         "{}",
         stderr(&out)
     );

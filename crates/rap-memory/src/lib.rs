@@ -189,6 +189,37 @@ CREATE INDEX IF NOT EXISTS facts_household ON facts (household, status);
 const COLUMNS: &str = "id, household, question, answer, things, aspects, source, session, said_ms, uses, \
                        used_ms, confirmed_ms, changed, status, replaced_by";
 
+/// What an import did with the export's facts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Imported {
+    /// New facts.
+    pub added: usize,
+    /// Facts that replaced older answers about the same things.
+    pub replaced: usize,
+    /// Facts the household holds already (the same question and answer).
+    pub known: usize,
+    /// Facts older than what the household has said since about the same things: left out.
+    pub older: usize,
+}
+
+impl Imported {
+    /// In words: "2 added, 1 replaced an older answer, 1 already known, 1 older than what
+    /// is known now (left out)".
+    pub fn summary(&self) -> String {
+        let mut parts = vec![format!("{} added", self.added)];
+        if self.replaced > 0 {
+            parts.push(format!("{} replaced an older answer", self.replaced));
+        }
+        if self.known > 0 {
+            parts.push(format!("{} already known", self.known));
+        }
+        if self.older > 0 {
+            parts.push(format!("{} older than what is known now (left out)", self.older));
+        }
+        parts.join(", ")
+    }
+}
+
 impl Store {
     /// Opens (or makes) the memory file. A new file and its folder are made readable by
     /// the owner only. A file that is not rap's memory (another database, a damaged one,
@@ -534,7 +565,7 @@ impl Store {
     /// Adds the facts of an export (of this or another household): each current fact
     /// becomes one of this household, unless it holds the same question and answer
     /// already. How many were added.
-    pub fn import(&mut self, household: &str, export: &Value) -> Result<usize, Error> {
+    pub fn import(&mut self, household: &str, export: &Value) -> Result<Imported, Error> {
         if export.get("format").and_then(Value::as_str) != Some(FORMAT) {
             return Err(Error(format!(
                 "that is not an export of rap's household memory (its \"format\" is not \"{FORMAT}\")"
@@ -544,7 +575,7 @@ impl Store {
             return Err(Error("the export has no \"facts\" list".into()));
         };
         let have = self.facts(household)?;
-        let mut added = 0;
+        let mut done = Imported::default();
         for (n, item) in items.iter().enumerate() {
             let text = |k: &str| {
                 item.get(k)
@@ -560,6 +591,7 @@ impl Store {
                 )));
             }
             if have.iter().any(|r| r.question == question && r.answer == answer) {
+                done.known += 1;
                 continue;
             }
             let asked = fact_of(question);
@@ -578,16 +610,29 @@ impl Store {
                 s => s.to_string(),
             };
             let said = item.get("said_ms").and_then(Value::as_i64).unwrap_or_else(now_ms);
+            // An older answer never replaces a newer one: what the household said since
+            // stands ("No, in the pantry now." is not undone by an old "In the fridge.").
+            let current = self.facts(household)?;
+            let replaced: Vec<&Row> = current.iter().filter(|r| replaces(&fact, &r.fact())).collect();
+            if replaced.iter().any(|r| r.said_ms > said) {
+                done.older += 1;
+                continue;
+            }
             let learned = Learned {
                 question: question.to_string(),
                 answer: answer.to_string(),
                 fact,
                 source: Source::Import,
             };
+            let replaces_some = !replaced.is_empty();
             self.learn(household, &session, said, &learned, None, false)?;
-            added += 1;
+            if replaces_some {
+                done.replaced += 1;
+            } else {
+                done.added += 1;
+            }
         }
-        Ok(added)
+        Ok(done)
     }
 
     /// The households that have facts, with how many current facts each.

@@ -184,10 +184,11 @@ fn export_and_import_carry_facts_between_households_and_machines() {
     assert_eq!(export["facts"].as_array().unwrap().len(), 1);
     assert_eq!(export["facts"][0]["history"][0]["answer"], "In the fridge.");
     let mut b = Store::in_memory().unwrap();
-    assert_eq!(b.import("flat", &export).unwrap(), 1);
+    assert_eq!(b.import("flat", &export).unwrap().added, 1);
+    let again = b.import("flat", &export).unwrap();
     assert_eq!(
-        b.import("flat", &export).unwrap(),
-        0,
+        (again.added, again.known),
+        (0, 1),
         "the same fact is not added twice"
     );
     let got = b.facts("flat").unwrap();
@@ -208,6 +209,57 @@ fn export_and_import_carry_facts_between_households_and_machines() {
         )
         .unwrap_err();
     assert!(err.0.contains("fact 1"), "{err}");
+}
+
+#[test]
+fn an_older_export_never_replaces_what_was_said_since() {
+    let mut a = Store::in_memory().unwrap();
+    a.apply(
+        "home",
+        "s1",
+        1_000,
+        &learn("Where are the eggs?", "In the fridge."),
+    )
+    .unwrap();
+    let old = a.export("home").unwrap();
+    a.apply(
+        "home",
+        "s2",
+        2_000,
+        &learn("Where are the eggs?", "No, in the pantry now."),
+    )
+    .unwrap();
+    // The old export comes back: the newer answer stands, and the import says so.
+    let done = a.import("home", &old).unwrap();
+    assert_eq!(
+        (done.added, done.replaced, done.known, done.older),
+        (0, 0, 0, 1),
+        "{done:?}"
+    );
+    assert_eq!(
+        done.summary(),
+        "0 added, 1 older than what is known now (left out)"
+    );
+    let now = a.facts("home").unwrap();
+    assert_eq!(now.len(), 1);
+    assert_eq!(now[0].answer, "No, in the pantry now.");
+    // A newer export replaces, and a fact about something else is added.
+    let mut b = Store::in_memory().unwrap();
+    b.apply("home", "s0", 500, &learn("Where are the eggs?", "In the basket."))
+        .unwrap();
+    let mut newer = a.export("home").unwrap();
+    newer["facts"].as_array_mut().unwrap().push(serde_json::json!({
+        "question": "Which pan should I use?", "answer": "The small one.", "said_ms": 3_000
+    }));
+    let done = b.import("home", &newer).unwrap();
+    assert_eq!((done.added, done.replaced, done.older), (1, 1, 0), "{done:?}");
+    assert_eq!(done.summary(), "1 added, 1 replaced an older answer");
+    let answers: Vec<String> = b.facts("home").unwrap().into_iter().map(|r| r.answer).collect();
+    assert!(
+        answers.contains(&"No, in the pantry now.".to_string())
+            && !answers.contains(&"In the basket.".to_string()),
+        "{answers:?}"
+    );
 }
 
 #[test]
