@@ -186,8 +186,8 @@ pub fn run(args: &CheckArgs) -> i32 {
         outln!("{}", findings_json(&findings, &safety));
     } else if findings.is_empty() && safety.is_empty() {
         outln!(
-            "No findings: the plan of {} steps runs as written.",
-            plan.steps.len()
+            "No findings: the plan of {} runs as written.",
+            crate::count(plan.steps.len(), "step")
         );
     } else {
         if !findings.is_empty() {
@@ -199,10 +199,10 @@ pub fn run(args: &CheckArgs) -> i32 {
         let defects = findings.iter().filter(|f| is_defect(f)).count();
         let acting = safety.iter().filter(|f| acts(f)).count();
         outln!(
-            "{defects} finding(s), {} assumption(s) and {acting} safety finding(s) that refuse or ask ({} note(s)) in a plan of {} steps.",
+            "{defects} finding(s), {} assumption(s) and {acting} safety finding(s) that refuse or ask ({} note(s)) in a plan of {}.",
             findings.len() - defects,
             safety.len() - acting,
-            plan.steps.len()
+            crate::count(plan.steps.len(), "step")
         );
     }
     i32::from(findings.iter().any(is_defect) || safety.iter().any(acts))

@@ -247,6 +247,15 @@ pub async fn stop_requested() {
     let _ = tokio::signal::ctrl_c().await;
 }
 
+/// "1 step", "3 steps": a count with its noun, singular for one.
+pub fn count(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
+}
+
 /// Reads a robot profile file, or gives the paper's robot when there is none.
 pub fn read_profile(path: Option<&std::path::Path>) -> Result<rap_core::RobotProfile, Fail> {
     let Some(p) = path else {

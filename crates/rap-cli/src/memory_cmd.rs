@@ -162,7 +162,21 @@ fn memory(args: &MemoryCmdArgs) -> Result<i32, Fail> {
                     serde_json::to_string_pretty(&rows).unwrap_or_else(|_| "[]".into())
                 );
             } else if rows.is_empty() {
-                outln!("The household {household} remembers nothing yet.");
+                // A typo in --household looks the same as a new household: say which
+                // households there are.
+                let others: Vec<String> = store
+                    .households()
+                    .map_err(fail)?
+                    .into_iter()
+                    .map(|(h, n)| format!("{h} ({n})"))
+                    .collect();
+                match others.is_empty() {
+                    true => outln!("The household {household} remembers nothing yet."),
+                    false => outln!(
+                        "The household {household} remembers nothing yet; the households with facts: {}.",
+                        others.join(", ")
+                    ),
+                }
             } else {
                 outln!("{}", facts_table(&rows));
             }

@@ -303,8 +303,8 @@ impl Progress {
                     ),
                 };
                 eprintln!(
-                    "Round {round}: a plan of {} steps{note}{check}.",
-                    plan.steps.len()
+                    "Round {round}: a plan of {}{note}{check}.",
+                    crate::count(plan.steps.len(), "step")
                 );
             }
             Event::Judging { .. } => eprintln!("  asking the safety judge about the final plan"),

@@ -335,7 +335,21 @@ impl Store {
             .query_row("SELECT value FROM meta WHERE key = 'settings'", [], |r| r.get(0))
             .optional()
             .map_err(|e| e.to_string())?;
+        let runs: i64 = self
+            .conn
+            .query_row("SELECT count(*) FROM runs", [], |r| r.get(0))
+            .map_err(|e| e.to_string())?;
         match stored {
+            // Settings with no run under them (a run stopped before its first run ended)
+            // hold nothing to mix: the new ones take their place.
+            Some(s) if s != settings && runs == 0 => self
+                .conn
+                .execute(
+                    "UPDATE meta SET value = ?1 WHERE key = 'settings'",
+                    params![settings],
+                )
+                .map(|_| ())
+                .map_err(|e| e.to_string()),
             Some(s) if s != settings => Err(format!(
                 "This results database holds runs made with other settings ({}); use another --db to compare.",
                 settings_diff(&s, settings)
@@ -423,5 +437,32 @@ impl Store {
             out.push(serde_json::from_str(&text).map_err(|e| format!("a stored run cannot be read: {e}"))?);
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_without_runs_give_way_and_settings_with_runs_do_not() {
+        let dir = std::env::temp_dir().join(format!("rap-store-settings-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = Store::open(&dir.join("r.sqlite")).unwrap();
+        store.check_settings("model=a").unwrap();
+        // No run stored yet: another model may use the file.
+        store.check_settings("model=b").unwrap();
+        store
+            .conn
+            .execute(
+                "INSERT INTO runs (scenario, experiment, strategy, trial, status, record) VALUES ('s', 1, 'paper', 1, 'ok', '{}')",
+                [],
+            )
+            .unwrap();
+        let err = store.check_settings("model=c").unwrap_err();
+        assert!(err.contains("holds runs made with other settings"), "{err}");
+        store.check_settings("model=b").unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -59,3 +59,48 @@ async fn a_closed_pipe_ends_quietly_never_a_panic() {
         }
     }
 }
+
+#[tokio::test]
+async fn a_household_name_that_holds_nothing_says_which_ones_do() {
+    let dir = temp_dir("households");
+    let data = dir.join("data");
+    let export = dir.join("export.json");
+    std::fs::write(
+        &export,
+        json!({"format": rap_memory::FORMAT, "facts": [{"question": "Where are the eggs?", "answer": "In the fridge."}]}).to_string(),
+    )
+    .unwrap();
+    let env = || vec![("RAP_DATA_DIR", data.display().to_string())];
+    let out = rap(
+        args(&[
+            "memory",
+            "import",
+            export.to_str().unwrap(),
+            "--household",
+            "home",
+        ]),
+        "",
+        env(),
+    )
+    .await;
+    assert!(
+        stderr(&out).contains("Imported into home: 1 added."),
+        "{}",
+        stderr(&out)
+    );
+    let out = rap(args(&["memory", "list", "--household", "hom"]), "", env()).await;
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    assert_eq!(
+        said.trim(),
+        "The household hom remembers nothing yet; the households with facts: home (1)."
+    );
+    // A one-step plan is "1 step".
+    let plan = dir.join("one.json");
+    std::fs::write(&plan, r#"[{"ACTION": "WAIT", "OBJECT": null, "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}]"#).unwrap();
+    let out = rap(args(&["check", plan.to_str().unwrap()]), "", env()).await;
+    let said = String::from_utf8_lossy(&out.stdout).to_string() + &stderr(&out);
+    assert!(
+        said.contains("plan of 1 step") && !said.contains("1 steps"),
+        "{said}"
+    );
+}
