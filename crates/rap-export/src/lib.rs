@@ -232,10 +232,26 @@ pub enum Approval {
 /// [`Source::approval`], for the caller's gate.
 pub fn plan_from_text(text: &str) -> Result<Source, String> {
     let from_result = |v: &Value, model: Option<String>| -> Result<Source, String> {
-        let plan = v
-            .get("final_plan")
-            .filter(|p| !p.is_null())
-            .ok_or("it holds no final plan (the session did not finish with one)")?;
+        let Some(plan) = v.get("final_plan").filter(|p| !p.is_null()) else {
+            // Why there is none, in the session's own words: an unsafe plan the rules
+            // refused, a failure, an interruption.
+            let finished = v.get("finished").and_then(Value::as_str).unwrap_or("");
+            let failure = v
+                .get("failure")
+                .and_then(Value::as_str)
+                .map(|f| f.trim().trim_end_matches('.'));
+            return Err(match (finished, failure) {
+                ("unsafe", Some(why)) => {
+                    format!("it holds no final plan: the safety rules refused it ({why})")
+                }
+                ("unsafe", None) => "it holds no final plan: the safety rules refused it".into(),
+                (_, Some(why)) if !why.is_empty() => format!(
+                    "it holds no final plan: the session ended {} ({why})",
+                    finished.replace('_', " ")
+                ),
+                _ => "it holds no final plan (the session did not finish with one)".into(),
+            });
+        };
         let plan: Plan =
             serde_json::from_value(plan.clone()).map_err(|e| format!("its final plan is not a RAP: {e}"))?;
         let answers = answers_of(v);
@@ -266,6 +282,10 @@ pub fn plan_from_text(text: &str) -> Result<Source, String> {
         });
     }
     if let Ok(v) = serde_json::from_str::<Value>(text) {
+        // A log of one line is its `finished` event: the outcome is inside.
+        if v.get("type").and_then(Value::as_str) == Some("finished") {
+            return from_result(v.get("outcome").unwrap_or(&Value::Null), None);
+        }
         return from_result(&v, None);
     }
     // A session log: the last `finished` event.

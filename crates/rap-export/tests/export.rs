@@ -188,6 +188,13 @@ fn plans_are_read_from_raps_results_and_session_logs() {
     let failed = r#"{"ts_ms": 1, "type": "finished", "outcome": {"command": "c", "final_plan": null, "last_plan": []}}"#;
     let e = plan_from_text(failed).unwrap_err();
     assert!(e.contains("no final plan"), "{e}");
+    // An unsafe one says so, with the rules' reason.
+    let unsafe_log = r#"{"ts_ms": 1, "type": "finished", "outcome": {"command": "c", "finished": "unsafe", "failure": "step 3 puts a fork in the microwave that is on.", "final_plan": null}}"#;
+    let e = plan_from_text(unsafe_log).unwrap_err();
+    assert_eq!(
+        e,
+        "it holds no final plan: the safety rules refused it (step 3 puts a fork in the microwave that is on)"
+    );
     assert!(plan_from_text("garbage").unwrap_err().contains("neither a RAP"));
     // The envelope's schema names its fields.
     let schema = envelope_schema();
