@@ -18,7 +18,8 @@ pub struct PersonArgs {
     #[arg(required = true, num_args = 1..)]
     pub labelled: Vec<PathBuf>,
     /// Folders where the scenarios the questions name are (`<scenario>.toml`); the
-    /// labelled file's own folder is looked in first.
+    /// labelled file's own folder is looked in first, and last a `shared/scenarios` beside
+    /// any folder above it.
     #[arg(long, value_name = "DIR", default_value = "../shared/scenarios")]
     pub scenarios: Vec<PathBuf>,
     /// Let a model play the person (its name on the backend below) instead of the
@@ -43,8 +44,17 @@ struct Labelled {
 
 fn scenario(name: &str, near: &Path, dirs: &[PathBuf]) -> Result<Scenario, Fail> {
     let file = format!("{name}.toml");
+    // Also a `shared/scenarios` beside any folder above the labelled file, so that the
+    // default works from any folder, not only from the repository's root.
+    let above = near
+        .canonicalize()
+        .unwrap_or_else(|_| near.to_path_buf())
+        .ancestors()
+        .map(|a| a.join("shared").join("scenarios"))
+        .collect::<Vec<_>>();
     let path = std::iter::once(near.to_path_buf())
         .chain(dirs.iter().cloned())
+        .chain(above)
         .map(|d| d.join(&file))
         .find(|p| p.exists())
         .ok_or_else(|| {

@@ -104,3 +104,19 @@ async fn a_household_name_that_holds_nothing_says_which_ones_do() {
         "{said}"
     );
 }
+
+#[test]
+fn rap_person_works_from_any_folder() {
+    // From a folder far from the repository, with the README's labelled file.
+    let labelled = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../rap-eval/tests/person/held-out.json");
+    let elsewhere = temp_dir("person-elsewhere");
+    let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .current_dir(&elsewhere)
+        .args(["person", labelled.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let said = String::from_utf8_lossy(&out.stdout).to_string() + &err;
+    assert!(out.status.success(), "{said}");
+    assert!(said.contains("exact"), "{said}");
+}
