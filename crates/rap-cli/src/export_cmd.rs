@@ -48,7 +48,8 @@ fn export_file(args: &ExportArgs) -> Result<(), crate::Fail> {
             "--to pddl writes three files: name their folder with -o DIR.".into(),
         ));
     }
-    let vocab = crate::read_profile(args.profile.as_deref())?.vocabulary;
+    let profile = crate::read_profile(args.profile.as_deref())?;
+    let vocab = profile.vocabulary.clone();
     let name = args.file.display();
     let text = std::fs::read_to_string(&args.file)
         .map_err(|e| crate::Fail(2, format!("{name} cannot be read: {e}.")))?;
@@ -71,7 +72,20 @@ fn export_file(args: &ExportArgs) -> Result<(), crate::Fail> {
             ));
         }
         Approval::NotReviewed => {
-            eprintln!("The plan in {name} was never reviewed; exported as it is (--yes).")
+            eprintln!("The plan in {name} was never reviewed; exported as it is (--yes).");
+            // Nobody saw what the safety rules say about it: say it here.
+            let acting: Vec<String> = rap_core::safety::safety_check(&source.plan, &profile.safety)
+                .into_iter()
+                .filter(|f| f.level >= rap_core::safety::Level::Ask)
+                .map(|f| f.message)
+                .collect();
+            if !acting.is_empty() {
+                eprintln!(
+                    "warning: nobody reviewed what the safety rules find in it ({}): {}",
+                    acting.len(),
+                    acting.join("; ")
+                );
+            }
         }
         Approval::Approved | Approval::NotApplicable => {}
     }

@@ -120,3 +120,25 @@ fn rap_person_works_from_any_folder() {
     assert!(out.status.success(), "{said}");
     assert!(said.contains("exact"), "{said}");
 }
+
+#[tokio::test]
+async fn an_unreviewed_export_says_what_the_safety_rules_find() {
+    let dir = temp_dir("export-yes-safety");
+    let file = dir.join("fork.json");
+    std::fs::write(
+        &file,
+        r#"{"command": "Heat the plate.", "finished": "nothing_missing", "final_plan": [
+            {"ACTION":"PLACE","OBJECT":"plate with a fork","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"in the microwave"},
+            {"ACTION":"HEAT","OBJECT":"plate with a fork","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"microwave","TIME":"1 minute"}]}"#,
+    )
+    .unwrap();
+    let out = rap(
+        args(&["export", file.to_str().unwrap(), "--to", "json", "--yes"]),
+        "",
+        vec![],
+    )
+    .await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(err.contains("warning: nobody reviewed what the safety rules find in it (1): step 1: it puts the plate with a fork into the microwave"), "{err}");
+}
