@@ -7,6 +7,7 @@ use clap::{Args, Subcommand};
 use comfy_table::{ContentArrangement, Table, presets::UTF8_FULL_CONDENSED};
 use rap_core::memory::Memory;
 use rap_memory::{Row, Store, parse_age};
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -110,9 +111,12 @@ pub enum MemoryAction {
         /// The fact's id.
         #[arg(required_unless_present = "all")]
         id: Option<i64>,
-        /// Every fact of the household.
+        /// Every fact of the household (at a terminal, after you confirm).
         #[arg(long, conflicts_with = "id")]
         all: bool,
+        /// Do not ask before forgetting everything (scripts).
+        #[arg(long, requires = "all")]
+        yes: bool,
     },
     /// Write the household's facts (with their histories) as JSON.
     Export {
@@ -217,8 +221,19 @@ fn memory(args: &MemoryCmdArgs) -> Result<i32, Fail> {
                 Err(e) => return Err(fail(e)),
             }
         }
-        MemoryAction::Forget { id, all } => {
+        MemoryAction::Forget { id, all, yes } => {
             if *all {
+                // At a terminal, everything goes only after a yes, as `rm -i` asks.
+                if !*yes && std::io::stdin().is_terminal() {
+                    let n = store.facts(&household).map_err(fail)?.len();
+                    eprint!("Forget all {n} fact(s) of {household}, with their history? [y/N] ");
+                    let mut line = String::new();
+                    let _ = std::io::stdin().read_line(&mut line);
+                    if !matches!(line.trim().to_lowercase().as_str(), "y" | "yes") {
+                        eprintln!("Nothing forgotten.");
+                        return Ok(1);
+                    }
+                }
                 let n = store.forget_all(&household).map_err(fail)?;
                 eprintln!(
                     "Forgot everything of {household} ({n} fact{} with history).",

@@ -142,3 +142,54 @@ async fn an_unreviewed_export_says_what_the_safety_rules_find() {
     let err = stderr(&out);
     assert!(err.contains("warning: nobody reviewed what the safety rules find in it (1): step 1: it puts the plate with a fork into the microwave"), "{err}");
 }
+
+#[test]
+fn forgetting_everything_at_a_terminal_asks_first() {
+    // `script` gives rap a terminal, as a person at a shell has one.
+    let dir = temp_dir("forget-all");
+    let data = dir.join("data");
+    let export = dir.join("e.json");
+    std::fs::write(&export, json!({"format": rap_memory::FORMAT, "facts": [{"question": "Where are the eggs?", "answer": "In the fridge."}]}).to_string()).unwrap();
+    let rap_bin = env!("CARGO_BIN_EXE_rap");
+    let status = Command::new(rap_bin)
+        .env("RAP_DATA_DIR", &data)
+        .args(["memory", "import", export.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let at_terminal = |answer: &str| {
+        let mut child = Command::new("script")
+            .args(["-qec", &format!("{rap_bin} memory forget --all"), "/dev/null"])
+            .env("RAP_DATA_DIR", &data)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("util-linux's script");
+        child.stdin.take().unwrap().write_all(answer.as_bytes()).unwrap();
+        let out = child.wait_with_output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).to_string(),
+        )
+    };
+    let facts = || {
+        let out = Command::new(rap_bin)
+            .env("RAP_DATA_DIR", &data)
+            .args(["memory", "list", "--json"])
+            .output()
+            .unwrap();
+        serde_json::from_slice::<Vec<Value>>(&out.stdout).unwrap().len()
+    };
+    let (code, said) = at_terminal("n\n");
+    assert_eq!(code, Some(1), "{said}");
+    assert!(
+        said.contains("Forget all 1 fact(s) of home, with their history? [y/N]")
+            && said.contains("Nothing forgotten."),
+        "{said}"
+    );
+    assert_eq!(facts(), 1);
+    let (code, said) = at_terminal("y\n");
+    assert_eq!(code, Some(0), "{said}");
+    assert_eq!(facts(), 0);
+}
