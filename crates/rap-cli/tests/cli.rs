@@ -1478,6 +1478,12 @@ async fn benchmarks_report_success_help_and_over_asking() {
     let runs = report_json(&db);
     assert_eq!(runs.len(), 5, "IntroPlan has no Experiment 2");
     assert!(runs.iter().all(|r| r["asked"] == true));
+    // The paper's scrambled-egg figures belong beside the paper's tasks, not IntroPlan's.
+    let md = report_md(&db);
+    assert!(
+        md.contains("Figures per task") && !md.contains("The paper (GPT-4)"),
+        "{md}"
+    );
 
     // Success follows the rule: the fetcher brings what was meant, except the orange soda
     // (block 2), for which it takes the orange: a distractor, not the intent.

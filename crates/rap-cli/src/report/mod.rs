@@ -578,7 +578,10 @@ fn charts(records: &[RunRecord]) -> Vec<String> {
     ]
 }
 
-const FIGURES_NOTE: &str = "Mean ± half the 95 % confidence interval (Student's t) over the runs that made a final plan; \"runs (ok)\" gives their number. The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for *Make scrambled egg*, 2.00 for *Cut carrots*.";
+const FIGURES_NOTE: &str = "Mean ± half the 95 % confidence interval (Student's t) over the runs that made a final plan; \"runs (ok)\" gives their number.";
+
+/// The paper's own figures, said only beside runs of the paper's tasks.
+const PAPER_NOTE: &str = " The paper (GPT-4) reports 2.66 questions per task and 2.33 rounds for *Make scrambled egg*, 2.00 for *Cut carrots*.";
 
 fn table(head: &[String], rows: Vec<Vec<String>>) -> Block {
     Block::Table(head.to_vec(), rows)
@@ -590,7 +593,14 @@ fn document(dbs: &[Db]) -> Document {
     let (head, rows) = figure_table(dbs);
     sections.push(Section {
         title: "Figures per task".into(),
-        blocks: vec![Block::Para(FIGURES_NOTE.into()), table(&head, rows)],
+        blocks: vec![
+            Block::Para(if records.iter().any(|r| paper_figures(&r.scenario).is_some()) {
+                format!("{FIGURES_NOTE}{PAPER_NOTE}")
+            } else {
+                FIGURES_NOTE.into()
+            }),
+            table(&head, rows),
+        ],
     });
     let (qhead, qrows) = question_table(dbs);
     if !qrows.is_empty() {
