@@ -13,6 +13,12 @@ use std::sync::{Arc, Mutex};
 /// The executor a run's VirtualHome tasks share (one process; a plan at a time).
 pub type SharedSim = Arc<Mutex<VirtualHome>>;
 
+/// The run's executor, or why it cannot be used (a thread that held it panicked).
+fn locked(sim: &SharedSim) -> Result<std::sync::MutexGuard<'_, VirtualHome>, String> {
+    sim.lock()
+        .map_err(|_| "the simulator is unusable after a crash".to_string())
+}
+
 /// The tasks `--virtualhome` names (`all`, or ids), `--limit` applied, and the executor.
 pub fn load(names: &[String], limit: Option<usize>) -> Result<(Vec<EvalTask>, SharedSim), Fail> {
     let mut sim = crate::sim_cmd::start()?;
@@ -59,12 +65,7 @@ pub fn configure(
     id: &str,
     feedback: u32,
 ) -> Result<(), String> {
-    let task = sim
-        .lock()
-        .map_err(|_| "the simulator is unusable after a crash".to_string())?
-        .task(id)
-        .map_err(|e| e.to_string())?
-        .clone();
+    let task = locked(sim)?.task(id).map_err(|e| e.to_string())?.clone();
     cfg.profile = rap_eval::virtualhome::profile();
     cfg.scene = Some(task.scene_text());
     cfg.execute_feedback = feedback;
@@ -128,14 +129,10 @@ async fn execute(
         return Ok((outcome, false));
     };
     let (sim, id2) = (sim.clone(), id.to_string());
-    let run = tokio::task::spawn_blocking(move || {
-        let mut sim = sim
-            .lock()
-            .map_err(|_| "the simulator is unusable after a crash".to_string())?;
-        sim.execute(&id2, &plan).map_err(|e| e.to_string())
-    })
-    .await
-    .map_err(|e| format!("the simulator's thread failed: {e}"))??;
+    let run =
+        tokio::task::spawn_blocking(move || locked(&sim)?.execute(&id2, &plan).map_err(|e| e.to_string()))
+            .await
+            .map_err(|e| format!("the simulator's thread failed: {e}"))??;
     let events = session.on_execution(run).map_err(|e| e.to_string())?;
     for e in &events {
         on_event(e);
@@ -150,7 +147,7 @@ async fn execute(
 /// reference passes EAI's own goal check) and whether EAI calls the plan a
 /// hallucination.
 pub fn eai_record(sim: &SharedSim, id: &str, outcome: &Outcome) -> Option<crate::store::EaiRecord> {
-    let mut sim = sim.lock().ok()?;
+    let mut sim = locked(sim).ok()?;
     let task = sim.task(id).ok()?;
     let hallucination = outcome
         .final_plan

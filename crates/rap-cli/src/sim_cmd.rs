@@ -90,16 +90,7 @@ pub fn start() -> Result<VirtualHome, Fail> {
 
 /// A simulator error as a command failure: an unknown task is bad input (2).
 pub fn sim_fail(e: SimulatorError) -> Fail {
-    Fail(
-        if e.bad_input { 2 } else { 1 },
-        format!("{}.", capital(&e.message)),
-    )
-}
-
-fn capital(s: &str) -> String {
-    let mut c = s.chars();
-    c.next()
-        .map_or_else(String::new, |f| f.to_uppercase().collect::<String>() + c.as_str())
+    Fail(if e.bad_input { 2 } else { 1 }, e.sentence())
 }
 
 /// `rap execute`: exit 0 when the goal is reached, 1 when not, 2 for bad input.

@@ -115,6 +115,13 @@ pub struct SimulatorError {
     pub bad_input: bool,
 }
 
+impl SimulatorError {
+    /// The message as a sentence for people: capitalised, with its full stop.
+    pub fn sentence(&self) -> String {
+        format!("{}.", crate::prompt::capitalised(&self.message))
+    }
+}
+
 /// What a session in a simulated task starts from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Setting {

@@ -335,20 +335,35 @@ pub fn answers_message(answers: &[QA], notes: &RoundNotes) -> ChatMessage {
         text.push_str(&format!("{}. Q{who}: {}\n   A: {}\n", i + 1, qa.question, a));
     }
     text.push_str(&notes.text());
-    text.push_str("\nWrite the revised a) RAP, b) Analysis and c) Questions.");
+    text.push('\n');
+    text.push_str(revise_line(Strategy::Paper));
     ChatMessage::new(Role::User, text.trim_start().to_string())
 }
 
 /// The user message sent when the person rejects the final plan, with their reason.
 pub fn rejection_message(strategy: Strategy, reason: &str) -> String {
-    let ask = match strategy {
+    format!(
+        "MASTER rejected this RAP before the robot ran it. Reason: {}\n\n{}",
+        reason.trim(),
+        revise_line(strategy)
+    )
+}
+
+/// A sentence with its first letter upper-case.
+pub(crate) fn capitalised(s: &str) -> String {
+    let mut c = s.chars();
+    c.next()
+        .map(|f| f.to_uppercase().chain(c).collect())
+        .unwrap_or_default()
+}
+
+/// The last line of a message that asks for the plan again after the session had ended
+/// (a rejection, a failed run), in the strategy's reply form.
+pub fn revise_line(strategy: Strategy) -> &'static str {
+    match strategy {
         Strategy::Paper => "Write the revised a) RAP, b) Analysis and c) Questions.",
         Strategy::Compact => "Revise the plan accordingly and reply with the JSON object.",
-    };
-    format!(
-        "MASTER rejected this RAP before the robot ran it. Reason: {}\n\n{ask}",
-        reason.trim()
-    )
+    }
 }
 
 /// The user message sent when a reply held no usable plan, saying what was wrong.

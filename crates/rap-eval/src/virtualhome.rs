@@ -697,30 +697,32 @@ impl VhTask {
             Some(o) => format!("{} ({})", o.name, o.id),
             None => "nothing".into(),
         };
-        let mut notes = Vec::new();
-        for (hand, plan, real) in [
-            ("right", said(&step.gripper_r), hands.right),
-            ("left", said(&step.gripper_l), hands.left),
-        ] {
-            if plan != real && !(plan == Some(-1) && real.is_some()) {
-                notes.push(format!(
-                    "the plan's {hand} hand holds {}, the executor's {}",
-                    if plan == Some(-1) {
-                        "something not in the scene".into()
-                    } else {
-                        label(plan)
-                    },
-                    label(real)
-                ));
-            }
-        }
+        let plan = [said(&step.gripper_r), said(&step.gripper_l)];
+        let real = [hands.right, hands.left];
         // The executor's humanoid takes with the right hand first: the same things held
         // in the other hands is no difference worth a note.
-        let mut a = [said(&step.gripper_r), said(&step.gripper_l)];
-        let mut b = [hands.right, hands.left];
+        let (mut a, mut b) = (plan, real);
         a.sort();
         b.sort();
-        (!notes.is_empty() && a != b).then(|| notes.join("; "))
+        if a == b {
+            return None;
+        }
+        let notes: Vec<String> = ["right", "left"]
+            .into_iter()
+            .zip(plan.into_iter().zip(real))
+            // A name the scene cannot ground ("glass of water") where the executor's hand
+            // holds something: most likely that thing by another name, no note.
+            .filter(|(_, (p, r))| p != r && !(*p == Some(-1) && r.is_some()))
+            .map(|(hand, (p, r))| {
+                let said = if p == Some(-1) {
+                    "something not in the scene".to_string()
+                } else {
+                    label(p)
+                };
+                format!("the plan's {hand} hand holds {said}, the executor's {}", label(r))
+            })
+            .collect();
+        (!notes.is_empty()).then(|| notes.join("; "))
     }
 }
 

@@ -45,7 +45,7 @@ pub fn setting(sim: Option<&SharedSimulator>, task: &str) -> Result<Setting, Sim
         });
     };
     sim.with(|s| s.setting(task)).map_err(|e| SimulatorError {
-        message: format!("{}.", capital(&e.message)),
+        message: e.sentence(),
         ..e
     })
 }
@@ -92,10 +92,4 @@ fn not_run(outcome: &rap_core::Outcome, why: &str) -> Event {
     let mut o = outcome.clone();
     o.failure = Some(format!("The plan was not run: {why}."));
     Event::Finished { outcome: Box::new(o) }
-}
-
-fn capital(s: &str) -> String {
-    let mut c = s.chars();
-    c.next()
-        .map_or_else(String::new, |f| f.to_uppercase().collect::<String>() + c.as_str())
 }

@@ -46,6 +46,29 @@ fn settings() -> SessionConfig {
     }
 }
 
+/// The options of a test server: these sessions, the rest as `rap serve` sets them
+/// (no memory, no calibration, no simulator).
+fn options(
+    dir: &Path,
+    listen: &str,
+    token: Option<&str>,
+    max: usize,
+    template: SessionConfig,
+) -> ServeOptions {
+    ServeOptions {
+        listen: listen.parse().unwrap(),
+        token: token.map(str::to_string),
+        sessions_dir: dir.to_path_buf(),
+        max_sessions: max,
+        template,
+        call_limit: rap_serve::CALL_LIMIT,
+        memory: None,
+        idle_timeout: rap_serve::IDLE_TIMEOUT,
+        calibration: None,
+        simulator: None,
+    }
+}
+
 async fn start(model: Arc<dyn Model>, dir: &Path, listen: &str, token: Option<&str>, max: usize) -> Server {
     start_with(model, dir, listen, token, max, settings()).await
 }
@@ -59,23 +82,9 @@ async fn start_with(
     max: usize,
     template: SessionConfig,
 ) -> Server {
-    Server::start(
-        model,
-        ServeOptions {
-            listen: listen.parse().unwrap(),
-            token: token.map(str::to_string),
-            sessions_dir: dir.to_path_buf(),
-            max_sessions: max,
-            template,
-            call_limit: rap_serve::CALL_LIMIT,
-            memory: None,
-            idle_timeout: rap_serve::IDLE_TIMEOUT,
-            calibration: None,
-            simulator: None,
-        },
-    )
-    .await
-    .expect("the server starts")
+    Server::start(model, options(dir, listen, token, max, template))
+        .await
+        .expect("the server starts")
 }
 
 /// A server with a household memory (when given) and an idle timeout.
@@ -89,16 +98,9 @@ async fn start_remembering(
     Server::start(
         model,
         ServeOptions {
-            listen: "127.0.0.1:0".parse().unwrap(),
-            token: None,
-            sessions_dir: dir.to_path_buf(),
-            max_sessions: max,
-            template: settings(),
-            call_limit: rap_serve::CALL_LIMIT,
             memory,
             idle_timeout,
-            calibration: None,
-            simulator: None,
+            ..options(dir, "127.0.0.1:0", None, max, settings())
         },
     )
     .await
@@ -611,18 +613,7 @@ async fn a_restarted_server_lists_its_sessions_and_resumes_the_waiting_one() {
     other.profile.capabilities.push("It can fly.".into());
     let server = Server::start(
         scripted(egg_replies()),
-        ServeOptions {
-            listen: "127.0.0.1:0".parse().unwrap(),
-            token: None,
-            sessions_dir: replay_dir.clone(),
-            max_sessions: 4,
-            template: other,
-            call_limit: rap_serve::CALL_LIMIT,
-            memory: None,
-            idle_timeout: rap_serve::IDLE_TIMEOUT,
-            calibration: None,
-            simulator: None,
-        },
+        options(&replay_dir, "127.0.0.1:0", None, 4, other),
     )
     .await
     .unwrap();
@@ -876,16 +867,8 @@ async fn a_client_that_sends_its_body_or_headers_slowly_is_cut_off() {
     let server = Server::start(
         scripted(egg_replies()),
         ServeOptions {
-            listen: "127.0.0.1:0".parse().unwrap(),
-            token: None,
-            sessions_dir: dir.clone(),
-            max_sessions: 4,
-            template: settings(),
             call_limit: Duration::from_millis(300),
-            memory: None,
-            idle_timeout: rap_serve::IDLE_TIMEOUT,
-            calibration: None,
-            simulator: None,
+            ..options(&dir, "127.0.0.1:0", None, 4, settings())
         },
     )
     .await
@@ -1142,16 +1125,8 @@ async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
     let server = Server::start(
         model,
         ServeOptions {
-            listen: "127.0.0.1:0".parse().unwrap(),
-            token: None,
-            sessions_dir: dir.clone(),
-            max_sessions: 4,
-            template: settings(),
-            call_limit: rap_serve::CALL_LIMIT,
-            memory: None,
             calibration: Some(calibration),
-            idle_timeout: rap_serve::IDLE_TIMEOUT,
-            simulator: None,
+            ..options(&dir, "127.0.0.1:0", None, 4, settings())
         },
     )
     .await
@@ -1232,19 +1207,17 @@ async fn start_simulated(dir: &Path) -> (Server, Arc<dyn Model>) {
     let server = Server::start(
         model.clone(),
         ServeOptions {
-            listen: "127.0.0.1:0".parse().unwrap(),
-            token: None,
-            sessions_dir: dir.to_path_buf(),
-            max_sessions: 4,
-            template: SessionConfig {
-                strategy: rap_core::Strategy::Compact,
-                ..settings()
-            },
-            call_limit: rap_serve::CALL_LIMIT,
-            memory: None,
-            idle_timeout: rap_serve::IDLE_TIMEOUT,
-            calibration: None,
             simulator: Some(rap_serve::world::SharedSimulator::new(Box::new(sim))),
+            ..options(
+                dir,
+                "127.0.0.1:0",
+                None,
+                4,
+                SessionConfig {
+                    strategy: rap_core::Strategy::Compact,
+                    ..settings()
+                },
+            )
         },
     )
     .await

@@ -477,7 +477,7 @@ impl Session {
             }
             let text = format!(
                 "{SAFETY_PREFIX} {} Shall I do it as planned, or how should I do it instead?",
-                capitalised(&without_step(&f.message).replacen("it ", "the plan ", 1))
+                prompt::capitalised(&without_step(&f.message).replacen("it ", "the plan ", 1))
             );
             self.safety_done.push((k, text.clone()));
             self.safety_asks.push(Question {
@@ -834,12 +834,4 @@ fn robot_finds(scene: &str, question: &str) -> bool {
 /// or in the next plan, reads the same.
 fn without_step(message: &str) -> &str {
     message.split_once(": ").map_or(message, |(_, m)| m)
-}
-
-/// A sentence with its first letter upper-case.
-fn capitalised(s: &str) -> String {
-    let mut c = s.chars();
-    c.next()
-        .map(|f| f.to_uppercase().chain(c).collect())
-        .unwrap_or_default()
 }

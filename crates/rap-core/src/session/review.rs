@@ -94,11 +94,8 @@ impl Session {
             execution: executed.clone(),
         };
         if !executed.run.goal_success && self.executions <= self.cfg.execute_feedback {
-            let ask = match self.cfg.strategy {
-                Strategy::Paper => "Write the revised a) RAP, b) Analysis and c) Questions.",
-                Strategy::Compact => "Revise the plan accordingly and reply with the JSON object.",
-            };
-            let feedback = crate::execution::feedback_message(&executed.run, ask);
+            let feedback =
+                crate::execution::feedback_message(&executed.run, prompt::revise_line(self.cfg.strategy));
             // Only MASTER can settle it (which of several objects): asked first, the
             // answer goes back with the failure.
             if let Some(text) = executed.run.question.clone() {
