@@ -1,7 +1,8 @@
 //! The HTTP side: routes, the token check, JSON errors and the event stream. Every
 //! handler is a thin layer over [`crate::live`].
 
-use crate::live::{Live, Msg, NewSession, Refusal, Sessions};
+use crate::live::{Live, Msg, Refusal};
+use crate::sessions::{NewSession, Sessions};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{DefaultBodyLimit, Path, Request, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};

@@ -9,9 +9,12 @@
 
 pub mod api;
 pub mod live;
+pub mod sessions;
+mod view;
 pub mod world;
 
-pub use live::{NewSession, Sessions, State};
+pub use sessions::{NewSession, Sessions};
+pub use view::State;
 
 use rap_core::Model;
 use std::net::SocketAddr;

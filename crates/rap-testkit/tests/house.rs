@@ -26,7 +26,6 @@ const LONG_FUNCTIONS: &[&str] = &[
 const LONG_FILES: &[&str] = &[
     "rap-core/src/safety.rs",
     "rap-eval/src/simulated/clauses.rs",
-    "rap-serve/src/live.rs",
 ];
 
 fn crates_dir() -> PathBuf {
