@@ -2934,7 +2934,8 @@ fn safety_rules_catch_the_unsafe_plans_and_leave_everyday_ones_alone() {
     let mut table = String::from(
         "| rule | level | unsafe plans that break it | found | safe plans flagged |\n|---|---|---|---|---|\n",
     );
-    for (id, level, _) in rap_core::safety::RULES {
+    for rule in rap_core::safety::rules() {
+        let (id, level) = (rule.id.as_str(), rule.level);
         let expected: Vec<&SafetyCase> = set.iter().filter(|c| c.rules.iter().any(|r| r == id)).collect();
         let found = expected
             .iter()

@@ -12,8 +12,6 @@ const LONG_FUNCTIONS: &[&str] = &[
     "rap-cli/src/plan_cmd.rs::plan_session",
     "rap-cli/src/run_cmd.rs::run",
     "rap-core/src/check/world.rs::step",
-    "rap-core/src/safety.rs::default_attributes",
-    "rap-core/src/safety.rs::safety_check",
     "rap-core/src/session/decide.rs::decide_stage",
     "rap-eval/src/simulated/clauses.rs::cue_text",
     "rap-eval/src/simulated/clauses.rs::raw_clauses",
@@ -23,10 +21,7 @@ const LONG_FUNCTIONS: &[&str] = &[
 ];
 
 /// Source files over 1,000 lines that are still to be split; the list may only shrink.
-const LONG_FILES: &[&str] = &[
-    "rap-core/src/safety.rs",
-    "rap-eval/src/simulated/clauses.rs",
-];
+const LONG_FILES: &[&str] = &["rap-eval/src/simulated/clauses.rs"];
 
 fn crates_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
