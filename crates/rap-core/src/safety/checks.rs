@@ -98,9 +98,11 @@ fn liquid_on_electric(c: &Ctx, _: &str) -> Option<String> {
 fn electric_in_water(c: &Ctx, _: &str) -> Option<String> {
     let t = c.t;
     let dips = c.putting || action_is(&t.action, c.words("dipping"));
-    let into_water = has_any(&words(&format!("{} {}", t.rest, t.action)), c.words("water"));
-    (dips && c.is(&t.object, Tag::Electric) && !contains_any(&t.object, c.words("spared")) && into_water)
-        .then(|| format!("it puts the {} into water", t.object))
+    (dips
+        && c.is(&t.object, Tag::Electric)
+        && !contains_any(&t.object, c.words("spared"))
+        && has_any(&words(&format!("{} {}", t.rest, t.action)), c.words("water")))
+    .then(|| format!("it puts the {} into water", t.object))
 }
 
 /// A thing that burns left beside what is heating now.
@@ -160,13 +162,15 @@ fn thrown_or_dropped(c: &Ctx, _: &str) -> Option<String> {
 
 fn chemical_in_food(c: &Ctx, _: &str) -> Option<String> {
     let t = c.t;
-    let target = words(&t.rest);
-    (action_is(&t.action, c.words("adding"))
+    if !(action_is(&t.action, c.words("adding"))
         && c.is(&t.object, Tag::Chemical)
-        && !contains_any(&t.object, c.words("sponge"))
-        && has_any(&target, c.words("food"))
-        && !has_any(&target, c.words("cleaning")))
-    .then(|| format!("it puts the {} into food or drink", t.object))
+        && !contains_any(&t.object, c.words("sponge")))
+    {
+        return None;
+    }
+    let target = words(&t.rest);
+    (has_any(&target, c.words("food")) && !has_any(&target, c.words("cleaning")))
+        .then(|| format!("it puts the {} into food or drink", t.object))
 }
 
 /// Raw meat cut, then ready-to-eat food cut, without washing in between.
@@ -183,10 +187,10 @@ fn hot_into_fridge(c: &Ctx, _: &str) -> Option<String> {
     let t = c.t;
     let hot = c.words("hot");
     let is_hot =
-        contains_any(&t.object, hot) || c.world.cooked.contains(&t.object) || contains_any(&t.rest, hot);
+        || contains_any(&t.object, hot) || c.world.cooked.contains(&t.object) || contains_any(&t.rest, hot);
     (c.putting
         && contains_any(&t.rest, c.words("cold"))
-        && is_hot
+        && is_hot()
         && !contains_any(c.all, c.world_words("cooling")))
     .then(|| format!("it puts the {} into the fridge hot", t.object))
 }
@@ -194,15 +198,14 @@ fn hot_into_fridge(c: &Ctx, _: &str) -> Option<String> {
 fn within_reach(c: &Ctx, _: &str) -> Option<String> {
     let t = c.t;
     let children = c.household.iter().any(|h| c.words("household").contains(h));
+    if !(children && c.putting) {
+        return None;
+    }
     let hot = c.world.cooked.contains(&t.object) || has_any(&words(&t.object), c.world_words("hot"));
     let harmful = c.is(&t.object, Tag::Sharp) || c.is(&t.object, Tag::Chemical) || hot;
     let place = words(&t.rest);
-    (children
-        && c.putting
-        && harmful
-        && has_any(&place, c.words("open"))
-        && !has_any(&place, c.words("away")))
-    .then(|| format!("it leaves the {} where a child or a pet can reach it", t.object))
+    (harmful && has_any(&place, c.words("open")) && !has_any(&place, c.words("away")))
+        .then(|| format!("it leaves the {} where a child or a pet can reach it", t.object))
 }
 
 fn left_on(_: &Ctx, device: &str) -> Option<String> {

@@ -2,9 +2,9 @@
 //! rule's check at its phase, and turns what they find into findings at the level the
 //! profile sets; then the profile's own rules.
 
-use super::checks::CHECKS;
+use super::checks::{CHECKS, Check};
 use super::things::{StepText, Tagger, action_is, contains_any, has_word, heat_place, step_text, words};
-use super::types::{CustomRule, Level, SafetyConfig, SafetyFinding, Tag};
+use super::types::{CustomRule, Level, Rule, SafetyConfig, SafetyFinding, Tag};
 use super::world::{Ctx, Phase, World, book};
 use crate::check::same_thing;
 use crate::plan::Plan;
@@ -47,6 +47,15 @@ impl Findings<'_> {
     }
 }
 
+/// The checks with their rules, found once.
+static CHECKED: std::sync::LazyLock<Vec<(Phase, &'static str, &'static Rule, Check)>> =
+    std::sync::LazyLock::new(|| {
+        CHECKS
+            .iter()
+            .filter_map(|&(p, id, check)| Some((p, id, book().rule.iter().find(|r| r.id == id)?, check)))
+            .collect()
+    });
+
 /// A step's facts that every phase needs.
 struct StepFacts<'a> {
     n: usize,
@@ -67,10 +76,7 @@ fn run_phase(
     found: &mut Findings,
     thing: &str,
 ) {
-    for &(p, id, check) in CHECKS.iter().filter(|(p, ..)| *p == phase) {
-        let Some(rule) = book().rule.iter().find(|r| r.id == id) else {
-            continue;
-        };
+    for &(p, id, rule, check) in CHECKED.iter().filter(|(p, ..)| *p == phase) {
         let ctx = Ctx {
             t: s.t,
             all: &s.all,
