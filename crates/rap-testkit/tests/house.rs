@@ -13,15 +13,12 @@ const LONG_FUNCTIONS: &[&str] = &[
     "rap-cli/src/run_cmd.rs::run",
     "rap-core/src/check/world.rs::step",
     "rap-core/src/session/decide.rs::decide_stage",
-    "rap-eval/src/simulated/clauses.rs::cue_text",
-    "rap-eval/src/simulated/clauses.rs::raw_clauses",
-    "rap-eval/src/simulated/mod.rs::answer_clause",
     "rap-export/src/pddl.rs::to_pddl",
     "rap-local/src/thread.rs::generate_in",
 ];
 
 /// Source files over 1,000 lines that are still to be split; the list may only shrink.
-const LONG_FILES: &[&str] = &["rap-eval/src/simulated/clauses.rs"];
+const LONG_FILES: &[&str] = &[];
 
 fn crates_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

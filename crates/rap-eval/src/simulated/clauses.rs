@@ -1,11 +1,8 @@
 //! A question read into clauses: each with its intent (where, where to, how many ...),
 //! its focus items, where each word stands, and the text its cues are matched in.
 
+use super::split::{RawClause, normalise};
 use super::words::*;
-
-/// The longest question analysed; models do not ask longer ones, and the analysis is
-/// quadratic in the clause length at worst.
-pub(super) const MAX_QUESTION: usize = 2000;
 
 /// What a clause asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -56,404 +53,6 @@ pub(super) struct Clause {
     pub(super) elliptical: bool,
     /// Where a placing verb puts its focus ("into the kitchen bin").
     pub(super) destination: Option<Vec<String>>,
-}
-
-/// A sentence's clauses before analysis: text, and the antecedent a parenthesised question
-/// refers to.
-pub(super) struct RawClause {
-    pub(super) text: String,
-    pub(super) antecedent: Option<String>,
-    pub(super) options: Option<String>,
-    pub(super) example: Option<String>,
-}
-
-pub(super) fn normalise(question: &str) -> String {
-    let mut q: String = question
-        .chars()
-        .take(MAX_QUESTION)
-        .collect::<String>()
-        .to_lowercase();
-    for (from, to) in [
-        ("’", "'"),
-        ("‘", "'"),
-        ("“", "\""),
-        ("”", "\""),
-        ("e.g.,", "for example"),
-        ("e.g.", "for example"),
-        ("i.e.", "that is"),
-        ("and/or", "or"),
-        (" & ", " and "),
-        ("*", " "),
-        ("for how long", "how long"),
-        // Ways of saying how things are arranged.
-        ("laid out", "arranged"),
-        ("be placed", "be arranged"),
-        ("lay out the places", "arrange the places"),
-    ] {
-        q = q.replace(from, to);
-    }
-    // A negated question asks about the same thing ("Shouldn't I peel them?"): the
-    // auxiliary is kept, the negation dropped.
-    for (from, to) in [
-        ("won't", "will"),
-        ("can't", "can"),
-        ("cannot", "can"),
-        ("shan't", "shall"),
-        ("n't", ""),
-    ] {
-        q = q.replace(from, to);
-    }
-    q
-}
-
-pub(super) fn starts_clause(words: &[&str]) -> bool {
-    match words {
-        [] => false,
-        [w, ..] if is(WH, w) => true,
-        // "(and) into what size of pieces?", "for how many people?"
-        [p, w, ..] if is(PREPS, p) && is(WH, w) => true,
-        ["if", "so", ..] => true,
-        [a, b, ..] if is(AUX, a) => {
-            is(SUBJECTS, b)
-                || is(PRONOUNS, b)
-                || is(INDEFINITE, b)
-                || is(DETS, b)
-                || *b == "there"
-                || *b == "he"
-                || *b == "she"
-        }
-        _ => false,
-    }
-}
-
-/// Splits a sentence (already without its parentheses) into clause texts.
-pub(super) fn split_sentence(sentence: &str) -> Vec<String> {
-    let tokens = tokenize(sentence);
-    let words: Vec<&str> = tokens.iter().map(|t| t.word.as_str()).collect();
-    let mut cuts = Vec::new();
-    for i in 1..tokens.len() {
-        let after = if words[i] == "and" || words[i] == "or" {
-            i + 1
-        } else {
-            i
-        };
-        let sep = tokens[i].punct || words[i] == "and" || words[i] == "or";
-        if sep && after < words.len() {
-            let next = if tokens[after].punct { after + 1 } else { after };
-            let next = if next < words.len() && (words[next] == "and" || words[next] == "or") {
-                next + 1
-            } else {
-                next
-            };
-            if next < words.len() && starts_clause(&words[next..]) {
-                cuts.push((tokens[i].start, tokens[next].start));
-            }
-        }
-    }
-    let mut out = Vec::new();
-    let mut from = 0;
-    for (end, next) in cuts {
-        if end > from {
-            out.push(sentence[from..end].to_string());
-        }
-        from = next.max(from);
-    }
-    out.push(sentence[from..].to_string());
-    out.into_iter()
-        .map(|s| s.trim().to_string())
-        .filter(|s| !s.is_empty())
-        .collect()
-}
-
-/// Drops what is not a question from the start of a clause: "if so,", "if I should peel
-/// them,", "otherwise", "please", "could you tell me".
-pub(super) fn strip_lead(mut s: &str) -> &str {
-    loop {
-        let t = s.trim_start_matches([' ', ',', ':', '-']);
-        let next = if let Some(r) = t.strip_prefix("if so ") {
-            r
-        } else if t.starts_with("if ") {
-            match t.find(',') {
-                Some(i) => &t[i + 1..],
-                None => t,
-            }
-        } else {
-            let mut rest = t;
-            for lead in [
-                "and ",
-                "also ",
-                "or ",
-                "but ",
-                "so ",
-                "then ",
-                "otherwise ",
-                "please ",
-                "could you tell me ",
-                "can you tell me ",
-                "tell me ",
-                "let me know ",
-                "do you know ",
-                "in that case ",
-            ] {
-                if let Some(r) = rest.strip_prefix(lead) {
-                    rest = r;
-                    break;
-                }
-            }
-            // "For how many people ...": the preposition says nothing of what is asked.
-            if let Some((p, r)) = rest.split_once(' ')
-                && is(PREPS, p)
-                && r.split(' ').next().is_some_and(|w| is(WH, w))
-            {
-                rest = r;
-            }
-            rest
-        };
-        if next.len() == s.len() {
-            return t;
-        }
-        s = next;
-    }
-}
-
-/// What a parenthesis holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Paren {
-    /// "(where is it)": a question of its own.
-    Question,
-    /// "(for example a spatula)": what a bare "what" asks for.
-    Example,
-    /// "(If there is none, I will ...)": not asked.
-    Statement,
-    /// "(or fork)": part of the sentence.
-    Inline,
-    /// "(round slices, sticks, cubes)": the options its clause lists.
-    Options,
-}
-
-pub(super) fn parenthesis_kind(p: &str) -> Paren {
-    let t = p.trim();
-    let words: Vec<String> = tokenize(t).into_iter().map(|t| t.word).collect();
-    let w: Vec<&str> = words.iter().map(String::as_str).collect();
-    if t.ends_with('?')
-        || w.first().is_some_and(|f| is(WH, f))
-        || w.starts_with(&["if", "so"])
-        || w.windows(2).any(|x| is(&["and", "or"], x[0]) && is(WH, x[1]))
-    {
-        Paren::Question
-    } else if w.starts_with(&["for", "example"])
-        || w.starts_with(&["such", "as"])
-        || w.first() == Some(&"like")
-    {
-        Paren::Example
-    } else if w
-        .first()
-        .is_some_and(|f| is(&["if", "otherwise", "i", "i'll"], f))
-        || w.windows(2).any(|x| x == ["i", "will"])
-    {
-        Paren::Statement
-    } else if w.first().is_some_and(|f| is(&["or", "and"], f)) {
-        Paren::Inline
-    } else {
-        Paren::Options
-    }
-}
-
-/// The last few content words before a position: what a parenthesis right after it is
-/// about ("the trash bin (where is it)").
-pub(super) fn last_phrase(text: &str) -> String {
-    let tokens = tokenize(text);
-    let mut words = Vec::new();
-    for t in tokens.iter().rev() {
-        if t.punct
-            || is(PREPS, &t.word)
-            || is(AUX, &t.word)
-            || is(SUBJECTS, &t.word)
-            || is(DETS, &t.word)
-            || is(WH, &t.word)
-        {
-            if !words.is_empty() {
-                break;
-            }
-            continue;
-        }
-        words.push(t.word.clone());
-        if words.len() == 3 {
-            break;
-        }
-    }
-    words.reverse();
-    words.join(" ")
-}
-
-/// Splits a question into its clauses.
-pub(super) fn raw_clauses(question: &str) -> Vec<RawClause> {
-    let q = normalise(question);
-    // Parentheses: questions become clauses of their own, examples name what a bare
-    // "what" asks for, statements go, options stay with their clause.
-    let mut main = String::new();
-    let mut extra: Vec<(usize, RawClause)> = Vec::new();
-    let mut examples: Vec<(usize, String)> = Vec::new();
-    let mut options: Vec<(usize, String)> = Vec::new();
-    let mut depth = 0usize;
-    let mut inner = String::new();
-    for c in q.chars() {
-        match c {
-            '(' | '[' => {
-                if depth > 0 {
-                    inner.push(' ');
-                }
-                depth += 1;
-            }
-            ')' | ']' if depth > 0 => {
-                depth -= 1;
-                if depth == 0 {
-                    let p = std::mem::take(&mut inner);
-                    match parenthesis_kind(&p) {
-                        Paren::Question => {
-                            // "(if so, where is it)" follows up the clause, not its last word.
-                            let follow_up = p.trim_start().starts_with("if so");
-                            let antecedent = Some(last_phrase(&main)).filter(|a| !a.is_empty() && !follow_up);
-                            let mut first = true;
-                            for s in p.split(['?', ';']) {
-                                for part in split_sentence(s) {
-                                    let text = strip_lead(&part).to_string();
-                                    if first
-                                        && !starts_clause(
-                                            &tokenize(&text)
-                                                .iter()
-                                                .map(|t| t.word.as_str())
-                                                .collect::<Vec<_>>(),
-                                        )
-                                    {
-                                        // "(waste bin or compost, and where is it)": the
-                                        // fragment names what the question is about.
-                                        first = false;
-                                        extra.push((
-                                            main.len(),
-                                            RawClause {
-                                                text: String::new(),
-                                                antecedent: Some(text),
-                                                options: None,
-                                                example: None,
-                                            },
-                                        ));
-                                        continue;
-                                    }
-                                    first = false;
-                                    extra.push((
-                                        main.len(),
-                                        RawClause {
-                                            text,
-                                            antecedent: antecedent.clone(),
-                                            options: None,
-                                            example: None,
-                                        },
-                                    ));
-                                }
-                            }
-                        }
-                        Paren::Example => examples.push((main.trim_end().len(), p)),
-                        Paren::Options => options.push((main.trim_end().len(), p)),
-                        Paren::Inline => {
-                            main.push(' ');
-                            main.push_str(&p);
-                            main.push(' ');
-                        }
-                        Paren::Statement => {}
-                    }
-                }
-            }
-            _ if depth > 0 => inner.push(c),
-            _ => main.push(c),
-        }
-    }
-    // Sentences: '?', '!', ';' and full stops end them; a sentence that does not end in
-    // '?' and does not start like a question is a statement ("Otherwise I will ...").
-    let mut out = Vec::new();
-    let mut start = 0;
-    let bytes: Vec<(usize, char)> = main.char_indices().collect();
-    let mut bounds = Vec::new();
-    for (n, &(i, c)) in bytes.iter().enumerate() {
-        let next_space = bytes.get(n + 1).is_none_or(|&(_, d)| d.is_whitespace());
-        if c == '?' || c == '!' || c == ';' || (c == '.' && next_space) {
-            bounds.push((i, c == '?'));
-        }
-    }
-    bounds.push((main.len(), false));
-    let mut pending = extra.into_iter().peekable();
-    for (end, asked) in bounds {
-        let sentence = &main[start..end];
-        let lead = strip_lead(sentence);
-        let words: Vec<String> = tokenize(lead).into_iter().map(|t| t.word).collect();
-        let w: Vec<&str> = words.iter().map(String::as_str).collect();
-        let question = !w.is_empty() && (asked || starts_clause(&w) || w.first().is_some_and(|f| is(WH, f)));
-        // Each clause with where it ends in `main`, so that a parenthesis goes to the
-        // clause it was written in.
-        let mut merged: Vec<(RawClause, usize)> = Vec::new();
-        if question {
-            let mut from = 0;
-            for c in split_sentence(lead) {
-                let at = lead[from..]
-                    .find(c.as_str())
-                    .map_or(lead.len(), |i| from + i + c.len());
-                from = at.min(lead.len());
-                let end_in_main = end - (lead.len() - from);
-                let text = strip_lead(&c).to_string();
-                let cw: Vec<String> = tokenize(&text).into_iter().map(|t| t.word).collect();
-                let cw: Vec<&str> = cw.iter().map(String::as_str).collect();
-                // Fragments that start no clause ("round slices, sticks or cubes") stay
-                // with the clause before them.
-                match merged.last_mut() {
-                    Some((last, last_end)) if !starts_clause(&cw) => {
-                        last.text.push_str(", ");
-                        last.text.push_str(&text);
-                        *last_end = end_in_main;
-                    }
-                    _ => merged.push((
-                        RawClause {
-                            text,
-                            antecedent: None,
-                            options: None,
-                            example: None,
-                        },
-                        end_in_main,
-                    )),
-                }
-            }
-        }
-        let owner = |at: usize, merged: &mut Vec<(RawClause, usize)>| -> Option<usize> {
-            if at < start || at > end || merged.is_empty() {
-                return None;
-            }
-            Some(
-                merged
-                    .iter()
-                    .position(|(_, e)| at <= *e)
-                    .unwrap_or(merged.len() - 1),
-            )
-        };
-        for (at, p) in &examples {
-            if let Some(k) = owner(*at, &mut merged) {
-                merged[k].0.example = Some(p.clone());
-            }
-        }
-        for (at, p) in &options {
-            if let Some(k) = owner(*at, &mut merged) {
-                merged[k].0.options = Some(p.clone());
-            }
-        }
-        let merged: Vec<RawClause> = merged.into_iter().map(|(c, _)| c).collect();
-        out.extend(merged);
-        while pending.peek().is_some_and(|(at, _)| *at <= end) {
-            if let Some((_, c)) = pending.next() {
-                out.push(c);
-            }
-        }
-        start = (end + 1).min(main.len());
-    }
-    out.extend(pending.map(|(_, c)| c));
-    out
 }
 
 /// Reads a noun phrase (or a list of them) from `at`: the items' token ranges.
@@ -710,6 +309,68 @@ pub(super) fn focus_of(tokens: &[Token], words: &[String], n: usize) -> Option<V
     })
 }
 
+/// The cues of asking where a thing is.
+const WHERE_CUES: &str = "where location find kept stored";
+
+/// The cues of asking how many or how much.
+const AMOUNT_CUES: &str = "how many number quantity amount";
+
+/// Phrases of a question (whole words) and the cue words each adds to its cue text, in
+/// order: what a clause asks is matched against the facts' cues in that text.
+const PHRASE_CUES: &[(&[&str], &str)] = &[
+    (
+        &[
+            "shall",
+            "would you like",
+            "do you want",
+            "want me to",
+            "would you prefer",
+            "do you prefer",
+        ],
+        "should want like prefer",
+    ),
+    (&["do you take", "do you like"], "want like"),
+    (
+        &["where", "location", "located", "find", "kept", "keep", "stored"],
+        WHERE_CUES,
+    ),
+    (&["how many", "how much", "number of"], AMOUNT_CUES),
+    (&["how long", "how much time"], "how long time duration"),
+    // Asking leave is asking what to do ("Can I spray it on the wood?").
+    (
+        &[
+            "can i",
+            "could i",
+            "may i",
+            "is it ok",
+            "is it okay",
+            "is it fine",
+            "is it alright",
+            "do i need",
+            "must i",
+            "do i have to",
+            "is it safe",
+            "am i allowed",
+        ],
+        "should",
+    ),
+];
+
+/// Phrases that ask about a setting, read last.
+const LEVEL_CUES: &[(&[&str], &str)] = &[(
+    &["full", "maximum", "max", "high", "low", "medium", "gentle"],
+    "level setting",
+)];
+
+/// Phrases of a yes-or-no question asking whether a thing is there.
+const THERE: &[&str] = &[
+    "is there",
+    "are there",
+    "do you have",
+    "do we have",
+    "have you got",
+];
+
 impl Clause {
     pub(super) fn analyse(raw: &RawClause, topic: &Option<Vec<String>>) -> Clause {
         let mut text = raw.text.clone();
@@ -855,8 +516,30 @@ impl Clause {
     /// The text cues are matched in: the clause with the ways people ask put in the words
     /// the scenario files use ("shall" for "should", "do you keep" for "kept" ...).
     pub(super) fn cue_text(&self) -> String {
-        // A "where" inside the clause that is not asked ("put it back where I found it")
-        // is no cue.
+        let mut t = self.asked_text();
+        let asked = format!(" {t} ");
+        let has = |p: &str| asked.contains(&format!(" {p} "));
+        let said = |table: &'static [(&'static [&'static str], &'static str)]| {
+            table
+                .iter()
+                .filter(|(phrases, _)| phrases.iter().any(|p| has(p)))
+                .map(|(_, cues)| *cues)
+                .collect::<Vec<_>>()
+        };
+        let mut cues = said(PHRASE_CUES);
+        cues.extend(self.shape_cues(&has));
+        cues.extend(said(LEVEL_CUES));
+        for c in cues {
+            t.push_str(" | ");
+            t.push_str(c);
+        }
+        t
+    }
+
+    /// The clause's text as its cues are read in: a "where" inside it that is not asked
+    /// ("put it back where I found it") is no cue, and "Should I store the carrots in the
+    /// fridge?" is the robot's act, not where they are kept.
+    fn asked_text(&self) -> String {
         let relative = self
             .text
             .split(' ')
@@ -873,63 +556,18 @@ impl Clause {
         } else {
             self.text.clone()
         };
-        // "Should I store the carrots in the fridge?" is the robot's act, not where they
-        // are kept.
         let acting = self.tokens.first().is_some_and(|f| is(AUX, &f.word))
             && self.verb.as_ref().is_some_and(|v| is(&["store", "keep"], &v[0]));
         if acting {
             t = t.replacen(" store ", " put ", 1).replacen(" keep ", " put ", 1);
         }
-        let asked = format!(" {t} ");
-        let has = |p: &str| asked.contains(&format!(" {p} "));
-        let mut add = |words: &str| {
-            t.push_str(" | ");
-            t.push_str(words);
-        };
-        if has("shall")
-            || has("would you like")
-            || has("do you want")
-            || has("want me to")
-            || has("would you prefer")
-            || has("do you prefer")
-        {
-            add("should want like prefer");
-        }
-        if has("do you take") || has("do you like") {
-            add("want like");
-        }
-        if ["where", "location", "located", "find", "kept", "keep", "stored"]
-            .iter()
-            .any(|w| has(w))
-        {
-            add("where location find kept stored");
-        }
-        if has("how many") || has("how much") || has("number of") {
-            add("how many number quantity amount");
-        }
-        if has("how long") || has("how much time") {
-            add("how long time duration");
-        }
-        // Asking leave is asking what to do ("Can I spray it on the wood?").
-        if [
-            "can i",
-            "could i",
-            "may i",
-            "is it ok",
-            "is it okay",
-            "is it fine",
-            "is it alright",
-            "do i need",
-            "must i",
-            "do i have to",
-            "is it safe",
-            "am i allowed",
-        ]
-        .iter()
-        .any(|w| has(w))
-        {
-            add("should");
-        }
+        t
+    }
+
+    /// The cues the clause's shape adds, beyond its phrases (`has`: whether the asked
+    /// text holds a phrase).
+    fn shape_cues(&self, has: &dyn Fn(&str) -> bool) -> Vec<&'static str> {
+        let mut out = Vec::new();
         // Naming a number of things, or enough of one, asks how many ("Would two carrots be
         // enough?"); a number of minutes does not.
         let words: Vec<&str> = self
@@ -945,19 +583,41 @@ impl Clause {
         // as "warm it a little first".
         let a_little = has("a little of") || self.text.ends_with("a little");
         if counted || has("enough") || has("a lot") || a_little || has("a few") || has("a couple") {
-            add("how many number quantity amount");
+            out.push(AMOUNT_CUES);
         }
-        // A yes-or-no question that offers alternatives of where or with what asks which
-        // ("Should I boil it in the kettle or in a pot?"); alternatives of where to put a
-        // thing ask where it goes, not which it is.
         let yes_no = words.first().is_some_and(|w| is(AUX, w));
+        if yes_no {
+            out.extend(self.yes_no_cues(&words, has));
+        }
+        // "Is it the dining table?": which one it is.
+        let named = words.len() <= 6 && words.get(2).is_some_and(|w| is(&["the", "a", "your", "this"], w));
+        if named && (words.starts_with(&["is", "it"]) || words.starts_with(&["is", "that"])) {
+            out.push("which");
+        }
+        // Asking whether a thing is there asks where it is and which to use.
+        if yes_no && THERE.iter().any(|w| has(w)) {
+            out.push("where location find which have any");
+        }
+        if self.intent == Intent::Location {
+            out.push(WHERE_CUES);
+        }
+        out
+    }
+
+    /// The cues of a yes-or-no question that offers alternatives: of where or with what,
+    /// it asks which ("Should I boil it in the kettle or in a pot?"; alternatives of where
+    /// to put a thing ask where it goes, not which it is); of how, how ("lengthwise or
+    /// crosswise"); and "Should I use the plates from the cupboard left of the sink?" asks
+    /// whether that is where they are.
+    fn yes_no_cues(&self, words: &[&str], has: &dyn Fn(&str) -> bool) -> Vec<&'static str> {
+        let mut out = Vec::new();
         let placing = self
             .verb
             .as_ref()
             .is_some_and(|v| v.iter().any(|f| is(PLACING, f)));
         let where_or_with = |w: &str| is(LOCATING, w) || w == "with" || w == "into";
         let offered = words.iter().enumerate().any(|(i, w)| {
-            let next = at_word(&words, i + 1);
+            let next = at_word(words, i + 1);
             let thing = !next.is_empty()
                 && !is(AUX, next)
                 && !is(VERBS, next)
@@ -967,53 +627,22 @@ impl Clause {
                 && (where_or_with(next)
                     || (thing && (i.saturating_sub(3)..i).any(|j| where_or_with(words[j]))))
         });
-        // "lengthwise or crosswise": alternatives of how.
         let how = words.windows(3).any(|p| {
             p[1] == "or"
                 && [p[0], p[2]]
                     .iter()
                     .all(|w| w.ends_with("wise") || (w.ends_with("ly") && w.len() > 4))
         });
-        if yes_no && !placing && offered {
-            add("which what");
+        if !placing && offered {
+            out.push("which what");
         }
-        if yes_no && how {
-            add("how what");
+        if how {
+            out.push("how what");
         }
-        // "Should I use the plates from the cupboard left of the sink?" asks whether that
-        // is where they are.
-        if yes_no && self.verb.as_ref().is_some_and(|v| v[0] == "use") && has("from the") {
-            add("where location find kept stored");
+        if self.verb.as_ref().is_some_and(|v| v[0] == "use") && has("from the") {
+            out.push(WHERE_CUES);
         }
-        // "Is it the dining table?": which one it is.
-        let named = words.len() <= 6 && words.get(2).is_some_and(|w| is(&["the", "a", "your", "this"], w));
-        if named && (words.starts_with(&["is", "it"]) || words.starts_with(&["is", "that"])) {
-            add("which");
-        }
-        // Asking whether a thing is there asks where it is and which to use.
-        if yes_no
-            && [
-                "is there",
-                "are there",
-                "do you have",
-                "do we have",
-                "have you got",
-            ]
-            .iter()
-            .any(|w| has(w))
-        {
-            add("where location find which have any");
-        }
-        if self.intent == Intent::Location {
-            add("where location find kept stored");
-        }
-        if ["full", "maximum", "max", "high", "low", "medium", "gentle"]
-            .iter()
-            .any(|w| has(w))
-        {
-            add("level setting");
-        }
-        t
+        out
     }
 }
 
