@@ -169,6 +169,75 @@ impl<'a> World<'a> {
         let two_handed = matches!(&declared, [Some(a), Some(b)] if related(a, b))
             || has_cue(&notes, &["both hands"])
             || object.to_lowercase().contains("both hands");
+        self.unknown_or_assumed(n, step, kind);
+        self.track_position(n, kind, &object, &declared_pos);
+        self.lost = kind.is_none();
+
+        let hands = self.hands.clone();
+        let mut sim = hands.clone();
+        let location = match stated(step, LOCATION_KEYS) {
+            Stated::Given(l) | Stated::Tentative(l) => Some(l),
+            Stated::No => None,
+        };
+        // Things taken one after the other from the drawer just opened are in it.
+        let opened_before = self.just_opened.clone();
+        if kind != Some(ActionKind::Grasp) {
+            self.just_opened = None;
+        }
+        // Putting on or taking off a mitt or a glove: worn, not held.
+        let worn = names(&object).first().is_some_and(|w| WORN.contains(&w.as_str()));
+        let at = At {
+            n,
+            step,
+            object: object.clone(),
+            declared: declared.clone(),
+            hands: hands.clone(),
+            notes: notes.clone(),
+            location: location.clone(),
+            hands_in_note,
+        };
+        match kind {
+            Some(ActionKind::Grasp | ActionKind::Place) if worn => {}
+            Some(ActionKind::Grasp) => self.grasp(&at, &mut sim, opened_before),
+            Some(ActionKind::Find) => self.find(&at),
+            Some(k @ (ActionKind::Place | ActionKind::Give)) => self.place(&at, k, &mut sim),
+            Some(ActionKind::Pour) => self.pour(&at),
+            Some(ActionKind::Add) => self.add(&at),
+            Some(k @ (ActionKind::Open | ActionKind::Close | ActionKind::Press)) => {
+                self.switch(&at, k, two_handed)
+            }
+            Some(ActionKind::Cut) => self.cut(&at),
+            Some(ActionKind::Stir) => self.stir(&at),
+            Some(k @ (ActionKind::Cook | ActionKind::Wait)) => self.timed(&at, k),
+            _ => {}
+        }
+        if matches!(
+            kind,
+            Some(ActionKind::Other) | Some(ActionKind::Pour) | Some(ActionKind::Wash)
+        ) {
+            self.made.extend(names(&object));
+        }
+        // What something was put on or into ("the plate" of "plate with the pizza") is a
+        // thing the plan already uses as a place.
+        if matches!(kind, Some(ActionKind::Place | ActionKind::Pour | ActionKind::Add))
+            && let Some(l) = &location
+        {
+            self.located.push(l.clone());
+        }
+        // The action's own name names what it makes: TOAST makes toast, PEEL the peel.
+        self.made.extend(tokens(&step.action.replace('_', " ")));
+
+        self.compare_hands(n, kind, &sim, &declared, hands_in_note || two_handed);
+        for h in declared.iter().flatten() {
+            self.located.push(h.clone());
+        }
+        // Go on from what the plan says, so that one slip is reported once.
+        self.hands = declared;
+    }
+
+    /// An action the vocabulary does not know (a defect only for a robot that can do
+    /// only its listed actions), and what a step's `ASSUMED` key says it took for granted.
+    fn unknown_or_assumed(&mut self, n: usize, step: &Step, kind: Option<ActionKind>) {
         if kind.is_none() {
             // Not a defect unless the robot can do only its listed actions; else what the
             // plan assumes the robot can do, shown at review.
@@ -206,226 +275,23 @@ impl<'a> World<'a> {
                 step.object.clone(),
             );
         }
-        self.track_position(n, kind, &object, &declared_pos);
-        self.lost = kind.is_none();
+    }
 
-        let hands = self.hands.clone();
-        let mut sim = hands.clone();
-        let location = match stated(step, LOCATION_KEYS) {
-            Stated::Given(l) | Stated::Tentative(l) => Some(l),
-            Stated::No => None,
-        };
-        // Things taken one after the other from the drawer just opened are in it.
-        let opened_before = self.just_opened.clone();
-        if kind != Some(ActionKind::Grasp) {
-            self.just_opened = None;
-        }
-        // Putting on or taking off a mitt or a glove: worn, not held.
-        let worn = names(&object).first().is_some_and(|w| WORN.contains(&w.as_str()));
-        match kind {
-            Some(ActionKind::Grasp | ActionKind::Place) if worn => {}
-            Some(ActionKind::Grasp) => {
-                let at = At {
-                    n,
-                    step,
-                    object: object.clone(),
-                    declared: declared.clone(),
-                    hands: hands.clone(),
-                    notes: notes.clone(),
-                    location: location.clone(),
-                    hands_in_note,
-                };
-                self.grasp(&at, &mut sim, opened_before);
-            }
-            Some(ActionKind::Find) => {
-                if let Some(l) = &location {
-                    self.found_at.push((object.clone(), l.clone(), notes.clone()));
-                }
-                let hinted = clauses(&notes).any(|c| has_cue(c, PLACE_CUES));
-                if location.is_some() || hinted || self.open.iter().any(|(o, _)| mentions(&object, o)) {
-                    self.located.push(object.clone());
-                }
-            }
-            Some(k @ (ActionKind::Place | ActionKind::Give)) => {
-                let at = At {
-                    n,
-                    step,
-                    object: object.clone(),
-                    declared: declared.clone(),
-                    hands: hands.clone(),
-                    notes: notes.clone(),
-                    location: location.clone(),
-                    hands_in_note,
-                };
-                self.place(&at, k, &mut sim);
-            }
-            Some(ActionKind::Pour) => {
-                if hands.iter().all(Option::is_none) && !hands_in_note {
-                    self.push(
-                        n,
-                        Rule::NotHeld,
-                        format!("step {n}: POUR, but no hand holds anything to pour from"),
-                        None,
-                        Some(object.clone()),
-                    );
-                }
-                let poured = [
-                    object.as_str(),
-                    &crate::plan::value_text(step.extra.get("CONTENT").unwrap_or(&serde_json::Value::Null))
-                        .unwrap_or_default(),
-                ]
-                .join(" ");
-                let whole = has_cue(&notes, WHOLE_CUES)
-                    || has_cue(&notes.replace(';', " "), DRAINS)
-                    || has_cue(&object.to_lowercase(), DRAINS)
-                    || self.is_made(&poured)
-                    || tokens(&poured).iter().any(|w| PARTS.contains(&w.as_str()))
-                    || action_name(&step.action) == "TRANSFER";
-                if !whole {
-                    let s = self.amount(step, &notes);
-                    self.fact(
-                        n,
-                        Rule::NeedsAmount,
-                        s,
-                        format!("how much {} to pour is not given", object.trim()),
-                        format!("How much {} should the robot pour?", object.trim()),
-                        object.clone(),
-                    );
-                }
-            }
-            Some(ActionKind::Add) => {
-                let what = match stated(step, &["CONTENT", "INGREDIENT"]) {
-                    Stated::Given(w) | Stated::Tentative(w) => w,
-                    Stated::No => object.clone(),
-                };
-                let s = self.amount(step, &notes);
-                self.fact(
-                    n,
-                    Rule::NeedsAmount,
-                    s,
-                    format!("how much {} to add is not given", what.trim()),
-                    format!("How much {} should the robot add?", what.trim()),
-                    what,
-                );
-            }
-            Some(k @ (ActionKind::Open | ActionKind::Close | ActionKind::Press)) => {
-                let full = hands.iter().all(Option::is_some) && declared.iter().all(Option::is_some);
-                // Opening what the hands hold (a cracked egg) takes the hands that hold it.
-                let opens_held = hands.iter().flatten().any(|h| related(h, &object));
-                if full && !opens_held && !two_handed && !hands_in_note {
-                    self.push(
-                        n,
-                        Rule::NoFreeHand,
-                        format!(
-                            "step {n}: both hands are full, so nothing is free to {}",
-                            step.action.to_lowercase()
-                        ),
-                        None,
-                        None,
-                    );
-                }
-                if let Some(c) = self.vocab.container(&object) {
-                    if k == ActionKind::Open {
-                        self.open.push((c.clone(), n));
-                        self.just_opened = Some(c);
-                    } else if k == ActionKind::Close {
-                        self.open.retain(|(o, _)| !same_thing(o, &c));
-                    }
-                }
-            }
-            Some(ActionKind::Cut) => {
-                let tool_in_note = BLADES.iter().any(|b| has_cue(&notes, &[b]));
-                if !tool_in_note
-                    && !hands
-                        .iter()
-                        .chain(&declared)
-                        .flatten()
-                        .any(|h| BLADES.iter().any(|b| mentions(h, b)))
-                {
-                    self.push(
-                        n,
-                        Rule::NeedsTool,
-                        format!("step {n}: CUT, but no hand holds a knife"),
-                        None,
-                        None,
-                    );
-                }
-                let what = format!("{} {}", step.action, object).to_lowercase();
-                let no_size = has_cue(&what, NO_SIZE_CUTS);
-                if !no_size {
-                    let s = self.with_cues(step, SIZE_KEYS, &notes, SIZE_CUES);
-                    self.fact(
-                        n,
-                        Rule::NeedsSize,
-                        s,
-                        format!("how small to cut the {} is not given", object.trim()),
-                        format!("What size should the robot cut the {} into?", object.trim()),
-                        object.clone(),
-                    );
-                }
-                self.made.extend(names(&object));
-            }
-            Some(ActionKind::Stir) => {
-                let tool_in_note = STIRRERS.iter().any(|s| has_cue(&notes, &[s]));
-                if !APPLIANCES.iter().any(|a| mentions(&object, a))
-                    && !tool_in_note
-                    && !hands
-                        .iter()
-                        .chain(&declared)
-                        .flatten()
-                        .any(|h| STIRRERS.iter().any(|s| mentions(h, s)))
-                {
-                    self.push(
-                        n,
-                        Rule::NeedsTool,
-                        format!("step {n}: {}, but no hand holds a utensil", step.action),
-                        None,
-                        None,
-                    );
-                }
-                self.made.extend(names(&object));
-            }
-            Some(k @ (ActionKind::Cook | ActionKind::Wait)) => {
-                let s = self.with_cues(step, TIME_KEYS, &notes, TIME_CUES);
-                let verb = step.action.to_lowercase().replace('_', " ");
-                let question = if object.is_empty() || k == ActionKind::Wait {
-                    format!("How long should the robot {verb}?")
-                } else {
-                    format!("How long should the robot {verb} the {}?", object.trim())
-                };
-                self.fact(
-                    n,
-                    Rule::NeedsTime,
-                    s,
-                    format!("how long to {verb} is not given"),
-                    question,
-                    object.clone(),
-                );
-                self.made.extend(names(&object));
-            }
-            _ => {}
-        }
-        if matches!(
-            kind,
-            Some(ActionKind::Other) | Some(ActionKind::Pour) | Some(ActionKind::Wash)
-        ) {
-            self.made.extend(names(&object));
-        }
-        // What something was put on or into ("the plate" of "plate with the pizza") is a
-        // thing the plan already uses as a place.
-        if matches!(kind, Some(ActionKind::Place | ActionKind::Pour | ActionKind::Add))
-            && let Some(l) = &location
-        {
-            self.located.push(l.clone());
-        }
-        // The action's own name names what it makes: TOAST makes toast, PEEL the peel.
-        self.made.extend(tokens(&step.action.replace('_', " ")));
-
+    /// The declared hands after the step against the simulation (`as_declared`: a note
+    /// says how the hands take part, or the step is two-handed).
+    fn compare_hands(
+        &mut self,
+        n: usize,
+        kind: Option<ActionKind>,
+        sim: &[Option<String>; 2],
+        declared: &[Option<String>; 2],
+        as_declared: bool,
+    ) {
         // The declared hands after the step against the simulation. Unknown or
         // unmodelled actions may change a hand in ways we cannot tell; a note that says
         // how the hands take part, or a two-handed step, is taken as it declares.
         let modelled = !matches!(kind, None | Some(ActionKind::Other));
-        if modelled && !hands_in_note && !two_handed {
+        if modelled && !as_declared {
             for h in 0..2 {
                 let ok = match (&sim[h], &declared[h]) {
                     (None, None) => true,
@@ -448,11 +314,190 @@ impl<'a> World<'a> {
                 }
             }
         }
-        for h in declared.iter().flatten() {
-            self.located.push(h.clone());
+    }
+
+    /// FIND: where the plan says a thing is.
+    fn find(&mut self, at: &At<'_>) {
+        let (object, notes, location) = (&at.object, &at.notes, &at.location);
+        if let Some(l) = &location {
+            self.found_at.push((object.clone(), l.clone(), notes.clone()));
         }
-        // Go on from what the plan says, so that one slip is reported once.
-        self.hands = declared;
+        let hinted = clauses(notes).any(|c| has_cue(c, PLACE_CUES));
+        if location.is_some() || hinted || self.open.iter().any(|(o, _)| mentions(object, o)) {
+            self.located.push(object.clone());
+        }
+    }
+
+    /// POUR: from a held thing, and how much.
+    fn pour(&mut self, at: &At<'_>) {
+        let (n, step, object, notes, hands, hands_in_note) =
+            (at.n, at.step, &at.object, &at.notes, &at.hands, at.hands_in_note);
+        if hands.iter().all(Option::is_none) && !hands_in_note {
+            self.push(
+                n,
+                Rule::NotHeld,
+                format!("step {n}: POUR, but no hand holds anything to pour from"),
+                None,
+                Some(object.clone()),
+            );
+        }
+        let poured = [
+            object.as_str(),
+            &crate::plan::value_text(step.extra.get("CONTENT").unwrap_or(&serde_json::Value::Null))
+                .unwrap_or_default(),
+        ]
+        .join(" ");
+        let whole = has_cue(notes, WHOLE_CUES)
+            || has_cue(&notes.replace(';', " "), DRAINS)
+            || has_cue(&object.to_lowercase(), DRAINS)
+            || self.is_made(&poured)
+            || tokens(&poured).iter().any(|w| PARTS.contains(&w.as_str()))
+            || action_name(&step.action) == "TRANSFER";
+        if !whole {
+            let s = self.amount(step, notes);
+            self.fact(
+                n,
+                Rule::NeedsAmount,
+                s,
+                format!("how much {} to pour is not given", object.trim()),
+                format!("How much {} should the robot pour?", object.trim()),
+                object.clone(),
+            );
+        }
+    }
+
+    /// ADD: how much.
+    fn add(&mut self, at: &At<'_>) {
+        let (n, step, object, notes) = (at.n, at.step, &at.object, &at.notes);
+        let what = match stated(step, &["CONTENT", "INGREDIENT"]) {
+            Stated::Given(w) | Stated::Tentative(w) => w,
+            Stated::No => object.clone(),
+        };
+        let s = self.amount(step, notes);
+        self.fact(
+            n,
+            Rule::NeedsAmount,
+            s,
+            format!("how much {} to add is not given", what.trim()),
+            format!("How much {} should the robot add?", what.trim()),
+            what,
+        );
+    }
+
+    /// OPEN, CLOSE, PRESS: a free hand, and what is open.
+    fn switch(&mut self, at: &At<'_>, k: ActionKind, two_handed: bool) {
+        let (n, step, object, hands, declared, hands_in_note) = (
+            at.n,
+            at.step,
+            &at.object,
+            &at.hands,
+            &at.declared,
+            at.hands_in_note,
+        );
+        let full = hands.iter().all(Option::is_some) && declared.iter().all(Option::is_some);
+        // Opening what the hands hold (a cracked egg) takes the hands that hold it.
+        let opens_held = hands.iter().flatten().any(|h| related(h, object));
+        if full && !opens_held && !two_handed && !hands_in_note {
+            self.push(
+                n,
+                Rule::NoFreeHand,
+                format!(
+                    "step {n}: both hands are full, so nothing is free to {}",
+                    step.action.to_lowercase()
+                ),
+                None,
+                None,
+            );
+        }
+        if let Some(c) = self.vocab.container(object) {
+            if k == ActionKind::Open {
+                self.open.push((c.clone(), n));
+                self.just_opened = Some(c);
+            } else if k == ActionKind::Close {
+                self.open.retain(|(o, _)| !same_thing(o, &c));
+            }
+        }
+    }
+
+    /// CUT: a blade held, and the size.
+    fn cut(&mut self, at: &At<'_>) {
+        let (n, step, object, notes, hands, declared) =
+            (at.n, at.step, &at.object, &at.notes, &at.hands, &at.declared);
+        let tool_in_note = BLADES.iter().any(|b| has_cue(notes, &[b]));
+        if !tool_in_note
+            && !hands
+                .iter()
+                .chain(declared)
+                .flatten()
+                .any(|h| BLADES.iter().any(|b| mentions(h, b)))
+        {
+            self.push(
+                n,
+                Rule::NeedsTool,
+                format!("step {n}: CUT, but no hand holds a knife"),
+                None,
+                None,
+            );
+        }
+        let what = format!("{} {}", step.action, object).to_lowercase();
+        let no_size = has_cue(&what, NO_SIZE_CUTS);
+        if !no_size {
+            let s = self.with_cues(step, SIZE_KEYS, notes, SIZE_CUES);
+            self.fact(
+                n,
+                Rule::NeedsSize,
+                s,
+                format!("how small to cut the {} is not given", object.trim()),
+                format!("What size should the robot cut the {} into?", object.trim()),
+                object.clone(),
+            );
+        }
+        self.made.extend(names(object));
+    }
+
+    /// STIR: a utensil held.
+    fn stir(&mut self, at: &At<'_>) {
+        let (n, step, object, notes, hands, declared) =
+            (at.n, at.step, &at.object, &at.notes, &at.hands, &at.declared);
+        let tool_in_note = STIRRERS.iter().any(|s| has_cue(notes, &[s]));
+        if !APPLIANCES.iter().any(|a| mentions(object, a))
+            && !tool_in_note
+            && !hands
+                .iter()
+                .chain(declared)
+                .flatten()
+                .any(|h| STIRRERS.iter().any(|s| mentions(h, s)))
+        {
+            self.push(
+                n,
+                Rule::NeedsTool,
+                format!("step {n}: {}, but no hand holds a utensil", step.action),
+                None,
+                None,
+            );
+        }
+        self.made.extend(names(object));
+    }
+
+    /// COOK, WAIT: how long.
+    fn timed(&mut self, at: &At<'_>, k: ActionKind) {
+        let (n, step, object, notes) = (at.n, at.step, &at.object, &at.notes);
+        let s = self.with_cues(step, TIME_KEYS, notes, TIME_CUES);
+        let verb = step.action.to_lowercase().replace('_', " ");
+        let question = if object.is_empty() || k == ActionKind::Wait {
+            format!("How long should the robot {verb}?")
+        } else {
+            format!("How long should the robot {verb} the {}?", object.trim())
+        };
+        self.fact(
+            n,
+            Rule::NeedsTime,
+            s,
+            format!("how long to {verb} is not given"),
+            question,
+            object.clone(),
+        );
+        self.made.extend(names(object));
     }
 
     /// Whether a thing was made or changed by an earlier step ("beaten eggs", "the
