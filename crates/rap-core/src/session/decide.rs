@@ -18,33 +18,10 @@ impl Session {
         events: &mut Vec<Event>,
     ) {
         let mut questions = parsed.questions;
-        // What the household told before about the things this plan names is told too.
-        if !self.cfg.memory.is_empty() {
-            let more: Vec<i64> = self
-                .cfg
-                .memory
-                .relevant(&plan.to_json_text(), &self.given)
-                .iter()
-                .map(|m| m.id)
-                .collect();
-            self.given.extend(&more);
-            self.newly_given.extend(more);
-        }
-        let model_facts: Vec<Fact> = questions.iter().map(|q| fact_of(&q.text)).collect();
+        self.remember_for(&plan);
         let open = self.open_facts(&findings, &questions);
         let from_check: Vec<Question> = if self.cfg.check_asks {
-            open.iter()
-                .filter_map(|f| {
-                    Some(Question {
-                        id: String::new(),
-                        text: f.question.clone()?,
-                        importance: Some(Importance::Critical),
-                        reason: Some(f.message.clone()),
-                        from_check: true,
-                        confirms: None,
-                    })
-                })
-                .collect()
+            open.iter().filter_map(check_question).collect()
         } else {
             Vec::new()
         };
@@ -61,23 +38,12 @@ impl Session {
         );
         self.told_back.clear();
 
-        // What the round limit deferred comes first, unless the new reply settles it: the
-        // model asks it again, assumes it, or no longer says it is missing.
-        let deferred = std::mem::take(&mut self.deferred);
-        let mut carried = Vec::new();
-        if !nothing_missing {
-            let assumed = assumed_text(&plan).to_lowercase();
-            let analysis = parsed.analysis.to_lowercase();
-            for q in deferred {
-                let fact = fact_of(&q.text);
-                let again = model_facts.iter().any(|m| m.covers(&fact) || fact.covers(m));
-                let settled = fact.things.iter().any(|t| assumed.contains(t.as_str()));
-                let still = fact.things.iter().any(|t| analysis.contains(t.as_str()));
-                if !again && !settled && still {
-                    carried.push(q);
-                }
-            }
-        }
+        let mut carried = if nothing_missing {
+            self.deferred.clear();
+            Vec::new()
+        } else {
+            self.still_deferred(&plan, &parsed.analysis, &questions)
+        };
         carried.append(&mut questions);
         // Safety first: the person hears what could go wrong before anything else.
         questions = safety_asks;
@@ -98,6 +64,78 @@ impl Session {
             return;
         }
 
+        let fresh = self.not_asked_before(round, questions, events);
+        if fresh.is_empty() {
+            self.finish_or_follow_up(round, FinishReason::NoNewQuestions, events);
+            return;
+        }
+        let fresh = self.recall_stage(round, fresh, events);
+        let Some(mut fresh) = self.for_the_person(round, fresh, events) else {
+            return;
+        };
+        if fresh.is_empty() {
+            // Nothing worth asking: the plan stands with the model's defaults.
+            self.finish_or_follow_up(round, FinishReason::NoQuestions, events);
+            return;
+        }
+        for (n, q) in fresh.iter_mut().enumerate() {
+            q.id = format!("r{round}q{}", n + 1);
+        }
+        let ask = Ask {
+            round,
+            plan,
+            analysis: parsed.analysis,
+            questions: fresh.clone(),
+        };
+        events.push(Event::Asked {
+            round,
+            questions: fresh,
+        });
+        self.state = State::NeedAnswers(ask);
+    }
+
+    /// What the household told before about the things this plan names is told too.
+    fn remember_for(&mut self, plan: &Plan) {
+        if self.cfg.memory.is_empty() {
+            return;
+        }
+        let more: Vec<i64> = self
+            .cfg
+            .memory
+            .relevant(&plan.to_json_text(), &self.given)
+            .iter()
+            .map(|m| m.id)
+            .collect();
+        self.given.extend(&more);
+        self.newly_given.extend(more);
+    }
+
+    /// What the round limit deferred comes first, unless the new reply settles it: the
+    /// model asks it again (`asked`), assumes it, or no longer says it is missing.
+    fn still_deferred(&mut self, plan: &Plan, analysis: &str, asked: &[Question]) -> Vec<Question> {
+        let model_facts: Vec<Fact> = asked.iter().map(|q| fact_of(&q.text)).collect();
+        let assumed = assumed_text(plan).to_lowercase();
+        let analysis = analysis.to_lowercase();
+        let mut carried = Vec::new();
+        for q in std::mem::take(&mut self.deferred) {
+            let fact = fact_of(&q.text);
+            let again = model_facts.iter().any(|m| m.covers(&fact) || fact.covers(m));
+            let settled = fact.things.iter().any(|t| assumed.contains(t.as_str()));
+            let still = fact.things.iter().any(|t| analysis.contains(t.as_str()));
+            if !again && !settled && still {
+                carried.push(q);
+            }
+        }
+        carried
+    }
+
+    /// No question twice: against every fact asked before and within this reply.
+    fn not_asked_before(
+        &mut self,
+        round: u32,
+        questions: Vec<Question>,
+        events: &mut Vec<Event>,
+    ) -> Vec<Question> {
         // No question twice: against every fact asked before and within this reply.
         let mut seen: Vec<(String, Fact)> = self
             .questions
@@ -117,11 +155,19 @@ impl Session {
                 fresh.push(q);
             }
         }
-        if fresh.is_empty() {
-            self.finish_or_follow_up(round, FinishReason::NoNewQuestions, events);
-            return;
-        }
-        fresh = self.recall_stage(round, fresh, events);
+        fresh
+    }
+
+    /// What of the fresh questions goes to the person: not what the robot finds itself,
+    /// nor what `ask` leaves to the model, critical ones first, within the session's and
+    /// the round's limits (the rest skipped, saying why). `None` when the question budget
+    /// was spent and the session ended.
+    fn for_the_person(
+        &mut self,
+        round: u32,
+        mut fresh: Vec<Question>,
+        events: &mut Vec<Event>,
+    ) -> Option<Vec<Question>> {
         // Where a thing the scene lists is: the robot searches for it itself.
         if self.cfg.profile.can_search && self.cfg.budget.ask != AskLevel::All {
             let scene = self.cfg.scene.clone().unwrap_or_default();
@@ -159,7 +205,7 @@ impl Session {
             let left = max.saturating_sub(self.questions.len() as u32) as usize;
             if left == 0 && !fresh.is_empty() {
                 events.push(self.finish(FinishReason::MaxQuestions));
-                return;
+                return None;
             }
             for q in fresh.drain(left.min(fresh.len())..) {
                 self.skip(round, q, SkipReason::OverBudget, events);
@@ -172,25 +218,7 @@ impl Session {
                 self.skip(round, q, SkipReason::OverRoundLimit, events);
             }
         }
-        if fresh.is_empty() {
-            // Nothing worth asking: the plan stands with the model's defaults.
-            self.finish_or_follow_up(round, FinishReason::NoQuestions, events);
-            return;
-        }
-        for (n, q) in fresh.iter_mut().enumerate() {
-            q.id = format!("r{round}q{}", n + 1);
-        }
-        let ask = Ask {
-            round,
-            plan,
-            analysis: parsed.analysis,
-            questions: fresh.clone(),
-        };
-        events.push(Event::Asked {
-            round,
-            questions: fresh,
-        });
-        self.state = State::NeedAnswers(ask);
+        Some(fresh)
     }
 
     /// What the household told before answers: a question a trusted remembered fact
@@ -312,4 +340,16 @@ impl Session {
         self.next_round_message(&[]);
         self.state = State::NeedModel;
     }
+}
+
+/// The check's missing fact as a critical question (with `check_asks`).
+fn check_question(f: &Finding) -> Option<Question> {
+    Some(Question {
+        id: String::new(),
+        text: f.question.clone()?,
+        importance: Some(Importance::Critical),
+        reason: Some(f.message.clone()),
+        from_check: true,
+        confirms: None,
+    })
 }
