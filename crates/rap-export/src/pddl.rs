@@ -116,105 +116,140 @@ fn schema(kind: ActionKind) -> (&'static str, &'static str, &'static str) {
     }
 }
 
-/// Writes a plan as PDDL; `name` names the domain and the problem. Action names the
-/// vocabulary does not know are kept, with the effects of an unmodelled action.
-pub fn to_pddl(plan: &Plan, vocab: &Vocabulary, name: &str) -> PddlFiles {
-    let mut names = Names::default();
-    names.of(NOTHING);
-    let mut actions: BTreeMap<String, ActionKind> = BTreeMap::new();
-    let mut lines = Vec::new();
-    let mut reachable: Vec<(String, String)> = Vec::new();
-    let mut hands: [Option<String>; 2] = [None, None];
-    let start = plan
-        .steps
-        .first()
-        .and_then(|s| s.robot_position.clone())
-        .unwrap_or_else(|| "start".into());
-    let mut at = names.of(&start);
-    let mut places = vec![at.clone()];
-    let mut acted: Vec<String> = Vec::new();
-    let mut opened: Vec<(String, bool)> = Vec::new();
-    let mut releasing: std::collections::BTreeSet<String> = Default::default();
+/// A plan walked through for PDDL: the actions it uses, its lines, and the state it
+/// ends in.
+struct Walk {
+    names: Names,
+    actions: BTreeMap<String, ActionKind>,
+    lines: Vec<String>,
+    reachable: Vec<(String, String)>,
+    hands: [Option<String>; 2],
+    start: String,
+    at: String,
+    places: Vec<String>,
+    acted: Vec<String>,
+    opened: Vec<(String, bool)>,
+    releasing: std::collections::BTreeSet<String>,
+}
 
-    for step in &plan.steps {
+impl Walk {
+    /// Before the first step: the robot where the plan starts, both hands free.
+    fn new(plan: &Plan) -> Self {
+        let mut names = Names::default();
+        names.of(NOTHING);
+        let start = plan
+            .steps
+            .first()
+            .and_then(|s| s.robot_position.clone())
+            .unwrap_or_else(|| "start".into());
+        let at = names.of(&start);
+        Walk {
+            places: vec![at.clone()],
+            at,
+            start,
+            names,
+            actions: BTreeMap::new(),
+            lines: Vec::new(),
+            reachable: Vec::new(),
+            hands: [None, None],
+            acted: Vec::new(),
+            opened: Vec::new(),
+            releasing: Default::default(),
+        }
+    }
+
+    /// One step: its line, and what it changes.
+    fn step(&mut self, step: &Step, vocab: &Vocabulary) {
+        let at = self.at.clone();
         let kind = vocab.kind(&step.action).unwrap_or(ActionKind::Other);
         let action = pddl_name(&step.action);
-        actions.entry(action.clone()).or_insert(kind);
+        self.actions.entry(action.clone()).or_insert(kind);
         let object_text = step.object.clone().unwrap_or_else(|| NOTHING.into());
         if kind == ActionKind::Move {
             let to_text = step
                 .object
                 .clone()
                 .or(step.robot_position.clone())
-                .unwrap_or(start.clone());
-            let to = names.of(&to_text);
-            lines.push(format!("({action} {at} {to})"));
-            at = to;
-            places.push(at.clone());
-            continue;
+                .unwrap_or(self.start.clone());
+            let to = self.names.of(&to_text);
+            self.lines.push(format!("({action} {at} {to})"));
+            self.at = to;
+            self.places.push(self.at.clone());
+            return;
         }
-        let object = names.of(&object_text);
+        let object = self.names.of(&object_text);
         let place = step
             .robot_position
             .as_deref()
-            .map_or_else(|| at.clone(), |p| names.of(p));
-        places.push(place.clone());
-        if place != at && !reachable.contains(&(at.clone(), place.clone())) {
-            reachable.push((at.clone(), place.clone()));
+            .map_or_else(|| self.at.clone(), |p| self.names.of(p));
+        self.places.push(place.clone());
+        if place != self.at && !self.reachable.contains(&(self.at.clone(), place.clone())) {
+            self.reachable.push((self.at.clone(), place.clone()));
         }
-        // What the step acts on is done at the end (a PLACE names it as it was taken).
+        // What the step acts on is done self.at the end (a PLACE self.names it as it was taken).
         if !matches!(kind, ActionKind::Place | ActionKind::Give) {
-            acted.push(object.clone());
+            self.acted.push(object.clone());
         }
         let args = format!("{object} {at} {place}");
         match kind {
             ActionKind::Grasp => {
-                let h = grasping_hand(step, &object_text, &hands);
-                hands[h] = Some(object_text.clone());
-                lines.push(format!("({action} {args} {})", HANDS[h]));
+                let h = grasping_hand(step, &object_text, &self.hands);
+                self.hands[h] = Some(object_text.clone());
+                self.lines.push(format!("({action} {args} {})", HANDS[h]));
             }
             ActionKind::Place | ActionKind::Give => {
                 // The thing as it was taken ("mixing bowl with eggs" is put down as "mixing
-                // bowl with beaten eggs"): names match loosely, as in the world check.
-                let h = hands
+                // bowl with beaten eggs"): self.names match loosely, as in the world check.
+                let h = self
+                    .hands
                     .iter()
                     .position(|held| held.as_deref().is_some_and(|t| same_thing(t, &object_text)));
                 let (h, thing) = match h {
-                    Some(h) => (h, names.of(hands[h].as_deref().unwrap_or(NOTHING))),
+                    Some(h) => (h, self.names.of(self.hands[h].as_deref().unwrap_or(NOTHING))),
                     None => (1, object.clone()),
                 };
-                hands[h] = None;
-                acted.push(thing.clone());
-                lines.push(format!("({action} {thing} {at} {place} {})", HANDS[h]));
+                self.hands[h] = None;
+                self.acted.push(thing.clone());
+                self.lines
+                    .push(format!("({action} {thing} {at} {place} {})", HANDS[h]));
             }
             ActionKind::Pour => {
                 // The container poured from: what a hand holds, the right one first.
-                let h = [1, 0].into_iter().find(|&h| hands[h].is_some()).unwrap_or(1);
-                let held = names.of(hands[h].as_deref().unwrap_or(NOTHING));
-                lines.push(format!("({action} {args} {held} {})", HANDS[h]));
+                let h = [1, 0].into_iter().find(|&h| self.hands[h].is_some()).unwrap_or(1);
+                let held = self.names.of(self.hands[h].as_deref().unwrap_or(NOTHING));
+                self.lines.push(format!("({action} {args} {held} {})", HANDS[h]));
             }
             ActionKind::Open | ActionKind::Close => {
-                opened.retain(|(t, _)| *t != object);
-                opened.push((object.clone(), kind == ActionKind::Open));
-                lines.push(format!("({action} {args})"));
+                self.opened.retain(|(t, _)| *t != object);
+                self.opened.push((object.clone(), kind == ActionKind::Open));
+                self.lines.push(format!("({action} {args})"));
             }
             _ => {
                 // A step that uses up what a hand held (CRACK an egg): the plan says the
                 // hand is empty after it. Such steps get a variant that frees the hand.
                 let declared = [&step.gripper_l, &step.gripper_r];
-                match (0..2).find(|&h| hands[h].is_some() && declared[h].is_none()) {
+                match (0..2).find(|&h| self.hands[h].is_some() && declared[h].is_none()) {
                     Some(h) => {
-                        let held = names.of(hands[h].as_deref().unwrap_or(NOTHING));
-                        hands[h] = None;
-                        releasing.insert(format!("{action}-release"));
-                        lines.push(format!("({action}-release {args} {held} {})", HANDS[h]));
+                        let held = self.names.of(self.hands[h].as_deref().unwrap_or(NOTHING));
+                        self.hands[h] = None;
+                        self.releasing.insert(format!("{action}-release"));
+                        self.lines
+                            .push(format!("({action}-release {args} {held} {})", HANDS[h]));
                     }
-                    None => lines.push(format!("({action} {args})")),
+                    None => self.lines.push(format!("({action} {args})")),
                 }
             }
         }
     }
+}
 
+/// Writes a plan as PDDL; `name` names the domain and the problem. Action names the
+/// vocabulary does not know are kept, with the effects of an unmodelled action.
+pub fn to_pddl(plan: &Plan, vocab: &Vocabulary, name: &str) -> PddlFiles {
+    let mut w = Walk::new(plan);
+    for step in &plan.steps {
+        w.step(step, vocab);
+    }
     let domain_name = format!("rap-{}", pddl_name(name));
     let mut domain = format!(
         "; The actions of a RAP, written by rap export --to pddl.\n\
@@ -223,13 +258,13 @@ pub fn to_pddl(plan: &Plan, vocab: &Vocabulary, name: &str) -> PddlFiles {
          (holding ?h - hand ?t - thing)\n    (hand-free ?h - hand)\n    (opened ?t - thing)\n    \
          (done ?t - thing))\n"
     );
-    for (action, kind) in &actions {
+    for (action, kind) in &w.actions {
         let (params, pre, eff) = schema(*kind);
         domain.push_str(&format!(
             "  (:action {action}\n    :parameters ({params})\n    :precondition {pre}\n    :effect {eff})\n"
         ));
     }
-    for action in &releasing {
+    for action in &w.releasing {
         domain.push_str(&format!(
             "  (:action {action}\n    :parameters (?t ?at ?where ?held - thing ?h - hand)\n    \
              :precondition (and (robot-at ?at) (reachable ?at ?where) (holding ?h ?held))\n    \
@@ -238,24 +273,25 @@ pub fn to_pddl(plan: &Plan, vocab: &Vocabulary, name: &str) -> PddlFiles {
     }
     domain.push_str(")\n");
 
-    let mut init = vec![format!("(robot-at {})", names.of(&start))];
+    let mut init = vec![format!("(robot-at {})", w.names.of(&w.start))];
     init.extend(HANDS.iter().map(|h| format!("(hand-free {h})")));
-    places.sort();
-    places.dedup();
-    init.extend(places.iter().map(|p| format!("(reachable {p} {p})")));
-    init.extend(reachable.iter().map(|(a, b)| format!("(reachable {a} {b})")));
+    w.places.sort();
+    w.places.dedup();
+    init.extend(w.places.iter().map(|p| format!("(reachable {p} {p})")));
+    init.extend(w.reachable.iter().map(|(a, b)| format!("(reachable {a} {b})")));
+    let at = &w.at;
     let mut goal = vec![format!("(robot-at {at})")];
-    for (h, held) in HANDS.iter().zip(&hands) {
+    for (h, held) in HANDS.iter().zip(&w.hands) {
         goal.push(match held {
-            Some(t) => format!("(holding {h} {})", names.of(t)),
+            Some(t) => format!("(holding {h} {})", w.names.of(t)),
             None => format!("(hand-free {h})"),
         });
     }
-    acted.sort();
-    acted.dedup();
-    goal.extend(acted.iter().map(|t| format!("(done {t})")));
+    w.acted.sort();
+    w.acted.dedup();
+    goal.extend(w.acted.iter().map(|t| format!("(done {t})")));
     goal.extend(
-        opened
+        w.opened
             .iter()
             .filter(|(_, open)| *open)
             .map(|(t, _)| format!("(opened {t})")),
@@ -266,11 +302,11 @@ pub fn to_pddl(plan: &Plan, vocab: &Vocabulary, name: &str) -> PddlFiles {
          starts, both hands free;\n; the goal is the state the plan ends in.\n\
          (define (problem {domain_name}-problem)\n  (:domain {domain_name})\n  (:objects\n    {} - thing\n    left right - hand)\n  \
          (:init\n{}  )\n  (:goal (and\n{}  )))\n",
-        names.all().join(" "),
+        w.names.all().join(" "),
         indent(&init),
         indent(&goal)
     );
-    let mut plan_text = lines.join("\n");
+    let mut plan_text = w.lines.join("\n");
     plan_text.push('\n');
     PddlFiles {
         domain,

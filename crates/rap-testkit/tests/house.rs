@@ -11,7 +11,6 @@ use std::path::{Path, PathBuf};
 const LONG_FUNCTIONS: &[&str] = &[
     "rap-cli/src/plan_cmd.rs::plan_session",
     "rap-cli/src/run_cmd.rs::run",
-    "rap-export/src/pddl.rs::to_pddl",
     "rap-local/src/thread.rs::generate_in",
 ];
 
