@@ -446,23 +446,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     // input.
     let calibration = args.clarify.load(backend.as_ref(), &args.model)?;
     let clarify = match &calibration {
-        Some(cal) => {
-            let c =
-                crate::calibrate_cmd::clarified(cal, backend.as_ref(), scene.as_deref(), &command).await?;
-            match c.question(&command) {
-                Some(_) => eprintln!(
-                    "The calibrated options leave {} meaning(s){}: one question first.",
-                    c.options.len(),
-                    if c.not_listed {
-                        " and something not listed"
-                    } else {
-                        ""
-                    }
-                ),
-                None => eprintln!("The calibrated options leave one meaning: {}.", c.options[0]),
-            }
-            Some(c)
-        }
+        Some(cal) => Some(calibrated(cal, backend.as_ref(), scene.as_deref(), &command).await?),
         None => None,
     };
     // On a terminal the reply is counted as it is written.
@@ -537,26 +521,7 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
     print_outcome(&outcome, &log_path, backend.as_ref(), args.json, width);
     let approved = outcome.approved();
     if approved && (!args.export.is_empty() || args.publish.is_some()) {
-        let result = result_json(&outcome, &log_path, &backend.describe()).to_string();
-        let source = rap_export::plan_from_text(&result)
-            .map_err(|why| Fail(1, format!("The plan cannot be exported: {why}.")))?;
-        for (format, path) in &args.export {
-            let written = rap_export::write_export(source.clone(), *format, &vocab, path)
-                .map_err(|m| Fail(1, format!("The export failed: {m}")))?;
-            eprintln!("Wrote {}.", crate::render::paths(&written));
-        }
-        if let Some(url) = &args.publish {
-            let plan = source.plan.to_json_text();
-            let (_, envelope) = rap_export::export(source, rap_export::Format::Json, &vocab).remove(0);
-            let messages = [
-                (args.topic.clone(), plan),
-                (format!("{}/envelope", args.topic), envelope),
-            ];
-            rap_ros::publish_once(url, &messages)
-                .await
-                .map_err(|why| Fail(1, format!("The plan was not published: {why}.")))?;
-            eprintln!("Published the plan on {} via {url}.", args.topic);
-        }
+        send_approved(&args, &outcome, &log_path, backend.as_ref(), &vocab).await?;
     }
     let reviewed_as_asked = approved || !(review || args.yes);
     let goal_reached = outcome.execution.as_ref().is_none_or(|e| e.run.goal_success);
@@ -567,6 +532,61 @@ async fn plan_session(args: PlanArgs) -> Result<i32, Fail> {
             1
         },
     )
+}
+
+/// The calibrated options for the command, said on standard error: one meaning left,
+/// or how many (then one question comes first).
+async fn calibrated(
+    cal: &rap_core::clarify::Calibration,
+    model: &dyn Model,
+    scene: Option<&str>,
+    command: &str,
+) -> Result<rap_core::clarify::Clarified, Fail> {
+    let c = crate::calibrate_cmd::clarified(cal, model, scene, command).await?;
+    match c.question(command) {
+        Some(_) => eprintln!(
+            "The calibrated options leave {} meaning(s){}: one question first.",
+            c.options.len(),
+            if c.not_listed {
+                " and something not listed"
+            } else {
+                ""
+            }
+        ),
+        None => eprintln!("The calibrated options leave one meaning: {}.", c.options[0]),
+    }
+    Ok(c)
+}
+
+/// Sends an approved plan where `--export` and `--publish` say.
+async fn send_approved(
+    args: &PlanArgs,
+    outcome: &Outcome,
+    log_path: &str,
+    backend: &dyn Model,
+    vocab: &rap_core::check::Vocabulary,
+) -> Result<(), Fail> {
+    let result = result_json(outcome, log_path, &backend.describe()).to_string();
+    let source = rap_export::plan_from_text(&result)
+        .map_err(|why| Fail(1, format!("The plan cannot be exported: {why}.")))?;
+    for (format, path) in &args.export {
+        let written = rap_export::write_export(source.clone(), *format, vocab, path)
+            .map_err(|m| Fail(1, format!("The export failed: {m}")))?;
+        eprintln!("Wrote {}.", crate::render::paths(&written));
+    }
+    if let Some(url) = &args.publish {
+        let plan = source.plan.to_json_text();
+        let (_, envelope) = rap_export::export(source, rap_export::Format::Json, vocab).remove(0);
+        let messages = [
+            (args.topic.clone(), plan),
+            (format!("{}/envelope", args.topic), envelope),
+        ];
+        rap_ros::publish_once(url, &messages)
+            .await
+            .map_err(|why| Fail(1, format!("The plan was not published: {why}.")))?;
+        eprintln!("Published the plan on {} via {url}.", args.topic);
+    }
+    Ok(())
 }
 
 /// The review gate of `rap plan`: whether the plan is reviewed, approved by `--yes`,

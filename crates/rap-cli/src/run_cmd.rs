@@ -601,30 +601,18 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
     }
 }
 
-/// `rap run`: every job not yet stored, then a summary; the exit code is 1 only when
-/// every run failed.
-pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
-    let (virtualhome, sim) = if args.virtualhome.is_empty() {
-        (Vec::new(), None)
-    } else {
-        let (tasks, sim) = crate::run_sim::load(&args.virtualhome, args.limit)?;
-        (tasks, Some(sim))
-    };
-    let tasks = load_tasks(&args, virtualhome)?;
-    let profile = read_profile(args.profile.as_deref())?;
-    let store =
-        Store::open(&args.db).map_err(|Fail(code, m)| Fail(code, format!("{m} Use another --db.")))?;
-    let model: Arc<dyn Model> = Arc::from(args.model.build().await?);
-    args.calibration = args.clarify.load(model.as_ref(), &args.model)?;
-    let person_model = args
-        .model
-        .person_model(args.person_model.as_deref(), &args.person_base_url)
-        .await
-        .map_err(|Fail(code, why)| Fail(code, format!("The person model cannot be used: {why}")))?;
-    // Everything that changes what a run measures: a database never mixes settings.
-    let settings = format!(
+/// Everything that changes what a run measures, as the results database keeps it: a
+/// database never mixes settings.
+fn settings_key(
+    args: &RunArgs,
+    model: &dyn Model,
+    profile: &RobotProfile,
+    person_model: Option<&dyn Model>,
+    simulated: bool,
+) -> String {
+    format!(
         "model={}; profile={}; max_rounds={}; max_questions={:?}; temperature={}; check={}; ask={}; \
-         questions_per_round={}; importance={}; check_asks={}{}",
+     questions_per_round={}; importance={}; check_asks={}{}",
         model.results_key(),
         profile.name,
         args.budget.max_rounds,
@@ -649,26 +637,28 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
                 "; clarify=calibrated:{}:{}",
                 c.epsilon, c.qhat
             ))
-            + &sim.as_ref().map_or_else(String::new, |_| format!(
-                "; virtualhome=eai-eval-1.0.5:feedback={}",
-                args.execute_feedback
-            ))
-    );
-    store.check_settings(&settings).map_err(|m| Fail(2, m))?;
+            + &if simulated {
+                format!("; virtualhome=eai-eval-1.0.5:feedback={}", args.execute_feedback)
+            } else {
+                String::new()
+            }
+    )
+}
 
-    let done = store
-        .done()
-        .map_err(|m| Fail(1, format!("The results database cannot be read: {m}.")))?;
-    let stored: HashSet<RunKey> = done.iter().map(|(k, _)| k.clone()).collect();
-    // This shard's runs, stored or not (every run without --shard).
-    let mut mine: HashSet<RunKey> = HashSet::new();
-    let skip: HashSet<RunKey> = done
-        .into_iter()
-        .filter(|(_, failed)| !(args.retry_failed && *failed))
-        .map(|(k, _)| k)
-        .collect();
+/// A task with its scorer, built once per task.
+type TaskScorer = (Arc<EvalTask>, Arc<Scorer>);
+
+/// The runs of the tasks (each task with its scorer, in order), but those of other
+/// shards and those already stored (`skip`); counts every run in `all_jobs` and this
+/// shard's in `mine`.
+fn jobs_of(
+    tasks: Vec<EvalTask>,
+    args: &RunArgs,
+    skip: &HashSet<RunKey>,
+    all_jobs: &mut u32,
+    mine: &mut HashSet<RunKey>,
+) -> (Vec<Job>, Vec<TaskScorer>) {
     let mut jobs = Vec::new();
-    let mut all_jobs = 0u32;
     let mut in_order = Vec::new();
     for task in tasks.into_iter().map(Arc::new) {
         // Built once per task: compiling its patterns per run was a cost of every run.
@@ -690,8 +680,8 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
                     };
                     // The shard is taken from the whole experiment's job list, before
                     // what is stored is skipped, so every process splits it alike.
-                    let index = all_jobs;
-                    all_jobs += 1;
+                    let index = *all_jobs;
+                    *all_jobs += 1;
                     if args.shard.is_some_and(|(k, n)| index % n != k - 1) {
                         continue;
                     }
@@ -703,6 +693,105 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
             }
         }
     }
+    (jobs, in_order)
+}
+
+/// Starts every run, at most `concurrency` at once (each household sequence one task of
+/// runs one after another); their records come on the channel as they end.
+fn spawn_runs(
+    jobs: Vec<Job>,
+    sequences: Vec<Sequence>,
+    ctx: &RunContext,
+    concurrency: usize,
+) -> mpsc::UnboundedReceiver<RunRecord> {
+    let limit = Arc::new(Semaphore::new(concurrency));
+    let (tx, rx) = mpsc::unbounded_channel::<RunRecord>();
+    for (i, job) in jobs.into_iter().enumerate() {
+        let (ctx, limit, tx) = (ctx.clone(), limit.clone(), tx.clone());
+        // The first wave starts a millisecond apart rather than all at once: the server
+        // sees a stream instead of a burst, and the replies come back spread out, so
+        // that handling one does not wait for handling the others (at 64 a burst cost
+        // several percent of the throughput). The last of 64 starts 63 ms late.
+        let first_wave = i < concurrency;
+        tokio::spawn(async move {
+            let Ok(_permit) = limit.acquire_owned().await else {
+                return;
+            };
+            if first_wave {
+                tokio::time::sleep(Duration::from_millis(i as u64)).await;
+            }
+            let rec = run_one(job, ctx, None).await;
+            let _ = tx.send(rec);
+        });
+    }
+    // Each household sequence is one task: its runs one after another, one memory.
+    for seq in sequences {
+        let (ctx, limit, tx) = (ctx.clone(), limit.clone(), tx.clone());
+        tokio::spawn(async move {
+            let memory = match seq.memory() {
+                Ok(m) => m,
+                Err(why) => {
+                    for job in &seq.jobs[seq.start..] {
+                        let _ = tx.send(failed_before(job, &job.task.scenario.command, why.clone()));
+                    }
+                    return;
+                }
+            };
+            for job in seq.jobs.into_iter().skip(seq.start) {
+                let Ok(_permit) = limit.acquire().await else {
+                    return;
+                };
+                let rec = run_one(job, ctx.clone(), Some(&memory)).await;
+                let _ = tx.send(rec);
+            }
+        });
+    }
+    drop(tx);
+    rx
+}
+
+/// `rap run`: every job not yet stored, then a summary; the exit code is 1 only when
+/// every run failed.
+pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
+    let (virtualhome, sim) = if args.virtualhome.is_empty() {
+        (Vec::new(), None)
+    } else {
+        let (tasks, sim) = crate::run_sim::load(&args.virtualhome, args.limit)?;
+        (tasks, Some(sim))
+    };
+    let tasks = load_tasks(&args, virtualhome)?;
+    let profile = read_profile(args.profile.as_deref())?;
+    let store =
+        Store::open(&args.db).map_err(|Fail(code, m)| Fail(code, format!("{m} Use another --db.")))?;
+    let model: Arc<dyn Model> = Arc::from(args.model.build().await?);
+    args.calibration = args.clarify.load(model.as_ref(), &args.model)?;
+    let person_model = args
+        .model
+        .person_model(args.person_model.as_deref(), &args.person_base_url)
+        .await
+        .map_err(|Fail(code, why)| Fail(code, format!("The person model cannot be used: {why}")))?;
+    let settings = settings_key(
+        &args,
+        model.as_ref(),
+        &profile,
+        person_model.as_deref(),
+        sim.is_some(),
+    );
+    store.check_settings(&settings).map_err(|m| Fail(2, m))?;
+
+    let done = store
+        .done()
+        .map_err(|m| Fail(1, format!("The results database cannot be read: {m}.")))?;
+    let stored: HashSet<RunKey> = done.iter().map(|(k, _)| k.clone()).collect();
+    // This shard's runs, stored or not (every run without --shard).
+    let mut mine: HashSet<RunKey> = HashSet::new();
+    let skip: HashSet<RunKey> = done
+        .into_iter()
+        .filter(|(_, failed)| !(args.retry_failed && *failed))
+        .map(|(k, _)| k)
+        .collect();
+    let mut all_jobs = 0u32;
+    let (mut jobs, in_order) = jobs_of(tasks, &args, &skip, &mut all_jobs, &mut mine);
     // Experiment 1 first: its runs take several requests one after another, so started
     // late they would leave the other slots idle at the end (a stable sort keeps the
     // order within each experiment).
@@ -759,49 +848,7 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
         sim,
     };
     let args = ctx.args.clone();
-    let limit = Arc::new(Semaphore::new(args.concurrency as usize));
-    let (tx, mut rx) = mpsc::unbounded_channel::<RunRecord>();
-    for (i, job) in jobs.into_iter().enumerate() {
-        let (ctx, limit, tx) = (ctx.clone(), limit.clone(), tx.clone());
-        // The first wave starts a millisecond apart rather than all at once: the server
-        // sees a stream instead of a burst, and the replies come back spread out, so
-        // that handling one does not wait for handling the others (at 64 a burst cost
-        // several percent of the throughput). The last of 64 starts 63 ms late.
-        let first_wave = i < args.concurrency as usize;
-        tokio::spawn(async move {
-            let Ok(_permit) = limit.acquire_owned().await else {
-                return;
-            };
-            if first_wave {
-                tokio::time::sleep(Duration::from_millis(i as u64)).await;
-            }
-            let rec = run_one(job, ctx, None).await;
-            let _ = tx.send(rec);
-        });
-    }
-    // Each household sequence is one task: its runs one after another, one memory.
-    for seq in sequences {
-        let (ctx, limit, tx) = (ctx.clone(), limit.clone(), tx.clone());
-        tokio::spawn(async move {
-            let memory = match seq.memory() {
-                Ok(m) => m,
-                Err(why) => {
-                    for job in &seq.jobs[seq.start..] {
-                        let _ = tx.send(failed_before(job, &job.task.scenario.command, why.clone()));
-                    }
-                    return;
-                }
-            };
-            for job in seq.jobs.into_iter().skip(seq.start) {
-                let Ok(_permit) = limit.acquire().await else {
-                    return;
-                };
-                let rec = run_one(job, ctx.clone(), Some(&memory)).await;
-                let _ = tx.send(rec);
-            }
-        });
-    }
-    drop(tx);
+    let mut rx = spawn_runs(jobs, sequences, &ctx, args.concurrency as usize);
 
     let (mut ok, mut failed, mut store_error) = (0usize, 0usize, None);
     let interrupted = loop {

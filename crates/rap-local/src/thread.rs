@@ -106,29 +106,27 @@ pub(crate) fn next_job(
     inbox.recv().ok()
 }
 
-pub(crate) fn generate_in<'m>(
+/// A context that holds the prompt, decoded: how much of it was shared with the kept
+/// context (`shared`) and reused without decoding (`reused`), and the smallest batch.
+struct Prefilled<'m> {
+    ctx: LlamaContext<'m>,
+    batch: LlamaBatch<'static>,
+    shared: usize,
+    reused: usize,
+    min: usize,
+}
+
+/// Decodes the prompt into a context: the kept one where it holds a prefix of it, else a
+/// new one, perhaps from the state file of the request's system prompt (saved here when
+/// there is none yet).
+fn prefill<'m>(
     cfg: &LocalConfig,
     loaded: &'m Loaded,
     cache: &mut Option<Cached<'m>>,
     request: &ChatRequest,
-    on_piece: &dyn Fn(&str),
-) -> Result<(ChatResponse, GenerationStats), ModelError> {
-    let started = Instant::now();
-    let prompt = render_prompt(loaded, request)?;
-    let model = &loaded.model;
-    let tokens = model.vocab().tokenize(prompt.as_bytes(), true, true);
-    let max_new = request.max_tokens.unwrap_or(cfg.max_tokens);
-    let n_ctx = cfg.ctx_size;
-    // In u64: a token limit near u32::MAX must not overflow.
-    if tokens.len() as u64 + u64::from(max_new) > u64::from(n_ctx) {
-        return Err(fatal(format!(
-            "The prompt has {} tokens and the reply may need {max_new}, more than the embedded model's context of {n_ctx}: raise --ctx-size or use the compact strategy.",
-            tokens.len()
-        )));
-    }
-    if tokens.is_empty() {
-        return Err(fatal("The prompt is empty.".into()));
-    }
+    tokens: &[LlamaToken],
+) -> Result<Prefilled<'m>, ModelError> {
+    let (model, n_ctx) = (&loaded.model, cfg.ctx_size);
     // Reuse the kept context where it holds a prefix of this prompt: drop what follows
     // and decode only the rest, at least `min` tokens of it, so that every position is
     // computed as without the cache (see `min_batch`). The last reply's entries are
@@ -139,7 +137,7 @@ pub(crate) fn generate_in<'m>(
         .state_dir
         .as_deref()
         .filter(|_| cfg.prompt_cache)
-        .and_then(|dir| system_state(cfg, loaded, request, &tokens, dir));
+        .and_then(|dir| system_state(cfg, loaded, request, tokens, dir));
     let (mut ctx, held) = match cache.take().filter(|_| cfg.prompt_cache) {
         Some(Cached {
             ctx, tokens: held, ..
@@ -160,7 +158,7 @@ pub(crate) fn generate_in<'m>(
             (ctx, held)
         }
     };
-    let mut shared = common_prefix(&held, &tokens);
+    let mut shared = common_prefix(&held, tokens);
     let min = min_batch(cfg.flash_attention);
     let mut keep = decode_start(shared, tokens.len(), min);
     if !cut(&mut ctx, keep) {
@@ -196,7 +194,64 @@ pub(crate) fn generate_in<'m>(
             let _ = std::fs::remove_file(&tmp);
         }
     }
-    decode_prompt(&mut ctx, &mut batch, &tokens, keep, min)?;
+    decode_prompt(&mut ctx, &mut batch, tokens, keep, min)?;
+    Ok(Prefilled {
+        ctx,
+        batch,
+        shared,
+        reused,
+        min,
+    })
+}
+
+/// A scoring request's answer: the first token's distribution, its best as the text.
+fn scored(top: Vec<(String, f64)>, stats: GenerationStats) -> (ChatResponse, GenerationStats) {
+    let text = top.first().map(|t| t.0.clone()).unwrap_or_default();
+    (
+        ChatResponse {
+            text,
+            usage: Usage {
+                prompt_tokens: stats.prompt_tokens as u64,
+                completion_tokens: 1,
+            },
+            usage_estimated: false,
+            finish_reason: Some("stop".into()),
+            top_logprobs: top,
+        },
+        stats,
+    )
+}
+
+pub(crate) fn generate_in<'m>(
+    cfg: &LocalConfig,
+    loaded: &'m Loaded,
+    cache: &mut Option<Cached<'m>>,
+    request: &ChatRequest,
+    on_piece: &dyn Fn(&str),
+) -> Result<(ChatResponse, GenerationStats), ModelError> {
+    let started = Instant::now();
+    let prompt = render_prompt(loaded, request)?;
+    let model = &loaded.model;
+    let tokens = model.vocab().tokenize(prompt.as_bytes(), true, true);
+    let max_new = request.max_tokens.unwrap_or(cfg.max_tokens);
+    let n_ctx = cfg.ctx_size;
+    // In u64: a token limit near u32::MAX must not overflow.
+    if tokens.len() as u64 + u64::from(max_new) > u64::from(n_ctx) {
+        return Err(fatal(format!(
+            "The prompt has {} tokens and the reply may need {max_new}, more than the embedded model's context of {n_ctx}: raise --ctx-size or use the compact strategy.",
+            tokens.len()
+        )));
+    }
+    if tokens.is_empty() {
+        return Err(fatal("The prompt is empty.".into()));
+    }
+    let Prefilled {
+        mut ctx,
+        mut batch,
+        shared,
+        reused,
+        min,
+    } = prefill(cfg, loaded, cache, request, &tokens)?;
     let logits_fingerprint = {
         use std::hash::{Hash, Hasher};
         let mut h = std::hash::DefaultHasher::new();
@@ -217,7 +272,6 @@ pub(crate) fn generate_in<'m>(
             total: started.elapsed(),
             logits_fingerprint,
         };
-        let text = top.first().map(|t| t.0.clone()).unwrap_or_default();
         if cfg.prompt_cache {
             // The whole prompt stays: the next option's prompt shares its start.
             *cache = Some(Cached {
@@ -227,19 +281,7 @@ pub(crate) fn generate_in<'m>(
                 min,
             });
         }
-        return Ok((
-            ChatResponse {
-                text,
-                usage: Usage {
-                    prompt_tokens: stats.prompt_tokens as u64,
-                    completion_tokens: 1,
-                },
-                usage_estimated: false,
-                finish_reason: Some("stop".into()),
-                top_logprobs: top,
-            },
-            stats,
-        ));
+        return Ok(scored(top, stats));
     }
 
     let schema = match &request.format {

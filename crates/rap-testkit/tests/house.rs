@@ -1,21 +1,9 @@
 //! The rules of the house (`docs/architecture.md`), checked on the source itself: no
 //! circle of files importing each other in any crate, no crate with more than a third of
 //! the lines, no source file over 1,000 lines and no function over 150 (tests aside).
-//! The functions still over the limit are listed: the list may only shrink.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-
-/// Functions over 150 lines that are still to be split (crate/file::name). A new long
-/// function fails the test; one that is split must leave this list.
-const LONG_FUNCTIONS: &[&str] = &[
-    "rap-cli/src/plan_cmd.rs::plan_session",
-    "rap-cli/src/run_cmd.rs::run",
-    "rap-local/src/thread.rs::generate_in",
-];
-
-/// Source files over 1,000 lines that are still to be split; the list may only shrink.
-const LONG_FILES: &[&str] = &[];
 
 fn crates_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -235,7 +223,7 @@ fn functions(lines: &[&str]) -> Vec<(String, usize)> {
 }
 
 #[test]
-fn no_long_files_or_functions_beyond_those_listed() {
+fn no_source_file_over_1000_lines_nor_function_over_150() {
     let (mut long_files, mut long_fns) = (BTreeSet::new(), BTreeSet::new());
     for c in std::fs::read_dir(crates_dir()).unwrap().flatten() {
         let mut files = Vec::new();
@@ -258,13 +246,11 @@ fn no_long_files_or_functions_beyond_those_listed() {
             }
         }
     }
-    let listed_files: BTreeSet<String> = LONG_FILES.iter().map(|s| s.to_string()).collect();
-    let listed_fns: BTreeSet<String> = LONG_FUNCTIONS.iter().map(|s| s.to_string()).collect();
-    assert_eq!(
-        long_files, listed_files,
-        "source files over 1,000 lines (tests aside)"
+    assert!(
+        long_files.is_empty(),
+        "source files over 1,000 lines (tests aside): {long_files:?}"
     );
-    assert_eq!(long_fns, listed_fns, "functions over 150 lines");
+    assert!(long_fns.is_empty(), "functions over 150 lines: {long_fns:?}");
 }
 
 #[test]
