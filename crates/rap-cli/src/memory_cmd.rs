@@ -213,9 +213,7 @@ fn memory(args: &MemoryCmdArgs) -> Result<i32, Fail> {
         MemoryAction::Edit { id, answer } => {
             let answer = answer.join(" ");
             match store.edit(&household, *id, &answer, "rap memory edit") {
-                Ok(Some(new)) => {
-                    eprintln!("Fact {id} now says {answer:?} (as fact {new}; the old answer is its history).")
-                }
+                Ok(Some(_)) => eprintln!("Fact {id} now says {answer:?} (the old answer is in its history)."),
                 Ok(None) => return Err(no_fact(*id, &household)),
                 Err(e) if answer.trim().is_empty() => return Err(Fail(2, format!("{e}."))),
                 Err(e) => return Err(fail(e)),

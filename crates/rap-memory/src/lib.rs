@@ -126,9 +126,11 @@ pub struct Row {
     pub changed: bool,
     /// `current`, `replaced` or `withdrawn`.
     pub status: String,
-    /// The fact that replaced it, in the history.
+    /// The version that replaced it, in the history.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub replaced_by: Option<i64>,
+    /// This version's own number (the fact's `id` stays as its answer changes).
+    pub version: i64,
 }
 
 impl Row {
@@ -181,13 +183,14 @@ CREATE TABLE IF NOT EXISTS facts (
   confirmed_ms INTEGER,
   changed INTEGER NOT NULL DEFAULT 0,
   status TEXT NOT NULL DEFAULT 'current',
-  replaced_by INTEGER
+  replaced_by INTEGER,
+  fact INTEGER
 );
 CREATE INDEX IF NOT EXISTS facts_household ON facts (household, status);
 ";
 
 const COLUMNS: &str = "id, household, question, answer, things, aspects, source, session, said_ms, uses, \
-                       used_ms, confirmed_ms, changed, status, replaced_by";
+                       used_ms, confirmed_ms, changed, status, replaced_by, fact";
 
 /// What an import did with the export's facts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -282,7 +285,7 @@ impl Store {
                     [FORMAT],
                 )
                 .map_err(|e| self.fail(e))?;
-            return Ok(());
+            return self.migrate();
         }
         let format: Option<String> = self
             .conn
@@ -290,7 +293,7 @@ impl Store {
             .optional()
             .unwrap_or(None);
         match format.as_deref() {
-            Some(FORMAT) => Ok(()),
+            Some(FORMAT) => self.migrate(),
             Some(other) => Err(Error(format!(
                 "{} holds a household memory of another format ({other}, this rap reads {FORMAT}); it was left as it is",
                 self.path.display()
@@ -303,10 +306,56 @@ impl Store {
         }
     }
 
+    /// A memory of an older rap: the `fact` column (a fact's id for life) added and filled
+    /// in where it is empty (a version's fact is that of the oldest fact it replaced, else
+    /// its own row's id), in one transaction; a newer rap's file is left as it is.
+    fn migrate(&self) -> Result<(), Error> {
+        let fail = |e| self.fail(e);
+        let tx = self.conn.unchecked_transaction().map_err(fail)?;
+        if tx.prepare("SELECT fact FROM facts LIMIT 0").is_err() {
+            tx.execute_batch("ALTER TABLE facts ADD COLUMN fact INTEGER")
+                .map_err(fail)?;
+        }
+        let rows: Vec<(i64, Option<i64>, Option<i64>)> = {
+            let mut stmt = tx
+                .prepare("SELECT id, replaced_by, fact FROM facts ORDER BY id")
+                .map_err(fail)?;
+            let rows = stmt
+                .query_map([], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
+                .map_err(fail)?;
+            rows.collect::<Result<_, _>>().map_err(fail)?
+        };
+        let mut older: std::collections::HashMap<i64, Vec<i64>> = Default::default();
+        for (id, by, _) in &rows {
+            if let Some(by) = by {
+                older.entry(*by).or_default().push(*id);
+            }
+        }
+        let mut fact_of: std::collections::HashMap<i64, i64> = Default::default();
+        for (id, _, fact) in &rows {
+            let f = fact.unwrap_or_else(|| {
+                older
+                    .get(id)
+                    .and_then(|o| o.iter().filter_map(|v| fact_of.get(v)).min().copied())
+                    .unwrap_or(*id)
+            });
+            fact_of.insert(*id, f);
+            if fact.is_none() {
+                tx.execute("UPDATE facts SET fact = ?1 WHERE id = ?2", params![f, id])
+                    .map_err(fail)?;
+            }
+        }
+        tx.execute_batch("CREATE INDEX IF NOT EXISTS facts_fact ON facts (household, fact);")
+            .map_err(fail)?;
+        tx.commit().map_err(fail)
+    }
+
     /// The household's current facts, oldest first.
     pub fn facts(&self, household: &str) -> Result<Vec<Row>, Error> {
         self.rows(
-            &format!("SELECT {COLUMNS} FROM facts WHERE household = ?1 AND status = 'current' ORDER BY id"),
+            &format!(
+                "SELECT {COLUMNS} FROM facts WHERE household = ?1 AND status = 'current' ORDER BY fact, id"
+            ),
             params![household],
         )
     }
@@ -317,20 +366,27 @@ impl Store {
         rows.collect::<Result<Vec<Row>, _>>().map_err(|e| self.fail(e))
     }
 
-    /// One fact of the household, current or not.
+    /// One fact of the household by its id: its current version, else its last (a fact
+    /// withdrawn, or merged into another).
     pub fn get(&self, household: &str, id: i64) -> Result<Option<Row>, Error> {
         Ok(self
             .rows(
-                &format!("SELECT {COLUMNS} FROM facts WHERE household = ?1 AND id = ?2"),
+                &format!(
+                    "SELECT {COLUMNS} FROM facts WHERE household = ?1 AND fact = ?2 \
+                     ORDER BY status = 'current' DESC, id DESC LIMIT 1"
+                ),
                 params![household, id],
             )?
             .pop())
     }
 
-    /// The facts a fact replaced, newest first.
+    /// The answers a fact had before (and the facts merged into it), newest first.
     pub fn history(&self, household: &str, id: i64) -> Result<Vec<Row>, Error> {
         let mut out: Vec<Row> = Vec::new();
-        let mut frontier = vec![id];
+        let Some(now) = self.get(household, id)? else {
+            return Ok(out);
+        };
+        let mut frontier = vec![now.version];
         while let Some(next) = frontier.pop() {
             let older = self.rows(
                 &format!(
@@ -339,13 +395,13 @@ impl Store {
                 params![household, next],
             )?;
             for r in older {
-                if !out.iter().any(|o| o.id == r.id) {
-                    frontier.push(r.id);
+                if !out.iter().any(|o| o.version == r.version) {
+                    frontier.push(r.version);
                     out.push(r);
                 }
             }
         }
-        out.sort_by_key(|r| std::cmp::Reverse(r.id));
+        out.sort_by_key(|r| std::cmp::Reverse(r.version));
         Ok(out)
     }
 
@@ -400,15 +456,16 @@ impl Store {
         match change {
             Change::Learn(l) => self.learn(household, session, now_ms, l, None, true).map(|_| ()),
             Change::Used(id) => self.exec(
-                "UPDATE facts SET uses = uses + 1, used_ms = ?3 WHERE household = ?1 AND id = ?2",
+                "UPDATE facts SET uses = uses + 1, used_ms = ?3 WHERE household = ?1 AND fact = ?2 AND status = 'current'",
                 params![household, id, now_ms],
             ),
             Change::Confirmed(id) => self.exec(
-                "UPDATE facts SET uses = uses + 1, used_ms = ?3, confirmed_ms = ?3 WHERE household = ?1 AND id = ?2",
+                "UPDATE facts SET uses = uses + 1, used_ms = ?3, confirmed_ms = ?3 \
+                 WHERE household = ?1 AND fact = ?2 AND status = 'current'",
                 params![household, id, now_ms],
             ),
             Change::Withdrawn(id) => self.exec(
-                "UPDATE facts SET status = 'withdrawn' WHERE household = ?1 AND id = ?2 AND status = 'current'",
+                "UPDATE facts SET status = 'withdrawn' WHERE household = ?1 AND fact = ?2 AND status = 'current'",
                 params![household, id],
             ),
             Change::Corrected { id, answer } => {
@@ -422,7 +479,7 @@ impl Store {
     }
 
     /// A new answer to a stored fact's question (a correction, or an edit in the memory
-    /// itself, which is not marked changed: the person meant it). The new fact's id.
+    /// itself, which is not marked changed: the person meant it). The fact's id.
     fn correct(
         &mut self,
         household: &str,
@@ -453,7 +510,8 @@ impl Store {
     }
 
     /// Stores a fact, replacing the current ones it replaces (and `also`), in one
-    /// transaction. Its id.
+    /// transaction. Its id: that of the fact it replaces (the oldest, when it replaces
+    /// several), else a new one.
     fn learn(
         &mut self,
         household: &str,
@@ -499,11 +557,14 @@ impl Store {
             ],
         )
         .map_err(fail)?;
-        let id = tx.last_insert_rowid();
+        let version = tx.last_insert_rowid();
+        let id = replaced.iter().map(|r| r.id).min().unwrap_or(version);
+        tx.execute("UPDATE facts SET fact = ?1 WHERE id = ?2", params![id, version])
+            .map_err(fail)?;
         for r in replaced {
             tx.execute(
                 "UPDATE facts SET status = 'replaced', replaced_by = ?1 WHERE id = ?2",
-                params![id, r.id],
+                params![version, r.version],
             )
             .map_err(fail)?;
         }
@@ -512,7 +573,8 @@ impl Store {
     }
 
     /// Changes a fact's answer by hand (`rap memory edit`, the page): the old one goes to
-    /// the history. The new fact's id, or `None` when there is no such current fact.
+    /// the history, the fact keeps its id (returned), `None` when there is no such current
+    /// fact.
     pub fn edit(&mut self, household: &str, id: i64, answer: &str, by: &str) -> Result<Option<i64>, Error> {
         if answer.trim().is_empty() {
             return Err(Error(
@@ -529,17 +591,21 @@ impl Store {
 
     /// Forgets a fact and its history. Whether there was one.
     pub fn forget(&mut self, household: &str, id: i64) -> Result<bool, Error> {
-        let mut ids: Vec<i64> = self.history(household, id)?.iter().map(|r| r.id).collect();
-        if self.get(household, id)?.is_none() {
+        let Some(now) = self.get(household, id)? else {
             return Ok(false);
-        }
-        ids.push(id);
-        for i in ids {
+        };
+        let mut versions: Vec<i64> = self.history(household, id)?.iter().map(|r| r.version).collect();
+        versions.push(now.version);
+        for v in versions {
             self.exec(
                 "DELETE FROM facts WHERE household = ?1 AND id = ?2",
-                params![household, i],
+                params![household, v],
             )?;
         }
+        self.exec(
+            "DELETE FROM facts WHERE household = ?1 AND fact = ?2",
+            params![household, id],
+        )?;
         Ok(true)
     }
 
@@ -756,8 +822,8 @@ fn row_of(r: &rusqlite::Row<'_>) -> rusqlite::Result<Row> {
     let things: String = r.get(4)?;
     let aspects: String = r.get(5)?;
     let said_ms: i64 = r.get(8)?;
+    let version: i64 = r.get(0)?;
     Ok(Row {
-        id: r.get(0)?,
         household: r.get(1)?,
         question: r.get(2)?,
         answer: r.get(3)?,
@@ -773,6 +839,9 @@ fn row_of(r: &rusqlite::Row<'_>) -> rusqlite::Result<Row> {
         changed: r.get(12)?,
         status: r.get(13)?,
         replaced_by: r.get(14)?,
+        // A row an older rap wrote before its fact was read is its own fact.
+        id: r.get::<_, Option<i64>>(15)?.unwrap_or(version),
+        version,
     })
 }
 

@@ -541,3 +541,122 @@ mod replayed {
         );
     }
 }
+
+/// A fact keeps its id for life: edited twice, confirmed, corrected in a session and
+/// replaced by an import, it is still the same id, its answers before under it; a new
+/// fact gets a new id, and a forgotten one takes its history with it.
+#[test]
+fn a_fact_keeps_its_id_for_life() {
+    let mut store = Store::open(&temp("ids")).unwrap();
+    store
+        .apply(
+            "home",
+            "s1",
+            1_000,
+            &learn("Where are the eggs?", "In the fridge."),
+        )
+        .unwrap();
+    let id = store.facts("home").unwrap()[0].id;
+    for answer in ["Door of the fridge.", "Top shelf of the fridge."] {
+        assert_eq!(
+            store.edit("home", id, answer, "rap memory edit").unwrap(),
+            Some(id)
+        );
+    }
+    assert_eq!(
+        store.get("home", id).unwrap().unwrap().answer,
+        "Top shelf of the fridge."
+    );
+    store.apply("home", "s2", 2_000, &Change::Confirmed(id)).unwrap();
+    store
+        .apply(
+            "home",
+            "s3",
+            3_000,
+            &Change::Corrected {
+                id,
+                answer: "In the pantry now.".into(),
+            },
+        )
+        .unwrap();
+    store
+        .apply("home", "s3", 3_000, &learn("How many eggs?", "Two."))
+        .unwrap();
+    let facts = store.facts("home").unwrap();
+    assert_eq!(facts.len(), 2, "{facts:?}");
+    let eggs = facts
+        .iter()
+        .find(|f| f.question == "Where are the eggs?")
+        .unwrap();
+    assert_eq!((eggs.id, eggs.answer.as_str()), (id, "In the pantry now."));
+    assert_ne!(facts.iter().find(|f| f.answer == "Two.").unwrap().id, id);
+    let before: Vec<String> = store
+        .history("home", id)
+        .unwrap()
+        .into_iter()
+        .map(|r| r.answer)
+        .collect();
+    assert_eq!(
+        before,
+        [
+            "Top shelf of the fridge.",
+            "Door of the fridge.",
+            "In the fridge."
+        ]
+    );
+    // A newer answer imported from another machine replaces it, under the same id.
+    let mut other = Store::in_memory().unwrap();
+    other
+        .apply(
+            "home",
+            "t1",
+            4_000,
+            &learn("Where are the eggs?", "In the cellar."),
+        )
+        .unwrap();
+    store.import("home", &other.export("home").unwrap()).unwrap();
+    assert_eq!(store.get("home", id).unwrap().unwrap().answer, "In the cellar.");
+    assert_eq!(store.history("home", id).unwrap().len(), 4);
+    assert!(store.forget("home", id).unwrap());
+    assert!(store.get("home", id).unwrap().is_none());
+    assert_eq!(store.facts("home").unwrap().len(), 1);
+}
+
+/// A memory written before facts kept their ids (no `fact` column) opens, and each fact
+/// takes the id of its first answer, its later answers under it.
+#[test]
+fn an_older_memory_file_gets_its_facts_ids() {
+    let path = temp("old-format");
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    let conn = rusqlite::Connection::open(&path).unwrap();
+    conn.execute_batch(
+        "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+         INSERT INTO meta VALUES ('format', 'rap-memory 1');
+         CREATE TABLE facts (id INTEGER PRIMARY KEY, household TEXT NOT NULL, question TEXT NOT NULL,
+           answer TEXT NOT NULL, things TEXT NOT NULL, aspects TEXT NOT NULL, source TEXT NOT NULL,
+           session TEXT NOT NULL, said_ms INTEGER NOT NULL, uses INTEGER NOT NULL DEFAULT 0, used_ms INTEGER,
+           confirmed_ms INTEGER, changed INTEGER NOT NULL DEFAULT 0, status TEXT NOT NULL DEFAULT 'current',
+           replaced_by INTEGER);
+         INSERT INTO facts (id, household, question, answer, things, aspects, source, session, said_ms, status, replaced_by)
+           VALUES (1, 'home', 'Where are the eggs?', 'In the fridge.', '[\"egg\"]', '[\"place\"]', 'answer', 's1', 1, 'replaced', 3),
+                  (2, 'home', 'How many eggs?', 'Two.', '[\"egg\"]', '[\"amount\"]', 'answer', 's1', 1, 'current', NULL),
+                  (3, 'home', 'Where are the eggs?', 'In the pantry.', '[\"egg\"]', '[\"place\"]', 'edit', 's2', 2, 'replaced', 4),
+                  (4, 'home', 'Where are the eggs?', 'On the counter.', '[\"egg\"]', '[\"place\"]', 'edit', 's3', 3, 'current', NULL);",
+    )
+    .unwrap();
+    drop(conn);
+    let mut store = Store::open(&path).unwrap();
+    let eggs = store.get("home", 1).unwrap().unwrap();
+    assert_eq!(
+        (eggs.answer.as_str(), eggs.status.as_str()),
+        ("On the counter.", "current")
+    );
+    assert_eq!(store.history("home", 1).unwrap().len(), 2);
+    assert_eq!(store.get("home", 2).unwrap().unwrap().answer, "Two.");
+    assert_eq!(
+        store.edit("home", 1, "In the fridge again.", "t").unwrap(),
+        Some(1)
+    );
+    let ids: Vec<i64> = store.facts("home").unwrap().iter().map(|f| f.id).collect();
+    assert_eq!(ids, [1, 2]);
+}

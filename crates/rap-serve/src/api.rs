@@ -356,7 +356,7 @@ async fn memory_edit(
     }
     let mut store = m.store.lock().unwrap_or_else(|e| e.into_inner());
     match store.edit(&household, id, &body.answer, "the page") {
-        Ok(Some(new)) => Json(json!({"id": new, "replaces": id})).into_response(),
+        Ok(Some(id)) => Json(json!({"id": id})).into_response(),
         Ok(None) => Refusal::NotFound(format!("The household {household} has no fact {id}.")).into_response(),
         Err(e) => Refusal::Internal(format!("{e}.")).into_response(),
     }

@@ -193,3 +193,37 @@ fn forgetting_everything_at_a_terminal_asks_first() {
     assert_eq!(code, Some(0), "{said}");
     assert_eq!(facts(), 0);
 }
+
+/// `rap memory edit 1` twice works: the fact keeps its id, and `show 1` lists the
+/// answers it had before.
+#[tokio::test]
+async fn a_fact_edited_twice_keeps_its_id() {
+    let dir = temp_dir("fact-ids");
+    let data = dir.join("data");
+    let export = dir.join("export.json");
+    std::fs::write(
+        &export,
+        json!({"format": rap_memory::FORMAT, "facts": [{"question": "Where are the eggs?", "answer": "In the fridge."}]}).to_string(),
+    )
+    .unwrap();
+    let env = || vec![("RAP_DATA_DIR", data.display().to_string())];
+    let out = rap(args(&["memory", "import", export.to_str().unwrap()]), "", env()).await;
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    for answer in ["In the pantry.", "On the counter."] {
+        let out = rap(args(&["memory", "edit", "1", answer]), "", env()).await;
+        assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+        assert!(
+            stderr(&out).contains(&format!("Fact 1 now says {answer:?}")),
+            "{}",
+            stderr(&out)
+        );
+    }
+    let out = rap(args(&["memory", "show", "1"]), "", env()).await;
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(said.contains("Fact 1 of home (current)"), "{said}");
+    assert!(said.contains("answer:   On the counter."), "{said}");
+    assert!(
+        said.contains("before:   In the pantry.") && said.contains("before:   In the fridge."),
+        "{said}"
+    );
+}
