@@ -25,7 +25,9 @@ async function api(path, options = {}) {
   if (!response.ok) {
     let message = response.status + " " + response.statusText;
     try { message = (await response.json()).error || message; } catch (_) { /* not JSON */ }
-    throw new Error(message);
+    const error = new Error(message);
+    error.status = response.status;
+    throw error;
   }
   return response;
 }
@@ -87,6 +89,14 @@ function drawQuestions(questions) {
     const input = document.createElement("input");
     input.id = "answer-" + q.id;
     input.autocomplete = "off";
+    // Enter goes on to the next question; in the last, it sends what is filled in.
+    input.addEventListener("keydown", (e) => {
+      if (e.key !== "Enter") return;
+      e.preventDefault();
+      const inputs = [...list.querySelectorAll("input")].filter((i) => !i.disabled);
+      const next = inputs[inputs.indexOf(input) + 1];
+      if (next) next.focus(); else $("answers-form").requestSubmit();
+    });
     li.appendChild(input);
     const leave = document.createElement("button");
     leave.type = "button";
@@ -103,6 +113,9 @@ function drawQuestions(questions) {
     });
     li.appendChild(leave);
     list.appendChild(li);
+    // Answers sent before (the rest still open) show as they were given.
+    if (q.answered && q.answer == null) leave.click();
+    else if (q.answered) input.value = q.answer;
   }
   const first = list.querySelector("input");
   if (first) first.focus();
@@ -261,11 +274,24 @@ async function watch(id) {
       if (view && (view.state === "finished" || view.state === "failed" || view.state === "stopped")) return;
     } catch (e) {
       if (controller.signal.aborted) return;
+      if (e.status === 404) { noSuchSession(id); return; }
       say("Connection lost (" + e.message + "); reconnecting…");
     }
     await new Promise((r) => setTimeout(r, delay));
     delay = Math.min(delay * 2, 4000);
   }
+}
+
+// A session id the server does not know (a mistyped or old link): said, and the list
+// shown instead of the session shown before.
+async function noSuchSession(id) {
+  if (current !== id) return;
+  current = null;
+  view = null;
+  $("session").hidden = true;
+  $("start").hidden = false;
+  try { await listSessions(); } catch (_) { /* the status says what matters */ }
+  say(`There is no session "${id}" on this server: pick one below or plan a new one.`);
 }
 
 async function listSessions() {
@@ -399,7 +425,13 @@ document.addEventListener("DOMContentLoaded", () => {
     e.preventDefault();
     const command = $("command").value.trim();
     const task = $("task").value.trim();
-    if (!command && !task) return;
+    // A command of spaces: said, not silently ignored. A long one goes to the server,
+    // which says how long a command may be (the field does not cut it).
+    if (!command && !task) {
+      say("Type what the robot should do first, e.g. “Make scrambled egg.”");
+      $("command").focus();
+      return;
+    }
     $("plan-button").disabled = true;
     try {
       const body = task ? { command, virtualhome: task } : { command };
@@ -412,13 +444,24 @@ document.addEventListener("DOMContentLoaded", () => {
   });
   $("answers-form").addEventListener("submit", async (e) => {
     e.preventDefault();
-    const answers = view.questions.map((q) => {
+    // Only what is filled in, and what was left to the robot on purpose: a blank field
+    // is a question still to answer, never "leave it to the robot".
+    const answers = [];
+    let open = 0;
+    for (const q of view.questions) {
       const text = $("answer-" + q.id).value.trim();
-      return { question_id: q.id, answer: declined.has(q.id) || !text ? null : text };
-    });
+      if (declined.has(q.id)) answers.push({ question_id: q.id, answer: null });
+      else if (text) answers.push({ question_id: q.id, answer: text });
+      else if (!q.answered) open += 1;
+    }
+    if (!answers.length) {
+      say("Type an answer, or press “Leave it to the robot”, for each question.");
+      return;
+    }
     $("send-answers").disabled = true;
     try {
       draw(await (await api(`/sessions/${encodeURIComponent(current)}/answers`, { method: "POST", body: JSON.stringify({ answers }) })).json());
+      if (open) say(`Kept ${answers.length} answer(s); ${open} question(s) still wait for yours (or “Leave it to the robot”).`);
     } catch (err) { say(err.message); }
     $("send-answers").disabled = false;
   });

@@ -1,7 +1,8 @@
 //! The page in a real headless Chromium, driven through chromedriver: a person plans
 //! "Make scrambled egg.", answers two questions and leaves one to the robot, the server
 //! restarts in between, and the final plan shows the steps it added; a person plans in a
-//! VirtualHome task and sees its approved plan fail, the repair, and the goal reached.
+//! VirtualHome task and sees its approved plan fail, the repair, and the goal reached;
+//! Enter in the answers never loses one, and an unknown session id says so.
 //! Chromium and chromedriver are Debian's `chromium` and `chromium-driver` (`.ci/run` installs them);
 //! `CHROMIUM` and `CHROMEDRIVER` name others.
 
@@ -508,6 +509,155 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
     );
     server.shutdown().await;
     client.close().await.unwrap();
+}
+
+/// A blank or over-long command says why it is not planned. Enter in an answer goes on
+/// to the next question and, in the last, sends only what is filled in: a blank field is never sent as "leave it to the robot", the session waits
+/// for it (the answers sent stay after a reload); a session id the server does not know
+/// says so instead of showing the session before it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_never_drops_what_a_person_typed_and_says_what_it_cannot_do() {
+    let dir = temp_dir("browser-enter");
+    let replies = egg_replies();
+    let model = scripted(vec![replies[0].clone(), replies[2].clone()]);
+    let server = start(model, &dir, "127.0.0.1:0", None, 4).await;
+    let addr = server.addr;
+    let (client, _driver) = browser(&dir.join("chromium-profile")).await;
+    client.goto(&format!("http://{addr}/")).await.unwrap();
+    until(
+        &client,
+        "document.activeElement && document.activeElement.id === 'command'",
+    )
+    .await;
+    let input = client.active_element().await.unwrap();
+    // A command of spaces is said to be none; one over the server's limit is not cut by
+    // the field, and the server's reason shows.
+    input.send_keys("   \u{E007}").await.unwrap();
+    until(
+        &client,
+        "document.getElementById('status').textContent.includes('Type what the robot should do')",
+    )
+    .await;
+    input.clear().await.unwrap();
+    input
+        .send_keys(&format!("{}\u{E007}", "x".repeat(2_100)))
+        .await
+        .unwrap();
+    until(
+        &client,
+        "document.getElementById('status').textContent.includes('longer than 2000 characters')",
+    )
+    .await;
+    assert_eq!(
+        eval(&client, "document.getElementById('command').value.length").await,
+        2_100,
+        "nothing cut without a word"
+    );
+    input.clear().await.unwrap();
+    input.send_keys("Make scrambled egg.\u{E007}").await.unwrap();
+    until(&client, "document.querySelectorAll('#questions li').length === 3 && !document.getElementById('questions-box').hidden").await;
+    until(
+        &client,
+        "document.activeElement && document.activeElement.id === 'answer-r1q1'",
+    )
+    .await;
+    let first = client.active_element().await.unwrap();
+    first.send_keys("Two eggs.\u{E007}").await.unwrap();
+    until(
+        &client,
+        "document.activeElement && document.activeElement.id === 'answer-r1q2'",
+    )
+    .await;
+    // The second left blank: Enter goes on to the third, which Enter then sends.
+    client
+        .active_element()
+        .await
+        .unwrap()
+        .send_keys("\u{E007}")
+        .await
+        .unwrap();
+    until(
+        &client,
+        "document.activeElement && document.activeElement.id === 'answer-r1q3'",
+    )
+    .await;
+    client
+        .active_element()
+        .await
+        .unwrap()
+        .send_keys("A pinch of salt.\u{E007}")
+        .await
+        .unwrap();
+    until(
+        &client,
+        "document.getElementById('status').textContent.includes('still wait')",
+    )
+    .await;
+    let api = Api::new(addr, None);
+    let id = api.get("/api/sessions").await.1[0]["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let (_, v) = api.get(&format!("/api/sessions/{id}")).await;
+    assert_eq!(v["state"], "waiting", "a blank answer is no answer: {v}");
+    let answered: Vec<bool> = v["questions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|q| q["answered"].as_bool().unwrap())
+        .collect();
+    assert_eq!(answered, [true, false, true], "{v}");
+    // Reloaded, the page shows what was sent; the open one is left to the robot and sent.
+    client.refresh().await.unwrap();
+    until(&client, "document.getElementById('answer-r1q1') && document.getElementById('answer-r1q1').value === 'Two eggs.'").await;
+    client
+        .find(Locator::Css("li[data-id='r1q2'] button.leave"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("#send-answers"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(&client, "!document.getElementById('final-box').hidden").await;
+    let answers = log_lines(&dir, &id)
+        .into_iter()
+        .map(|l| serde_json::from_str::<Value>(&l).unwrap())
+        .find(|e| e["type"] == "answered")
+        .unwrap();
+    assert_eq!(answers["answers"][0]["answer"], "Two eggs.");
+    assert_eq!(answers["answers"][1]["answer"], Value::Null);
+    assert_eq!(answers["answers"][2]["answer"], "A pinch of salt.");
+
+    // A session id that is not there: said, the list shown, no old session under it.
+    client
+        .goto(&format!("http://{addr}/#no-such-session"))
+        .await
+        .unwrap();
+    until(
+        &client,
+        "document.getElementById('status').textContent.includes('There is no session')",
+    )
+    .await;
+    assert_eq!(
+        eval(&client, "document.getElementById('session').hidden").await,
+        true
+    );
+    assert_eq!(
+        eval(&client, "document.getElementById('start').hidden").await,
+        false
+    );
+    let status = eval(&client, "document.getElementById('status').textContent").await;
+    assert!(
+        status.as_str().unwrap().contains("\"no-such-session\""),
+        "{status}"
+    );
+    server.shutdown().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
