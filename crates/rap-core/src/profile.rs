@@ -10,12 +10,17 @@ use serde::{Deserialize, Serialize};
 /// capabilities = ["The robot has two robotic arms.", "..."]
 /// initial_state = ["The robot is currently in the living room.", "..."]
 /// ```
+///
+/// A file that names no robot (no `name`, no `capabilities`) is the paper's robot with
+/// the file's other settings: `[safety]` alone is a profile.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotProfile {
     /// A short name, shown in session logs.
+    #[serde(default)]
     pub name: String,
     /// What the robot is and can do, one sentence each.
+    #[serde(default)]
     pub capabilities: Vec<String>,
     /// Where the robot, the person and things are when the command is given.
     #[serde(default)]
@@ -77,12 +82,62 @@ impl RobotProfile {
 
     /// Reads a profile from TOML text.
     pub fn from_toml(text: &str) -> Result<Self, ProfileError> {
-        let profile: RobotProfile =
+        let mut profile: RobotProfile =
             toml::from_str(text).map_err(|e| ProfileError(e.message().to_string()))?;
+        if profile.name.trim().is_empty() && profile.capabilities.is_empty() {
+            let paper = RobotProfile::paper();
+            let said = |key: &str| text.parse::<toml::Table>().is_ok_and(|t| t.contains_key(key));
+            profile.name = paper.name;
+            profile.capabilities = paper.capabilities;
+            if !said("initial_state") {
+                profile.initial_state = paper.initial_state;
+            }
+            if !said("description") {
+                profile.description = paper.description;
+            }
+            if !said("can_search") {
+                profile.can_search = paper.can_search;
+            }
+        }
         if profile.capabilities.is_empty() {
             return Err(ProfileError("it lists no capabilities".into()));
         }
+        if profile.name.trim().is_empty() {
+            return Err(ProfileError("it has no name".into()));
+        }
+        profile.check_rule_ids()?;
         Ok(profile)
+    }
+
+    /// Every rule id the profile names is a rule: a misspelt id in `off` or `level`
+    /// would switch nothing off, without a word.
+    fn check_rule_ids(&self) -> Result<(), ProfileError> {
+        let own: Vec<&str> = self.safety.rule.iter().map(|r| r.id.as_str()).collect();
+        let safety: Vec<&str> = crate::safety::rules()
+            .iter()
+            .map(|r| r.id.as_str())
+            .chain(own.iter().copied())
+            .collect();
+        let named = self.safety.off.iter().chain(self.safety.level.keys());
+        if let Some(id) = named.into_iter().find(|id| !safety.contains(&id.as_str())) {
+            return Err(ProfileError(format!(
+                "[safety] names no rule {id:?} (the rules: {})",
+                safety.join(", ")
+            )));
+        }
+        let check: Vec<&str> = crate::check::Rule::ALL.iter().map(|r| r.as_str()).collect();
+        if let Some(id) = self
+            .vocabulary
+            .off
+            .iter()
+            .find(|id| !check.contains(&id.as_str()))
+        {
+            return Err(ProfileError(format!(
+                "[vocabulary] off names no world check rule {id:?} (the rules: {})",
+                check.join(", ")
+            )));
+        }
+        Ok(())
     }
 
     /// The numbered Prerequisites list, with the scene text last when there is one.

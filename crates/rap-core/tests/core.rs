@@ -3008,6 +3008,44 @@ fn the_profile_switches_rules_off_changes_their_level_and_says_who_is_home() {
         ]
     );
     assert!(rules(&profile("[safety]\noff = [\"left-on\"]")).is_empty());
+    // `[safety]` alone is a profile: the paper's robot with those settings.
+    let alone = RobotProfile::from_toml("[safety]\noff = [\"left-on\"]").unwrap();
+    assert_eq!(alone.name, "paper");
+    assert_eq!(alone.capabilities, RobotProfile::paper().capabilities);
+    assert!(rules(&alone).is_empty());
+    // A misspelt rule id switches nothing off without a word: it is refused, named.
+    for (bad, id) in [
+        ("[safety]\noff = [\"left-onn\"]", "left-onn"),
+        ("[safety]\nlevel = { lefton = \"note\" }", "lefton"),
+        ("[vocabulary]\noff = [\"gripper-mismatch\"]", "gripper-mismatch"),
+    ] {
+        let e = RobotProfile::from_toml(bad).unwrap_err().to_string();
+        assert!(e.contains("names no") && e.contains(&format!("{id:?}")), "{e}");
+    }
+    // A world check rule that does not hold for a robot is switched off by its id.
+    let slip: Plan = serde_json::from_value(serde_json::json!([
+        {"ACTION": "GRASP", "OBJECT": "cup", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}
+    ]))
+    .unwrap();
+    let found = |profile: &str| {
+        let v = RobotProfile::from_toml(profile).unwrap().vocabulary;
+        let known = rap_core::check::Known {
+            command: None,
+            scene: Some("a cup on the counter"),
+            initial_state: &[],
+            answers: &[],
+        };
+        rap_core::check::check(&slip, &v, known)
+            .into_iter()
+            .map(|f| f.rule.as_str())
+            .collect::<Vec<_>>()
+    };
+    assert!(
+        found("[vocabulary]").contains(&"gripper_mismatch"),
+        "{:?}",
+        found("")
+    );
+    assert!(!found("[vocabulary]\noff = [\"gripper_mismatch\"]").contains(&"gripper_mismatch"));
     // An attribute of one's own: "moss" burns.
     let own = profile("[[safety.attribute]]\nwords = [\"moss\"]\ntags = [\"flammable\"]\n");
     let mossy: Plan = serde_json::from_value(serde_json::json!([

@@ -25,5 +25,7 @@ pub fn check(plan: &Plan, vocab: &Vocabulary, known: Known<'_>) -> Vec<Finding> 
     for (i, step) in plan.steps.iter().enumerate() {
         w.step(i + 1, step);
     }
-    w.finish()
+    let mut found = w.finish();
+    found.retain(|f| !vocab.off.iter().any(|o| o == f.rule.as_str()));
+    found
 }

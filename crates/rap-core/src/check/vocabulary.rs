@@ -64,6 +64,10 @@ pub struct Vocabulary {
     /// would be unknown).
     #[serde(default)]
     pub own_only: bool,
+    /// World check rules that do not hold for this robot, by id (`off = ["no_free_hand"]`
+    /// for one whose hands are never both in the way): their findings are dropped.
+    #[serde(default)]
+    pub off: Vec<String>,
 }
 
 pub(super) const DEFAULT_ACTIONS: &[(&str, ActionKind)] = &[
