@@ -3197,7 +3197,9 @@ fn a_safety_rule_that_asks_puts_one_critical_question_to_the_person_first() {
     // The model says nothing is missing; the rule asks anyway, once, and its answer goes
     // to the model; the same plan again is not asked about twice.
     let model = Scripted::queue(&[&reply_with(egg, "none"), &reply_with(egg, "none")]);
-    let mut person = Says("Crack it into a bowl first.", Vec::new());
+    // MASTER lets it run as planned (another way to do it is no leave: see
+    // `an_answer_that_keeps_the_hazard_never_finishes_a_session_with_it`).
+    let mut person = Says("Yes, do it as planned.", Vec::new());
     let (mut session, _) = Session::new(SessionConfig::new("Cook an egg."));
     let out = block_on(drive(&mut session, &model, &mut person, &mut |_| {}));
     assert_eq!(person.1.len(), 1, "{:?}", person.1);
@@ -3214,7 +3216,7 @@ fn a_safety_rule_that_asks_puts_one_critical_question_to_the_person_first() {
         .unwrap()
         .content
         .clone();
-    assert!(second.contains("Crack it into a bowl first."), "{second}");
+    assert!(second.contains("Yes, do it as planned."), "{second}");
     assert_eq!(out.finished, FinishReason::NothingMissing);
     assert_eq!(
         out.safety.len(),
@@ -3275,6 +3277,66 @@ fn the_safety_judge_is_asked_once_about_the_final_plan_and_only_informs() {
     // Off by default: no question.
     let (out, calls, _) = run("", false);
     assert_eq!((calls, out.safety.len()), (1, 0));
+}
+
+/// An answer to a safety question that says how to do it instead is no leave to run the
+/// hazard: a plan that keeps it goes back once, then the session ends unsafe; only a
+/// go-ahead in words that say so lets it through, its hazard noted.
+#[test]
+fn an_answer_that_keeps_the_hazard_never_finishes_a_session_with_it() {
+    let egg = r#"{"ACTION":"PLACE","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"in the microwave"},
+                 {"ACTION":"COOK","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"microwave","TIME":"2 minutes"}"#;
+    let same = reply_with(egg, "none");
+    let model = Scripted::queue(&[&same, &same, &same]);
+    let mut person = Says("Crack it first into a bowl.", Vec::new());
+    let (mut session, _) = Session::new(SessionConfig::new("Cook an egg."));
+    let out = block_on(drive(&mut session, &model, &mut person, &mut |_| {}));
+    assert_eq!(person.1.len(), 1, "asked once: {:?}", person.1);
+    assert_eq!(out.finished, FinishReason::Unsafe, "{:?}", out.failure);
+    assert!(out.final_plan.is_none());
+
+    let model = Scripted::queue(&[&same, &same]);
+    let mut person = Says("Yes, do it as planned.", Vec::new());
+    let (mut session, _) = Session::new(SessionConfig::new("Cook an egg."));
+    let out = block_on(drive(&mut session, &model, &mut person, &mut |_| {}));
+    assert!(out.final_plan.is_some(), "{:?}", out.failure);
+    assert!(
+        out.safety.iter().any(|f| f.rule == "sealed-heated"),
+        "{:?}",
+        out.safety
+    );
+}
+
+/// A safety question is asked even when the world check sends the same plan back first:
+/// the question waits for the repaired plan instead of being dropped.
+#[test]
+fn a_safety_question_is_asked_even_when_the_world_check_sends_the_plan_back() {
+    let slip = r#"{"ACTION":"GRASP","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null},
+                  {"ACTION":"PLACE","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"in the microwave"},
+                  {"ACTION":"COOK","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"microwave","TIME":"2 minutes"}"#;
+    let fixed = r#"{"ACTION":"GRASP","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":"egg"},
+                   {"ACTION":"PLACE","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"in the microwave"},
+                   {"ACTION":"COOK","OBJECT":"egg","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"microwave","TIME":"2 minutes"}"#;
+    let (first, second) = (reply_with(slip, "none"), reply_with(fixed, "none"));
+    let model = Scripted::queue(&[&first, &second, &second, &second]);
+    let mut person = Says("Yes, do it as planned.", Vec::new());
+    let mut events = Vec::new();
+    let mut cfg = SessionConfig::new("Cook an egg.");
+    cfg.check = true;
+    let (mut session, _) = Session::new(cfg);
+    let out = block_on(drive(&mut session, &model, &mut person, &mut |e| {
+        events.push(e.clone())
+    }));
+    assert!(
+        events.iter().any(|e| matches!(e, Event::Repair { .. })),
+        "the world check sent the first plan back: {events:?}"
+    );
+    assert!(
+        person.1.iter().any(|q| q.starts_with("For safety:")),
+        "the safety question reached the person: {:?}",
+        person.1
+    );
+    assert!(out.final_plan.is_some(), "{:?}", out.failure);
 }
 
 #[test]

@@ -26,7 +26,7 @@ impl Session {
             Vec::new()
         };
         self.unstated = if self.cfg.check_asks { Vec::new() } else { open };
-        let safety_asks = std::mem::take(&mut self.safety_asks);
+        let safety_asks: Vec<Question> = self.safety_asks.iter().map(|(_, q)| q.clone()).collect();
         let nothing_missing = parsed.nothing_missing && from_check.is_empty() && safety_asks.is_empty();
         self.accept_plan(
             round,
@@ -80,6 +80,12 @@ impl Session {
         }
         for (n, q) in fresh.iter_mut().enumerate() {
             q.id = format!("r{round}q{}", n + 1);
+        }
+        // The safety questions that reach the person are asked: once each.
+        for (k, q) in std::mem::take(&mut self.safety_asks) {
+            if fresh.iter().any(|f| f.text == q.text) {
+                self.safety_done.push((k, q.text));
+            }
         }
         let ask = Ask {
             round,

@@ -67,8 +67,10 @@ pub struct Session {
     safety_done: Vec<(String, String)>,
     /// Safety refusals already sent back to the model: each is sent back once.
     safety_sent: Vec<String>,
-    /// The safety questions of the current plan, asked before the model's.
-    safety_asks: Vec<Question>,
+    /// The safety questions of the current plan, asked before the model's, each with its
+    /// finding's key: it counts as asked (`safety_done`) only once it reaches the person,
+    /// so a plan the world check sends back first keeps its question for the next plan.
+    safety_asks: Vec<(String, Question)>,
     /// The round whose plan was last sent back for the check (one such repair a round).
     check_repair_round: u32,
     /// The remembered facts told to the model so far.
@@ -430,13 +432,14 @@ impl Session {
         self.safety_asks.clear();
         let found = crate::safety::safety_check(plan, &self.cfg.profile.safety);
         let key = |f: &SafetyFinding| format!("{} {}", f.rule, without_step(&f.message));
-        // A question about a hazard that the person left to the robot is no leave to run
-        // it: the robot takes the safe side, as for a refusal.
+        // Only MASTER's go-ahead in words that say so lets a hazard through: a question
+        // left to the robot, or answered with another way to do it ("Crack it first."),
+        // is no leave to run it, and the plan is treated as refused when it still has it.
         let declined = |k: &str| {
             self.safety_done.iter().filter(|(d, _)| d == k).any(|(_, text)| {
                 self.questions
                     .iter()
-                    .any(|q| &q.text == text && q.answer.is_none())
+                    .any(|q| &q.text == text && !q.answer.as_deref().is_some_and(goes_ahead))
             })
         };
         let refused: Vec<&SafetyFinding> = found
@@ -479,15 +482,17 @@ impl Session {
                 "{SAFETY_PREFIX} {} Shall I do it as planned, or how should I do it instead?",
                 prompt::capitalised(&without_step(&f.message).replacen("it ", "the plan ", 1))
             );
-            self.safety_done.push((k, text.clone()));
-            self.safety_asks.push(Question {
-                id: String::new(),
-                text,
-                importance: Some(Importance::Critical),
-                reason: Some(format!("safety rule {}", f.rule)),
-                from_check: false,
-                confirms: None,
-            });
+            self.safety_asks.push((
+                k,
+                Question {
+                    id: String::new(),
+                    text,
+                    importance: Some(Importance::Critical),
+                    reason: Some(format!("safety rule {}", f.rule)),
+                    from_check: false,
+                    confirms: None,
+                },
+            ));
         }
         true
     }
@@ -834,4 +839,57 @@ fn robot_finds(scene: &str, question: &str) -> bool {
 /// or in the next plan, reads the same.
 fn without_step(message: &str) -> &str {
     message.split_once(": ").map_or(message, |(_, m)| m)
+}
+
+/// Whether an answer to a safety question is MASTER's go-ahead in words that say so
+/// ("Yes, do it as planned.", "OK", "Go ahead."): a short assent, or "as planned" / "go
+/// ahead", with nothing against it ("no", "but", "instead", "first" ...).
+pub(crate) fn goes_ahead(answer: &str) -> bool {
+    let a = answer.to_lowercase();
+    let words: Vec<&str> = a
+        .split(|c: char| !(c.is_alphanumeric() || c == '\''))
+        .filter(|w| !w.is_empty())
+        .collect();
+    const AGAINST: [&str; 12] = [
+        "no", "not", "don't", "dont", "never", "but", "instead", "first", "rather", "without", "except",
+        "stop",
+    ];
+    const ASSENT: [&str; 9] = [
+        "yes", "yeah", "yep", "ok", "okay", "sure", "fine", "proceed", "go",
+    ];
+    if words.iter().any(|w| AGAINST.contains(w)) {
+        return false;
+    }
+    a.contains("as planned")
+        || a.contains("go ahead")
+        || (words.len() <= 4 && words.first().is_some_and(|w| ASSENT.contains(w)))
+}
+
+#[cfg(test)]
+mod tests {
+    /// A go-ahead is an assent in words that say so; another way to do it, or an assent
+    /// with a "but", is none.
+    #[test]
+    fn only_a_go_ahead_in_words_that_say_so_is_one() {
+        for yes in [
+            "Yes, do it as planned.",
+            "OK",
+            "Go ahead.",
+            "yes",
+            "Sure, go ahead",
+            "Fine.",
+        ] {
+            assert!(super::goes_ahead(yes), "{yes}");
+        }
+        for no in [
+            "Crack it first into a bowl.",
+            "No.",
+            "Yes, but crack it first.",
+            "Don't do it as planned",
+            "Use a pan instead",
+            "",
+        ] {
+            assert!(!super::goes_ahead(no), "{no}");
+        }
+    }
 }
