@@ -103,10 +103,48 @@ pub fn outcome_report(outcome: &Outcome, session_log: &str, width: Option<u16>) 
         outcome.usage.prompt_tokens,
         outcome.usage.completion_tokens
     ));
+    if let Some(why) = unusable(outcome) {
+        out.push_str(&format!("{why}\n"));
+    }
     // Why it failed is said once, on standard error, as every error is.
     out.push_str(&still_open(outcome));
     out.push_str(&format!("Session log: {session_log}\n"));
     out
+}
+
+/// Said plainly when most of the final plan is actions the robot does not know (a small
+/// model's MUSCLE and SALAD steps): such a plan is no plan for this robot, whatever the
+/// session's finish says.
+pub fn unusable(outcome: &Outcome) -> Option<String> {
+    let plan = outcome.final_plan.as_ref()?;
+    let mut steps: Vec<usize> = Vec::new();
+    let mut actions: Vec<&str> = Vec::new();
+    for f in outcome
+        .findings
+        .iter()
+        .filter(|f| f.rule == rap_core::check::Rule::UnknownAction)
+    {
+        if let Some(step) = plan.steps.get(f.step.saturating_sub(1)) {
+            if !steps.contains(&f.step) {
+                steps.push(f.step);
+            }
+            if !actions.contains(&step.action.as_str()) {
+                actions.push(&step.action);
+            }
+        }
+    }
+    let n = plan.steps.len();
+    if n == 0 || steps.len() * 2 < n {
+        return None;
+    }
+    Some(format!(
+        "This plan is not usable as it is: {} of {n} step{} {} actions the robot does not know ({}). \
+         Use a larger model, or a robot profile with `[vocabulary] closed = true` so that the model writes only the robot's actions.",
+        steps.len(),
+        if n == 1 { "" } else { "s" },
+        if steps.len() == 1 { "uses" } else { "use" },
+        actions.join(", ")
+    ))
 }
 
 /// What is still wrong with the final plan and what it assumes, for the summary and the

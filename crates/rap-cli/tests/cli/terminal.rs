@@ -1,5 +1,5 @@
-//! The terminal as a newcomer meets it: a reader that goes away (`| head`) and a
-//! scheduler's SIGTERM.
+//! The terminal as a newcomer meets it: a reader that goes away (`| head`), a
+//! scheduler's SIGTERM, facts edited twice, a plan of actions the robot does not know.
 
 use super::*;
 
@@ -225,5 +225,53 @@ async fn a_fact_edited_twice_keeps_its_id() {
     assert!(
         said.contains("before:   In the pantry.") && said.contains("before:   In the fridge."),
         "{said}"
+    );
+}
+
+/// A final plan of actions the robot does not know (a small model's MUSCLE and SALAD
+/// steps) is said plainly to be no plan for this robot, with what to do about it; a plan
+/// with one such step among known ones is not.
+#[tokio::test]
+async fn a_plan_of_unknown_actions_is_said_to_be_unusable() {
+    let muscle = r#"a) RAP
+```json
+[
+  {"ACTION": "MUSCLE", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "SALAD", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "MUSCLE", "OBJECT": "pan", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}
+]
+```
+b) Analysis
+none
+c) Questions
+none
+"#;
+    let sessions = temp_dir("unusable");
+    let plan = |server: String| {
+        args(&[
+            "plan",
+            "Make scrambled egg.",
+            "--no-stream",
+            "--base-url",
+            &format!("{server}/v1"),
+            "--sessions",
+            sessions.to_str().unwrap(),
+            "--memory",
+            "off",
+        ])
+    };
+    let (server, _) = fake_server(&[muscle], false).await;
+    let out = rap(plan(server.uri()), "", vec![]).await;
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        text.contains("This plan is not usable as it is: 3 of 3 steps use actions the robot does not know (MUSCLE, SALAD)."),
+        "{text}"
+    );
+    let (server, _) = fake_server(&[ROUND2], false).await;
+    let out = rap(plan(server.uri()), "", vec![]).await;
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        text.contains("Final plan") && !text.contains("not usable"),
+        "{text}"
     );
 }
