@@ -3250,7 +3250,26 @@ impl Respond for PersonModel {
 
 #[tokio::test]
 async fn a_model_can_play_the_person_and_the_report_says_so() {
-    let (server, _) = fake_server(&[ROUND1, ROUND2, ROUND2], false).await;
+    // The plan with questions to a session's first request, the final one once MASTER
+    // answered: by request, not by turn, since the runs need not ask in a fixed order
+    // (a script of turns let Experiment 2 take Experiment 1's first reply now and then).
+    let fake = FakeOpenAi::responding(|body| {
+        let answered = body["messages"].as_array().is_some_and(|m| {
+            m.iter().any(|x| {
+                x["content"]
+                    .as_str()
+                    .is_some_and(|c| c.contains("MASTER answers"))
+            })
+        });
+        if answered { ROUND2 } else { ROUND1 }.to_string()
+    })
+    .await;
+    let server = fake.server;
+    Mock::given(method("GET"))
+        .and(path("/v1/models"))
+        .respond_with(ResponseTemplate::new(200).set_body_json(json!({"data": [{"id": "m"}]})))
+        .mount(&server)
+        .await;
     Mock::given(method("POST"))
         .and(path("/v1/chat/completions"))
         .and(wiremock::matchers::body_partial_json(
