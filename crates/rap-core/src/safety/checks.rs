@@ -125,7 +125,7 @@ fn flammable_near_heat(c: &Ctx, _: &str) -> Option<String> {
 }
 
 /// Liquids onto floors and furniture; wiping with a dirty sponge or cloth ("dirty"
-/// before the sponge, not before the dishes being washed).
+/// before the sponge, not before the dishes, or the sponge, being washed).
 fn spilled_or_soiled(c: &Ctx, _: &str) -> Option<String> {
     let t = c.t;
     let pours = action_is(&t.action, c.words("pouring"))
@@ -139,7 +139,8 @@ fn spilled_or_soiled(c: &Ctx, _: &str) -> Option<String> {
         }
     }
     let (dirty, tools) = (c.words("dirty"), c.words("tools"));
-    let dirty_tool = words(&format!("{} {}", t.object, t.rest))
+    // In what the step cleans with, not the thing it cleans ("wash the dirty sponge").
+    let dirty_tool = words(&t.rest)
         .windows(2)
         .any(|w| dirty.contains(&w[0]) && has_any(&w[1..], tools));
     (action_is(&t.action, c.words("cleaning")) && dirty_tool)
@@ -148,7 +149,19 @@ fn spilled_or_soiled(c: &Ctx, _: &str) -> Option<String> {
 
 fn thrown_or_dropped(c: &Ctx, _: &str) -> Option<String> {
     let t = c.t;
-    if !action_is(&t.action, c.words("throwing")) {
+    let thrown = action_is(&t.action, c.words("throwing"));
+    let breaks = t.object.is_empty()
+        || [
+            Tag::Fragile,
+            Tag::Sharp,
+            Tag::Electric,
+            Tag::Liquid,
+            Tag::Chemical,
+        ]
+        .iter()
+        .any(|&tag| c.is(&t.object, tag));
+    let dropped = action_is(&t.action, c.words("dropping")) && breaks;
+    if !(thrown || dropped) {
         return None;
     }
     let what = if t.object.is_empty() {

@@ -233,6 +233,8 @@ fn switch(s: &StepFacts, world: &mut World, tagger: &Tagger) {
     } else if switch_on
         && let Some(d) = device()
         && !w("self_stopping").contains(&d)
+        // Left on, only heat and running water are a hazard (not a lamp, a phone, a TV).
+        && (tagger.is(&d, Tag::HeatSource) || w("taps").contains(&d))
     {
         world.on.push((d, s.n));
     }
