@@ -1484,6 +1484,31 @@ async fn benchmarks_report_success_help_and_over_asking() {
         md.contains("Figures per task") && !md.contains("The paper (GPT-4)"),
         "{md}"
     );
+    // Who answered, in words that fit IntroPlan; the charts' legend names only the
+    // strategy that ran.
+    assert!(
+        md.contains("answered by the rule-based simulated person, who knows IntroPlan's user intent (the object and the place)."),
+        "{md}"
+    );
+    let strategy = runs[0]["strategy"].as_str().unwrap().to_string();
+    assert!(runs.iter().all(|r| r["strategy"] == strategy.as_str()));
+    let html = dir.join("b.html");
+    let out = Command::new(env!("CARGO_BIN_EXE_rap"))
+        .env("RAP_DATA_DIR", fresh_data_dir())
+        .args(["report", db.to_str().unwrap(), "--html", html.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let html = std::fs::read_to_string(html).unwrap();
+    let other = if strategy == "paper" { "compact" } else { "paper" };
+    assert!(
+        html.contains(&format!("</span> {strategy} strategy")),
+        "the legend names {strategy}"
+    );
+    assert!(
+        !html.contains(&format!("</span> {other} strategy")),
+        "no {other} strategy ran, so the legend does not name it"
+    );
 
     // Success follows the rule: the fetcher brings what was meant, except the orange soda
     // (block 2), for which it takes the orange: a distractor, not the intent.

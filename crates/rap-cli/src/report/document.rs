@@ -30,7 +30,12 @@ pub enum Block {
     /// Two plans side by side with what changed (folded in HTML).
     Plans(Comparison),
     /// The strategies' bar charts with their legend (HTML only: inline SVG).
-    Charts(Vec<String>),
+    Charts {
+        /// The charts.
+        svgs: Vec<String>,
+        /// The strategies that ran, which the legend names (no other).
+        strategies: Vec<String>,
+    },
 }
 
 /// A section of the report: a title and its blocks.

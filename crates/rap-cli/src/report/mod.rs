@@ -440,19 +440,38 @@ fn stored_line(db: &Db, many: bool) -> String {
     format!(
         "{of}{} runs stored, {failed} failed. Questions answered by {}.",
         db.records.len(),
-        answered_by(db.settings.as_deref())
+        answered_by(db.settings.as_deref(), &db.records)
     )
 }
 
 /// Who answered the questions, from the stored settings: a model playing the person
-/// (`person=model:...`), else the rule-based simulated person.
-fn answered_by(settings: Option<&str>) -> String {
-    match settings.and_then(|s| s.split("; person=model:").nth(1)) {
-        Some(m) => format!(
+/// (`person=model:...`), else the rule-based simulated person, with what it knows for
+/// the tasks' sources (a scenario's facts, IntroPlan's or AmbiK's user intent).
+fn answered_by(settings: Option<&str>, records: &[RunRecord]) -> String {
+    if let Some(m) = settings.and_then(|s| s.split("; person=model:").nth(1)) {
+        return format!(
             "a person played by the model {}",
             m.split("; ").next().unwrap_or(m)
+        );
+    }
+    let mut knows: Vec<&str> = Vec::new();
+    for r in records {
+        let what = match r.source {
+            rap_eval::tasks::Source::Scenario => "each scenario's facts",
+            rap_eval::tasks::Source::Introplan => "IntroPlan's user intent (the object and the place)",
+            rap_eval::tasks::Source::Ambik => "AmbiK's user intent",
+            rap_eval::tasks::Source::Virtualhome => "each VirtualHome task's description and goal in words",
+        };
+        if !knows.contains(&what) {
+            knows.push(what);
+        }
+    }
+    match knows.as_slice() {
+        [] => "the rule-based simulated person".into(),
+        _ => format!(
+            "the rule-based simulated person, who knows {}",
+            knows.join(" and ")
         ),
-        None => "the rule-based simulated person".into(),
     }
 }
 
@@ -623,7 +642,10 @@ fn document(dbs: &[Db]) -> Document {
     }
     sections.push(Section {
         title: "Strategies compared".into(),
-        blocks: vec![Block::Charts(charts(records))],
+        blocks: vec![Block::Charts {
+            svgs: charts(records),
+            strategies: records.iter().map(|r| r.strategy.clone()).collect(),
+        }],
     });
     for t in crate::benchmarks::tables(records)
         .into_iter()

@@ -181,7 +181,7 @@ fn md_block(b: &Block) -> Option<String> {
                 None => {}
             }
         }
-        Block::Charts(_) => return None,
+        Block::Charts { .. } => return None,
     }
     Some(out)
 }
@@ -272,9 +272,12 @@ fn html_block(out: &mut String, b: &Block) {
             }
             out.push_str("</details>");
         }
-        Block::Charts(svgs) => {
+        Block::Charts { svgs, strategies } => {
             out.push_str("<p class=\"legend\">");
-            for (strategy, colour) in BAR_COLOURS {
+            for (strategy, colour) in BAR_COLOURS
+                .iter()
+                .filter(|(s, _)| strategies.iter().any(|r| r == s))
+            {
                 let _ = write!(
                     out,
                     "<span class=\"swatch\" style=\"background:{colour}\"></span> {strategy} strategy "
