@@ -303,9 +303,26 @@ async function listSessions() {
     const a = document.createElement("a");
     a.href = "#" + s.id;
     a.textContent = s.command;
-    li.append(a, " (" + s.state + ")");
+    li.append(a, " (" + [sessionState(s), startedAt(s.id)].filter(Boolean).join(" · ") + ")");
     ul.appendChild(li);
   }
+}
+
+// A session's state as its person needs it: a finished plan is awaiting review until
+// it is reviewed, then approved, edited or rejected.
+function sessionState(s) {
+  if (s.state !== "finished") return s.state;
+  const review = s.outcome && s.outcome.review;
+  return review ? review.decision : "awaiting your review";
+}
+
+// When a session began, from its id (YYYYMMDD-HHMMSS-..., the server's UTC), in the
+// reader's time; nothing for an id of another form.
+function startedAt(id) {
+  const m = /^(\d{4})(\d{2})(\d{2})-(\d{2})(\d{2})(\d{2})-/.exec(id);
+  if (!m) return "";
+  const when = new Date(Date.UTC(+m[1], +m[2] - 1, +m[3], +m[4], +m[5], +m[6]));
+  return "started " + when.toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short" });
 }
 
 // The household's facts, each with a field to correct it and a button to forget it.

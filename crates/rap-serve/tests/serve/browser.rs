@@ -512,9 +512,11 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
 }
 
 /// A blank or over-long command says why it is not planned. Enter in an answer goes on
-/// to the next question and, in the last, sends only what is filled in: a blank field is never sent as "leave it to the robot", the session waits
-/// for it (the answers sent stay after a reload); a session id the server does not know
-/// says so instead of showing the session before it.
+/// to the next question and, in the last, sends only what is filled in: a blank field is
+/// never sent as "leave it to the robot", the session waits for it (the answers sent
+/// stay after a reload); the list says a finished plan awaits its review, and when the
+/// session began; a session id the server does not know says so instead of showing the
+/// session before it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_page_never_drops_what_a_person_typed_and_says_what_it_cannot_do() {
     let dir = temp_dir("browser-enter");
@@ -633,6 +635,16 @@ async fn the_page_never_drops_what_a_person_typed_and_says_what_it_cannot_do() {
     assert_eq!(answers["answers"][0]["answer"], "Two eggs.");
     assert_eq!(answers["answers"][1]["answer"], Value::Null);
     assert_eq!(answers["answers"][2]["answer"], "A pinch of salt.");
+
+    // The list says a finished plan awaits its review, and when the session began.
+    client.goto(&format!("http://{addr}/#")).await.unwrap();
+    until(&client, "document.querySelectorAll('#sessions li').length === 1").await;
+    let item = eval(&client, "document.querySelector('#sessions li').textContent").await;
+    let item = item.as_str().unwrap();
+    assert!(
+        item.starts_with("Make scrambled egg. (awaiting your review · started "),
+        "{item}"
+    );
 
     // A session id that is not there: said, the list shown, no old session under it.
     client
