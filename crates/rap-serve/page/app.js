@@ -140,6 +140,10 @@ function draw(v) {
     q.textContent = "Robot: " + qa.question;
     const a = document.createElement("div");
     a.textContent = (qa.remembered ? "You, before (from memory): " : "You: ") + (qa.answer === null ? "(left to the robot)" : qa.answer);
+    if (qa.review) {
+      q.textContent = "Robot: the plan of round " + qa.round + ".";
+      a.textContent = "You rejected it: " + qa.answer;
+    }
     li.append(q, a);
     convo.appendChild(li);
   }
@@ -426,6 +430,7 @@ async function download(format) {
 async function review(body) {
   try {
     const v = await (await api(`/sessions/${encodeURIComponent(current)}/review`, { method: "POST", body: JSON.stringify(body) })).json();
+    if (body.decision === "reject") $("reject-reason").value = "";
     draw(v);
     if (body.decision === "reject") watch(current);
   } catch (e) { say(e.message); }

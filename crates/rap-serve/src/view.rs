@@ -98,8 +98,13 @@ impl View {
                 self.given.clear();
                 self.state = State::Running;
             }
-            Event::Reviewed { decision, .. } => {
+            Event::Reviewed { decision, reason, .. } => {
                 if *decision == rap_core::ReviewDecision::Rejected {
+                    // The rejection is part of the conversation: why the plan changes.
+                    self.answered.push(json!({
+                        "round": self.plans.len(), "review": "rejected",
+                        "question": "Your review of the plan", "answer": reason,
+                    }));
                     self.outcome = None;
                     self.state = State::Running;
                 }

@@ -691,6 +691,16 @@ async fn a_rejected_plan_goes_back_to_the_model_and_an_edit_replaces_it() {
     assert_eq!(s, StatusCode::OK, "{v}");
     let v = api.until(&id, &["finished"]).await;
     assert_eq!(v["outcome"]["rounds"], 2, "one more round");
+    let said = v["answered"].as_array().unwrap().last().unwrap().clone();
+    assert_eq!(
+        (
+            said["review"].as_str(),
+            said["answer"].as_str(),
+            said["round"].as_u64()
+        ),
+        (Some("rejected"), Some("Use the small pan."), Some(1)),
+        "the rejection is in the conversation: {v}"
+    );
     assert!(
         v["outcome"]["review"].is_null(),
         "the new plan waits for its own review"

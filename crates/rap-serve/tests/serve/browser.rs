@@ -521,7 +521,7 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
 async fn the_page_never_drops_what_a_person_typed_and_says_what_it_cannot_do() {
     let dir = temp_dir("browser-enter");
     let replies = egg_replies();
-    let model = scripted(vec![replies[0].clone(), replies[2].clone()]);
+    let model = scripted(vec![replies[0].clone(), replies[2].clone(), replies[2].clone()]);
     let server = start(model, &dir, "127.0.0.1:0", None, 4).await;
     let addr = server.addr;
     let (client, _driver) = browser(&dir.join("chromium-profile")).await;
@@ -635,6 +635,36 @@ async fn the_page_never_drops_what_a_person_typed_and_says_what_it_cannot_do() {
     assert_eq!(answers["answers"][0]["answer"], "Two eggs.");
     assert_eq!(answers["answers"][1]["answer"], Value::Null);
     assert_eq!(answers["answers"][2]["answer"], "A pinch of salt.");
+
+    // Rejected, saying why: the reason is in the conversation, the field is empty again.
+    client
+        .find(Locator::Css("#reject-reason"))
+        .await
+        .unwrap()
+        .send_keys("Use the small pan.")
+        .await
+        .unwrap();
+    client
+        .find(Locator::Css("#reject"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(
+        &client,
+        "document.getElementById('conversation').textContent.includes('You rejected it: Use the small pan.')",
+    )
+    .await;
+    assert_eq!(
+        eval(&client, "document.getElementById('reject-reason').value").await,
+        ""
+    );
+    until(
+        &client,
+        "!document.getElementById('final-box').hidden && !document.getElementById('review-form').hidden",
+    )
+    .await;
 
     // The list says a finished plan awaits its review, and when the session began.
     client.goto(&format!("http://{addr}/#")).await.unwrap();
