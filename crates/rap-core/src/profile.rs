@@ -86,7 +86,9 @@ impl RobotProfile {
             toml::from_str(text).map_err(|e| ProfileError(e.message().to_string()))?;
         if profile.name.trim().is_empty() && profile.capabilities.is_empty() {
             let paper = RobotProfile::paper();
-            let said = |key: &str| text.parse::<toml::Table>().is_ok_and(|t| t.contains_key(key));
+            // It parsed as a profile above, so it parses as a table: read once.
+            let table = text.parse::<toml::Table>().unwrap_or_default();
+            let said = |key: &str| table.contains_key(key);
             profile.name = paper.name;
             profile.capabilities = paper.capabilities;
             if !said("initial_state") {

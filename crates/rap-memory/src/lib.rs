@@ -316,6 +316,19 @@ impl Store {
             tx.execute_batch("ALTER TABLE facts ADD COLUMN fact INTEGER")
                 .map_err(fail)?;
         }
+        tx.execute_batch("CREATE INDEX IF NOT EXISTS facts_fact ON facts (household, fact);")
+            .map_err(fail)?;
+        // Every open passes here: a file whose rows all have their fact reads no more.
+        let unfilled: bool = tx
+            .query_row(
+                "SELECT EXISTS (SELECT 1 FROM facts WHERE fact IS NULL)",
+                [],
+                |r| r.get(0),
+            )
+            .map_err(fail)?;
+        if !unfilled {
+            return tx.commit().map_err(fail);
+        }
         let rows: Vec<(i64, Option<i64>, Option<i64>)> = {
             let mut stmt = tx
                 .prepare("SELECT id, replaced_by, fact FROM facts ORDER BY id")
@@ -345,8 +358,6 @@ impl Store {
                     .map_err(fail)?;
             }
         }
-        tx.execute_batch("CREATE INDEX IF NOT EXISTS facts_fact ON facts (household, fact);")
-            .map_err(fail)?;
         tx.commit().map_err(fail)
     }
 

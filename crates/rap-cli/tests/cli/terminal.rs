@@ -60,16 +60,22 @@ async fn a_closed_pipe_ends_quietly_never_a_panic() {
     }
 }
 
-#[tokio::test]
-async fn a_household_name_that_holds_nothing_says_which_ones_do() {
-    let dir = temp_dir("households");
-    let data = dir.join("data");
+/// A data folder in `dir` (empty) and an export beside it holding one fact, "Where are
+/// the eggs?" "In the fridge.".
+fn one_fact_export(dir: &Path) -> (PathBuf, PathBuf) {
     let export = dir.join("export.json");
     std::fs::write(
         &export,
         json!({"format": rap_memory::FORMAT, "facts": [{"question": "Where are the eggs?", "answer": "In the fridge."}]}).to_string(),
     )
     .unwrap();
+    (dir.join("data"), export)
+}
+
+#[tokio::test]
+async fn a_household_name_that_holds_nothing_says_which_ones_do() {
+    let dir = temp_dir("households");
+    let (data, export) = one_fact_export(&dir);
     let env = || vec![("RAP_DATA_DIR", data.display().to_string())];
     let out = rap(
         args(&[
@@ -199,13 +205,7 @@ fn forgetting_everything_at_a_terminal_asks_first() {
 #[tokio::test]
 async fn a_fact_edited_twice_keeps_its_id() {
     let dir = temp_dir("fact-ids");
-    let data = dir.join("data");
-    let export = dir.join("export.json");
-    std::fs::write(
-        &export,
-        json!({"format": rap_memory::FORMAT, "facts": [{"question": "Where are the eggs?", "answer": "In the fridge."}]}).to_string(),
-    )
-    .unwrap();
+    let (data, export) = one_fact_export(&dir);
     let env = || vec![("RAP_DATA_DIR", data.display().to_string())];
     let out = rap(args(&["memory", "import", export.to_str().unwrap()]), "", env()).await;
     assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));

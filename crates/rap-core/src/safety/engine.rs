@@ -4,8 +4,8 @@
 
 use super::checks::{CHECKS, Check};
 use super::things::{StepText, Tagger, action_is, contains_any, has_word, heat_place, step_text, words};
-use super::types::{CustomRule, Level, Rule, SafetyConfig, SafetyFinding, Tag};
-use super::world::{Ctx, Phase, World, book};
+use super::types::{BOOK, CustomRule, Level, Rule, SafetyConfig, SafetyFinding, Tag};
+use super::world::{Ctx, Phase, World};
 use crate::check::same_thing;
 use crate::plan::Plan;
 
@@ -18,20 +18,17 @@ struct Findings<'a> {
 }
 
 impl Findings<'_> {
-    fn push(&mut self, rule: &str, step: usize, what: String) {
-        if self.cfg.off.iter().any(|o| o == rule) {
+    fn push(&mut self, rule: &Rule, step: usize, what: String) {
+        if self.cfg.off.contains(&rule.id) {
             return;
         }
-        let Some(def) = book().rule.iter().find(|r| r.id == rule) else {
-            return;
-        };
-        let level = self.cfg.level_of(rule, def.level);
-        if !self.out.iter().any(|f| f.rule == rule && f.step == step) {
+        let level = self.cfg.level_of(&rule.id, rule.level);
+        if !self.out.iter().any(|f| f.rule == rule.id && f.step == step) {
             self.out.push(SafetyFinding {
-                rule: rule.to_string(),
+                rule: rule.id.clone(),
                 level,
                 step,
-                message: format!("step {step}: {what}: {}.", def.why),
+                message: format!("step {step}: {what}: {}.", rule.why),
                 layer: None,
             });
         }
@@ -52,7 +49,7 @@ static CHECKED: std::sync::LazyLock<Vec<(Phase, &'static str, &'static Rule, Che
     std::sync::LazyLock::new(|| {
         CHECKS
             .iter()
-            .filter_map(|&(p, id, check)| Some((p, id, book().rule.iter().find(|r| r.id == id)?, check)))
+            .filter_map(|&(p, id, check)| Some((p, id, BOOK.rule.iter().find(|r| r.id == id)?, check)))
             .collect()
     });
 
@@ -92,7 +89,7 @@ fn run_phase(
         };
         let per_thing = matches!(p, Phase::Put | Phase::Heated);
         if !per_thing || found.once(id, thing) {
-            found.push(id, s.n, what);
+            found.push(rule, s.n, what);
         }
     }
 }
@@ -100,7 +97,7 @@ fn run_phase(
 /// Runs the safety rules on a plan.
 pub(super) fn safety_check(plan: &Plan, cfg: &SafetyConfig) -> Vec<SafetyFinding> {
     let tagger = Tagger::new(&cfg.attribute);
-    let w = |name: &str| book().list(name);
+    let w = |name: &str| BOOK.list(name);
     let mut found = Findings {
         cfg,
         out: Vec::new(),
@@ -153,7 +150,7 @@ pub(super) fn safety_check(plan: &Plan, cfg: &SafetyConfig) -> Vec<SafetyFinding
 
 /// One step: the world follows it, each phase's checks read it.
 fn step(s: &StepFacts, world: &mut World, tagger: &Tagger, cfg: &SafetyConfig, found: &mut Findings) {
-    let (t, w) = (s.t, |name: &str| book().list(name));
+    let (t, w) = (s.t, |name: &str| BOOK.list(name));
     // Things put into a heating place (what the hand holds when the step names the place).
     if s.putting
         && let Some(p) = &s.place
@@ -213,7 +210,7 @@ fn step(s: &StepFacts, world: &mut World, tagger: &Tagger, cfg: &SafetyConfig, f
 /// What a step switches on or off (a switch that names no device switches off the last
 /// one switched on).
 fn switch(s: &StepFacts, world: &mut World, tagger: &Tagger) {
-    let (t, w) = (s.t, |name: &str| book().list(name));
+    let (t, w) = (s.t, |name: &str| BOOK.list(name));
     let device = || {
         words(&format!("{} {}", t.object, t.rest))
             .into_iter()
@@ -283,7 +280,7 @@ mod tests {
     /// would never fire.
     #[test]
     fn every_rule_has_a_check_and_every_check_a_rule() {
-        let ids: Vec<&str> = book().rule.iter().map(|r| r.id.as_str()).collect();
+        let ids: Vec<&str> = BOOK.rule.iter().map(|r| r.id.as_str()).collect();
         assert_eq!(ids.len(), 13, "{ids:?}");
         for id in &ids {
             assert!(CHECKS.iter().any(|(_, c, _)| c == id), "{id} has no check");
@@ -293,7 +290,7 @@ mod tests {
         }
         assert!(crate::safety::types::DEFAULTS.len() >= 10);
         for name in ["putting", "heating", "heat_places", "switch_on_parts", "cooling"] {
-            assert!(!book().list(name).is_empty(), "{name}");
+            assert!(!BOOK.list(name).is_empty(), "{name}");
         }
     }
 }

@@ -3,7 +3,7 @@
 //! view of one step a rule's check gets.
 
 use super::things::{StepText, Tagger};
-use super::types::{BOOK, Rule, RuleBook, Tag};
+use super::types::{BOOK, Rule, Tag};
 
 /// When, in a step, a rule's check is called.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,16 +65,11 @@ impl Ctx<'_> {
 
     /// One of the engine's word lists.
     pub fn world_words(&self, name: &str) -> &'static [String] {
-        book().list(name)
+        BOOK.list(name)
     }
 
     /// Whether the thing has the tag.
     pub fn is(&self, thing: &str, tag: Tag) -> bool {
         self.tagger.is(thing, tag)
     }
-}
-
-/// The rule book.
-pub(super) fn book() -> &'static RuleBook {
-    &BOOK
 }

@@ -124,9 +124,7 @@ impl Knowledge {
         }
         let (mut chosen, mut declined) = self.per_item(clause, &m);
         self.options_or_best(clause, &m, &mut chosen, &mut declined);
-        if chosen.is_empty() {
-            self.destination(&asked, &mut chosen, &mut declined);
-        }
+        self.destination(&asked, &mut chosen, &mut declined);
         for &i in &m.extras {
             if !chosen.contains(&i) {
                 chosen.push(i);
@@ -402,12 +400,10 @@ impl Knowledge {
         }
     }
 
-    /// A clause that asks where something goes, answered by no fact's words: the fact
-    /// that says where the thing goes, if its answer names the thing.
+    /// A clause that asks where something goes, answered by no fact's words (nothing
+    /// chosen yet): the fact that says where the thing goes, if its answer names the thing.
     fn destination(&self, asked: &Asked, chosen: &mut Vec<usize>, declined: &mut Vec<String>) {
         let (clause, yes_no) = (asked.clause, asked.yes_no);
-        // A clause that asks where something goes, answered by no fact's words: the fact
-        // that says where the thing goes, if its answer names the thing.
         // "Should I leave the coffee on the counter?": where it goes, asked as yes or no.
         let placed_yes_no = yes_no
             && clause
