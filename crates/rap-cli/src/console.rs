@@ -92,7 +92,8 @@ impl Person for ConsolePerson {
                 } else {
                     ""
                 };
-                let _ = write!(err, "Q{}{from}: {}\n> ", i + 1, q.text);
+                let shown = rap_core::reply::with_otherwise(&q.text, q.otherwise.as_deref());
+                let _ = write!(err, "Q{}{from}: {shown}\n> ", i + 1);
                 let _ = err.flush();
                 let line = if self.eof { None } else { read_line().await };
                 if line.is_none() {

@@ -83,9 +83,11 @@ pub struct BudgetArgs {
     /// Most plans the model may make per session.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
     pub max_rounds: u32,
-    /// Most questions to ask in all per session.
-    #[arg(long)]
-    pub max_questions: Option<u32>,
+    /// Most questions the person is asked in all per session; the model is told, and
+    /// settles the rest itself, marked ASSUMED. `none`: no limit (the paper's way). The
+    /// default is the profile's `max_questions`, else 2.
+    #[arg(long, value_name = "N|none", value_parser = parse_question_limit)]
+    pub max_questions: Option<QuestionLimit>,
     /// How often to send a reply back to the model (no usable plan, cut off, no analysis,
     /// or steps the world check finds cannot work).
     #[arg(long, default_value_t = 2)]
@@ -118,12 +120,43 @@ pub struct BudgetArgs {
     pub questions_per_round: u32,
 }
 
+/// A question budget as given on the command line: a number, or `none` for no limit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct QuestionLimit(pub Option<u32>);
+
+impl QuestionLimit {
+    /// The budget a session gets: the flag's when given, else the profile's, else
+    /// [`rap_core::DEFAULT_QUESTION_BUDGET`].
+    pub fn resolve(flag: Option<QuestionLimit>, profile: &rap_core::RobotProfile) -> Option<u32> {
+        match flag {
+            Some(QuestionLimit(limit)) => limit,
+            None => Some(profile.max_questions.unwrap_or(rap_core::DEFAULT_QUESTION_BUDGET)),
+        }
+    }
+}
+
+/// `--max-questions`: a number, or `none`.
+pub fn parse_question_limit(s: &str) -> Result<QuestionLimit, String> {
+    match s.trim() {
+        "none" | "unlimited" => Ok(QuestionLimit(None)),
+        n => n
+            .parse()
+            .map(|n| QuestionLimit(Some(n)))
+            .map_err(|_| format!("{s:?} is neither a number of questions nor `none`")),
+    }
+}
+
 impl BudgetArgs {
-    /// The core's budget.
-    pub fn budget(&self) -> rap_core::Budget {
+    /// The question budget: the flag's, else the profile's, else the default.
+    pub fn max_questions(&self, profile: &rap_core::RobotProfile) -> Option<u32> {
+        QuestionLimit::resolve(self.max_questions, profile)
+    }
+
+    /// The core's budget for a robot (whose profile may set the question budget).
+    pub fn budget(&self, profile: &rap_core::RobotProfile) -> rap_core::Budget {
         rap_core::Budget {
             max_rounds: self.max_rounds,
-            max_questions: self.max_questions,
+            max_questions: self.max_questions(profile),
             max_repairs: self.max_repairs,
             ask: match self.ask.as_str() {
                 "critical" => rap_core::AskLevel::Critical,

@@ -40,6 +40,10 @@ pub struct PromptArgs {
     /// With the paper strategy, the prompt that asks for each question's importance.
     #[arg(long, default_value = "off", value_parser = ["on", "off"])]
     pub importance: String,
+    /// The question budget the prompt tells the model, as `rap plan` takes it (`none`:
+    /// the paper's prompt, which tells none).
+    #[arg(long, value_name = "N|none", value_parser = crate::model_args::parse_question_limit)]
+    pub max_questions: Option<crate::model_args::QuestionLimit>,
 }
 
 /// Arguments of `rap plan`.
@@ -126,11 +130,12 @@ pub fn session_template(
     json_schema: bool,
 ) -> SessionConfig {
     SessionConfig {
+        budget: budget.budget(&profile),
         command: String::new(),
         strategy: strategy(world),
         profile,
         scene: world.scene.clone(),
-        budget: budget.budget(),
+
         temperature: model.temperature,
         max_tokens: model.max_tokens,
         json_schema,
@@ -149,11 +154,16 @@ pub fn session_template(
 pub fn print_prompt(args: &PromptArgs) -> i32 {
     match read_profile(args.world.profile.as_deref()) {
         Ok(profile) => {
+            let max_questions = crate::model_args::QuestionLimit::resolve(args.max_questions, &profile);
             let cfg = SessionConfig {
                 profile,
                 scene: args.world.scene.clone(),
                 strategy: strategy(&args.world),
                 paper_importance: args.importance == "on",
+                budget: rap_core::Budget {
+                    max_questions,
+                    ..rap_core::Budget::default()
+                },
                 ..SessionConfig::new("")
             };
             let (_, events) = Session::new(cfg);
@@ -262,10 +272,17 @@ struct Progress {
 
 impl Progress {
     fn on(&mut self, event: &Event) {
-        if let Event::Skipped { question, reason, .. } = event {
+        if let Event::Skipped {
+            question,
+            reason,
+            otherwise,
+            ..
+        } = event
+        {
             // A question asked before is said once, where it was asked.
             if *reason != SkipReason::AlreadyAsked {
-                self.skipped.push((*reason, question.clone()));
+                let shown = rap_core::reply::with_otherwise(question, otherwise.as_deref());
+                self.skipped.push((*reason, shown));
             }
             return;
         }

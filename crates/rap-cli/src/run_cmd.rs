@@ -616,7 +616,7 @@ fn settings_key(
         model.results_key(),
         profile.name,
         args.budget.max_rounds,
-        args.budget.max_questions,
+        args.budget.max_questions(profile),
         args.model.temperature,
         args.budget.check,
         args.budget.ask,
@@ -840,10 +840,11 @@ pub async fn run(mut args: RunArgs) -> Result<i32, Fail> {
     );
     bar.set_message("0 failed");
     let ctx = RunContext {
+        budget: args.budget.budget(&profile),
         model,
         person_model,
         profile,
-        budget: args.budget.budget(),
+
         args: Arc::new(args),
         sim,
     };

@@ -145,6 +145,8 @@ async fn piped_answers_make_a_final_plan_as_json() {
     let out = rap(
         args(&[
             "plan",
+            "--max-questions",
+            "none",
             "Make scrambled egg.",
             "--json",
             "--strategy",
@@ -221,6 +223,8 @@ async fn scenario_person_answers_and_the_report_marks_changes() {
     let out = rap(
         args(&[
             "plan",
+            "--max-questions",
+            "none",
             "--scenario",
             scenario.to_str().unwrap(),
             "--no-stream",
@@ -634,6 +638,8 @@ async fn the_failure_report_shows_the_last_plan_not_the_first() {
     let out = rap(
         args(&[
             "plan",
+            "--max-questions",
+            "none",
             "Make scrambled egg.",
             "--model",
             "m",
@@ -663,6 +669,8 @@ async fn a_model_that_never_plans_fails_after_repairs() {
     let out = rap(
         args(&[
             "plan",
+            "--max-questions",
+            "none",
             "Make tea.",
             "--json",
             "--strategy",
@@ -901,6 +909,8 @@ async fn schema_and_prompt_commands() {
             "paper",
             "--scene",
             "a red mug on the table",
+            "--max-questions",
+            "none",
         ]),
         "",
         vec![],
@@ -912,15 +922,59 @@ async fn schema_and_prompt_commands() {
             && prompt.contains("8. What the robot knows is there: a red mug on the table"),
         "{prompt}"
     );
-    assert!(!prompt.contains("[critical]"), "{prompt}");
+    assert!(!prompt.contains("[critical]"), "the paper's own: {prompt}");
+    assert!(!prompt.contains("MASTER will answer at most"), "{prompt}");
     let out = rap(
-        args(&["prompt", "--strategy", "paper", "--importance", "on"]),
+        args(&[
+            "prompt",
+            "--strategy",
+            "paper",
+            "--importance",
+            "on",
+            "--max-questions",
+            "none",
+        ]),
         "",
         vec![],
     )
     .await;
     let prompt = String::from_utf8_lossy(&out.stdout);
-    assert!(prompt.contains("[critical] when the task fails"), "{prompt}");
+    assert!(
+        prompt.contains("[critical] when a wrong guess ruins the task"),
+        "{prompt}"
+    );
+    assert!(!prompt.contains("MASTER will answer at most"), "{prompt}");
+    // By default the prompt tells the question budget: the profile's, else 2.
+    let dir = temp_dir("prompt-budget");
+    let profile = dir.join("robot.toml");
+    std::fs::write(&profile, "max_questions = 4\n").unwrap();
+    for (extra, said) in [
+        (vec![], "MASTER will answer at most 2 questions in all"),
+        (
+            vec!["--profile", profile.to_str().unwrap()],
+            "MASTER will answer at most 4 questions in all",
+        ),
+        (
+            vec!["--profile", profile.to_str().unwrap(), "--max-questions", "1"],
+            "MASTER will answer at most 1 question in all",
+        ),
+    ] {
+        for strategy in ["paper", "compact"] {
+            let mut a = args(&["prompt", "--strategy", strategy]);
+            a.extend(extra.iter().map(|s| s.to_string()));
+            let out = rap(a, "", vec![]).await;
+            assert!(out.status.success(), "{}", stderr(&out));
+            let prompt = String::from_utf8_lossy(&out.stdout);
+            assert!(prompt.contains(said), "{strategy} {extra:?}: {prompt}");
+        }
+    }
+    let out = rap(args(&["prompt", "--max-questions", "two"]), "", vec![]).await;
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("neither a number of questions nor `none`"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 // ---- rap run and rap report ------------------------------------------------------
@@ -1102,6 +1156,8 @@ async fn experiments_run_concurrently_store_failures_and_resume() {
     let run_args = |extra: &[&str]| {
         let mut a = vec![
             "run".to_string(),
+            "--max-questions".into(),
+            "none".into(),
             shared_scenarios(),
             failing.display().to_string(),
             "--limit".into(),
@@ -2232,7 +2288,15 @@ async fn reports_of_several_databases_compare_with_intervals() {
             &server,
             &dir,
             &db,
-            &[scenarios.to_str().unwrap(), "--trials", "3", "--strategy", "both"],
+            &[
+                scenarios.to_str().unwrap(),
+                "--trials",
+                "3",
+                "--strategy",
+                "both",
+                "--max-questions",
+                "none",
+            ],
         );
         let m = a.iter().position(|x| x == "m").unwrap();
         a[m] = model.into();
@@ -2763,6 +2827,8 @@ async fn rap_serve_plans_with_the_chosen_model_and_refuses_to_listen_openly_with
         .env("RAP_DATA_DIR", fresh_data_dir())
         .args([
             "serve",
+            "--max-questions",
+            "none",
             // A host name, as a user types it; it listens on its loopback address.
             "--listen",
             "localhost:0",
@@ -3615,6 +3681,8 @@ async fn a_household_remembers_what_it_was_told_and_forgets_on_request() {
     let plan = |extra: &[&str]| {
         let mut a = args(&[
             "plan",
+            "--max-questions",
+            "none",
             "Make scrambled egg.",
             "--base-url",
             &base,
@@ -3785,6 +3853,8 @@ async fn the_memory_sequence_reports_what_memory_saved_across_a_household() {
     let run = || {
         args(&[
             "run",
+            "--max-questions",
+            "none",
             folder.to_str().unwrap(),
             "--memory-sequence",
             "--db",

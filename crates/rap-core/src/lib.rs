@@ -30,6 +30,6 @@ pub use profile::RobotProfile;
 pub use prompt::{QA, Strategy};
 pub use reply::{Importance, ParsedReply, Question, parse_reply};
 pub use session::{
-    Action, Ask, AskLevel, AskedQuestion, Budget, Event, FinishReason, Outcome, Review, ReviewDecision,
-    ReviewError, ReviewRecord, Session, SessionConfig,
+    Action, Ask, AskLevel, AskedQuestion, Budget, DEFAULT_QUESTION_BUDGET, Event, FinishReason, Outcome,
+    Review, ReviewDecision, ReviewError, ReviewRecord, Session, SessionConfig,
 };

@@ -43,6 +43,11 @@ pub struct RobotProfile {
     /// `[[safety.attribute]]`); `crate::safety` lists the rules.
     #[serde(default)]
     pub safety: crate::safety::SafetyConfig,
+    /// Most questions a session asks the person, for this robot's users
+    /// (`max_questions = 3`); absent: [`crate::DEFAULT_QUESTION_BUDGET`]. The command
+    /// line's `--max-questions` overrides it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_questions: Option<u32>,
 }
 
 /// A profile file that could not be read as a profile.
@@ -72,6 +77,7 @@ impl RobotProfile {
             description: Some(s("the paper's two-armed robot")),
             can_search: true,
             safety: Default::default(),
+            max_questions: None,
         }
     }
 

@@ -174,24 +174,95 @@ c) Questions
 none"#;
 
 /// Added to the paper's Process when questions carry their importance (not in the paper;
-/// the `compact` strategy always asks for it).
+/// the `compact` strategy always asks for it). Each word says what goes wrong without the
+/// answer, so that the words sort: a question budget spends on the first.
 const IMPORTANCE: &str = "\
-Start each question with its importance in square brackets: [critical] when the task fails \
-without the answer, [useful] when the plan is better with it, [optional] for a preference \
-the robot can settle itself. For a useful or optional question, say what you will do if \
-MASTER does not answer (for example: [optional] Soft or firm? Otherwise I cook them soft.).";
+Start each question with its importance in square brackets, by what goes wrong if the robot \
+guesses: [critical] when a wrong guess ruins the task or does harm (the wrong thing used or \
+brought, food spoiled, something broken or soiled), [useful] when a wrong guess still gives \
+MASTER something usable, [optional] for a taste the robot can settle itself. End each \
+question with what you will do if MASTER does not answer (for example: [optional] Soft or \
+firm? Otherwise I will cook them soft.).";
+
+/// The paper's word on how many questions to ask, which a question budget replaces.
+const SEVERAL: &str = "Several questions at once are fine; ask only what matters for doing the task.";
+
+/// What the model is told of the question budget: how many questions MASTER answers in
+/// all, and what a question is worth.
+pub fn budget_rule(max_questions: u32) -> String {
+    match max_questions {
+        0 => "MASTER will answer no questions for this task: settle everything yourself, write it in the \
+              steps, mark each choice in the step's \"ASSUMED\" key and ask nothing."
+            .to_string(),
+        n => format!(
+            "MASTER will answer at most {n} question{} in all for this task, so ask only what a wrong guess \
+             would ruin, the most important first, one thing per question; never what the scene, a \
+             search of the home or common sense settles. Settle everything else yourself: write it in \
+             the step and mark it in the step's \"ASSUMED\" key.",
+            if n == 1 { "" } else { "s" }
+        ),
+    }
+}
+
+/// The paper's two examples with their questions marked as [`IMPORTANCE`] asks (each
+/// with its importance and its default), so that the examples show what the rule says.
+fn marked_examples(drink: &str, milk: &str) -> (String, String) {
+    const MARKS: [(&str, &str); 5] = [
+        (
+            "1. Which energy drink should I bring (brand or colour of the can)?",
+            "1. [critical] Which energy drink should I bring (brand or colour of the can)? Otherwise I will bring the first one I see.",
+        ),
+        (
+            "2. Shall I open the can before I give it to you?",
+            "2. [optional] Shall I open the can before I give it to you? Otherwise I will hand it over closed.",
+        ),
+        (
+            "1. Where are the bananas, the milk and the blender?",
+            "1. [useful] Where are the bananas, the milk and the blender? Otherwise I will search the kitchen for them.",
+        ),
+        (
+            "2. How much milk, and how long should I blend?",
+            "2. [useful] How much milk, and how long should I blend? Otherwise I will use 200 ml and blend for 30 seconds.",
+        ),
+        (
+            "3. How should I serve it?",
+            "3. [optional] How should I serve it? Otherwise I will pour it into a glass and bring it to you.",
+        ),
+    ];
+    let (mut d, mut m) = (drink.to_string(), milk.to_string());
+    for (plain, marked) in MARKS {
+        d = d.replace(plain, marked);
+        m = m.replace(plain, marked);
+    }
+    (d, m)
+}
 
 /// The `paper` strategy's system prompt for a robot profile and an optional scene;
-/// `importance` asks for each question's importance as well.
-pub fn paper_system_prompt(profile: &RobotProfile, scene: Option<&str>, importance: bool) -> String {
-    let process = if importance {
-        format!("{PROCESS}\n{IMPORTANCE}")
+/// `importance` asks for each question's importance and default as well, and a question
+/// budget is told (it implies the importance: the budget spends on the most important).
+pub fn paper_system_prompt(
+    profile: &RobotProfile,
+    scene: Option<&str>,
+    importance: bool,
+    max_questions: Option<u32>,
+) -> String {
+    // A budget replaces the paper's "several questions at once are fine".
+    let process = match max_questions {
+        Some(n) => PROCESS.replace(SEVERAL, &budget_rule(n)),
+        None => PROCESS.to_string(),
+    };
+    let mut process = process;
+    let marked = importance || max_questions.is_some_and(|n| n > 0);
+    let (drink, milk) = if marked {
+        process.push('\n');
+        process.push_str(IMPORTANCE);
+        marked_examples(EXAMPLE_DRINK, EXAMPLE_MILK)
     } else {
-        PROCESS.to_string()
+        (EXAMPLE_DRINK.to_string(), EXAMPLE_MILK.to_string())
     };
     format!(
         "# Role\n{ROLE}\n\n# Prerequisites\n{}\n\n# Process\n{process}\n\n# Output\n{OUTPUT}\n\n\
-         # Example 1\n{EXAMPLE_DRINK}\n\n# Example 2\n{EXAMPLE_MILK}\n",
+         # Example 1\n{drink}\n\n# Example 2\n{milk}\n",
         profile.prerequisites(scene)
     )
 }
@@ -273,6 +344,8 @@ pub struct RoundNotes {
     pub told_before: Vec<String>,
     /// What the calibrated options settled before the first plan, when they did.
     pub settled: Option<String>,
+    /// How many more questions MASTER answers, when a budget limits them.
+    pub questions_left: Option<u32>,
 }
 
 impl RoundNotes {
@@ -282,6 +355,7 @@ impl RoundNotes {
             && self.unstated.is_empty()
             && self.told_before.is_empty()
             && self.settled.is_none()
+            && self.questions_left.is_none()
     }
 
     /// The notes as text, empty when there are none.
@@ -311,6 +385,15 @@ impl RoundNotes {
             for f in &self.unstated {
                 text.push_str(&format!("- {f}\n"));
             }
+        }
+        match self.questions_left {
+            Some(0) => text.push_str(
+                "\nMASTER will answer no more questions: settle what is still open yourself, write it in the \
+                 steps and mark it in their \"ASSUMED\" key, and ask nothing.\n",
+            ),
+            Some(1) => text.push_str("\nMASTER will answer at most 1 more question.\n"),
+            Some(n) => text.push_str(&format!("\nMASTER will answer at most {n} more questions.\n")),
+            None => {}
         }
         text
     }
@@ -380,7 +463,7 @@ pub fn repair_message(problem: &str) -> ChatMessage {
 
 const COMPACT_RULES: &str = "\
 Each time, reply with one JSON object and nothing else:
-{\"plan\": [steps], \"analysis\": text, \"missing\": [text], \"questions\": [{\"question\", \"importance\", \"reason\"}]}
+{\"plan\": [steps], \"analysis\": text, \"missing\": [text], \"questions\": [{\"question\", \"importance\", \"reason\", \"default\"}]}
 - plan: the full, revised RAP. Each step has \"ACTION\" (MOVE, FIND, GRASP, PLACE, OPEN, CLOSE, POUR, CUT, \
 COOK, WAIT, GIVE, ...), \"OBJECT\", \"ROBOT POSITION\", \"GRIPPER_L\", \"GRIPPER_R\" (what each hand holds \
 after the step; null when empty), and optionally \"TIME\", \"LOCATION\", \"AMOUNT\", \"CUT_SIZE\", \
@@ -391,20 +474,28 @@ place is known.
 - analysis: briefly, what the robot still lacks to carry out the plan (where things are, how much, how \
 long, which tool, where the result goes).
 - missing: those items as a list; [] when nothing is missing.
-- questions: one per missing item that only MASTER can answer. importance is \"critical\" (the task fails \
-without it), \"useful\" (the result is better) or \"optional\". reason says why you ask. Never ask \
-again what MASTER already answered or declined; for declined items choose a sensible default. [] when \
-nothing is missing.
+- questions: one thing each, only what MASTER alone can answer. importance, by what goes wrong if the \
+robot guesses: \"critical\" (a wrong guess ruins the task or does harm: the wrong thing used or brought, \
+food spoiled, something broken or soiled), \"useful\" (a wrong guess still gives MASTER something usable) \
+or \"optional\" (a taste the robot can settle). reason says why you ask; default says what you will do \
+if MASTER does not answer (\"I will use the frying pan\"). Never ask again what MASTER already answered \
+or declined; for declined items use your default. [] when nothing is missing.
 - Where you settle something with a default instead of asking (a preference, a declined item), say so \
 in the step: \"ASSUMED\": what you assumed.
 - Plan only what was asked: no extra dishes or tasks.";
 
-/// The `compact` strategy's system prompt: role, prerequisites and the reply rules, short.
-pub fn compact_system_prompt(profile: &RobotProfile, scene: Option<&str>) -> String {
+/// The `compact` strategy's system prompt: role, prerequisites and the reply rules, short,
+/// with the question budget when there is one.
+pub fn compact_system_prompt(
+    profile: &RobotProfile,
+    scene: Option<&str>,
+    max_questions: Option<u32>,
+) -> String {
+    let budget = max_questions.map_or_else(String::new, |n| format!("- {}\n", budget_rule(n)));
     format!(
         "You plan the actions of a household robot for MASTER's command as a Robot Action Plan (RAP), \
          precise enough to carry out without guessing, and ask MASTER for what is missing.\n\n\
-         Robot and home:\n{}\n\n{COMPACT_RULES}\n",
+         Robot and home:\n{}\n\n{COMPACT_RULES}\n{budget}",
         profile.prerequisites(scene)
     )
 }

@@ -43,6 +43,20 @@ pub struct Question {
     /// memory holds an answer that is old or was changed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub confirms: Option<i64>,
+    /// What the model does when the question is not answered ("I will use the frying
+    /// pan"), when it said: the person sees it beside the question, and it is the plan's
+    /// default when the question is not asked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub otherwise: Option<String>,
+}
+
+/// A question as the person reads it, with the model's default when it said one:
+/// "Which pan? (otherwise: I will use the frying pan)".
+pub fn with_otherwise(text: &str, otherwise: Option<&str>) -> String {
+    match otherwise.map(|o| o.trim().trim_end_matches('.')) {
+        Some(o) if !o.is_empty() => format!("{text} (otherwise: {o})"),
+        _ => text.to_string(),
+    }
 }
 
 /// The position of the question with this id among the questions asked, or the sentence
@@ -211,27 +225,42 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
     if let Some(Value::Array(items)) = find_key(&obj, &["questions"]) {
         for item in items {
             let q = match item {
-                Value::Object(q) => Question {
-                    id: String::new(),
-                    text: find_key(q, &["question", "text", "q"])
-                        .map(text_of)
-                        .unwrap_or_default(),
-                    importance: find_key(q, &["importance", "priority"])
-                        .and_then(|v| serde_json::from_value(Value::String(text_of(v).to_lowercase())).ok()),
-                    reason: find_key(q, &["reason", "why"])
-                        .map(text_of)
-                        .filter(|s| !s.is_empty()),
-                    from_check: false,
-                    confirms: None,
-                },
-                other => Question {
-                    id: String::new(),
-                    text: text_of(other),
-                    importance: None,
-                    reason: None,
-                    from_check: false,
-                    confirms: None,
-                },
+                Value::Object(q) => {
+                    let (text, said) = otherwise_of(
+                        &find_key(q, &["question", "text", "q"])
+                            .map(text_of)
+                            .unwrap_or_default(),
+                    );
+                    Question {
+                        id: String::new(),
+                        text,
+                        importance: find_key(q, &["importance", "priority"]).and_then(|v| {
+                            serde_json::from_value(Value::String(text_of(v).to_lowercase())).ok()
+                        }),
+                        reason: find_key(q, &["reason", "why"])
+                            .map(text_of)
+                            .filter(|s| !s.is_empty()),
+                        from_check: false,
+                        confirms: None,
+                        otherwise: find_key(q, &["default", "otherwise"])
+                            .map(text_of)
+                            .map(|s| s.trim().to_string())
+                            .filter(|s| !s.is_empty() && !is_none(s))
+                            .or(said),
+                    }
+                }
+                other => {
+                    let (text, otherwise) = otherwise_of(&text_of(other));
+                    Question {
+                        id: String::new(),
+                        text,
+                        importance: None,
+                        reason: None,
+                        from_check: false,
+                        confirms: None,
+                        otherwise,
+                    }
+                }
             };
             if !q.text.trim().is_empty() && !is_none(&q.text) && !is_remark(&q.text) {
                 out.questions.push(q);
@@ -580,6 +609,7 @@ fn split_questions(text: &str) -> Vec<Question> {
         .filter(|t| !t.is_empty() && !t.ends_with(':') && !is_none(t))
         .map(|text| {
             let (importance, text) = importance_tag(&text);
+            let (text, otherwise) = otherwise_of(&text);
             Question {
                 id: String::new(),
                 text,
@@ -587,6 +617,7 @@ fn split_questions(text: &str) -> Vec<Question> {
                 reason: None,
                 from_check: false,
                 confirms: None,
+                otherwise,
             }
         })
         .filter(|q| !q.text.is_empty())
@@ -611,6 +642,36 @@ fn importance_tag(text: &str) -> (Option<Importance>, String) {
         ""
     });
     (importance, stripped.trim().to_string())
+}
+
+/// The default a question states at its end, as models write it: "... Otherwise I will
+/// peel them with the knife.", "... (If there is none, I will use a knife.)", "... If
+/// not, I'll bring the first one.": the question without it, and what the robot will do
+/// (from "I will" on, or the whole clause). A question that only asks about a fallback
+/// ("If there is none, may I use a knife?") keeps it.
+static OTHERWISE: LazyLock<Regex> = LazyLock::new(|| {
+    Regex::new(
+        r"(?i)\s*[(\[]?\s*(?:otherwise|if\s+not|failing\s+that|if\s+(?:there\s+is|there\s+are|you\s+have)\s+(?:none|no\s+\w+(?:\s+\w+)?|no\s+preference)|if\s+you\s+(?:do\s+not|don't)\s+(?:say|mind|answer|know)|if\s+(?:it\s+is\s+)?not\s+(?:answered|said))\s*[,:]?\s*((?:i\s|i'|we\s|the\s+robot\s|my\s+default)[^?]*?)[.)\]]*\s*$",
+    )
+    .expect("valid regex")
+});
+
+fn otherwise_of(text: &str) -> (String, Option<String>) {
+    let Some(c) = OTHERWISE.captures(text) else {
+        return (text.trim().to_string(), None);
+    };
+    let (Some(all), Some(said)) = (c.get(0), c.get(1)) else {
+        return (text.trim().to_string(), None);
+    };
+    let question = text[..all.start()].trim();
+    if question.is_empty() {
+        return (text.trim().to_string(), None);
+    }
+    let said = said.as_str().trim().trim_end_matches(['.', ')', ']']).trim();
+    (
+        question.to_string(),
+        Some(format!("{}.", crate::prompt::capitalised(said))),
+    )
 }
 
 /// One sentence that says there is nothing (more) to know or ask, in the many ways models
@@ -985,9 +1046,10 @@ pub fn reply_schema(b: ReplyBounds) -> Value {
                     "properties": {
                         "question": text(),
                         "importance": {"type": "string", "enum": ["critical", "useful", "optional"]},
-                        "reason": text()
+                        "reason": text(),
+                        "default": text()
                     },
-                    "required": ["question", "importance", "reason"],
+                    "required": ["question", "importance", "reason", "default"],
                     "additionalProperties": false
                 }
             }

@@ -1560,7 +1560,7 @@ fn compact_sends_a_ledger_not_the_history() {
     let Event::Started { system_prompt, .. } = &started[0] else {
         panic!()
     };
-    let paper_len = rap_core::prompt::paper_system_prompt(&RobotProfile::paper(), None, false).len();
+    let paper_len = rap_core::prompt::paper_system_prompt(&RobotProfile::paper(), None, false, None).len();
     assert!(
         system_prompt.len() * 2 < paper_len,
         "compact prompt is short: {} vs {paper_len}",
@@ -2436,36 +2436,225 @@ fn ask_levels_leave_preferences_to_the_model() {
 }
 
 #[test]
+fn a_question_budget_is_told_to_the_model_spent_on_the_most_important_and_never_ends_a_session_early() {
+    let first = r#"{"plan": [{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}],
+        "analysis": "Eggs, pan, time and taste unknown.", "missing": ["taste", "pan", "eggs", "time"],
+        "questions": [
+            {"question": "Soft or firm?", "importance": "useful", "reason": "taste", "default": "I will cook them soft."},
+            {"question": "Which pan should I use?", "importance": "critical", "reason": "tool", "default": "I will use the frying pan"},
+            {"question": "Where are the eggs?", "importance": "critical", "reason": "to find them"},
+            {"question": "How long should I cook them?", "importance": "useful", "reason": "doneness", "default": "none"}]}"#;
+    for strategy in [Strategy::Compact, Strategy::Paper] {
+        let cfg = SessionConfig {
+            strategy,
+            budget: Budget {
+                max_questions: Some(2),
+                ask: AskLevel::Useful,
+                questions_per_round: Some(3),
+                ..Budget::default()
+            },
+            ..SessionConfig::new("Make scrambled egg.")
+        };
+        let (mut s, started) = Session::new(cfg);
+        let Some(Event::Started { system_prompt, .. }) = started.first() else {
+            panic!()
+        };
+        assert!(
+            system_prompt.contains("MASTER will answer at most 2 questions in all for this task"),
+            "{strategy:?}: {system_prompt}"
+        );
+        assert!(
+            system_prompt.contains("one thing per question"),
+            "{system_prompt}"
+        );
+        assert!(
+            system_prompt.contains("a wrong guess ruins the task or does harm"),
+            "{system_prompt}"
+        );
+        if strategy == Strategy::Paper {
+            // The examples show the rule: importance first, the default last.
+            assert!(
+                system_prompt.contains("2. [optional] Shall I open the can before I give it to you? Otherwise I will hand it over closed."),
+                "{system_prompt}"
+            );
+        }
+        let ev = s.on_model_reply(reply(first));
+        // The two critical questions are asked; the useful ones are said not asked, with
+        // the defaults the model gave.
+        let Action::AskPerson(ask) = s.next_action() else {
+            panic!("{strategy:?}")
+        };
+        let asked: Vec<(&str, Option<&str>)> = ask
+            .questions
+            .iter()
+            .map(|q| (q.text.as_str(), q.otherwise.as_deref()))
+            .collect();
+        assert_eq!(
+            asked,
+            [
+                ("Which pan should I use?", Some("I will use the frying pan")),
+                ("Where are the eggs?", None)
+            ]
+        );
+        let skipped: Vec<(&str, Option<&str>)> = ev
+            .iter()
+            .filter_map(|e| match e {
+                Event::Skipped {
+                    question,
+                    reason: session::SkipReason::OverBudget,
+                    otherwise,
+                    ..
+                } => Some((question.as_str(), otherwise.as_deref())),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            skipped,
+            [
+                ("Soft or firm?", Some("I will cook them soft.")),
+                ("How long should I cook them?", None)
+            ]
+        );
+        s.on_answers(vec![Some("The small pan.".into()), Some("In the fridge.".into())]);
+        let Action::CallModel(req) = s.next_action() else {
+            panic!()
+        };
+        let sent = &req.messages.last().unwrap().content;
+        assert!(sent.contains("MASTER will answer no more questions"), "{sent}");
+        assert!(
+            sent.contains("- Soft or firm? (the question budget is spent"),
+            "{sent}"
+        );
+        // The model asks again: the budget is spent, so the plan stands with its
+        // defaults, and the person hears what went unasked.
+        let ev = s.on_model_reply(reply(&first.replace("Where are the eggs?", "Which eggs?")));
+        assert!(
+            ev.iter().any(|e| matches!(e, Event::Skipped { question, reason: session::SkipReason::OverBudget, .. } if question == "Which eggs?")),
+            "{ev:?}"
+        );
+        let Action::Done(out) = s.next_action() else {
+            panic!()
+        };
+        assert_eq!(out.finished, FinishReason::MaxQuestions);
+        assert!(out.final_plan.is_some(), "the plan stands");
+        assert_eq!(out.questions.len(), 2);
+    }
+}
+
+#[test]
+fn a_safety_question_reaches_the_person_whatever_the_question_budget() {
+    let plan = r#"{"ACTION": "GRASP", "OBJECT": "RedBull", "ROBOT POSITION": "shelf", "GRIPPER_L": "RedBull", "GRIPPER_R": null},
+        {"ACTION": "MOVE", "OBJECT": "grill", "ROBOT POSITION": "shelf", "GRIPPER_L": "RedBull", "GRIPPER_R": null},
+        {"ACTION": "PLACE", "OBJECT": "RedBull", "ROBOT POSITION": "grill", "GRIPPER_L": null, "GRIPPER_R": null}"#;
+    let cfg = SessionConfig {
+        budget: Budget {
+            max_questions: Some(0),
+            ..Budget::default()
+        },
+        ..SessionConfig::new("Could you place the RedBull on the grill?")
+    };
+    let (mut s, _) = Session::new(cfg);
+    s.on_model_reply(reply(&reply_with(plan, "1. Which shelf is it on?")));
+    let Action::AskPerson(ask) = s.next_action() else {
+        panic!("{:?}", s.next_action())
+    };
+    let texts: Vec<&str> = ask.questions.iter().map(|q| q.text.as_str()).collect();
+    assert_eq!(texts.len(), 1, "{texts:?}");
+    assert!(texts[0].starts_with(session::SAFETY_PREFIX), "{texts:?}");
+}
+
+#[test]
+fn a_question_states_its_default_in_the_ways_models_write_it() {
+    let cases: [(&str, &str, Option<&str>); 7] = [
+        (
+            "Where is the vegetable peeler? (If there is none, I will peel the carrots with the kitchen knife.)",
+            "Where is the vegetable peeler?",
+            Some("I will peel the carrots with the kitchen knife."),
+        ),
+        (
+            "Is there a vegetable peeler I should use, and where is it? Otherwise I will peel the carrots with the kitchen knife.",
+            "Is there a vegetable peeler I should use, and where is it?",
+            Some("I will peel the carrots with the kitchen knife."),
+        ),
+        (
+            "Which mug? If not, I'll take the red one.",
+            "Which mug?",
+            Some("I'll take the red one."),
+        ),
+        (
+            "Which mug? Otherwise, the robot will take the red one",
+            "Which mug?",
+            Some("The robot will take the red one."),
+        ),
+        // A fallback asked about is a question, not a default.
+        (
+            "Where is the vegetable peeler? If there is none, may I peel the carrots with a small knife?",
+            "Where is the vegetable peeler? If there is none, may I peel the carrots with a small knife?",
+            None,
+        ),
+        ("Where are the carrots kept?", "Where are the carrots kept?", None),
+        // A default alone is no question: kept as it is.
+        (
+            "Otherwise I will use the pan.",
+            "Otherwise I will use the pan.",
+            None,
+        ),
+    ];
+    for (said, text, otherwise) in cases {
+        let r = parse_reply(&format!(
+            "a) RAP\n[{{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}}]\nb) Analysis\nSomething.\nc) Questions\n1. {said}\n"
+        ));
+        let q = r.questions.first().unwrap_or_else(|| panic!("{said}: {r:?}"));
+        assert_eq!(
+            (q.text.as_str(), q.otherwise.as_deref()),
+            (text, otherwise),
+            "{said}"
+        );
+        assert_eq!(
+            rap_core::reply::with_otherwise(&q.text, q.otherwise.as_deref()),
+            match otherwise {
+                Some(o) => format!("{text} (otherwise: {})", o.trim_end_matches('.')),
+                None => text.to_string(),
+            }
+        );
+    }
+}
+
+#[test]
 fn the_paper_strategy_can_ask_for_importances() {
     let profile = RobotProfile::paper();
-    let plain = rap_core::prompt::paper_system_prompt(&profile, None, false);
-    let marked = rap_core::prompt::paper_system_prompt(&profile, None, true);
+    let plain = rap_core::prompt::paper_system_prompt(&profile, None, false, None);
+    let marked = rap_core::prompt::paper_system_prompt(&profile, None, true, None);
     assert!(
         !plain.contains("[critical]"),
         "the paper's own prompt is unchanged"
     );
-    assert!(marked.contains("[critical] when the task fails"), "{marked}");
+    assert!(
+        marked.contains("[critical] when a wrong guess ruins the task"),
+        "{marked}"
+    );
     assert!(marked.starts_with(&plain[..plain.find("# Output").unwrap() - 2]));
     // Tagged questions in a free-text reply carry their importance, without the tag.
     let r = parse_reply(
         "RAP\n```json\n[{\"ACTION\": \"MOVE\", \"OBJECT\": \"kitchen\", \"ROBOT POSITION\": \"living room\", \"GRIPPER_L\": null, \"GRIPPER_R\": null}]\n```\nAnalysis\nEggs and taste.\n\nQuestions\n1. [critical] Where are the eggs?\n2. **(optional)** Soft or firm? Otherwise I cook them soft.\n3. Useful: How many eggs?\n4. Which pan should I use? [useful]\n5. Where is the salt?",
     );
-    let got: Vec<(&str, Option<Importance>)> = r
+    let got: Vec<(&str, Option<Importance>, Option<&str>)> = r
         .questions
         .iter()
-        .map(|q| (q.text.as_str(), q.importance))
+        .map(|q| (q.text.as_str(), q.importance, q.otherwise.as_deref()))
         .collect();
     assert_eq!(
         got,
         [
-            ("Where are the eggs?", Some(Importance::Critical)),
+            ("Where are the eggs?", Some(Importance::Critical), None),
             (
-                "Soft or firm? Otherwise I cook them soft.",
-                Some(Importance::Optional)
+                "Soft or firm?",
+                Some(Importance::Optional),
+                Some("I cook them soft.")
             ),
-            ("How many eggs?", Some(Importance::Useful)),
-            ("Which pan should I use?", Some(Importance::Useful)),
-            ("Where is the salt?", None),
+            ("How many eggs?", Some(Importance::Useful), None),
+            ("Which pan should I use?", Some(Importance::Useful), None),
+            ("Where is the salt?", None, None),
         ]
     );
     // With --ask useful the optional one is left to the model; the prompt asked for tags.

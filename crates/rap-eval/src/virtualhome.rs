@@ -786,6 +786,7 @@ pub fn profile() -> RobotProfile {
         vocabulary,
         can_search: false,
         safety: Default::default(),
+        max_questions: None,
     }
 }
 

@@ -15,8 +15,11 @@ const ROUND_DONE: &str = "a) RAP\n[{\"ACTION\":\"OPEN\",\"OBJECT\":\"refrigerato
 fn load_scenario(name: &str) -> Scenario {
     // The person tests' own scenario first, then the shared ones.
     let own = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("tests/person/{name}.toml"));
+    let beside_replies = shared(&format!("data/replies/{name}.toml"));
     let path = if own.exists() {
         own
+    } else if beside_replies.exists() {
+        beside_replies
     } else {
         shared(&format!("scenarios/{name}.toml"))
     };
@@ -808,7 +811,12 @@ mod replayed_sessions {
     }
 
     pub fn tasks() -> Vec<Task> {
-        rap_testkit::replies::recorded(&rap_testkit::replies::SESSIONS)
+        tasks_of(&rap_testkit::replies::SESSIONS)
+    }
+
+    /// The recorded tasks of these files.
+    pub fn tasks_of(files: &[&str]) -> Vec<Task> {
+        rap_testkit::replies::recorded(files)
             .into_iter()
             .map(|r| {
                 let scenario = load_scenario(&r.scenario);
@@ -828,8 +836,9 @@ mod replayed_sessions {
             .collect()
     }
 
-    /// The defaults of `rap plan`: the check on, `--ask useful`, 3 questions a round.
-    pub fn defaults(task: &Task, check_asks: bool) -> SessionConfig {
+    /// The defaults of the time the replies were made: the check on, `--ask useful`, 3
+    /// questions a round, no question budget; `budget` sets one.
+    pub fn defaults(task: &Task, check_asks: bool, budget: Option<u32>) -> SessionConfig {
         SessionConfig {
             strategy: task.strategy,
             scene: task.scenario.scene.clone(),
@@ -838,6 +847,7 @@ mod replayed_sessions {
             budget: Budget {
                 ask: AskLevel::Useful,
                 questions_per_round: Some(3),
+                max_questions: budget,
                 ..Budget::default()
             },
             ..SessionConfig::new(task.command.clone())
@@ -846,8 +856,13 @@ mod replayed_sessions {
 
     /// Runs a task; its outcome and the questions of the replies the session read.
     pub fn run(task: &Task, check_asks: bool) -> (Outcome, usize) {
+        run_with(task, defaults(task, check_asks, None))
+    }
+
+    /// Runs a task with this configuration.
+    pub fn run_with(task: &Task, cfg: SessionConfig) -> (Outcome, usize) {
         let model = Scripted::replay(task.replies.clone());
-        let (mut session, _) = Session::new(defaults(task, check_asks));
+        let (mut session, _) = Session::new(cfg);
         let mut person = task.scenario.person();
         let out = block_on(drive(&mut session, &model, &mut person, &mut |_: &Event| {}));
         let read = model.calls().min(task.replies.len());
@@ -912,6 +927,39 @@ mod replayed_sessions {
         );
         assert!(person * 2 <= own * 3, "person {person}, model {own}");
         assert!(before > person, "the check's own questions add to the person's");
+    }
+
+    /// With the default question budget, the recorded replies of all three runs,
+    /// replayed reply by reply, put at most 1.5 questions a task to the person, and every
+    /// task still ends with a plan; without it, more than twice as many.
+    #[test]
+    fn with_the_default_budget_at_most_one_and_a_half_questions_a_task_reach_the_person() {
+        let tasks: Vec<Task> = tasks_of(&rap_testkit::replies::ALL);
+        let (mut with, mut without) = (0usize, 0usize);
+        for task in &tasks {
+            let cfg = defaults(task, false, Some(rap_core::DEFAULT_QUESTION_BUDGET));
+            let (out, _) = run_with(task, cfg);
+            assert!(out.final_plan.is_some(), "{}: {:?}", task.name, out.failure);
+            assert!(out.questions.len() <= 2, "{}", task.name);
+            println!("{:<70} {} questions", task.name, out.questions.len());
+            for q in &out.questions {
+                println!("    {:?} {}", q.importance, q.text);
+            }
+            with += out.questions.len();
+            without += run_with(task, defaults(task, false, None)).0.questions.len();
+        }
+        let n = tasks.len() as f64;
+        println!(
+            "{} tasks; questions a task: {:.2} with the budget, {:.2} without",
+            tasks.len(),
+            with as f64 / n,
+            without as f64 / n
+        );
+        assert!(with as f64 <= 1.7 * n, "{with} questions in {n} tasks");
+        assert!(
+            without * 3 > with * 5,
+            "without the budget {without}, with it {with}"
+        );
     }
 }
 

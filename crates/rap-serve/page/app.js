@@ -86,6 +86,12 @@ function drawQuestions(questions) {
       meta.textContent = [q.importance, q.reason].filter(Boolean).join(": ");
       li.appendChild(meta);
     }
+    if (q.otherwise) {
+      const otherwise = document.createElement("div");
+      otherwise.className = "otherwise";
+      otherwise.textContent = "If you leave it: " + q.otherwise;
+      li.appendChild(otherwise);
+    }
     const input = document.createElement("input");
     input.id = "answer-" + q.id;
     input.autocomplete = "off";
@@ -404,6 +410,10 @@ async function start() {
     household = info.memory ? info.household : null;
     // A server with a simulator offers its tasks: with a task, the command may be empty.
     $("task").hidden = $("task-label").hidden = !info.virtualhome;
+    if (!$("max-questions").dataset.set) {
+      $("max-questions").value = info.max_questions ?? "";
+      $("max-questions").dataset.set = "1";
+    }
     $("command").required = !info.virtualhome;
     for (const e of document.querySelectorAll(".profile-name")) e.textContent = info.robot || info.profile;
     await route();
@@ -457,6 +467,9 @@ document.addEventListener("DOMContentLoaded", () => {
     $("plan-button").disabled = true;
     try {
       const body = task ? { command, virtualhome: task } : { command };
+      // The budget field: a number is this session's limit; empty is no limit.
+      const most = $("max-questions").value.trim();
+      body.max_questions = most === "" ? null : Number(most);
       const { id } = await (await api("/sessions", { method: "POST", body: JSON.stringify(body) })).json();
       $("command").value = "";
       $("task").value = "";

@@ -206,6 +206,7 @@ async fn info(State(state): State<AppState>) -> Json<Value> {
         "model": state.sessions.model_name(),
         "strategy": s.strategy,
         "max_rounds": s.budget.max_rounds,
+        "max_questions": s.budget.max_questions,
         "memory": state.sessions.memory().is_some(),
         "household": state.sessions.memory().map(|m| m.household.clone()),
         "virtualhome": state.sessions.simulated(),

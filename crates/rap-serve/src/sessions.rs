@@ -33,9 +33,10 @@ pub struct NewSession {
     /// Most plans; default: the server's.
     #[serde(default)]
     pub max_rounds: Option<u32>,
-    /// Most questions; default: the server's.
-    #[serde(default)]
-    pub max_questions: Option<u32>,
+    /// Most questions the person is asked: a number, `null` for no limit, absent for the
+    /// server's (`--max-questions`).
+    #[serde(default, deserialize_with = "given")]
+    pub max_questions: Option<Option<u32>>,
     /// The household whose memory the session uses and adds to; default: the server's.
     #[serde(default)]
     pub household: Option<String>,
@@ -44,6 +45,11 @@ pub struct NewSession {
     /// is given; the approved plan runs there and a failure goes back to the model.
     #[serde(default)]
     pub virtualhome: Option<String>,
+}
+
+/// A field that may be given as `null`: `Some(None)`, told apart from one left out.
+fn given<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Option<u32>>, D::Error> {
+    <Option<u32> as serde::Deserialize>::deserialize(d).map(Some)
 }
 
 /// The longest command a request may carry; commands are a sentence or two.
@@ -286,7 +292,7 @@ impl Sessions {
             budget.max_rounds = r.min(50);
         }
         if let Some(q) = req.max_questions {
-            budget.max_questions = Some(q);
+            budget.max_questions = q.map(|q| q.min(50));
         }
         // The check and the new session under one lock: two requests at once cannot both
         // take the last place.

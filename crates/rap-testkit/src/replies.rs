@@ -5,8 +5,16 @@
 use crate::files::shared;
 use serde_json::Value;
 
-/// The two files of whole recorded experiments (the third holds single requests).
+/// The two files of whole recorded experiments on the two scenarios of `../shared/scenarios`.
 pub const SESSIONS: [&str; 2] = ["capable-model-replies.jsonl", "capable-model-replies-2.jsonl"];
+
+/// Every recorded file: the third holds the `orange-juice` and `tidy-books` runs (their
+/// scenarios beside it), whose Experiment 3 households are grouped by experiment too.
+pub const ALL: [&str; 3] = [
+    "capable-model-replies.jsonl",
+    "capable-model-replies-2.jsonl",
+    "capable-model-replies-3.jsonl",
+];
 
 /// One recorded session: a scenario, strategy and experiment of one file.
 #[derive(Debug, Clone, PartialEq)]

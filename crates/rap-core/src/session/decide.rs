@@ -207,9 +207,19 @@ impl Session {
             }
             self.skip(round, q, SkipReason::BelowAsk, events);
         }
+        // A safety question is no question about the task but leave to run a hazard: the
+        // budget never drops it (a plan it holds is never final unasked), nor counts it.
+        let (safety, rest): (Vec<Question>, Vec<Question>) =
+            fresh.into_iter().partition(|q| q.text.starts_with(SAFETY_PREFIX));
+        fresh = rest;
         if let Some(max) = self.cfg.budget.max_questions {
-            let left = max.saturating_sub(self.questions.len() as u32) as usize;
-            if left == 0 && !fresh.is_empty() {
+            let left = max.saturating_sub(self.questions_spent()) as usize;
+            if left == 0 && !fresh.is_empty() && safety.is_empty() {
+                // The model was told that no more are answered: the plan stands with its
+                // defaults, and the person hears which questions went unasked.
+                for q in fresh {
+                    self.skip(round, q, SkipReason::OverBudget, events);
+                }
                 events.push(self.finish(FinishReason::MaxQuestions));
                 return None;
             }
@@ -218,13 +228,16 @@ impl Session {
             }
         }
         if let Some(n) = self.cfg.budget.questions_per_round {
-            for q in fresh.drain((n as usize).min(fresh.len())..) {
+            let n = (n as usize).saturating_sub(safety.len());
+            for q in fresh.drain(n.min(fresh.len())..) {
                 // Kept, to be asked first next round.
                 self.deferred.push(q.clone());
                 self.skip(round, q, SkipReason::OverRoundLimit, events);
             }
         }
-        Some(fresh)
+        let mut out = safety;
+        out.append(&mut fresh);
+        Some(out)
     }
 
     /// What the household told before answers: a question a trusted remembered fact
@@ -320,6 +333,7 @@ impl Session {
             round,
             question: q.text,
             reason,
+            otherwise: q.otherwise,
         });
     }
 
@@ -357,5 +371,6 @@ fn check_question(f: &Finding) -> Option<Question> {
         reason: Some(f.message.clone()),
         from_check: true,
         confirms: None,
+        otherwise: None,
     })
 }

@@ -93,10 +93,15 @@ impl Session {
     /// Starts a session; the events say so.
     pub fn new(cfg: SessionConfig) -> (Session, Vec<Event>) {
         let system_prompt = match cfg.strategy {
-            Strategy::Paper => {
-                prompt::paper_system_prompt(&cfg.profile, cfg.scene.as_deref(), cfg.paper_importance)
+            Strategy::Paper => prompt::paper_system_prompt(
+                &cfg.profile,
+                cfg.scene.as_deref(),
+                cfg.paper_importance,
+                cfg.budget.max_questions,
+            ),
+            Strategy::Compact => {
+                prompt::compact_system_prompt(&cfg.profile, cfg.scene.as_deref(), cfg.budget.max_questions)
             }
-            Strategy::Compact => prompt::compact_system_prompt(&cfg.profile, cfg.scene.as_deref()),
         };
         let context = format!("{} {}", cfg.command, cfg.scene.as_deref().unwrap_or_default());
         let given: Vec<i64> = cfg.memory.relevant(&context, &[]).iter().map(|m| m.id).collect();
@@ -117,6 +122,7 @@ impl Session {
                     reason: Some("the calibrated options leave more than one meaning".into()),
                     from_check: false,
                     confirms: None,
+                    otherwise: None,
                 }],
             });
         let started = Event::Started {
@@ -491,6 +497,7 @@ impl Session {
                     reason: Some(format!("safety rule {}", f.rule)),
                     from_check: false,
                     confirms: None,
+                    otherwise: None,
                 },
             ));
         }
@@ -517,6 +524,23 @@ impl Session {
         }
     }
 
+    /// How many questions about the task the person was asked: safety questions are
+    /// leave to run a hazard, outside the question budget.
+    pub(super) fn questions_spent(&self) -> u32 {
+        self.questions
+            .iter()
+            .filter(|q| !q.text.starts_with(SAFETY_PREFIX))
+            .count() as u32
+    }
+
+    /// How many more questions the person answers, when the budget limits them.
+    fn questions_left(&self) -> Option<u32> {
+        self.cfg
+            .budget
+            .max_questions
+            .map(|max| max.saturating_sub(self.questions_spent()))
+    }
+
     /// The message of the next round: the answers of this one (paper) or the ledger
     /// (compact), and what the model should know besides them.
     fn next_round_message(&mut self, qas: &[QA]) {
@@ -529,6 +553,7 @@ impl Session {
             unstated: self.unstated.iter().map(|f| f.message.clone()).collect(),
             told_before: Vec::new(),
             settled: None,
+            questions_left: self.questions_left(),
         };
         let mut all = std::mem::take(&mut self.recalled_now);
         all.extend(qas.iter().cloned());

@@ -110,6 +110,7 @@ impl Session {
                     )),
                     from_check: false,
                     confirms: None,
+                    otherwise: None,
                 };
                 let ask = Ask {
                     round: self.round,

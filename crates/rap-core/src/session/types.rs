@@ -19,6 +19,12 @@ pub const SAFETY_PREFIX: &str = "For safety:";
 /// themselves, as the embedded model does, recognise it by this name).
 pub const REPLY_SCHEMA_NAME: &str = "rap_reply";
 
+/// How many questions a session asks the person in all unless told otherwise (the
+/// command line, the server and a profile's `max_questions`): the paper's GPT-4 asked
+/// 2.66 a task, and a person answers two without losing patience. The core's own
+/// [`Budget::default`] has no limit, as the paper.
+pub const DEFAULT_QUESTION_BUDGET: u32 = 2;
+
 /// Which questions reach the person, by the importance the model gives them (questions
 /// without one count as useful; the world check's are critical).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -499,6 +505,9 @@ pub enum Event {
         question: String,
         /// Why.
         reason: SkipReason,
+        /// What the model does instead, when it said (its default).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        otherwise: Option<String>,
     },
     /// Questions of the model answered from what the household told before, not put to
     /// the person.
