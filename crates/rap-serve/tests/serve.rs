@@ -1056,6 +1056,56 @@ async fn the_sessions_of_a_household_share_one_memory_that_the_page_can_correct(
     server.shutdown().await;
 }
 
+/// A request's question budget: a number is the session's, `null` no limit, none the
+/// server's; the server says its own in /api/info.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_takes_the_question_budget_it_asks_for_or_the_servers() {
+    let dir = temp_dir("budget");
+    let mut template = settings();
+    template.budget.max_questions = Some(rap_core::DEFAULT_QUESTION_BUDGET);
+    let server = start_with(scripted(egg_replies()), &dir, "127.0.0.1:0", None, 8, template).await;
+    let api = Api::new(server.addr, None);
+    let (_, info) = api.get("/api/info").await;
+    assert_eq!(info["max_questions"], 2, "{info}");
+    for (body, budget) in [
+        (json!({"command": "Make tea.", "max_questions": 1}), json!(1)),
+        (
+            json!({"command": "Make tea.", "max_questions": null}),
+            Value::Null,
+        ),
+        (json!({"command": "Make tea."}), json!(2)),
+        (json!({"command": "Make tea.", "max_questions": 0}), json!(0)),
+    ] {
+        let (status, v) = api.post("/api/sessions", body.clone()).await;
+        assert_eq!(status, StatusCode::CREATED, "{v}");
+        let id = v["id"].as_str().unwrap();
+        // The log is written beside the session: wait for its first line.
+        let mut first = None;
+        for _ in 0..400 {
+            let path = dir.join(format!("{id}.jsonl"));
+            if let Some(line) = std::fs::read_to_string(path)
+                .ok()
+                .and_then(|t| t.lines().next().map(str::to_string))
+            {
+                first = Some(line);
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        let started: Value = serde_json::from_str(&first.expect("a log line")).unwrap();
+        assert_eq!(started["type"], "started", "{started}");
+        assert_eq!(started["budget"]["max_questions"], budget, "{body}");
+    }
+    let (status, v) = api
+        .post(
+            "/api/sessions",
+            json!({"command": "Make tea.", "max_questions": "two"}),
+        )
+        .await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    server.shutdown().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_session_left_waiting_is_parked_and_answering_it_resumes_it() {
     let dir = temp_dir("idle");
