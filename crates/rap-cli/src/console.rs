@@ -69,6 +69,7 @@ impl Person for ConsolePerson {
     fn answer<'a>(&'a mut self, ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
         Box::pin(async move {
             let mut err = std::io::stderr();
+            let glance = ask.questions.first().filter(|q| !q.chosen.is_empty());
             if self.interactive {
                 let _ = writeln!(
                     err,
@@ -76,11 +77,40 @@ impl Person for ConsolePerson {
                     ask.round,
                     plan_table(&ask.plan, None, self.width)
                 );
-                let _ = writeln!(err, "\nWhat is still missing:\n{}\n", ask.analysis);
-                let _ = writeln!(
+                if glance.is_none() {
+                    let _ = writeln!(err, "\nWhat is still missing:\n{}\n", ask.analysis);
+                    let _ = writeln!(
+                        err,
+                        "Answer each question (press Enter alone to leave it to the robot):"
+                    );
+                }
+            }
+            if let Some(q) = glance {
+                // One glance at the model's own choices, one per line, one answer.
+                let _ = writeln!(err, "\nBefore the plan is final, what the robot chose itself:");
+                for (i, c) in q.chosen.iter().enumerate() {
+                    let _ = writeln!(err, "  {}. {}", i + 1, c.text);
+                }
+                let _ = write!(
                     err,
-                    "Answer each question (press Enter alone to leave it to the robot):"
+                    "Say what to change (by number), or press Enter to keep them.\n> "
                 );
+                let _ = err.flush();
+                let line = if self.eof { None } else { read_line().await };
+                if line.is_none() {
+                    self.eof = true;
+                }
+                let line = line.map(|l| bounded(l).0);
+                if !self.interactive {
+                    let _ = writeln!(
+                        err,
+                        "{}",
+                        line.as_deref()
+                            .filter(|l| !l.trim().is_empty())
+                            .unwrap_or("(kept)")
+                    );
+                }
+                return vec![line];
             }
             if let Ok(mut t) = self.typed.lock() {
                 t.clear();

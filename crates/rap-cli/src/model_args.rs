@@ -115,6 +115,11 @@ pub struct BudgetArgs {
     /// in the paper's prompt; the compact strategy always asks).
     #[arg(long, default_value = "off", value_parser = ["on", "off"])]
     pub importance: String,
+    /// Before the plan is final, show the model's own choices (what it marked ASSUMED and
+    /// its defaults for the questions it did not ask) once, as one list the person may
+    /// correct in one answer; counted as a confirmation, not as questions.
+    #[arg(long, default_value = "on", value_parser = ["on", "off"])]
+    pub confirm_defaults: String,
     /// Most questions per round, the most important first.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
     pub questions_per_round: u32,
@@ -165,6 +170,11 @@ impl BudgetArgs {
             },
             questions_per_round: Some(self.questions_per_round),
         }
+    }
+
+    /// Whether the person glances at the model's own choices before the end.
+    pub fn confirm_defaults(&self) -> bool {
+        self.confirm_defaults == "on"
     }
 
     /// Whether the world check is on.

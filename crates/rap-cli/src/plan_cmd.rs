@@ -147,6 +147,7 @@ pub fn session_template(
         clarify: None,
         execute_feedback: 2,
         world: None,
+        confirm_defaults: budget.confirm_defaults(),
     }
 }
 
@@ -380,6 +381,10 @@ fn skipped_lines(skipped: &[(SkipReason, String)]) -> Vec<String> {
                     "questions are left to the robot, which searches for the things itself",
                 ),
                 SkipReason::AlreadyAsked => ("question was asked before", "questions were asked before"),
+                SkipReason::HasDefault => (
+                    "question is settled by the model's default, shown before the plan is final",
+                    "questions are settled by the model's defaults, shown before the plan is final",
+                ),
             };
             format!(
                 "{n} {}: {}",

@@ -354,6 +354,7 @@ async fn run_one(job: Job, ctx: RunContext, memory: Option<&rap_memory::Shared>)
         clarify: None,
         execute_feedback: 0,
         world: None,
+        confirm_defaults: args.budget.confirm_defaults(),
     };
     let mut cfg = cfg;
     if let Some((sim, id)) = &vh
@@ -592,6 +593,8 @@ fn record(job: &Job, command: &str, outcome: Outcome, wall_ms: u64, session_log:
         useful_asked: sc.useful_asked,
         defaults_assumed: sc.defaults_assumed,
         uncovered: sc.uncovered,
+        confirmations: outcome.confirmations.len(),
+        corrected: outcome.confirmations.iter().map(|c| c.corrected as usize).sum(),
         recalled: outcome.recalled.len(),
         execution: outcome.execution,
         eai: None,
@@ -612,7 +615,7 @@ fn settings_key(
 ) -> String {
     format!(
         "model={}; profile={}; max_rounds={}; max_questions={:?}; temperature={}; check={}; ask={}; \
-     questions_per_round={}; importance={}; check_asks={}{}",
+     questions_per_round={}; importance={}; check_asks={}{}{}",
         model.results_key(),
         profile.name,
         args.budget.max_rounds,
@@ -623,6 +626,13 @@ fn settings_key(
         args.budget.questions_per_round,
         args.budget.importance,
         args.budget.check_asks,
+        // Named only when on (as by default), so that databases made before there was a
+        // glance at the model's choices resume with it off.
+        if args.budget.confirm_defaults() {
+            "; confirm_defaults=on"
+        } else {
+            ""
+        },
         // Named only when a model plays the person or judges, so that databases made
         // before these settings existed still resume.
         person_model

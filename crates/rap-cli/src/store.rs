@@ -89,6 +89,13 @@ pub struct RunRecord {
     /// Questions no fact covers.
     #[serde(default)]
     pub uncovered: usize,
+    /// Glances at the model's own choices before the plan was final (counted apart from
+    /// the questions).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub confirmations: usize,
+    /// How many of those choices the person corrected.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub corrected: usize,
     /// Questions answered from the household's memory instead of the person
     /// (Experiment 3).
     #[serde(default, skip_serializing_if = "is_zero")]

@@ -137,6 +137,76 @@ fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).to_string()
 }
 
+/// With the defaults (a budget of 2, the glance on), the terminal shows a question's
+/// default, says which question its default settles, lists the model's own choices before
+/// the end and takes one line for them; `--json` counts the glance apart.
+#[tokio::test]
+async fn the_terminal_shows_defaults_and_a_glance_at_the_models_choices() {
+    let first = r#"{"plan": [{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+        {"ACTION": "COOK", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "TIME": "5 minutes", "ASSUMED": "5 minutes"}],
+        "analysis": "The eggs.", "missing": ["eggs"], "questions": [
+        {"question": "Where are the eggs?", "importance": "critical", "reason": "to find them", "default": "I will look in the refrigerator."},
+        {"question": "Which pan should I use?", "importance": "useful", "reason": "tool", "default": "I will use the frying pan."}]}"#;
+    let done = r#"{"plan": [{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+        {"ACTION": "COOK", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "TIME": "5 minutes", "ASSUMED": "5 minutes"}],
+        "analysis": "none", "missing": [], "questions": []}"#;
+    let fixed = done.replace("5 minutes", "3 minutes");
+    let (server, bodies) = fake_server(&[first, done, &fixed], true).await;
+    let sessions = temp_dir("glance");
+    let out = rap(
+        args(&[
+            "plan",
+            "Make scrambled egg.",
+            "--json",
+            "--strategy",
+            "paper",
+            "--sessions",
+            sessions.to_str().unwrap(),
+            "--model",
+            "m",
+        ]),
+        "In the fridge.\n1: three minutes\n",
+        vec![("RAP_BASE_URL", format!("{}/v1", server.uri()))],
+    )
+    .await;
+    assert!(out.status.success(), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert!(
+        err.contains("Q1: Where are the eggs? (otherwise: I will look in the refrigerator)"),
+        "{err}"
+    );
+    assert!(
+        err.contains("1 question is settled by the model's default, shown before the plan is final: Which pan should I use? (otherwise: I will use the frying pan)"),
+        "{err}"
+    );
+    assert!(
+        err.contains(
+            "Before the plan is final, what the robot chose itself:\n  1. step 2 (COOK egg): 5 minutes"
+        ),
+        "{err}"
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        v["questions"].as_array().unwrap().len(),
+        1,
+        "the glance is no question"
+    );
+    assert_eq!(v["confirmations"][0]["corrected"], 1, "{v}");
+    assert_eq!(v["final_plan"][1]["TIME"], "3 minutes");
+    let bodies = bodies.lock().unwrap();
+    assert_eq!(bodies.len(), 3);
+    let system = bodies[0]["messages"][0]["content"].as_str().unwrap();
+    assert!(
+        system.contains("MASTER will answer at most 2 questions in all"),
+        "{system}"
+    );
+    let last = bodies[2]["messages"].as_array().unwrap().last().unwrap()["content"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    assert!(last.contains("MASTER says: 1: three minutes"), "{last}");
+}
+
 #[tokio::test]
 async fn piped_answers_make_a_final_plan_as_json() {
     let (server, bodies) = fake_server(&[ROUND1, ROUND2], true).await;

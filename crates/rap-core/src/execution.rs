@@ -118,7 +118,7 @@ pub struct SimulatorError {
 impl SimulatorError {
     /// The message as a sentence for people: capitalised, with its full stop.
     pub fn sentence(&self) -> String {
-        format!("{}.", crate::prompt::capitalised(&self.message))
+        format!("{}.", crate::text::capitalised(&self.message))
     }
 }
 

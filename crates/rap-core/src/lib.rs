@@ -19,6 +19,7 @@ pub mod prompt;
 pub mod reply;
 pub mod safety;
 pub mod session;
+mod text;
 
 pub use execution::{Execution, Setting, Simulator, SimulatorError};
 pub use model::{

@@ -423,6 +423,22 @@ pub fn answers_message(answers: &[QA], notes: &RoundNotes) -> ChatMessage {
     ChatMessage::new(Role::User, text.trim_start().to_string())
 }
 
+/// The user message that carries the person's corrections of the model's own choices
+/// (shown to the person numbered), for one more plan and no more questions.
+pub fn corrections_message(strategy: Strategy, chosen: &[crate::reply::Chosen], answer: &str) -> String {
+    let mut text = String::from("MASTER looked at what you chose yourself:\n");
+    for (i, c) in chosen.iter().enumerate() {
+        text.push_str(&format!("{}. {}\n", i + 1, c.text));
+    }
+    text.push_str(&format!(
+        "MASTER says: {}\n\nChange what MASTER corrects, keep the rest (still marked ASSUMED); MASTER will \
+         answer no more questions.\n{}",
+        answer.trim(),
+        revise_line(strategy)
+    ));
+    text
+}
+
 /// The user message sent when the person rejects the final plan, with their reason.
 pub fn rejection_message(strategy: Strategy, reason: &str) -> String {
     format!(
@@ -430,14 +446,6 @@ pub fn rejection_message(strategy: Strategy, reason: &str) -> String {
         reason.trim(),
         revise_line(strategy)
     )
-}
-
-/// A sentence with its first letter upper-case.
-pub(crate) fn capitalised(s: &str) -> String {
-    let mut c = s.chars();
-    c.next()
-        .map(|f| f.to_uppercase().chain(c).collect())
-        .unwrap_or_default()
 }
 
 /// The last line of a message that asks for the plan again after the session had ended

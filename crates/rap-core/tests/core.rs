@@ -2541,6 +2541,178 @@ fn a_question_budget_is_told_to_the_model_spent_on_the_most_important_and_never_
     }
 }
 
+/// A structured reply: these steps, with these questions.
+fn structured(steps: &str, questions: &str) -> String {
+    format!(
+        r#"{{"plan": [{steps}], "analysis": "{}", "missing": [], "questions": [{questions}]}}"#,
+        if questions.is_empty() {
+            "none"
+        } else {
+            "Something is open."
+        }
+    )
+}
+
+const GLANCE_STEPS: &str = r#"{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+    {"ACTION": "COOK", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "TIME": "5 minutes", "ASSUMED": "5 minutes"}"#;
+
+fn glance_session() -> Session {
+    let cfg = SessionConfig {
+        strategy: Strategy::Compact,
+        confirm_defaults: true,
+        budget: Budget {
+            max_questions: Some(2),
+            ask: AskLevel::Useful,
+            questions_per_round: Some(3),
+            ..Budget::default()
+        },
+        ..SessionConfig::new("Make scrambled egg.")
+    };
+    Session::new(cfg).0
+}
+
+#[test]
+fn the_person_glances_at_the_models_own_choices_once_and_a_correction_goes_back() {
+    let mut s = glance_session();
+    // The useful question with a default is not asked: its default stands.
+    let ev = s.on_model_reply(reply(&structured(
+        GLANCE_STEPS,
+        r#"{"question": "Where are the eggs?", "importance": "critical", "reason": "to find them", "default": ""},
+           {"question": "Which pan should I use?", "importance": "useful", "reason": "tool", "default": "I will use the frying pan"}"#,
+    )));
+    assert!(
+        ev.iter().any(|e| matches!(e, Event::Skipped { question, reason: session::SkipReason::HasDefault, .. } if question == "Which pan should I use?")),
+        "{ev:?}"
+    );
+    let Action::AskPerson(ask) = s.next_action() else {
+        panic!()
+    };
+    assert_eq!(ask.questions.len(), 1);
+    s.on_answers(vec![Some("In the fridge.".into())]);
+    let Action::CallModel(req) = s.next_action() else {
+        panic!()
+    };
+    let sent = &req.messages.last().unwrap().content;
+    assert!(
+        sent.contains("Which pan should I use? (your default stands"),
+        "{sent}"
+    );
+    // Nothing missing: before the end, the person sees the plan's own choices.
+    let ev = s.on_model_reply(reply(&structured(GLANCE_STEPS, "")));
+    let Some(Event::Asked { questions, .. }) = ev.iter().find(|e| matches!(e, Event::Asked { .. })) else {
+        panic!("{ev:?}")
+    };
+    assert_eq!(questions.len(), 1);
+    let glance = &questions[0];
+    assert!(glance.text.starts_with(session::CHOSEN_PREFIX), "{}", glance.text);
+    assert_eq!(glance.chosen.len(), 1);
+    assert_eq!(glance.chosen[0].text, "step 2 (COOK egg): 5 minutes");
+    assert!(
+        glance.text.contains("1) step 2 (COOK egg): 5 minutes"),
+        "{}",
+        glance.text
+    );
+    // A correction goes to the model, with the choices, for one more plan.
+    let ev = s.on_answers(vec![Some("1: cook them for 3 minutes".into())]);
+    let Some(Event::Confirmed { confirmation, .. }) =
+        ev.iter().find(|e| matches!(e, Event::Confirmed { .. }))
+    else {
+        panic!("{ev:?}")
+    };
+    assert_eq!(confirmation.corrected, 1);
+    let Action::CallModel(req) = s.next_action() else {
+        panic!()
+    };
+    let sent = &req.messages.last().unwrap().content;
+    assert!(
+        sent.contains("MASTER looked at what you chose yourself:\n1. step 2 (COOK egg): 5 minutes"),
+        "{sent}"
+    );
+    assert!(sent.contains("MASTER says: 1: cook them for 3 minutes"), "{sent}");
+    // The revised plan is final: the glance is once a session.
+    s.on_model_reply(reply(&structured(
+        &GLANCE_STEPS.replace("5 minutes", "3 minutes"),
+        "",
+    )));
+    let Action::Done(out) = s.next_action() else {
+        panic!("{:?}", s.next_action())
+    };
+    assert_eq!(out.finished, FinishReason::NothingMissing);
+    assert_eq!(
+        out.questions.len(),
+        1,
+        "the glance is no question: {:?}",
+        out.questions
+    );
+    assert_eq!(out.confirmations.len(), 1);
+    assert!(out.final_plan.unwrap().to_json_text().contains("3 minutes"));
+}
+
+#[test]
+fn kept_choices_end_the_session_and_a_plan_without_choices_ends_at_once() {
+    for keep in [None, Some("ok"), Some("No changes.")] {
+        let mut s = glance_session();
+        s.on_model_reply(reply(&structured(GLANCE_STEPS, "")));
+        let Action::AskPerson(ask) = s.next_action() else {
+            panic!()
+        };
+        assert!(!ask.questions[0].chosen.is_empty());
+        let ev = s.on_answers(vec![keep.map(str::to_string)]);
+        assert!(
+            matches!(ev.last(), Some(Event::Finished { .. })),
+            "{keep:?}: {ev:?}"
+        );
+        let Action::Done(out) = s.next_action() else {
+            panic!()
+        };
+        assert_eq!(out.confirmations[0].corrected, 0);
+        assert!(out.questions.is_empty());
+    }
+    // No ASSUMED value and no default: nothing to glance at.
+    let mut s = glance_session();
+    s.on_model_reply(reply(&structured(
+        &GLANCE_STEPS.replace(r#", "ASSUMED": "5 minutes""#, ""),
+        "",
+    )));
+    assert!(matches!(s.next_action(), Action::Done(_)));
+    // Off (as in the paper): no glance.
+    let (mut s, _) = Session::new(SessionConfig {
+        strategy: Strategy::Compact,
+        ..SessionConfig::new("Make scrambled egg.")
+    });
+    s.on_model_reply(reply(&structured(GLANCE_STEPS, "")));
+    assert!(matches!(s.next_action(), Action::Done(_)));
+}
+
+#[test]
+fn a_session_with_a_glance_replays_from_its_log() {
+    let mut s = glance_session();
+    let mut log = Vec::new();
+    log.extend(s.on_model_reply(reply(&structured(GLANCE_STEPS, ""))));
+    log.extend(s.on_answers(vec![Some("1: three minutes".into())]));
+    log.extend(s.on_model_reply(reply(&structured(
+        &GLANCE_STEPS.replace("5 minutes", "3 minutes"),
+        "",
+    ))));
+    let cfg = SessionConfig {
+        strategy: Strategy::Compact,
+        confirm_defaults: true,
+        budget: Budget {
+            max_questions: Some(2),
+            ask: AskLevel::Useful,
+            questions_per_round: Some(3),
+            ..Budget::default()
+        },
+        ..SessionConfig::new("Make scrambled egg.")
+    };
+    let (_, started) = Session::new(cfg.clone());
+    let mut all = started;
+    all.extend(log);
+    let (replayed, missing) = Session::replay(cfg, &all).expect("it replays");
+    assert!(missing.is_empty(), "{missing:?}");
+    assert!(matches!(replayed.next_action(), Action::Done(_)));
+}
+
 #[test]
 fn a_safety_question_reaches_the_person_whatever_the_question_budget() {
     let plan = r#"{"ACTION": "GRASP", "OBJECT": "RedBull", "ROBOT POSITION": "shelf", "GRIPPER_L": "RedBull", "GRIPPER_R": null},
@@ -2565,7 +2737,7 @@ fn a_safety_question_reaches_the_person_whatever_the_question_budget() {
 
 #[test]
 fn a_question_states_its_default_in_the_ways_models_write_it() {
-    let cases: [(&str, &str, Option<&str>); 7] = [
+    let cases: [(&str, &str, Option<&str>); 9] = [
         (
             "Where is the vegetable peeler? (If there is none, I will peel the carrots with the kitchen knife.)",
             "Where is the vegetable peeler?",
@@ -2593,6 +2765,17 @@ fn a_question_states_its_default_in_the_ways_models_write_it() {
             None,
         ),
         ("Where are the carrots kept?", "Where are the carrots kept?", None),
+        (
+            "Where are the carrots kept? I will look in the refrigerator's vegetable drawer first.",
+            "Where are the carrots kept?",
+            Some("I will look in the refrigerator's vegetable drawer first."),
+        ),
+        // A statement before the question is no default.
+        (
+            "I'll put away the four books from the sofa. Where should they go?",
+            "I'll put away the four books from the sofa. Where should they go?",
+            None,
+        ),
         // A default alone is no question: kept as it is.
         (
             "Otherwise I will use the pan.",

@@ -101,6 +101,43 @@ fn driver_runs_a_whole_scenario_session() {
     );
 }
 
+/// At the glance before the end, the simulated person corrects the model's choices its
+/// facts contradict, and nothing else.
+#[test]
+fn the_simulated_person_corrects_only_the_choices_its_facts_contradict() {
+    use rap_core::reply::Chosen;
+    let person = load_scenario("scrambled-egg").person();
+    let default = |value: &str, question: &str| Chosen {
+        text: value.into(),
+        value: value.into(),
+        question: Some(question.into()),
+    };
+    let assumed = |step: &str, value: &str| Chosen {
+        text: format!("{step}: {value}"),
+        value: value.into(),
+        question: None,
+    };
+    let chosen = [
+        default("I will look for the egg (pantry).", "Where are the eggs?"),
+        assumed("step 5 (COOK egg)", "cook them for 5 minutes"),
+        assumed("step 6 (STIR egg)", "stir for 3 minutes"),
+        assumed("step 7 (PLACE plate)", "the blue plate"),
+        default(
+            "I will use the frying pan from the drawer under the oven.",
+            "Where is the frying pan?",
+        ),
+    ];
+    assert_eq!(
+        person.glance(&chosen).as_deref(),
+        Some("1: The eggs are in the refrigerator in the kitchen. 2: Cook them for about 3 minutes.")
+    );
+    let agreed = [
+        default("I will look for the egg (refrigerator).", "Where are the eggs?"),
+        assumed("step 5 (COOK egg)", "cook them for about 3 minutes"),
+    ];
+    assert_eq!(person.glance(&agreed), None, "it keeps what agrees with it");
+}
+
 // ---- scoring ---------------------------------------------------------------------
 
 fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
@@ -118,6 +155,7 @@ fn outcome_with(plan_json: &str, questions: &[&str]) -> Outcome {
         still_open: None,
         safety: Vec::new(),
         execution: None,
+        confirmations: Vec::new(),
         final_analysis: String::new(),
         questions: questions
             .iter()
@@ -937,13 +975,22 @@ mod replayed_sessions {
         let tasks: Vec<Task> = tasks_of(&rap_testkit::replies::ALL);
         let (mut with, mut without) = (0usize, 0usize);
         for task in &tasks {
-            let cfg = defaults(task, false, Some(rap_core::DEFAULT_QUESTION_BUDGET));
+            let cfg = SessionConfig {
+                confirm_defaults: true,
+                ..defaults(task, false, Some(rap_core::DEFAULT_QUESTION_BUDGET))
+            };
             let (out, _) = run_with(task, cfg);
             assert!(out.final_plan.is_some(), "{}: {:?}", task.name, out.failure);
             assert!(out.questions.len() <= 2, "{}", task.name);
             println!("{:<70} {} questions", task.name, out.questions.len());
             for q in &out.questions {
                 println!("    {:?} {}", q.importance, q.text);
+            }
+            for c in &out.confirmations {
+                println!(
+                    "    glance: {:?} -> {:?} ({} corrected)",
+                    c.items, c.answer, c.corrected
+                );
             }
             with += out.questions.len();
             without += run_with(task, defaults(task, false, None)).0.questions.len();

@@ -79,7 +79,22 @@ function drawQuestions(questions) {
     const label = document.createElement("label");
     label.htmlFor = "answer-" + q.id;
     label.textContent = q.text;
-    li.appendChild(label);
+    if (q.chosen && q.chosen.length) {
+      // The model's own choices, one per line: the person glances and may correct.
+      label.textContent = "Before the plan is final, what the robot chose itself:";
+      li.classList.add("chosen");
+      li.appendChild(label);
+      const choices = document.createElement("ol");
+      choices.className = "choices";
+      for (const c of q.chosen) {
+        const item = document.createElement("li");
+        item.textContent = c.text;
+        choices.appendChild(item);
+      }
+      li.appendChild(choices);
+    } else {
+      li.appendChild(label);
+    }
     if (q.importance || q.reason) {
       const meta = document.createElement("div");
       meta.className = "meta";
@@ -95,6 +110,7 @@ function drawQuestions(questions) {
     const input = document.createElement("input");
     input.id = "answer-" + q.id;
     input.autocomplete = "off";
+    if (q.chosen && q.chosen.length) input.placeholder = "What to change, by number (e.g. 2: the small pan)";
     // Enter goes on to the next question; in the last, it sends what is filled in.
     input.addEventListener("keydown", (e) => {
       if (e.key !== "Enter") return;
@@ -107,7 +123,8 @@ function drawQuestions(questions) {
     const leave = document.createElement("button");
     leave.type = "button";
     leave.className = "leave";
-    leave.textContent = "Leave it to the robot";
+    const keepWord = q.chosen && q.chosen.length ? "Keep them all" : "Leave it to the robot";
+    leave.textContent = keepWord;
     leave.setAttribute("aria-pressed", "false");
     leave.addEventListener("click", () => {
       const on = !declined.has(q.id);
@@ -115,7 +132,7 @@ function drawQuestions(questions) {
       li.classList.toggle("declined", on);
       input.disabled = on;
       leave.setAttribute("aria-pressed", String(on));
-      leave.textContent = on ? "Left to the robot (undo)" : "Leave it to the robot";
+      leave.textContent = on ? keepWord + " (undo)" : keepWord;
     });
     li.appendChild(leave);
     list.appendChild(li);

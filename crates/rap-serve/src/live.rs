@@ -221,6 +221,13 @@ impl Live {
                     "id": q.id, "text": q.text, "importance": q.importance, "reason": q.reason,
                     "answered": given.is_some(),
                 });
+                // The model's default, and the glance's choices, when there are.
+                if let Some(o) = &q.otherwise {
+                    item["otherwise"] = json!(o);
+                }
+                if !q.chosen.is_empty() {
+                    item["chosen"] = json!(q.chosen);
+                }
                 if let Some(answer) = given {
                     item["answer"] = json!(answer);
                 }

@@ -131,7 +131,11 @@ impl View {
                 }
                 self.outcome = Some((**outcome).clone());
             }
-            Event::Reply { .. } | Event::Repair { .. } | Event::Skipped { .. } | Event::Unstated { .. } => {}
+            Event::Reply { .. }
+            | Event::Repair { .. }
+            | Event::Skipped { .. }
+            | Event::Unstated { .. }
+            | Event::Confirmed { .. } => {}
         }
     }
 }

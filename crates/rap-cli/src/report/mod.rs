@@ -66,6 +66,10 @@ pub struct Summary {
     pub useful_asked: Interval,
     /// Defaults the final plan says it assumed.
     pub defaults_assumed: Interval,
+    /// Glances at the model's own choices before the end (counted apart from questions).
+    pub confirmations: Interval,
+    /// Choices the person corrected at them.
+    pub corrected: Interval,
     /// Questions no fact covers.
     pub uncovered: Interval,
 }
@@ -100,6 +104,8 @@ fn summarise<K: Ord + Clone>(records: &[RunRecord], key: impl Fn(&RunRecord) -> 
                 critical_asked: m(&|r| r.critical_asked as f64),
                 useful_asked: m(&|r| r.useful_asked as f64),
                 defaults_assumed: m(&|r| r.defaults_assumed as f64),
+                confirmations: m(&|r| r.confirmations as f64),
+                corrected: m(&|r| r.corrected as f64),
                 uncovered: m(&|r| r.uncovered as f64),
             };
             (k, s)
@@ -507,6 +513,8 @@ fn question_table(dbs: &[Db]) -> (Vec<String>, Vec<Vec<String>>) {
         "critical facts asked",
         "useful facts asked",
         "defaults assumed",
+        "glances at its choices",
+        "choices corrected",
         "questions no fact covers",
     ]
     .iter()
@@ -528,6 +536,8 @@ fn question_table(dbs: &[Db]) -> (Vec<String>, Vec<Vec<String>>) {
                 s.critical_asked.show(2),
                 s.useful_asked.show(2),
                 s.defaults_assumed.show(2),
+                s.confirmations.show(2),
+                s.corrected.show(2),
                 s.uncovered.show(2),
             ];
             if many {

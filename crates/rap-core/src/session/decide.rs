@@ -2,6 +2,7 @@
 //! deduplication and what the robot finds itself, those answered from memory, and the
 //! check's facts nobody asked about.
 
+use super::glance;
 use super::*;
 
 impl Session {
@@ -18,6 +19,7 @@ impl Session {
         events: &mut Vec<Event>,
     ) {
         let mut questions = parsed.questions;
+        self.glance.new_plan();
         self.remember_for(&plan);
         let open = self.open_facts(&findings, &questions);
         let from_check: Vec<Question> = if self.cfg.check_asks {
@@ -69,7 +71,11 @@ impl Session {
             self.finish_or_follow_up(round, FinishReason::NoNewQuestions, events);
             return;
         }
-        let fresh = self.recall_stage(round, fresh, events);
+        let mut fresh = self.recall_stage(round, fresh, events);
+        // A question of where things are that the plan already answers has that default.
+        for q in fresh.iter_mut().filter(|q| q.otherwise.is_none()) {
+            q.otherwise = glance::plan_default(&plan, &q.text, &self.cfg.profile.vocabulary);
+        }
         let Some(mut fresh) = self.for_the_person(round, fresh, events) else {
             return;
         };
@@ -207,6 +213,20 @@ impl Session {
             }
             self.skip(round, q, SkipReason::BelowAsk, events);
         }
+        // Under a budget, with the glance on: what is not critical and has a default is
+        // settled by it; the person sees it among the model's choices at the end.
+        if self.cfg.confirm_defaults && self.cfg.budget.max_questions.is_some() {
+            let (settled, ask): (Vec<Question>, Vec<Question>) = fresh.into_iter().partition(|q| {
+                q.importance != Some(Importance::Critical)
+                    && !q.from_check
+                    && !q.text.starts_with(SAFETY_PREFIX)
+                    && q.otherwise.is_some()
+            });
+            fresh = ask;
+            for q in settled {
+                self.skip(round, q, SkipReason::HasDefault, events);
+            }
+        }
         // A safety question is no question about the task but leave to run a hazard: the
         // budget never drops it (a plan it holds is never final unasked), nor counts it.
         let (safety, rest): (Vec<Question>, Vec<Question>) =
@@ -220,7 +240,7 @@ impl Session {
                 for q in fresh {
                     self.skip(round, q, SkipReason::OverBudget, events);
                 }
-                events.push(self.finish(FinishReason::MaxQuestions));
+                self.finish_or_glance(round, FinishReason::MaxQuestions, events);
                 return None;
             }
             for q in fresh.drain(left.min(fresh.len())..) {
@@ -329,6 +349,12 @@ impl Session {
         if !q.from_check {
             self.told_back.push((q.text.clone(), reason));
         }
+        if matches!(
+            reason,
+            SkipReason::OverBudget | SkipReason::BelowAsk | SkipReason::HasDefault
+        ) {
+            self.glance.unasked(&q);
+        }
         events.push(Event::Skipped {
             round,
             question: q.text,
@@ -349,7 +375,7 @@ impl Session {
         }
         self.recalled_now.clear();
         if self.unstated.is_empty() || self.followed_up || round >= self.cfg.budget.max_rounds {
-            events.push(self.finish(reason));
+            self.finish_or_glance(round, reason, events);
             return;
         }
         self.followed_up = true;
@@ -372,5 +398,6 @@ fn check_question(f: &Finding) -> Option<Question> {
         from_check: true,
         confirms: None,
         otherwise: None,
+        chosen: Vec::new(),
     })
 }

@@ -15,6 +15,7 @@ use crate::reply::{DiagCode, Importance, ParsedReply, Question, ReplyBounds, par
 use crate::safety::{Level as SafetyLevel, SafetyFinding};
 
 mod decide;
+mod glance;
 mod review;
 mod types;
 
@@ -87,6 +88,8 @@ pub struct Session {
     executions: u32,
     /// A run's failure waiting for MASTER's answer before it goes to the model.
     feedback: Option<String>,
+    /// The person's glance at the model's own choices before the end.
+    glance: glance::Glance,
 }
 
 impl Session {
@@ -123,6 +126,7 @@ impl Session {
                     from_check: false,
                     confirms: None,
                     otherwise: None,
+                    chosen: Vec::new(),
                 }],
             });
         let started = Event::Started {
@@ -149,6 +153,7 @@ impl Session {
             settled,
             executions: 0,
             feedback: None,
+            glance: glance::Glance::default(),
             state: pre.map_or(State::NeedModel, State::NeedAnswers),
             round: 0,
             attempt: 0,
@@ -486,7 +491,7 @@ impl Session {
             }
             let text = format!(
                 "{SAFETY_PREFIX} {} Shall I do it as planned, or how should I do it instead?",
-                prompt::capitalised(&without_step(&f.message).replacen("it ", "the plan ", 1))
+                crate::text::capitalised(&without_step(&f.message).replacen("it ", "the plan ", 1))
             );
             self.safety_asks.push((
                 k,
@@ -498,6 +503,7 @@ impl Session {
                     from_check: false,
                     confirms: None,
                     otherwise: None,
+                    chosen: Vec::new(),
                 },
             ));
         }
@@ -667,6 +673,9 @@ impl Session {
             return Vec::new();
         };
         let ask = ask.clone();
+        if ask.questions.first().is_some_and(|q| !q.chosen.is_empty()) {
+            return self.on_glance(ask, answers);
+        }
         let mut answers = answers.into_iter();
         let qas: Vec<QA> = ask
             .questions
@@ -764,6 +773,7 @@ impl Session {
                 .unwrap_or_default(),
             recalled: self.recalled.clone(),
             execution: None,
+            confirmations: self.glance.confirmations.clone(),
         }
     }
 
@@ -850,14 +860,36 @@ fn assumed_text(plan: &Plan) -> String {
         .join("; ")
 }
 
-/// Whether a question only asks where things are that the scene lists: the robot can
-/// search for them itself.
+/// Whether a question only asks where things are that the scene lists, or where to find
+/// any one of a kind ("Where can I find a bowl and a fork?": no particular one is meant):
+/// the robot can search for them itself.
 fn robot_finds(scene: &str, question: &str) -> bool {
     let fact = fact_of(question);
+    if fact.aspects != [crate::check::Aspect::Place] || fact.things.is_empty() {
+        return false;
+    }
     let scene = fact_of(scene);
-    fact.aspects == [crate::check::Aspect::Place]
-        && !fact.things.is_empty()
-        && fact.things.iter().all(|t| scene.things.contains(t))
+    fact.things.iter().all(|t| scene.things.contains(t)) || any_one_will_do(question)
+}
+
+/// Whether a question names its things only with an indefinite article ("a bowl", "an
+/// apron", "any knife") before a purpose clause ("... to beat the eggs"): it asks for any
+/// one of a kind, not for a particular thing MASTER has in mind.
+fn any_one_will_do(question: &str) -> bool {
+    let lower = question.to_lowercase();
+    let asked = [" to ", " for ", " so "]
+        .iter()
+        .filter_map(|p| lower.find(p))
+        .min()
+        .map_or(lower.as_str(), |i| &lower[..i]);
+    let words: Vec<&str> = asked
+        .split(|c: char| !(c.is_alphanumeric() || c == '\''))
+        .filter(|w| !w.is_empty())
+        .collect();
+    const DEFINITE: [&str; 11] = [
+        "the", "my", "your", "our", "his", "her", "their", "this", "that", "these", "those",
+    ];
+    words.iter().any(|w| ["a", "an", "any"].contains(w)) && !words.iter().any(|w| DEFINITE.contains(w))
 }
 
 /// A finding's message without its "step N: " lead: the same finding in another step,

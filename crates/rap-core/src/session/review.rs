@@ -111,6 +111,7 @@ impl Session {
                     from_check: false,
                     confirms: None,
                     otherwise: None,
+                    chosen: Vec::new(),
                 };
                 let ask = Ask {
                     round: self.round,

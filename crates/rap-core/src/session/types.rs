@@ -129,6 +129,11 @@ pub struct SessionConfig {
     /// The simulated task the plan is for and will run in (a VirtualHome task id), when
     /// there is one: logged, so that a resumed session runs its plan there too.
     pub world: Option<String>,
+    /// Whether the person glances at the model's own choices (its `ASSUMED` values and
+    /// its defaults for questions not asked) once, before the plan is final, and may
+    /// correct them in one answer. Off in [`SessionConfig::new`] (the paper has no such
+    /// step); the front-ends turn it on.
+    pub confirm_defaults: bool,
 }
 
 impl SessionConfig {
@@ -151,6 +156,7 @@ impl SessionConfig {
             clarify: None,
             execute_feedback: 2,
             world: None,
+            confirm_defaults: false,
         }
     }
 }
@@ -270,6 +276,28 @@ pub struct Outcome {
     /// How the final plan fared when it was run (`--execute`), with the number of runs.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub execution: Option<Executed>,
+    /// The person's glance at the model's own choices, when there was one: counted
+    /// apart from the questions.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub confirmations: Vec<Confirmation>,
+}
+
+/// How the text of the one question that shows the model's own choices begins (it is no
+/// question about the task: its answer is no fact to remember, and it is not counted
+/// among the questions).
+pub const CHOSEN_PREFIX: &str = "What I chose myself:";
+
+/// The person's glance at the model's own choices before the plan is final.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Confirmation {
+    /// The round of the plan they were shown with.
+    pub round: u32,
+    /// The choices shown.
+    pub items: Vec<crate::reply::Chosen>,
+    /// What the person said (`None`: kept them all).
+    pub answer: Option<String>,
+    /// How many of the choices the answer corrects.
+    pub corrected: u32,
 }
 
 /// The last run of the final plan, as `--json`'s `execution` and the `executed` event
@@ -372,6 +400,10 @@ pub enum SkipReason {
     /// Where a thing the scene lists is: the robot searches for it itself (the profile
     /// says it can), unless `--ask all`.
     RobotFinds,
+    /// A question that is not critical and says what the model will do otherwise, under
+    /// a question budget with the glance on: the default stands, and the person sees it
+    /// among the model's own choices before the plan is final.
+    HasDefault,
 }
 
 impl SkipReason {
@@ -383,6 +415,7 @@ impl SkipReason {
             SkipReason::BelowAsk => "left to the model's default, below --ask",
             SkipReason::OverRoundLimit => "waits for the next round",
             SkipReason::RobotFinds => "the robot searches for it itself",
+            SkipReason::HasDefault => "the model's default stands; you see it before the plan is final",
         }
     }
 
@@ -401,6 +434,9 @@ impl SkipReason {
             }
             SkipReason::RobotFinds => {
                 "the robot finds it itself: it can search the home with its map and camera"
+            }
+            SkipReason::HasDefault => {
+                "your default stands: write it in the step, marked ASSUMED; MASTER sees it before the plan is final and may correct it"
             }
         }
     }
@@ -531,6 +567,14 @@ pub enum Event {
         /// Each question with its answer (`None` = declined).
         answers: Vec<QA>,
     },
+    /// The person glanced at the model's own choices: kept them (the session ends), or
+    /// corrected some (the model revises the plan once more).
+    Confirmed {
+        /// The round.
+        round: u32,
+        /// What was shown, said and corrected.
+        confirmation: Confirmation,
+    },
     /// The person reviewed the final plan. An approval or edit is followed by a new
     /// `finished` event with the reviewed outcome; a rejection by the next round.
     Reviewed {
@@ -574,6 +618,7 @@ impl Event {
             Event::Recalled { .. } => "recalled",
             Event::Asked { .. } => "asked",
             Event::Answered { .. } => "answered",
+            Event::Confirmed { .. } => "confirmed",
             Event::Reviewed { .. } => "reviewed",
             Event::Executed { .. } => "executed",
             Event::Finished { .. } => "finished",

@@ -27,6 +27,7 @@
 
 mod answer;
 mod clauses;
+mod glance;
 mod known;
 mod split;
 mod words;
@@ -52,6 +53,9 @@ impl Scenario {
 #[derive(Debug, Clone)]
 pub struct SimulatedPerson {
     known: Knowledge,
+    /// Each fact's evidence patterns, in the facts' order (`None`: one that does not
+    /// compile): what a choice of the model's must say to agree with the fact.
+    evidence: Vec<Vec<Option<regex::Regex>>>,
 }
 
 /// The facts that answer each part of a question, and the parts none answers.
@@ -80,6 +84,7 @@ struct Declined {
 impl SimulatedPerson {
     /// The person who knows these facts; `command` tells what a first pronoun refers to.
     pub fn new(command: &str, facts: &[Fact]) -> Self {
+        let facts_in = facts;
         let compile = |ps: &[String]| ps.iter().filter_map(|p| Matcher::new(p)).collect::<Vec<_>>();
         let plain = |c: &str| c.chars().all(|c| c.is_alphanumeric() || c == ' ');
         let words_of = |s: &str| {
@@ -155,7 +160,17 @@ impl SimulatedPerson {
         for f in &facts {
             task_words.extend(f.words.iter().cloned());
         }
+        let evidence = facts_in
+            .iter()
+            .map(|f| {
+                f.evidence
+                    .iter()
+                    .map(|p| crate::scenario::pattern(p).ok())
+                    .collect()
+            })
+            .collect();
         SimulatedPerson {
+            evidence,
             known: Knowledge {
                 facts,
                 topic: command_topic(command),
@@ -332,7 +347,17 @@ impl SimulatedPerson {
 
 impl Person for SimulatedPerson {
     fn answer<'a>(&'a mut self, ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
-        let answers = ask.questions.iter().map(|q| self.answer_one(&q.text)).collect();
+        let answers = ask
+            .questions
+            .iter()
+            .map(|q| {
+                if q.chosen.is_empty() {
+                    self.answer_one(&q.text)
+                } else {
+                    self.glance(&q.chosen)
+                }
+            })
+            .collect();
         Box::pin(async move { answers })
     }
 }

@@ -2,7 +2,9 @@
 //! "Make scrambled egg.", answers two questions and leaves one to the robot, the server
 //! restarts in between, and the final plan shows the steps it added; a person plans in a
 //! VirtualHome task and sees its approved plan fail, the repair, and the goal reached;
-//! Enter in the answers never loses one, and an unknown session id says so.
+//! Enter in the answers never loses one, and an unknown session id says so; a person
+//! sets the question budget, sees a question's default and corrects the robot's own
+//! choices before the plan is final.
 //! Chromium and chromedriver are Debian's `chromium` and `chromium-driver` (`.ci/run` installs them);
 //! `CHROMIUM` and `CHROMEDRIVER` name others.
 
@@ -698,6 +700,103 @@ async fn the_page_never_drops_what_a_person_typed_and_says_what_it_cannot_do() {
     assert!(
         status.as_str().unwrap().contains("\"no-such-session\""),
         "{status}"
+    );
+    server.shutdown().await;
+}
+
+/// The question budget is a field beside the command; a question shows the robot's
+/// default; before the plan is final the robot's own choices are listed, and one answer
+/// corrects them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_person_sets_the_budget_sees_the_defaults_and_corrects_the_robots_choices() {
+    let dir = temp_dir("browser-glance");
+    let steps = |time: &str| {
+        format!(
+            r#"{{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}},
+            {{"ACTION": "COOK", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "TIME": "{time}", "ASSUMED": "{time}"}}"#
+        )
+    };
+    let reply = |time: &str, questions: &str| {
+        format!(
+            r#"{{"plan": [{}], "analysis": "The eggs.", "missing": [], "questions": [{questions}]}}"#,
+            steps(time)
+        )
+    };
+    let model = scripted(vec![
+        reply(
+            "5 minutes",
+            r#"{"question": "Where are the eggs?", "importance": "critical", "reason": "to find them", "default": "I will look in the refrigerator."}"#,
+        ),
+        reply("5 minutes", ""),
+        reply("3 minutes", ""),
+    ]);
+    let mut template = settings();
+    template.confirm_defaults = true;
+    template.budget.max_questions = Some(rap_core::DEFAULT_QUESTION_BUDGET);
+    let server = start_with(model, &dir, "127.0.0.1:0", None, 4, template).await;
+    let addr = server.addr;
+    let (client, _driver) = browser(&dir.join("chromium-profile")).await;
+    client.goto(&format!("http://{addr}/")).await.unwrap();
+    until(&client, "document.getElementById('max-questions').value === '2'").await;
+    let budget = client.find(Locator::Css("#max-questions")).await.unwrap();
+    budget.clear().await.unwrap();
+    budget.send_keys("1").await.unwrap();
+    let command = client.find(Locator::Css("#command")).await.unwrap();
+    command.send_keys("Make scrambled egg.\u{E007}").await.unwrap();
+    until(&client, "document.querySelectorAll('#questions li').length === 1").await;
+    let otherwise = eval(
+        &client,
+        "document.querySelector('#questions li .otherwise').textContent",
+    )
+    .await;
+    assert_eq!(otherwise, "If you leave it: I will look in the refrigerator.");
+    client
+        .find(Locator::Css("#answer-r1q1"))
+        .await
+        .unwrap()
+        .send_keys("In the fridge.\u{E007}")
+        .await
+        .unwrap();
+    // The glance: the choices listed, one answer.
+    until(
+        &client,
+        "document.querySelectorAll('#questions li.chosen ol.choices li').length === 1",
+    )
+    .await;
+    let choice = eval(
+        &client,
+        "document.querySelector('#questions ol.choices li').textContent",
+    )
+    .await;
+    assert_eq!(choice, "step 2 (COOK egg): 5 minutes");
+    client
+        .find(Locator::Css("#questions li.chosen input"))
+        .await
+        .unwrap()
+        .send_keys("1: three minutes\u{E007}")
+        .await
+        .unwrap();
+    until(&client, "!document.getElementById('final-box').hidden").await;
+    let api = Api::new(addr, None);
+    let id = api.get("/api/sessions").await.1[0]["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let events: Vec<Value> = log_lines(&dir, &id)
+        .into_iter()
+        .map(|l| serde_json::from_str::<Value>(&l).unwrap())
+        .collect();
+    assert_eq!(events[0]["budget"]["max_questions"], 1, "the field's budget");
+    let confirmed = events
+        .iter()
+        .find(|e| e["type"] == "confirmed")
+        .expect("a glance");
+    assert_eq!(confirmed["confirmation"]["corrected"], 1, "{confirmed}");
+    let (_, v) = api.get(&format!("/api/sessions/{id}")).await;
+    assert_eq!(v["state"], "finished", "{v}");
+    assert!(
+        v["outcome"]["final_plan"].to_string().contains("3 minutes"),
+        "{v}"
     );
     server.shutdown().await;
 }

@@ -9,6 +9,10 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use std::sync::LazyLock;
 
+mod schema;
+
+pub use schema::*;
+
 /// How much a missing fact matters to the task.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "lowercase")]
@@ -48,6 +52,25 @@ pub struct Question {
     /// default when the question is not asked.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub otherwise: Option<String>,
+    /// The model's own choices the person glances at before the plan is final, when this
+    /// is that one question (its text lists them, numbered; it is no question about the
+    /// task and counts apart).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub chosen: Vec<Chosen>,
+}
+
+/// One choice the model made itself: a value it marked `ASSUMED` in a step, or its
+/// default for a question it was not asked.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Chosen {
+    /// The choice as the person reads it ("step 5 (COOK egg): 3 minutes", "I will use the
+    /// frying pan.").
+    pub text: String,
+    /// The choice alone, without where it is from ("3 minutes").
+    pub value: String,
+    /// The question not asked, when the choice is the model's default for it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub question: Option<String>,
 }
 
 /// A question as the person reads it, with the model's default when it said one:
@@ -247,6 +270,7 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                             .map(|s| s.trim().to_string())
                             .filter(|s| !s.is_empty() && !is_none(s))
                             .or(said),
+                        chosen: Vec::new(),
                     }
                 }
                 other => {
@@ -259,6 +283,7 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                         from_check: false,
                         confirms: None,
                         otherwise,
+                        chosen: Vec::new(),
                     }
                 }
             };
@@ -618,6 +643,7 @@ fn split_questions(text: &str) -> Vec<Question> {
                 from_check: false,
                 confirms: None,
                 otherwise,
+                chosen: Vec::new(),
             }
         })
         .filter(|q| !q.text.is_empty())
@@ -646,9 +672,9 @@ fn importance_tag(text: &str) -> (Option<Importance>, String) {
 
 /// The default a question states at its end, as models write it: "... Otherwise I will
 /// peel them with the knife.", "... (If there is none, I will use a knife.)", "... If
-/// not, I'll bring the first one.": the question without it, and what the robot will do
-/// (from "I will" on, or the whole clause). A question that only asks about a fallback
-/// ("If there is none, may I use a knife?") keeps it.
+/// not, I'll bring the first one.", "...? I will look in the drawer first.": the
+/// question without it, and what the robot will do (from "I will" on). A question that
+/// only asks about a fallback ("If there is none, may I use a knife?") keeps it.
 static OTHERWISE: LazyLock<Regex> = LazyLock::new(|| {
     Regex::new(
         r"(?i)\s*[(\[]?\s*(?:otherwise|if\s+not|failing\s+that|if\s+(?:there\s+is|there\s+are|you\s+have)\s+(?:none|no\s+\w+(?:\s+\w+)?|no\s+preference)|if\s+you\s+(?:do\s+not|don't)\s+(?:say|mind|answer|know)|if\s+(?:it\s+is\s+)?not\s+(?:answered|said))\s*[,:]?\s*((?:i\s|i'|we\s|the\s+robot\s|my\s+default)[^?]*?)[.)\]]*\s*$",
@@ -656,7 +682,23 @@ static OTHERWISE: LazyLock<Regex> = LazyLock::new(|| {
     .expect("valid regex")
 });
 
+/// A plain statement of what the robot will do after the question: "Where are the
+/// carrots kept? I will look in the vegetable drawer first."
+static THEN_I_WILL: LazyLock<Regex> =
+    LazyLock::new(|| Regex::new(r"(?i)\?\s+((?:i\s+will|i'll)\s[^?]*?)[.)\]]*\s*$").expect("valid regex"));
+
 fn otherwise_of(text: &str) -> (String, Option<String>) {
+    if let Some(c) = THEN_I_WILL.captures(text)
+        && let (Some(all), Some(said)) = (c.get(0), c.get(1))
+    {
+        // The question keeps its question mark.
+        let question = text[..all.start() + 1].trim();
+        let said = said.as_str().trim();
+        return (
+            question.to_string(),
+            Some(format!("{}.", crate::text::capitalised(said))),
+        );
+    }
     let Some(c) = OTHERWISE.captures(text) else {
         return (text.trim().to_string(), None);
     };
@@ -670,7 +712,7 @@ fn otherwise_of(text: &str) -> (String, Option<String>) {
     let said = said.as_str().trim().trim_end_matches(['.', ')', ']']).trim();
     (
         question.to_string(),
-        Some(format!("{}.", crate::prompt::capitalised(said))),
+        Some(format!("{}.", crate::text::capitalised(said))),
     )
 }
 
@@ -925,136 +967,4 @@ fn short(s: &str) -> String {
     } else {
         s.to_string()
     }
-}
-
-/// Size limits for the structured reply's JSON Schema. Constrained decoding needs them:
-/// without `maxItems` and `maxLength` a small model never closes a list or a string. The
-/// default is for servers: bounds real plans never reach (a capable model's run to 75
-/// steps and 300-character notes) and any step key the model adds, as the paper's RAP
-/// allows; the embedded model sets tight ones of its own.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ReplyBounds {
-    /// Most steps in the plan.
-    pub max_steps: u32,
-    /// Most questions.
-    pub max_questions: u32,
-    /// Longest string value.
-    pub max_len: u32,
-    /// Whether a step may hold keys beyond the listed ones (text or null): on for
-    /// servers, off for a grammar that must stay small.
-    #[serde(default)]
-    pub open_steps: bool,
-}
-
-impl Default for ReplyBounds {
-    fn default() -> Self {
-        ReplyBounds {
-            max_steps: 200,
-            max_questions: 20,
-            max_len: 2000,
-            open_steps: true,
-        }
-    }
-}
-
-/// The reply schema with ACTION held to these names (a robot that can do only its
-/// listed actions): a constrained model, even a small one, then writes only actions the
-/// robot has. No names: the schema as it is.
-pub fn with_actions(mut schema: Value, actions: &[String]) -> Value {
-    if !actions.is_empty()
-        && let Some(action) = schema.pointer_mut("/properties/plan/items/properties/ACTION")
-    {
-        *action = serde_json::json!({"enum": actions});
-    }
-    schema
-}
-
-/// The ACTION names a reply schema holds plans to, when it holds them to some (what
-/// [`with_actions`] put there).
-pub fn schema_actions(schema: &Value) -> Vec<String> {
-    schema
-        .pointer("/properties/plan/items/properties/ACTION/enum")
-        .and_then(Value::as_array)
-        .map(|a| a.iter().filter_map(|v| v.as_str().map(str::to_string)).collect())
-        .unwrap_or_default()
-}
-
-/// Step keys the structured reply may add beyond the five, each optional text.
-pub const EXTRA_STEP_KEYS: [&str; 5] = ["TIME", "LOCATION", "AMOUNT", "NOTE", "ASSUMED"];
-
-/// More step keys a server's schema lists (strict schema modes, which close every
-/// object, keep at least these), as real plans use them.
-pub const MORE_STEP_KEYS: [&str; 8] = [
-    "CUT_SIZE",
-    "SIZE",
-    "CONTENT",
-    "DURATION",
-    "UNTIL",
-    "TEMPERATURE",
-    "HEAT",
-    "TOOL",
-];
-
-/// The JSON Schema of the structured reply `{plan, analysis, missing, questions}`. Every
-/// object is closed (`additionalProperties: false`), as strict schema modes require, but
-/// a step when `open_steps` lets it hold keys of the model's own.
-pub fn reply_schema(b: ReplyBounds) -> Value {
-    let text = || serde_json::json!({"type": "string", "maxLength": b.max_len});
-    let nullable = || serde_json::json!({"type": ["string", "null"], "maxLength": b.max_len});
-    let mut step_props = Map::new();
-    step_props.insert(
-        "ACTION".into(),
-        serde_json::json!({"type": "string", "maxLength": 40}),
-    );
-    for k in ["OBJECT", "ROBOT POSITION", "GRIPPER_L", "GRIPPER_R"] {
-        step_props.insert(k.into(), nullable());
-    }
-    for k in EXTRA_STEP_KEYS {
-        step_props.insert(k.into(), text());
-    }
-    if b.open_steps {
-        for k in MORE_STEP_KEYS {
-            step_props.insert(k.into(), text());
-        }
-    }
-    let more_keys = if b.open_steps {
-        nullable()
-    } else {
-        Value::Bool(false)
-    };
-    serde_json::json!({
-        "type": "object",
-        "properties": {
-            "plan": {
-                "type": "array",
-                "minItems": 1,
-                "maxItems": b.max_steps,
-                "items": {
-                    "type": "object",
-                    "properties": step_props,
-                    "required": crate::plan::CORE_KEYS,
-                    "additionalProperties": more_keys
-                }
-            },
-            "analysis": text(),
-            "missing": {"type": "array", "maxItems": b.max_questions, "items": text()},
-            "questions": {
-                "type": "array",
-                "maxItems": b.max_questions,
-                "items": {
-                    "type": "object",
-                    "properties": {
-                        "question": text(),
-                        "importance": {"type": "string", "enum": ["critical", "useful", "optional"]},
-                        "reason": text(),
-                        "default": text()
-                    },
-                    "required": ["question", "importance", "reason", "default"],
-                    "additionalProperties": false
-                }
-            }
-        },
-        "required": ["plan", "analysis", "missing", "questions"],
-        "additionalProperties": false
-    })
 }
