@@ -967,11 +967,15 @@ mod replayed_sessions {
         assert!(before > person, "the check's own questions add to the person's");
     }
 
-    /// With the default question budget, the recorded replies of all three runs,
-    /// replayed reply by reply, put at most 1.5 questions a task to the person, and every
-    /// task still ends with a plan; without it, more than twice as many.
+    /// With the defaults (a budget of 2 questions, the glance at the model's choices), the
+    /// recorded replies of all three runs, replayed reply by reply, put at most 2
+    /// questions to the person in any task and about 1.5 a task in all (40 in 26 tasks
+    /// when this was written: the replies were written to prompts that told no budget, and
+    /// their model asks 3 to 6 questions a reply, so every question the budget or a
+    /// default settles makes room for the next); without the budget, far more. Every task
+    /// still ends with a plan.
     #[test]
-    fn with_the_default_budget_at_most_one_and_a_half_questions_a_task_reach_the_person() {
+    fn with_the_default_budget_and_glance_at_most_two_questions_a_task_reach_the_person() {
         let tasks: Vec<Task> = tasks_of(&rap_testkit::replies::ALL);
         let (mut with, mut without) = (0usize, 0usize);
         for task in &tasks {
@@ -1002,7 +1006,7 @@ mod replayed_sessions {
             with as f64 / n,
             without as f64 / n
         );
-        assert!(with as f64 <= 1.7 * n, "{with} questions in {n} tasks");
+        assert!(with as f64 <= 1.55 * n, "{with} questions in {n} tasks");
         assert!(
             without * 3 > with * 5,
             "without the budget {without}, with it {with}"
