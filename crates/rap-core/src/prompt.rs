@@ -108,7 +108,7 @@ a) RAP
 [
   {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
   {"ACTION": "OPEN", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
-  {"ACTION": "FIND", "OBJECT": "blue Monster energy drink can", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "FIND", "OBJECT": "blue Monster energy drink can", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "LOCATION": "refrigerator"},
   {"ACTION": "GRASP", "OBJECT": "blue Monster energy drink can", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "energy drink can"},
   {"ACTION": "CLOSE", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "energy drink can"},
   {"ACTION": "MOVE", "OBJECT": "living room", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "energy drink can"},
@@ -131,7 +131,10 @@ a) RAP
   {"ACTION": "FIND", "OBJECT": "banana", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
   {"ACTION": "GRASP", "OBJECT": "banana", "ROBOT POSITION": "kitchen", "GRIPPER_L": "banana", "GRIPPER_R": null},
   {"ACTION": "PUT_IN", "OBJECT": "blender", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
-  {"ACTION": "POUR", "OBJECT": "milk", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "FIND", "OBJECT": "milk", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "GRASP", "OBJECT": "milk", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "milk"},
+  {"ACTION": "POUR", "OBJECT": "blender", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "milk"},
+  {"ACTION": "PLACE", "OBJECT": "milk", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
   {"ACTION": "BLEND", "OBJECT": "blender", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}
 ]
 ```
@@ -155,15 +158,26 @@ a) RAP
   {"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
   {"ACTION": "FIND", "OBJECT": "banana", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "LOCATION": "fruit basket on the table"},
   {"ACTION": "GRASP", "OBJECT": "banana", "ROBOT POSITION": "kitchen", "GRIPPER_L": "banana", "GRIPPER_R": null},
+  {"ACTION": "MOVE", "OBJECT": "kitchen counter", "ROBOT POSITION": "kitchen", "GRIPPER_L": "banana", "GRIPPER_R": null},
   {"ACTION": "PUT_IN", "OBJECT": "blender", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": null},
-  {"ACTION": "OPEN", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null},
-  {"ACTION": "GRASP", "OBJECT": "milk", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "milk"},
-  {"ACTION": "CLOSE", "OBJECT": "refrigerator door", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "milk"},
+  {"ACTION": "MOVE", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "OPEN", "OBJECT": "refrigerator door", "ROBOT POSITION": "refrigerator", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "GRASP", "OBJECT": "milk", "ROBOT POSITION": "refrigerator", "GRIPPER_L": null, "GRIPPER_R": "milk"},
+  {"ACTION": "CLOSE", "OBJECT": "refrigerator door", "ROBOT POSITION": "refrigerator", "GRIPPER_L": null, "GRIPPER_R": "milk"},
+  {"ACTION": "MOVE", "OBJECT": "kitchen counter", "ROBOT POSITION": "refrigerator", "GRIPPER_L": null, "GRIPPER_R": "milk"},
   {"ACTION": "POUR", "OBJECT": "blender", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": "milk", "AMOUNT": "200 ml"},
-  {"ACTION": "PLACE", "OBJECT": "milk", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null, "LOCATION": "refrigerator"},
+  {"ACTION": "MOVE", "OBJECT": "refrigerator", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": "milk"},
+  {"ACTION": "OPEN", "OBJECT": "refrigerator door", "ROBOT POSITION": "refrigerator", "GRIPPER_L": null, "GRIPPER_R": "milk"},
+  {"ACTION": "PLACE", "OBJECT": "milk", "ROBOT POSITION": "refrigerator", "GRIPPER_L": null, "GRIPPER_R": null, "LOCATION": "refrigerator"},
+  {"ACTION": "CLOSE", "OBJECT": "refrigerator door", "ROBOT POSITION": "refrigerator", "GRIPPER_L": null, "GRIPPER_R": null},
+  {"ACTION": "MOVE", "OBJECT": "kitchen counter", "ROBOT POSITION": "refrigerator", "GRIPPER_L": null, "GRIPPER_R": null},
   {"ACTION": "BLEND", "OBJECT": "blender", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": null, "TIME": "30 seconds"},
-  {"ACTION": "POUR", "OBJECT": "glass", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": "blender jug"},
-  {"ACTION": "GIVE", "OBJECT": "glass of banana milk", "ROBOT POSITION": "living room", "GRIPPER_L": "glass of banana milk", "GRIPPER_R": null}
+  {"ACTION": "GRASP", "OBJECT": "blender jug", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": "blender jug"},
+  {"ACTION": "POUR", "OBJECT": "glass", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": "blender jug", "AMOUNT": "all of it"},
+  {"ACTION": "PLACE", "OBJECT": "blender jug", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": null, "LOCATION": "blender base"},
+  {"ACTION": "GRASP", "OBJECT": "glass of banana milk", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": "glass of banana milk"},
+  {"ACTION": "MOVE", "OBJECT": "living room", "ROBOT POSITION": "kitchen counter", "GRIPPER_L": null, "GRIPPER_R": "glass of banana milk"},
+  {"ACTION": "GIVE", "OBJECT": "glass of banana milk", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null}
 ]
 ```
 

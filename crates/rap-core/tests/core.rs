@@ -626,7 +626,7 @@ fn paper_prompt_has_the_five_parts_and_the_examples() {
     let ex = system_prompt.split("# Example 2").nth(1).unwrap();
     let first_reply = &ex[ex.find("a) RAP").unwrap()..ex.find("MASTER:").unwrap()];
     let r = parse_reply(first_reply);
-    assert_eq!(r.plan.unwrap().steps.len(), 6);
+    assert_eq!(r.plan.unwrap().steps.len(), 9);
     assert_eq!(r.questions.len(), 3);
 }
 
@@ -2803,6 +2803,52 @@ fn a_question_states_its_default_in_the_ways_models_write_it() {
     }
 }
 
+/// The paper prompt's two worked examples teach plans the world check accepts: no step
+/// of their four plans is one the check would send back, and their final plans, with
+/// what MASTER answered in them, leave nothing unstated.
+#[test]
+fn the_paper_prompts_examples_pass_the_world_check() {
+    use rap_core::check::{FindingKind, Known, Vocabulary, check};
+    let prompt = rap_core::prompt::paper_system_prompt(&RobotProfile::paper(), None, false, None);
+    let examples: Vec<&str> = prompt.split("# Example ").skip(1).collect();
+    assert_eq!(examples.len(), 2);
+    for example in examples {
+        let command = example
+            .lines()
+            .find_map(|l| l.strip_prefix("Command: "))
+            .unwrap()
+            .to_string();
+        let answers: Vec<String> = example
+            .lines()
+            .filter_map(|l| l.strip_prefix("MASTER: "))
+            .map(str::to_string)
+            .collect();
+        let plans: Vec<&str> = example
+            .split("```json")
+            .skip(1)
+            .map(|p| p.split("```").next().unwrap())
+            .collect();
+        assert_eq!(plans.len(), 2, "{command}");
+        for (i, text) in plans.iter().enumerate() {
+            let plan: Plan = serde_json::from_str(text).unwrap();
+            let known = Known {
+                command: Some(&command),
+                answers: &answers,
+                ..Known::default()
+            };
+            let findings = check(&plan, &Vocabulary::default(), known);
+            let wrong: Vec<&str> = findings
+                .iter()
+                .filter(|f| {
+                    f.kind == FindingKind::Inconsistency || (i == 1 && f.kind == FindingKind::MissingFact)
+                })
+                .map(|f| f.message.as_str())
+                .collect();
+            assert!(wrong.is_empty(), "{command} plan {}: {wrong:?}", i + 1);
+        }
+    }
+}
+
 #[test]
 fn the_paper_strategy_can_ask_for_importances() {
     let profile = RobotProfile::paper();
@@ -2874,7 +2920,11 @@ mod real_plans {
     use serde_json::Value;
 
     /// The files of real replies the labels are about.
-    const SOURCES: [&str; 2] = ["capable-model-replies.jsonl", "capable-model-replies-2.jsonl"];
+    const SOURCES: [&str; 3] = [
+        "capable-model-replies.jsonl",
+        "capable-model-replies-2.jsonl",
+        "capable-model-replies-3.jsonl",
+    ];
 
     /// What the person had said before a request, from the request's own messages: the
     /// paper strategy's "MASTER answers:" blocks and the compact ledger ("- Q -> A").
@@ -3040,6 +3090,40 @@ mod real_plans {
             }
         }
         assert!(n >= 37 * odd.len());
+    }
+
+    /// A plan goes back to the model only for steps that cannot work: on the real plans,
+    /// every inconsistency labelled correct is found and none labelled spurious (held
+    /// things told apart by identity: the first orange is not the second, a lid not its
+    /// jar; alike things in both hands; a container named as a fallback).
+    #[test]
+    fn the_check_sends_back_only_steps_that_cannot_work() {
+        let labels = labels();
+        let found = findings();
+        let inconsistent = |k: &Key| {
+            rap_core::check::Rule::ALL
+                .iter()
+                .any(|r| r.as_str() == k.rule && r.kind() == FindingKind::Inconsistency)
+        };
+        let hit = |k: &Key| {
+            found
+                .iter()
+                .any(|(f, kind, _)| f == k && *kind == FindingKind::Inconsistency)
+        };
+        let (mut correct, mut spurious) = (0, 0);
+        for (k, is_correct) in labels.iter().filter(|(k, _)| inconsistent(k)) {
+            if *is_correct {
+                correct += 1;
+                assert!(hit(k), "a step that cannot work is no longer found: {k:?}");
+            } else {
+                spurious += 1;
+                assert!(!hit(k), "a step that works is sent back: {k:?}");
+            }
+        }
+        assert!(
+            correct >= 2 && spurious >= 15,
+            "{correct} correct, {spurious} spurious labelled"
+        );
     }
 
     /// On the real plans, the check keeps at least 90 % of the findings labelled correct

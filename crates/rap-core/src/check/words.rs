@@ -276,6 +276,75 @@ pub(super) const PARTS: &[&str] = &[
     "lid", "cap", "shell", "eggshell", "wedge", "strip", "segment", "chunk", "stick", "slab", "pinch",
     "spoonful", "end", "tip", "peel", "skin", "crumb",
 ];
+/// Parts that, once taken off, are not the thing they came from: holding the honey jar's
+/// lid is not holding the jar, a banana's peel is not the peeled banana, an egg's shell
+/// not the egg.
+pub(super) const DETACHED: &[&str] = &[
+    "lid", "cap", "cork", "shell", "eggshell", "peel", "skin", "rind", "end", "tip", "wrapper", "wrapping",
+    "label", "seal",
+];
+
+/// Whether a name is a part taken off its thing (a lid, a cap, a peel).
+pub(super) fn is_detached_part(name: &str) -> bool {
+    names(name)
+        .first()
+        .is_some_and(|h| DETACHED.contains(&h.as_str()))
+}
+
+/// Whether a held thing is one of these tools by what it is: "wooden tablespoon" is a
+/// spoon, "bread knife" a knife.
+pub(super) fn is_tool(held: &str, tools: &[&str]) -> bool {
+    tokens(held).iter().any(|t| {
+        tools
+            .iter()
+            .any(|tool| t == tool || (t.len() > tool.len() + 2 && t.ends_with(tool)))
+    })
+}
+
+/// Words that tell one of several alike things apart: "the first orange", "book 2",
+/// "egg (2nd of 2)".
+const ORDINALS: &[&str] = &[
+    "first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth", "ninth", "tenth", "1st",
+    "2nd", "3rd", "4th", "5th", "6th", "7th", "8th", "9th", "10th",
+];
+
+/// Which one of several alike things a name says it is, when it says: an ordinal word
+/// ("second", "2nd"), or a number standing alone ("toast slice 1"; in "1st of 3" the 3
+/// is a count).
+fn ordinal(text: &str) -> Option<usize> {
+    let lower = text.to_lowercase();
+    let words: Vec<&str> = lower
+        .split(|c: char| !c.is_alphanumeric())
+        .filter(|w| !w.is_empty())
+        .collect();
+    words.iter().enumerate().find_map(|(i, w)| {
+        if let Some(p) = ORDINALS.iter().position(|o| o == w) {
+            // first..tenth, then 1st..10th: the same ten.
+            return Some(p % 10 + 1);
+        }
+        let counted = i > 0 && words[i - 1] == "of";
+        w.parse().ok().filter(|_| !counted)
+    })
+}
+
+/// Whether two names are told apart by identity, however many words they share: they
+/// say they are different ones of alike things ("first orange", "second orange"), or
+/// one is a part taken off the other ("honey jar lid", "honey jar"; "banana peel",
+/// "peeled banana").
+pub(super) fn distinct(a: &str, b: &str) -> bool {
+    if let (Some(x), Some(y)) = (ordinal(a), ordinal(b))
+        && x != y
+    {
+        return true;
+    }
+    // A part taken off against the whole it came from; a portion ("orange half") may
+    // become what is left of it ("squeezed orange peel").
+    let (na, nb) = (names(a), names(b));
+    let detached = |n: &[String]| n.first().is_some_and(|h| DETACHED.contains(&h.as_str()));
+    let whole = |n: &[String]| n.first().is_some_and(|h| !PARTS.contains(&h.as_str()));
+    (detached(&na) && whole(&nb)) || (detached(&nb) && whole(&na))
+}
+
 /// Words that name what holds a thing: "egg carton" holds eggs, "salt shaker" salt.
 pub(super) const HOLDERS: &[&str] = &[
     "package",
@@ -463,7 +532,7 @@ pub fn names(text: &str) -> Vec<String> {
 /// strips"), else the first.
 pub(super) fn main_thing(names: &[String]) -> Option<&String> {
     match names {
-        [head, of, ..] if PARTS.contains(&head.as_str()) => Some(of),
+        [head, of, ..] if PARTS.contains(&head.as_str()) && !DETACHED.contains(&head.as_str()) => Some(of),
         [head, ..] => Some(head),
         [] => None,
     }
@@ -473,6 +542,9 @@ pub(super) fn main_thing(names: &[String]) -> Option<&String> {
 /// made of it ("carrot strips" of the "peeled carrot", "empty bowl" of the "bowl with
 /// beaten eggs"): the main thing of one is among the things the other names.
 pub(super) fn related(a: &str, b: &str) -> bool {
+    if distinct(a, b) {
+        return false;
+    }
     if same_thing(a, b) {
         return true;
     }

@@ -15,11 +15,16 @@ pub(super) fn load(hand: &Option<String>) -> Option<String> {
 
 /// The container a place is in, if it is in one, and only one: "the counter next to the
 /// microwave" is beside it; "the cabinets and shelves" or "the holder or the drawer" are
-/// places to search, not one container to open.
+/// places to search, not one container to open; "the bowl; if none, the refrigerator"
+/// is the bowl.
 pub(super) fn inside(vocab: &Vocabulary, place: &str) -> Option<String> {
     let l = format!(" {} ", base_name(place).to_lowercase());
+    // Only the first place counts: "the fruit bowl; if none are there, the refrigerator"
+    // names the refrigerator as a fallback, not as where the thing is.
+    const FALLBACK: [&str; 6] = [";", " if ", " otherwise", " else ", " failing that", " unless "];
     let head = BESIDE
         .iter()
+        .chain(FALLBACK.iter())
         .filter_map(|b| l.find(b))
         .min()
         .map_or(l.as_str(), |i| &l[..i]);
@@ -204,7 +209,7 @@ impl<'a> World<'a> {
             Some(ActionKind::Pour) => self.pour(&at),
             Some(ActionKind::Add) => self.add(&at),
             Some(k @ (ActionKind::Open | ActionKind::Close | ActionKind::Press)) => {
-                self.switch(&at, k, two_handed)
+                self.switch(&at, k, two_handed, &mut sim)
             }
             Some(ActionKind::Cut) => self.cut(&at),
             Some(ActionKind::Stir) => self.stir(&at),
@@ -385,7 +390,7 @@ impl<'a> World<'a> {
     }
 
     /// OPEN, CLOSE, PRESS: a free hand, and what is open.
-    fn switch(&mut self, at: &At<'_>, k: ActionKind, two_handed: bool) {
+    fn switch(&mut self, at: &At<'_>, k: ActionKind, two_handed: bool, sim: &mut [Option<String>; 2]) {
         let (n, step, object, hands, declared, hands_in_note) = (
             at.n,
             at.step,
@@ -409,6 +414,17 @@ impl<'a> World<'a> {
                 None,
             );
         }
+        // Opening a jar or a bottle leaves its lid or cap in a hand; closing it puts the
+        // one held back on.
+        for h in 0..2 {
+            let part = |x: &Option<String>| x.as_deref().is_some_and(is_detached_part);
+            if k == ActionKind::Open && hands[h].is_none() && part(&declared[h]) {
+                sim[h] = declared[h].clone();
+            }
+            if k == ActionKind::Close && part(&hands[h]) && declared[h].is_none() {
+                sim[h] = None;
+            }
+        }
         if let Some(c) = self.vocab.container(object) {
             if k == ActionKind::Open {
                 self.open.push((c.clone(), n));
@@ -424,13 +440,7 @@ impl<'a> World<'a> {
         let (n, step, object, notes, hands, declared) =
             (at.n, at.step, &at.object, &at.notes, &at.hands, &at.declared);
         let tool_in_note = BLADES.iter().any(|b| has_cue(notes, &[b]));
-        if !tool_in_note
-            && !hands
-                .iter()
-                .chain(declared)
-                .flatten()
-                .any(|h| BLADES.iter().any(|b| mentions(h, b)))
-        {
+        if !tool_in_note && !hands.iter().chain(declared).flatten().any(|h| is_tool(h, BLADES)) {
             self.push(
                 n,
                 Rule::NeedsTool,
@@ -466,7 +476,7 @@ impl<'a> World<'a> {
                 .iter()
                 .chain(declared)
                 .flatten()
-                .any(|h| STIRRERS.iter().any(|s| mentions(h, s)))
+                .any(|h| is_tool(h, STIRRERS))
         {
             self.push(
                 n,
@@ -682,10 +692,18 @@ impl<'a> World<'a> {
                 }
             }
             Some(_) => {
-                for h in sim.iter_mut() {
-                    if h.as_deref().is_some_and(|x| related(x, object)) {
-                        *h = None;
-                    }
+                // One thing is put down: of the hands that hold the like, those the plan
+                // empties, else the first (two alike oranges: either hand may be it).
+                let like: Vec<usize> = (0..2)
+                    .filter(|&h| hands[h].as_deref().is_some_and(|x| related(x, object)))
+                    .collect();
+                let emptied: Vec<usize> = like.iter().copied().filter(|&h| declared[h].is_none()).collect();
+                for h in if emptied.is_empty() {
+                    &like[..1]
+                } else {
+                    &emptied[..]
+                } {
+                    sim[*h] = None;
                 }
             }
             None if hands_in_note => {}
