@@ -360,6 +360,8 @@ pub struct RoundNotes {
     pub settled: Option<String>,
     /// How many more questions MASTER answers, when a budget limits them.
     pub questions_left: Option<u32>,
+    /// Steps of the last plan that cannot work as written, sent with the answers.
+    pub repair: Option<String>,
 }
 
 impl RoundNotes {
@@ -370,6 +372,7 @@ impl RoundNotes {
             && self.told_before.is_empty()
             && self.settled.is_none()
             && self.questions_left.is_none()
+            && self.repair.is_none()
     }
 
     /// The notes as text, empty when there are none.
@@ -399,6 +402,9 @@ impl RoundNotes {
             for f in &self.unstated {
                 text.push_str(&format!("- {f}\n"));
             }
+        }
+        if let Some(r) = &self.repair {
+            text.push_str(&format!("\nBesides: {}.\n", crate::text::capitalised(r)));
         }
         match self.questions_left {
             Some(0) => text.push_str(

@@ -3571,6 +3571,50 @@ fn reply_with(steps: &str, questions: &str) -> String {
     )
 }
 
+/// A plan with a step that cannot work, from a reply that also asks: the person is
+/// asked, and the repair goes to the model with the answers, not as a request of its
+/// own; a reply that asks nothing is sent back at once, as before.
+#[test]
+fn a_repair_rides_with_the_answers_when_the_model_also_asks() {
+    // The right hand takes the pan while it holds the egg: a step that cannot work.
+    let steps = r#"{"ACTION": "MOVE", "OBJECT": "kitchen", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": null},
+        {"ACTION": "GRASP", "OBJECT": "egg", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "egg", "LOCATION": "counter"},
+        {"ACTION": "GRASP", "OBJECT": "frying pan", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "frying pan", "LOCATION": "counter"}"#;
+    let cfg = || SessionConfig {
+        check: true,
+        ..SessionConfig::new("Make scrambled egg.")
+    };
+    let (mut s, _) = Session::new(cfg());
+    let ev = s.on_model_reply(reply(&reply_with(steps, "1. How many eggs?")));
+    assert!(!ev.iter().any(|e| matches!(e, Event::Repair { .. })), "{ev:?}");
+    let Action::AskPerson(ask) = s.next_action() else {
+        panic!("{:?}", s.next_action())
+    };
+    assert_eq!(ask.questions[0].text, "How many eggs?");
+    s.on_answers(vec![Some("Two.".into())]);
+    let Action::CallModel(req) = s.next_action() else {
+        panic!()
+    };
+    let sent = &req.messages.last().unwrap().content;
+    assert!(sent.contains("A: Two."), "{sent}");
+    assert!(sent.contains("cannot work as written: step 3"), "{sent}");
+    // Nothing asked: the repair is a request of its own.
+    let (mut s, _) = Session::new(cfg());
+    let ev = s.on_model_reply(reply(&reply_with(steps, "none")));
+    assert!(ev.iter().any(|e| matches!(e, Event::Repair { .. })), "{ev:?}");
+    // Asked, but nothing reaches the person (the budget is spent): sent alone.
+    let (mut s, _) = Session::new(SessionConfig {
+        budget: Budget {
+            max_questions: Some(0),
+            ..Budget::default()
+        },
+        ..cfg()
+    });
+    let ev = s.on_model_reply(reply(&reply_with(steps, "1. How many eggs?")));
+    assert!(ev.iter().any(|e| matches!(e, Event::Repair { .. })), "{ev:?}");
+    assert!(matches!(s.next_action(), Action::CallModel(_)));
+}
+
 #[test]
 fn a_plan_a_safety_rule_refuses_goes_back_once_then_the_session_ends_unsafe() {
     let fork = r#"{"ACTION":"PLACE","OBJECT":"plate with a fork","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"in the microwave"},

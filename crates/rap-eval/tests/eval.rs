@@ -846,6 +846,8 @@ mod replayed_sessions {
         pub command: String,
         pub strategy: Strategy,
         pub replies: Vec<String>,
+        /// Whether each reply answered a repair request.
+        pub repairs: Vec<bool>,
     }
 
     pub fn tasks() -> Vec<Task> {
@@ -869,6 +871,7 @@ mod replayed_sessions {
                     strategy: r.strategy.parse().unwrap(),
                     scenario,
                     replies: r.replies,
+                    repairs: r.repairs,
                 }
             })
             .collect()
@@ -897,9 +900,11 @@ mod replayed_sessions {
         run_with(task, defaults(task, check_asks, None))
     }
 
-    /// Runs a task with this configuration.
+    /// Runs a task with this configuration: each request gets the next recorded reply
+    /// of its kind (a repair's for a repair request, else the next round's).
     pub fn run_with(task: &Task, cfg: SessionConfig) -> (Outcome, usize) {
-        let model = Scripted::replay(task.replies.clone());
+        let model =
+            Scripted::replay_by_kind(task.repairs.iter().copied().zip(task.replies.clone()).collect());
         let (mut session, _) = Session::new(cfg);
         let mut person = task.scenario.person();
         let out = block_on(drive(&mut session, &model, &mut person, &mut |_: &Event| {}));
@@ -968,12 +973,12 @@ mod replayed_sessions {
     }
 
     /// With the defaults (a budget of 2 questions, the glance at the model's choices), the
-    /// recorded replies of all three runs, replayed reply by reply, put at most 2
-    /// questions to the person in any task and about 1.5 a task in all (40 in 26 tasks
-    /// when this was written: the replies were written to prompts that told no budget, and
-    /// their model asks 3 to 6 questions a reply, so every question the budget or a
-    /// default settles makes room for the next); without the budget, far more. Every task
-    /// still ends with a plan.
+    /// recorded replies of all three runs, replayed reply by reply (a repair request gets
+    /// the next reply that answered one), put at most 2 questions to the person in any
+    /// task and 1.62 a task in all (42 in 26 tasks when this was written: the replies were
+    /// written to prompts that told no budget, and their model asks 3 to 6 questions a
+    /// reply, so every question the budget or a default settles makes room for the next);
+    /// without the budget, 2.77. Every task still ends with a plan.
     #[test]
     fn with_the_default_budget_and_glance_at_most_two_questions_a_task_reach_the_person() {
         let tasks: Vec<Task> = tasks_of(&rap_testkit::replies::ALL);
@@ -1006,7 +1011,7 @@ mod replayed_sessions {
             with as f64 / n,
             without as f64 / n
         );
-        assert!(with as f64 <= 1.55 * n, "{with} questions in {n} tasks");
+        assert!(with as f64 <= 1.65 * n, "{with} questions in {n} tasks");
         assert!(
             without * 3 > with * 5,
             "without the budget {without}, with it {with}"

@@ -19,6 +19,9 @@ pub fn reply(text: &str) -> ChatResponse {
     }
 }
 
+/// How a repair request begins (the core's repair messages).
+pub const REPAIR_REQUEST: &str = "Your last reply could not be used";
+
 /// Which scripted reply answers a request.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Order {
@@ -30,11 +33,20 @@ enum Order {
     /// The n-th for a request that holds n replies of the model already (so that
     /// concurrent sessions each get their own round); the last one beyond.
     ByRound,
+    /// A recorded session whose replies say which answered a repair request: a repair
+    /// request gets the next reply that answered one, any other request the next that
+    /// did not (so that a session which makes fewer repairs than the recording still
+    /// gets the replies its requests are like); the last one again once they run out.
+    ReplayByKind,
 }
 
 /// A model that replies from a script and records every request it was sent.
 pub struct Scripted {
     replies: Vec<String>,
+    /// For [`Order::ReplayByKind`]: whether each reply answered a repair request.
+    repairs: Vec<bool>,
+    /// For [`Order::ReplayByKind`]: the replies already given.
+    used: Mutex<Vec<bool>>,
     order: Order,
     next: Mutex<usize>,
     /// The requests, in the order they came.
@@ -49,6 +61,8 @@ pub struct Scripted {
 impl Scripted {
     fn with(replies: Vec<String>, order: Order) -> Scripted {
         Scripted {
+            used: Mutex::new(vec![false; replies.len()]),
+            repairs: vec![false; replies.len()],
             replies,
             order,
             next: Mutex::new(0),
@@ -73,6 +87,19 @@ impl Scripted {
             schema: true,
             name: "replay".into(),
             ..Scripted::with(replies, Order::Replay)
+        }
+    }
+
+    /// A recorded session's replies, each with whether it answered a repair request (the
+    /// request's last message began with [`REPAIR_REQUEST`]): each request gets the next
+    /// unused reply of its own kind.
+    pub fn replay_by_kind(replies: Vec<(bool, String)>) -> Scripted {
+        let (repairs, replies): (Vec<bool>, Vec<String>) = replies.into_iter().unzip();
+        Scripted {
+            repairs,
+            schema: true,
+            name: "replay".into(),
+            ..Scripted::with(replies, Order::ReplayByKind)
         }
     }
 
@@ -134,6 +161,17 @@ impl Scripted {
                 .filter(|m| m.role == Role::Assistant)
                 .count()
                 .min(last),
+            Order::ReplayByKind => {
+                let repair = request
+                    .messages
+                    .last()
+                    .is_some_and(|m| m.role == Role::User && m.content.starts_with(REPAIR_REQUEST));
+                let mut used = self.used.lock().expect("not poisoned");
+                let free = |want: bool| (0..=last).find(|&i| !used[i] && self.repairs[i] == want);
+                let i = free(repair).or_else(|| free(!repair)).unwrap_or(last);
+                used[i] = true;
+                i
+            }
         };
         *next += 1;
         self.replies.get(i).cloned()

@@ -29,6 +29,9 @@ pub struct Recorded {
     pub experiment: u64,
     /// Its replies in the order they stand in the file.
     pub replies: Vec<String>,
+    /// Whether each reply answered a repair request (its request's last message began
+    /// with [`crate::model::REPAIR_REQUEST`]).
+    pub repairs: Vec<bool>,
 }
 
 /// The lines of a recorded file as JSON values; panics with the file's name when it is
@@ -51,6 +54,11 @@ pub fn recorded(files: &[&str]) -> Vec<Recorded> {
             let strategy = v["strategy"].as_str().unwrap_or_default().to_string();
             let experiment = v["experiment"].as_u64().unwrap_or_default();
             let reply = v["reply"].as_str().unwrap_or_default().to_string();
+            let repair = v["messages"]
+                .as_array()
+                .and_then(|m| m.last())
+                .and_then(|m| m["content"].as_str())
+                .is_some_and(|c| c.starts_with(crate::model::REPAIR_REQUEST));
             let same = |r: &&mut Recorded| {
                 r.file == *file
                     && r.scenario == scenario
@@ -58,13 +66,17 @@ pub fn recorded(files: &[&str]) -> Vec<Recorded> {
                     && r.experiment == experiment
             };
             match out.iter_mut().find(same) {
-                Some(r) => r.replies.push(reply),
+                Some(r) => {
+                    r.replies.push(reply);
+                    r.repairs.push(repair);
+                }
                 None => out.push(Recorded {
                     file: file.to_string(),
                     scenario,
                     strategy,
                     experiment,
                     replies: vec![reply],
+                    repairs: vec![repair],
                 }),
             }
         }

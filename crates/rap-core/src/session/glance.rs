@@ -41,6 +41,13 @@ impl Glance {
 impl Session {
     /// Ends the session, unless the person is first to glance at the model's choices.
     pub(super) fn finish_or_glance(&mut self, round: u32, reason: FinishReason, events: &mut Vec<Event>) {
+        // No question reached the person: the repair that was to ride with the answers
+        // goes now, alone.
+        if let Some(problem) = self.repair_pending.take() {
+            self.send_back(round, problem, events);
+            self.state = State::NeedModel;
+            return;
+        }
         let items = match &self.last_plan {
             Some(plan) if self.cfg.confirm_defaults && !self.glance.shown => self.chosen(plan),
             _ => Vec::new(),

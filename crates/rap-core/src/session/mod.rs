@@ -90,6 +90,9 @@ pub struct Session {
     feedback: Option<String>,
     /// The person's glance at the model's own choices before the end.
     glance: glance::Glance,
+    /// Steps the world check finds cannot work, waiting to go to the model with the
+    /// answers of this round.
+    repair_pending: Option<String>,
 }
 
 impl Session {
@@ -154,6 +157,7 @@ impl Session {
             executions: 0,
             feedback: None,
             glance: glance::Glance::default(),
+            repair_pending: None,
             state: pre.map_or(State::NeedModel, State::NeedAnswers),
             round: 0,
             attempt: 0,
@@ -429,6 +433,13 @@ impl Session {
                     facts.join("; ")
                 ));
             }
+            // The model also asks: the repair rides with the answers of this round's
+            // questions rather than costing a request of its own (it is sent alone only
+            // if no question reaches the person).
+            if !questions.is_empty() && round < self.cfg.budget.max_rounds {
+                self.repair_pending = Some(problem);
+                return Some(findings);
+            }
             self.send_back(round, problem, events);
             return None;
         }
@@ -560,6 +571,7 @@ impl Session {
             told_before: Vec::new(),
             settled: None,
             questions_left: self.questions_left(),
+            repair: self.repair_pending.take(),
         };
         let mut all = std::mem::take(&mut self.recalled_now);
         all.extend(qas.iter().cloned());
