@@ -91,19 +91,24 @@ impl Memory {
         self.facts.is_empty() && self.household.is_none()
     }
 
-    /// The facts that concern a text (a command with its scene, or a plan), most relevant
-    /// first (more of their things named, then newer), leaving out `skip`, within
-    /// `tokens` (what `skip` already used counts against it too). Facts that concern
-    /// nothing in the text are not given: the memory is used, not dumped.
-    pub fn relevant(&self, text: &str, skip: &[i64]) -> Vec<&Remembered> {
-        let words = fact_of(text).things;
+    /// The facts about the things a task uses (`things`: the words of the command and its
+    /// scene, then the things its plan's steps act on, [`task_things`]), most relevant
+    /// first (more of their subjects named, then newer), leaving out `skip`, within
+    /// `tokens` (what `skip` already used counts against it too). A fact concerns the task
+    /// when what it is about, its [`subjects`], is among them; a word it only mentions
+    /// does not make it so ("How much salt should I add to the pasta water?" is about the
+    /// salt, not about watering the plants). The memory is used, not dumped.
+    pub fn relevant(&self, things: &[String], skip: &[i64]) -> Vec<&Remembered> {
         let mut scored: Vec<(usize, usize, &Remembered)> = self
             .facts
             .iter()
             .enumerate()
             .filter(|(_, m)| !skip.contains(&m.id))
             .filter_map(|(i, m)| {
-                let hits = m.things.iter().filter(|t| words.contains(t)).count();
+                let hits = subjects(&m.question)
+                    .iter()
+                    .filter(|t| things.contains(t))
+                    .count();
                 (hits > 0).then_some((hits, i, m))
             })
             .collect();
@@ -138,6 +143,63 @@ impl Memory {
     pub fn get(&self, id: i64) -> Option<&Remembered> {
         self.facts.iter().find(|m| m.id == id)
     }
+}
+
+/// What a remembered question is about: the things it names before its first
+/// preposition, without the verbs ("How much salt should I add to the pasta water?" is
+/// about the salt; "Where are the eggs and the frying pan?" about the eggs and the pan),
+/// else every thing it names.
+pub fn subjects(question: &str) -> Vec<String> {
+    const BOUNDS: [&str; 14] = [
+        "to", "for", "in", "on", "into", "onto", "with", "from", "at", "after", "before", "if", "so", "when",
+    ];
+    const VERBS: [&str; 32] = [
+        "add", "use", "make", "cook", "put", "take", "bring", "cut", "boil", "heat", "pour", "serve", "wash",
+        "clean", "peel", "mix", "stir", "fry", "bake", "go", "keep", "store", "get", "place", "leave",
+        "open", "close", "fill", "start", "need", "want", "prefer",
+    ];
+    let lower = question.to_lowercase();
+    let words: Vec<&str> = lower
+        .split(|c: char| !c.is_alphanumeric())
+        .filter(|w| !w.is_empty())
+        .collect();
+    let end = words
+        .iter()
+        .position(|w| BOUNDS.contains(w))
+        .unwrap_or(words.len());
+    let nouns = |text: &str| -> Vec<String> {
+        fact_of(text)
+            .things
+            .into_iter()
+            .filter(|t| !VERBS.contains(&t.as_str()))
+            .collect()
+    };
+    let before = nouns(&words[..end].join(" "));
+    if before.is_empty() {
+        nouns(question)
+    } else {
+        before
+    }
+}
+
+/// The things a task uses, for [`Memory::relevant`]: the words of its command and scene,
+/// and what each step of its plan acts on (each OBJECT's names: "pot of water" is the
+/// pot and the water).
+pub fn task_things(command: &str, plan: Option<&crate::plan::Plan>) -> Vec<String> {
+    let mut out = fact_of(command).things;
+    for step in plan.map(|p| p.steps.as_slice()).unwrap_or_default() {
+        for name in step
+            .object
+            .as_deref()
+            .map(crate::check::names)
+            .unwrap_or_default()
+        {
+            if !out.contains(&name) {
+                out.push(name);
+            }
+        }
+    }
+    out
 }
 
 /// The tokens a fact takes in a prompt, estimated.
@@ -239,20 +301,63 @@ mod tests {
             tokens: DEFAULT_TOKENS,
             household: None,
         };
-        let got: Vec<i64> = memory
-            .relevant("Make scrambled eggs.", &[])
-            .iter()
-            .map(|m| m.id)
-            .collect();
+        let eggs = task_things("Make scrambled eggs.", None);
+        let got: Vec<i64> = memory.relevant(&eggs, &[]).iter().map(|m| m.id).collect();
         assert_eq!(
             got,
             [3, 1],
             "newer first among equals; the watering can is not dumped"
         );
-        assert_eq!(memory.relevant("Make scrambled eggs.", &[3]).len(), 1);
+        assert_eq!(memory.relevant(&eggs, &[3]).len(), 1);
         memory.tokens = 16;
-        assert_eq!(memory.relevant("Make scrambled eggs.", &[]).len(), 1, "bounded");
-        assert!(memory.relevant("Make scrambled eggs.", &[1, 3]).is_empty());
+        assert_eq!(memory.relevant(&eggs, &[]).len(), 1, "bounded");
+        assert!(memory.relevant(&eggs, &[1, 3]).is_empty());
+    }
+
+    /// A fact concerns a task when what it is about is a thing the task uses: the plan's
+    /// objects count, a word the fact only mentions does not.
+    #[test]
+    fn the_memory_tells_the_facts_about_the_things_the_task_uses() {
+        let memory = Memory {
+            facts: vec![
+                fact(1, "How much salt should I add to the pasta water?", "A teaspoon."),
+                fact(2, "Where is the bread kept?", "In the bread bin."),
+                fact(3, "Where is the toaster?", "On the counter by the window."),
+                fact(4, "Where is the watering can?", "On the balcony."),
+            ],
+            tokens: DEFAULT_TOKENS,
+            household: None,
+        };
+        let ids = |things: &[String]| -> Vec<i64> {
+            let mut v: Vec<i64> = memory.relevant(things, &[]).iter().map(|m| m.id).collect();
+            v.sort();
+            v
+        };
+        // Watering the plants shares "water" with the pasta water: not its fact.
+        assert_eq!(ids(&task_things("Water the plants.", None)), Vec::<i64>::new());
+        let watering: crate::plan::Plan = serde_json::from_str(
+            r#"[{"ACTION": "GRASP", "OBJECT": "watering can", "ROBOT POSITION": "balcony", "GRIPPER_L": null, "GRIPPER_R": "watering can"},
+                {"ACTION": "POUR", "OBJECT": "plants", "ROBOT POSITION": "living room", "GRIPPER_L": null, "GRIPPER_R": "watering can"}]"#,
+        )
+        .unwrap();
+        assert_eq!(ids(&task_things("Water the plants.", Some(&watering))), [4]);
+        // Toast is made of bread in a toaster: once the plan uses them, their facts.
+        let toast: crate::plan::Plan = serde_json::from_str(
+            r#"[{"ACTION": "GRASP", "OBJECT": "slice of bread", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "slice of bread"},
+                {"ACTION": "PUT_IN", "OBJECT": "toaster", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}]"#,
+        )
+        .unwrap();
+        assert_eq!(ids(&task_things("Make toast.", Some(&toast))), [2, 3]);
+        // Cooking pasta is the salt's task.
+        assert_eq!(ids(&task_things("Cook pasta with a little salt.", None)), [1]);
+        assert_eq!(
+            subjects("How much salt should I add to the pasta water?"),
+            ["salt"]
+        );
+        assert_eq!(
+            subjects("Where are the eggs and the frying pan?"),
+            ["egg", "frying", "pan"]
+        );
     }
 
     #[test]

@@ -699,6 +699,49 @@ fn remembered(id: i64, question: &str, answer: &str, confirm: Option<&str>) -> r
     }
 }
 
+/// "Make toast." names no bread: the household's fact about the bread is told once the
+/// plan uses the bread, even when the model asks nothing, and the pasta water's salt,
+/// which only shares a word with another task, never is.
+#[test]
+fn the_memory_tells_the_facts_of_the_things_the_plan_uses() {
+    use rap_core::memory::Memory;
+    let mut cfg = SessionConfig::new("Make toast.");
+    cfg.memory = Memory {
+        facts: vec![
+            remembered(1, "Where is the bread kept?", "In the bread bin.", None),
+            remembered(
+                2,
+                "How much salt should I add to the pasta water?",
+                "A teaspoon.",
+                None,
+            ),
+        ],
+        tokens: rap_core::memory::DEFAULT_TOKENS,
+        household: None,
+    };
+    let (mut s, _) = Session::new(cfg);
+    let first = &expect_call(&s).messages[1].content;
+    assert!(
+        !first.contains("bread bin") && !first.contains("teaspoon"),
+        "{first}"
+    );
+    let toast = r#"{"ACTION": "GRASP", "OBJECT": "slice of bread", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "slice of bread"},
+        {"ACTION": "PUT_IN", "OBJECT": "toaster", "ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": null}"#;
+    s.on_model_reply(reply(&reply_with(toast, "none")));
+    // Nothing asked, but the plan uses the bread: the model hears of it once more.
+    let next = expect_call(&s).messages.last().unwrap().content.clone();
+    assert!(
+        next.contains("Where is the bread kept? -> In the bread bin."),
+        "{next}"
+    );
+    assert!(!next.contains("teaspoon"), "{next}");
+    s.on_model_reply(reply(&reply_with(&toast.replace(r#""ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "slice of bread"}"#, r#""ROBOT POSITION": "kitchen", "GRIPPER_L": null, "GRIPPER_R": "slice of bread", "LOCATION": "bread bin"}"#), "none")));
+    let Action::Done(out) = s.next_action() else {
+        panic!("{:?}", s.next_action())
+    };
+    assert!(out.final_plan.unwrap().to_json_text().contains("bread bin"));
+}
+
 #[test]
 fn what_the_household_told_before_is_told_answered_from_and_confirmed() {
     use rap_core::learn::{Change, Learner};

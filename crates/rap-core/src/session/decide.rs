@@ -114,7 +114,10 @@ impl Session {
         let more: Vec<i64> = self
             .cfg
             .memory
-            .relevant(&plan.to_json_text(), &self.given)
+            .relevant(
+                &crate::memory::task_things(&self.cfg.command, Some(plan)),
+                &self.given,
+            )
             .iter()
             .map(|m| m.id)
             .collect();
@@ -367,8 +370,11 @@ impl Session {
     /// unless facts the check finds missing are still open and no such request has been
     /// made yet (at most one in a session): then the model hears of them once.
     pub(super) fn finish_or_follow_up(&mut self, round: u32, reason: FinishReason, events: &mut Vec<Event>) {
-        if !self.recalled_now.is_empty() && round < self.cfg.budget.max_rounds {
-            // Every question left was answered from memory: the model gets the answers.
+        if (!self.recalled_now.is_empty() || !self.newly_given.is_empty())
+            && round < self.cfg.budget.max_rounds
+        {
+            // Every question left was answered from memory, or the plan uses things the
+            // household told about before and the model has not heard: it gets them.
             self.next_round_message(&[]);
             self.state = State::NeedModel;
             return;

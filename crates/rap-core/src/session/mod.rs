@@ -110,7 +110,8 @@ impl Session {
             }
         };
         let context = format!("{} {}", cfg.command, cfg.scene.as_deref().unwrap_or_default());
-        let given: Vec<i64> = cfg.memory.relevant(&context, &[]).iter().map(|m| m.id).collect();
+        let things = crate::memory::task_things(&context, None);
+        let given: Vec<i64> = cfg.memory.relevant(&things, &[]).iter().map(|m| m.id).collect();
         let settled = cfg.clarify.as_ref().and_then(crate::clarify::Clarified::fact);
         // Several meanings left: one question to the person before the first plan.
         let pre = cfg
