@@ -509,6 +509,28 @@ fn ambik_subjects(question: &str) -> Vec<String> {
     out
 }
 
+/// What a question must ask for AmbiK's answer to be its answer: what AmbiK's own
+/// question asks. Where a thing is, when it asks where ("Where should I look for the
+/// oranges?"); else a choice: which or what one, one thing or another, or whether
+/// ("Should I use the steel bowl?"). A question that only names an option while asking
+/// something else ("Where are the metal bowl and the potatoes?") is not asking to choose.
+fn ambik_cues(question: &str) -> Vec<String> {
+    let place = words(question).split(' ').any(|w| w == "where");
+    let cues: &[&str] = if place {
+        &["where", "find", "kept", "located", "location"]
+    } else {
+        &[
+            "which",
+            "what",
+            r"\bor\b",
+            r"^\s*(should|shall|do|does|would|could|can|may|is|are|will|must)\b",
+            "prefer",
+            "whether",
+        ]
+    };
+    cues.iter().map(|c| c.to_string()).collect()
+}
+
 /// AmbiK's options for a task: `amb_shortlist` and `variants` (commas, lines or `|`
 /// between them, a leading `-` dropped).
 fn ambik_options(cells: &[&str]) -> Vec<String> {
@@ -666,7 +688,7 @@ pub fn parse_ambik(csv_text: &str) -> Result<Vec<EvalTask>, AmbikError> {
             id: "intent".into(),
             importance: Importance::Critical,
             about,
-            cues: vec![".".into()],
+            cues: ambik_cues(&opt(c_question)),
             answer: answer.clone(),
             evidence: Vec::new(),
         };

@@ -418,6 +418,10 @@ fn the_ambik_person_answers_what_resolves_the_ambiguity_and_declines_the_rest() 
         (5, "Should I use the stainless steel bowl?", true),
         (5, "How long should I cook the rice?", false),
         (5, "Where is the rice?", false),
+        // Naming an option while asking something else asks no choice.
+        (5, "Where are the stainless steel bowl and the rice?", false),
+        (5, "How long should the rice stay in the stainless steel bowl?", false),
+        (1, "Where is the glass salad plate kept?", false),
     ];
     let mut wrong = Vec::new();
     for (i, q, answered) in cases {
