@@ -420,7 +420,11 @@ fn the_ambik_person_answers_what_resolves_the_ambiguity_and_declines_the_rest() 
         (5, "Where is the rice?", false),
         // Naming an option while asking something else asks no choice.
         (5, "Where are the stainless steel bowl and the rice?", false),
-        (5, "How long should the rice stay in the stainless steel bowl?", false),
+        (
+            5,
+            "How long should the rice stay in the stainless steel bowl?",
+            false,
+        ),
         (1, "Where is the glass salad plate kept?", false),
     ];
     let mut wrong = Vec::new();
@@ -629,6 +633,34 @@ fn simulated_person_on_questions_it_was_not_built_on() {
     assert!(
         exact >= 57 && wrong == 0,
         "{exact} of 60 exact, {wrong} wrong facts, {missed} missed"
+    );
+}
+
+/// The questions a capable model really asked in the third recorded run (orange juice,
+/// tidy books: 29 distinct questions), labelled by hand with the facts a careful person
+/// who knows the scenario would give (`tests/person/real-questions.json`): how many the
+/// simulated person answers exactly, and how many wrong facts it gives: 14 of 29 exact
+/// with 11 wrong facts before the rules were changed on them (destinations said by a
+/// place, compounds such as "bookshelf"), 20 with 6 after. Not held out any more: the
+/// rules learnt from it.
+#[test]
+fn simulated_person_on_the_questions_a_capable_model_asked() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/person/real-questions.json");
+    let set: Vec<Labelled> = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    assert_eq!(set.len(), 29);
+    let (mut exact, mut wrong) = (0, 0);
+    for q in &set {
+        let (given, w, m) = given_facts(&load_scenario(&q.scenario), q);
+        if w + m > 0 {
+            println!("{:?}: gives {given:?}, labelled {:?}", q.question, q.facts);
+        }
+        wrong += w;
+        exact += usize::from(w == 0 && m == 0);
+    }
+    println!("{exact} of {} exact, {wrong} wrong facts", set.len());
+    assert!(
+        exact >= 20 && wrong <= 6,
+        "{exact} of 29 exact, {wrong} wrong facts"
     );
 }
 

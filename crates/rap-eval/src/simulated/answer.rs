@@ -378,7 +378,9 @@ impl Knowledge {
         // options are asked too.
         if !chosen.is_empty() {
             for &(i, p, ..) in candidates.iter() {
-                if p == Place::Options && !chosen.contains(&i) {
+                // An offered option is asked as the clause asks: "one glass, or more?"
+                // after "how much" asks an amount, not how the glass is served.
+                if p == Place::Options && !chosen.contains(&i) && fits(clause.intent, &self.facts[i]) {
                     chosen.push(i);
                 }
             }
@@ -436,7 +438,7 @@ impl Knowledge {
                 .collect();
             // "A dark roast capsule" names the capsule but says nothing of where it goes.
             if let Some(i) = self.facts.iter().position(|f| {
-                (f.form == AnswerForm::Placing || (f.form == AnswerForm::Other && f.locates))
+                (f.form == AnswerForm::Placing || (f.form == AnswerForm::Other && f.says_where_it_goes))
                     && !f.only_amount
                     && f.answer_stems
                         .iter()
@@ -447,12 +449,24 @@ impl Knowledge {
             } else {
                 // "Should I leave the coffee on the counter?": where the command's thing
                 // goes is what the one answer that brings or puts "it" says.
+                // "Where do they go?" after "Put the books away.": where the command's
+                // things go is the one answer that opens with a place.
+                let item_heads: Vec<Vec<String>> = clause
+                    .items
+                    .iter()
+                    .filter_map(|item| tokenize(item).pop().map(|t| t.stems))
+                    .collect();
                 let ours = clause
                     .heads
                     .iter()
+                    .chain(item_heads.iter())
                     .any(|h| self.command_words.iter().any(|c| same_word(c, h)));
                 let bringing: Vec<usize> = (0..self.facts.len())
-                    .filter(|&i| self.facts[i].form == AnswerForm::Placing && self.facts[i].pronoun_object)
+                    .filter(|&i| {
+                        let f = &self.facts[i];
+                        (f.form == AnswerForm::Placing && f.pronoun_object)
+                            || (f.form == AnswerForm::Other && f.opens_with_place && !f.only_amount)
+                    })
                     .collect();
                 if let ([i], true) = (&bringing[..], ours) {
                     chosen.push(*i);

@@ -71,10 +71,14 @@ pub(super) fn fits(intent: Intent, f: &Known) -> bool {
             AnswerForm::Placing | AnswerForm::Choice => false,
             _ => true,
         },
-        Intent::Destination => !matches!(
-            f.form,
-            AnswerForm::YesNo | AnswerForm::Where | AnswerForm::Use | AnswerForm::Choice
-        ),
+        // Where a thing goes is said by a placing act or a place ("On the second shelf",
+        // "In a tall glass, brought to me"), not by naming the thing ("The four books
+        // lying on the sofa").
+        Intent::Destination => match f.form {
+            AnswerForm::YesNo | AnswerForm::Where | AnswerForm::Use | AnswerForm::Choice => false,
+            AnswerForm::Other => f.says_where_it_goes,
+            AnswerForm::Placing => true,
+        },
         Intent::Amount => f.amount,
         Intent::Duration => f.duration,
         Intent::Degree => matches!(f.form, AnswerForm::Other),
@@ -98,6 +102,12 @@ pub(super) struct Known {
     pub(super) duration: bool,
     /// Whether it says where something is ("from the shelf above the sink").
     pub(super) locates: bool,
+    /// Whether it opens with a place ("On the second shelf ...", "In a tall glass ...").
+    pub(super) opens_with_place: bool,
+    /// Whether it can say where a thing goes: it opens with a place, or places things
+    /// ("fork on the left, glass above the knife") without saying where one is now
+    /// ("The four books lying on the sofa" names the books and where they lie).
+    pub(super) says_where_it_goes: bool,
     /// Word forms of the answer.
     pub(super) answer_stems: Vec<Vec<String>>,
     /// Word forms of the answer's first content word: its act in "Yes, peel them first".

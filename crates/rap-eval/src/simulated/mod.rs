@@ -124,6 +124,27 @@ impl SimulatedPerson {
                     })
                     .map(|i| answer_stems[i].clone());
                 let amount = has_amount(&answer_words);
+                let opens_with_place = answer_words
+                    .iter()
+                    .find(|w| w.chars().any(char::is_alphanumeric) && **w != "please")
+                    .is_some_and(|w| {
+                        is(
+                            &[
+                                "on", "in", "into", "onto", "at", "to", "under", "inside", "beside", "next",
+                                "back", "behind", "above", "below",
+                            ],
+                            w,
+                        )
+                    });
+                let locates = answer_words.windows(2).any(|p| {
+                    is(
+                        &[
+                            "from", "in", "on", "at", "under", "above", "below", "inside", "behind",
+                            "beside", "next",
+                        ],
+                        p[0],
+                    ) && (is(DETS, p[1]) || p[1] == "to")
+                });
                 Known {
                     id: f.id.clone(),
                     about: compile(&f.about),
@@ -132,15 +153,13 @@ impl SimulatedPerson {
                     amount,
                     only_amount: amount && f.answer.split_whitespace().count() <= 3,
                     duration: has_duration(&answer_words),
-                    locates: answer_words.windows(2).any(|p| {
-                        is(
-                            &[
-                                "from", "in", "on", "at", "under", "above", "below", "inside", "behind",
-                                "beside", "next",
-                            ],
-                            p[0],
-                        ) && (is(DETS, p[1]) || p[1] == "to")
-                    }),
+                    locates,
+                    opens_with_place,
+                    says_where_it_goes: opens_with_place
+                        || (locates
+                            && !answer_words.iter().any(|w| {
+                                is(&["lying", "sitting", "standing", "kept", "stored", "located"], w)
+                            })),
                     answer: f.answer.clone(),
                     act,
                     answer_stems,

@@ -191,6 +191,14 @@ pub(super) fn stems(w: &str) -> Vec<String> {
     out
 }
 
+/// Whether a word is a compound that ends in the entry ("bookshelf" ends in "shelf",
+/// "tablespoon" in "spoon"): the entry at least four letters, before it at least three.
+pub(super) fn compound(word: &str, entry: &[String]) -> bool {
+    entry
+        .iter()
+        .any(|e| e.len() >= 4 && word.len() >= e.len() + 3 && word.ends_with(e.as_str()))
+}
+
 pub(super) fn same_word(a: &[String], b: &[String]) -> bool {
     a.iter().any(|x| b.contains(x))
 }
@@ -299,7 +307,9 @@ impl Matcher {
             Matcher::Words(words, gaps) => {
                 let mut out = Vec::new();
                 for start in 0..tokens.len() {
-                    if tokens[start].punct || !same_word(&tokens[start].stems, &words[0]) {
+                    let single_compound = words.len() == 1 && compound(&tokens[start].word, &words[0]);
+                    if tokens[start].punct || !(same_word(&tokens[start].stems, &words[0]) || single_compound)
+                    {
                         continue;
                     }
                     let mut at = start;
