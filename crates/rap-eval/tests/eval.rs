@@ -958,6 +958,48 @@ mod replayed_sessions {
         (out, own.len())
     }
 
+    /// The characters of every request a replayed task sends (system prompt and
+    /// messages), a stand-in for its prompt tokens (about four characters a token).
+    pub fn prompt_chars(task: &Task, cfg: SessionConfig) -> usize {
+        let model =
+            Scripted::replay_by_kind(task.repairs.iter().copied().zip(task.replies.clone()).collect());
+        let (mut session, _) = Session::new(cfg);
+        let mut person = task.scenario.person();
+        block_on(drive(&mut session, &model, &mut person, &mut |_: &Event| {}));
+        let seen = model.seen.lock().unwrap();
+        seen.iter()
+            .map(|r| r.messages.iter().map(|m| m.content.len()).sum::<usize>())
+            .sum()
+    }
+
+    /// What the prompts cost, replayed with today's defaults: the compact strategy's
+    /// requests against the paper strategy's on the same recorded tasks (a stand-in for
+    /// prompt tokens: characters over four).
+    #[test]
+    fn the_compact_strategy_sends_a_fraction_of_the_paper_strategys_prompt() {
+        let tasks: Vec<Task> = tasks_of(&rap_testkit::replies::ALL);
+        let (mut paper, mut compact, mut n) = (0usize, 0usize, 0usize);
+        for t in &tasks {
+            let cfg = SessionConfig {
+                confirm_defaults: true,
+                ..defaults(t, false, Some(rap_core::DEFAULT_QUESTION_BUDGET))
+            };
+            let chars = prompt_chars(t, cfg);
+            match t.strategy {
+                Strategy::Paper => paper += chars,
+                Strategy::Compact => compact += chars,
+            }
+            n += 1;
+        }
+        let ratio = compact as f64 / paper as f64;
+        println!(
+            "{n} tasks: paper {} tokens, compact {} tokens (about), compact/paper {ratio:.2}",
+            paper / 4,
+            compact / 4
+        );
+        assert!(ratio < 0.5, "compact/paper {ratio:.2}");
+    }
+
     /// Replaying the recorded sessions with the defaults, the person is asked no more
     /// than the model itself asks (the check adds none of its own), never the same fact
     /// twice; with `--check-asks`, the check's questions come on top, as they did.
