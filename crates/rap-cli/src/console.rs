@@ -122,8 +122,17 @@ impl Person for ConsolePerson {
                 } else {
                     ""
                 };
-                let shown = rap_core::reply::with_otherwise(&q.text, q.otherwise.as_deref());
-                let _ = write!(err, "Q{}{from}: {shown}\n> ", i + 1);
+                if q.options.is_empty() {
+                    let shown = rap_core::reply::with_otherwise(&q.text, q.otherwise.as_deref());
+                    let _ = write!(err, "Q{}{from}: {shown}\n> ", i + 1);
+                } else {
+                    // A multiple choice: one choice a line; a letter stands for its choice.
+                    let _ = writeln!(err, "Q{}{from}: {}", i + 1, rap_core::clarify::QUESTION_PREFIX);
+                    for (k, o) in q.options.iter().enumerate() {
+                        let _ = writeln!(err, "  {}) {o}", rap_core::clarify::label(k));
+                    }
+                    let _ = write!(err, "Type a letter, or say it in your own words.\n> ");
+                }
                 let _ = err.flush();
                 let line = if self.eof { None } else { read_line().await };
                 if line.is_none() {

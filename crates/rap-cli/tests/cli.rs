@@ -4277,7 +4277,8 @@ async fn calibrated_clarification_asks_one_question_when_several_meanings_are_le
         qs[0]["text"],
         "Which do you mean: A) the Coke: bring it to MASTER; B) the Sprite: bring it to MASTER?"
     );
-    assert_eq!(qs[0]["answer"], "A");
+    // The letter typed stands for its meaning: the model hears the meaning.
+    assert_eq!(qs[0]["answer"], "the Coke: bring it to MASTER");
     let requests = server.received_requests().await.unwrap();
     let planning: Vec<Value> = requests
         .iter()
@@ -4285,7 +4286,18 @@ async fn calibrated_clarification_asks_one_question_when_several_meanings_are_le
         .filter(|b| b["logprobs"] != true)
         .collect();
     let first = planning[0]["messages"][1]["content"].as_str().unwrap();
-    assert!(first.contains("MASTER answered: A"), "{first}");
+    assert!(
+        first.contains("MASTER answered: the Coke: bring it to MASTER"),
+        "{first}"
+    );
+    // The terminal lists the choices one a line.
+    let err = stderr(&out);
+    assert!(
+        err.contains(
+            "Q1: Which do you mean:\n  A) the Coke: bring it to MASTER\n  B) the Sprite: bring it to MASTER\n"
+        ),
+        "{err}"
+    );
 
     // One meaning left: no question; the plan starts from it.
     let out = rap(plan("Bring me the Coke.", &file), "", vec![]).await;

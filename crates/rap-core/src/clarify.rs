@@ -22,6 +22,9 @@ pub const QUESTION_PREFIX: &str = "Which do you mean:";
 /// How the open question before the first plan begins (only "not listed" is left).
 pub const OPEN_PREFIX: &str = "What exactly do you mean by";
 
+/// The last choice of a multiple-choice question when the intent may be none listed.
+pub const SOMETHING_ELSE: &str = "something else (say what)";
+
 /// The format stamp of a calibration file.
 pub const FORMAT: &str = "rap-calibration 1";
 
@@ -118,9 +121,19 @@ fn place_text(label: &str) -> String {
     }
 }
 
-/// The letter of the i-th option (A, B, ...).
+/// The letter of the i-th option (A, B, ...) in a scoring prompt, which lists at most 26.
 pub fn letter(i: usize) -> char {
     (b'A' + (i as u8).min(25)) as char
+}
+
+/// The label of the i-th option as the person reads it: A to Z, then AA, AB, ... (a
+/// prediction set may hold more options than letters).
+pub fn label(i: usize) -> String {
+    if i < 26 {
+        letter(i).to_string()
+    } else {
+        format!("{}{}", letter(i / 26 - 1), letter(i % 26))
+    }
 }
 
 const SCORE_SYSTEM: &str = "You help a household robot understand what MASTER means. Reply with the letter of one option and nothing else.";
@@ -430,20 +443,43 @@ impl Clarified {
             (1, false) => None,
             (0, _) => Some(format!("{OPEN_PREFIX} \"{}\"?", command.trim())),
             _ => {
-                let mut list: Vec<String> = self
-                    .options
+                let list: Vec<String> = self
+                    .choices()
                     .iter()
                     .enumerate()
-                    .map(|(i, o)| format!("{}) {o}", letter(i)))
+                    .map(|(i, o)| format!("{}) {o}", label(i)))
                     .collect();
-                if self.not_listed {
-                    list.push(format!(
-                        "{}) something else (say what)",
-                        letter(self.options.len())
-                    ));
-                }
                 Some(format!("{QUESTION_PREFIX} {}?", list.join("; ")))
             }
+        }
+    }
+
+    /// What the person chooses among, in order: the options, and "something else" when
+    /// the intent may be none of them.
+    pub fn choices(&self) -> Vec<String> {
+        let mut out = self.options.clone();
+        if self.not_listed {
+            out.push(SOMETHING_ELSE.to_string());
+        }
+        out
+    }
+
+    /// What an answer to the multiple-choice question means: a lone label ("d", "D)",
+    /// "B.") stands for its option's words, which the model is told instead; "something
+    /// else" alone is no answer; any other answer is as the person said it.
+    pub fn meaning(&self, answer: &str) -> Option<String> {
+        let a = answer.trim();
+        let bare = a.trim_end_matches([')', '.', ':']).trim();
+        let choices = self.choices();
+        let picked = choices
+            .iter()
+            .enumerate()
+            .find(|(i, _)| label(*i).eq_ignore_ascii_case(bare))
+            .map(|(_, c)| c.clone());
+        match picked {
+            Some(c) if c == SOMETHING_ELSE => None,
+            Some(c) => Some(c),
+            None => (!a.is_empty()).then(|| a.to_string()),
         }
     }
 

@@ -894,6 +894,41 @@ fn calibrated_options_settle_the_meaning_or_ask_one_question_first() {
     // The log holds what the options left: it replays with any settings' clarify.
     let (_, missing) = Session::replay(SessionConfig::new("Bring me a soda."), &log).expect("replays");
     assert!(missing.is_empty());
+
+    // The choices are offered one by one; a letter alone stands for its meaning, which is
+    // what the model hears; "something else" alone is no answer.
+    let options: Vec<String> = (0..30).map(|i| format!("soda number {i}")).collect();
+    let clarified = Clarified {
+        options: options.clone(),
+        not_listed: true,
+    };
+    assert_eq!(
+        (
+            rap_core::clarify::label(25),
+            rap_core::clarify::label(26),
+            rap_core::clarify::label(30)
+        ),
+        ("Z".to_string(), "AA".to_string(), "AE".to_string())
+    );
+    let mut cfg = SessionConfig::new("Bring me a soda.");
+    cfg.clarify = Some(clarified.clone());
+    let (mut s, _) = Session::new(cfg);
+    let ask = expect_ask(&s);
+    assert_eq!(ask.questions[0].options.len(), 31);
+    assert_eq!(ask.questions[0].options[30], rap_core::clarify::SOMETHING_ELSE);
+    assert!(
+        ask.questions[0].text.contains("; AA) soda number 26;"),
+        "{}",
+        ask.questions[0].text
+    );
+    s.on_answers(vec![Some("d)".into())]);
+    let first = &expect_call(&s).messages[1].content;
+    assert!(first.contains("MASTER answered: soda number 3"), "{first}");
+    assert_eq!(clarified.meaning("ae"), None, "something else, said alone");
+    assert_eq!(
+        clarified.meaning("The cold one."),
+        Some("The cold one.".to_string())
+    );
 }
 
 #[test]

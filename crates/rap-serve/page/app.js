@@ -110,6 +110,28 @@ function drawQuestions(questions) {
     const input = document.createElement("input");
     input.id = "answer-" + q.id;
     input.autocomplete = "off";
+    if (q.options && q.options.length) {
+      // A multiple choice: a button for each choice puts its words in the answer, so
+      // that the meaning is sent, not a letter.
+      label.textContent = "Which do you mean?";
+      const choices = document.createElement("div");
+      choices.className = "options";
+      q.options.forEach((o) => {
+        const b = document.createElement("button");
+        b.type = "button";
+        b.className = "option";
+        b.textContent = o;
+        b.addEventListener("click", () => {
+          for (const other of choices.querySelectorAll("button")) other.setAttribute("aria-pressed", String(other === b));
+          input.value = o === "something else (say what)" ? "" : o;
+          input.focus();
+        });
+        b.setAttribute("aria-pressed", "false");
+        choices.appendChild(b);
+      });
+      li.appendChild(choices);
+      input.placeholder = "Pick one above, or say it in your own words";
+    }
     if (q.chosen && q.chosen.length) input.placeholder = "What to change, by number (e.g. 2: the small pan)";
     // Enter goes on to the next question; in the last, it sends what is filled in.
     input.addEventListener("keydown", (e) => {
@@ -217,7 +239,12 @@ function draw(v) {
     $("review-note").textContent = reviewed ? "Review: " + reviewed.decision + (reviewed.reason ? " (" + reviewed.reason + ")" : "") : "";
   }
   $("stop").hidden = over;
-  if (v.state === "waiting") say(`Round ${v.round}: ${v.questions.length} question(s) for you.`);
+  if (v.state === "waiting") {
+    const chosen = v.questions.some((q) => q.chosen && q.chosen.length);
+    const before = v.round === 0 ? "Before the first plan" : `Round ${v.round}`;
+    say(chosen ? "Before the plan is final: the robot's own choices, for you to check."
+      : `${before}: ${v.questions.length} question(s) for you.`);
+  }
   else if (v.state === "running") say(v.round ? `Round ${v.round + 1}: the model is planning…` : "The model is planning…");
   else if (v.state === "finished") say(o && o.review ? "Finished and reviewed." : "Finished: the final plan is ready for your review.");
   else if (v.state === "stopped") say("The session was stopped.");

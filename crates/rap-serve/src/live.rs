@@ -228,6 +228,9 @@ impl Live {
                 if !q.chosen.is_empty() {
                     item["chosen"] = json!(q.chosen);
                 }
+                if !q.options.is_empty() {
+                    item["options"] = json!(q.options);
+                }
                 if let Some(answer) = given {
                     item["answer"] = json!(answer);
                 }

@@ -1159,9 +1159,9 @@ async fn a_session_left_waiting_is_parked_and_answering_it_resumes_it() {
     server.shutdown().await;
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
-    let dir = temp_dir("calibrated");
+/// A server with a calibration whose options leave the Coke or the Sprite for "Bring me
+/// a soda.", sessions made from `template`.
+async fn start_calibrated(dir: &Path, template: SessionConfig) -> Server {
     // Scores "the Coke or the Sprite" for the object, the pick-up for the place.
     let model = Arc::new(Calibrated::new(
         scripted(egg_replies()),
@@ -1182,15 +1182,21 @@ async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
         made: "now".into(),
         options: "scene".into(),
     };
-    let server = Server::start(
+    Server::start(
         model,
         ServeOptions {
             calibration: Some(calibration),
-            ..options(&dir, "127.0.0.1:0", None, 4, settings())
+            ..options(dir, "127.0.0.1:0", None, 4, template)
         },
     )
     .await
-    .unwrap();
+    .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
+    let dir = temp_dir("calibrated");
+    let server = start_calibrated(&dir, settings()).await;
     let api = Api::new(server.addr, None);
     let (status, body) = api
         .post(
@@ -1212,15 +1218,24 @@ async fn a_calibrated_server_asks_its_one_question_before_the_first_plan() {
             .starts_with("Which do you mean: A) the Coke: bring it to MASTER; B) the Sprite"),
         "{v}"
     );
+    // The choices, one by one; a letter answered stands for its choice.
+    assert_eq!(qs[0]["options"][0], "the Coke: bring it to MASTER", "{v}");
+    assert_eq!(qs[0]["options"][1], "the Sprite: bring it to MASTER", "{v}");
     let (status, _) = api
         .post(
             &format!("/api/sessions/{id}/answers"),
-            json!({"answers": [{"question_id": "r0q1", "answer": "The Coke."}]}),
+            json!({"answers": [{"question_id": "r0q1", "answer": "b"}]}),
         )
         .await;
     assert_eq!(status, StatusCode::OK);
     let v = api.until(&id, &["waiting", "finished"]).await;
     assert!(v["round"].as_u64().unwrap() >= 1, "the loop runs on: {v}");
+    let answered = log_lines(&dir, &id)
+        .into_iter()
+        .map(|l| serde_json::from_str::<Value>(&l).unwrap())
+        .find(|e| e["type"] == "answered")
+        .unwrap();
+    assert_eq!(answered["answers"][0]["answer"], "the Sprite: bring it to MASTER");
     // Without a scene the options cannot be made: the session ends saying so.
     let id = api.new_session("Bring me a soda.").await;
     let v = api.until(&id, &["failed"]).await;

@@ -26,7 +26,7 @@ pub enum Importance {
 }
 
 /// A question the model wants to ask the person.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Question {
     /// Which question of the session it is (`r1q2`: round 1, second question), given
     /// when it is asked; empty in a parsed reply. Answers name questions by it.
@@ -57,6 +57,11 @@ pub struct Question {
     /// task and counts apart).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub chosen: Vec<Chosen>,
+    /// The choices of a multiple-choice question, labelled A, B, ... in order as its
+    /// text lists them (the calibrated options' question): front-ends offer them as
+    /// buttons; a lone label answered stands for its choice.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub options: Vec<String>,
 }
 
 /// One choice the model made itself: a value it marked `ASSUMED` in a step, or its
@@ -271,6 +276,7 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                             .filter(|s| !s.is_empty() && !is_none(s))
                             .or(said),
                         chosen: Vec::new(),
+                        options: Vec::new(),
                     }
                 }
                 other => {
@@ -284,6 +290,7 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                         confirms: None,
                         otherwise,
                         chosen: Vec::new(),
+                        options: Vec::new(),
                     }
                 }
             };
@@ -644,6 +651,7 @@ fn split_questions(text: &str) -> Vec<Question> {
                 confirms: None,
                 otherwise,
                 chosen: Vec::new(),
+                options: Vec::new(),
             }
         })
         .filter(|q| !q.text.is_empty())

@@ -405,5 +405,6 @@ fn check_question(f: &Finding) -> Option<Question> {
         confirms: None,
         otherwise: None,
         chosen: Vec::new(),
+        options: Vec::new(),
     })
 }

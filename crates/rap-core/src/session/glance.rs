@@ -67,6 +67,7 @@ impl Session {
             confirms: None,
             otherwise: Some("The plan stands as it is.".into()),
             chosen: items,
+            options: Vec::new(),
         };
         events.push(Event::Asked {
             round,

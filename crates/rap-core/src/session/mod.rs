@@ -131,6 +131,13 @@ impl Session {
                     confirms: None,
                     otherwise: None,
                     chosen: Vec::new(),
+                    // The open question ("What exactly do you mean ...?") offers none.
+                    options: cfg
+                        .clarify
+                        .as_ref()
+                        .filter(|c| !c.options.is_empty())
+                        .map(crate::clarify::Clarified::choices)
+                        .unwrap_or_default(),
                 }],
             });
         let started = Event::Started {
@@ -516,6 +523,7 @@ impl Session {
                     confirms: None,
                     otherwise: None,
                     chosen: Vec::new(),
+                    options: Vec::new(),
                 },
             ));
         }
@@ -689,6 +697,14 @@ impl Session {
         if ask.questions.first().is_some_and(|q| !q.chosen.is_empty()) {
             return self.on_glance(ask, answers);
         }
+        // A multiple choice's letter stands for its choice: the model hears the meaning.
+        let answers: Vec<Option<String>> = match (&self.cfg.clarify, ask.round) {
+            (Some(c), 0) if ask.questions.first().is_some_and(|q| !q.options.is_empty()) => answers
+                .into_iter()
+                .map(|a| a.and_then(|a| c.meaning(&a)))
+                .collect(),
+            _ => answers,
+        };
         let mut answers = answers.into_iter();
         let qas: Vec<QA> = ask
             .questions

@@ -112,6 +112,7 @@ impl Session {
                     confirms: None,
                     otherwise: None,
                     chosen: Vec::new(),
+                    options: Vec::new(),
                 };
                 let ask = Ask {
                     round: self.round,

@@ -801,6 +801,72 @@ async fn a_person_sets_the_budget_sees_the_defaults_and_corrects_the_robots_choi
     server.shutdown().await;
 }
 
+/// The calibrated options' multiple choice offers a button for each choice; the one
+/// clicked is sent as its words, not its letter, and the page says the question comes
+/// before the first plan.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_multiple_choice_has_a_button_for_each_choice_and_sends_its_meaning() {
+    let dir = temp_dir("browser-choice");
+    let mut template = settings();
+    template.scene = Some("a Coke, a Sprite, and an apple".into());
+    let server = start_calibrated(&dir, template).await;
+    let addr = server.addr;
+    let (client, _driver) = browser(&dir.join("chromium-profile")).await;
+    client.goto(&format!("http://{addr}/")).await.unwrap();
+    until(
+        &client,
+        "document.getElementById('command') && !document.getElementById('start').hidden",
+    )
+    .await;
+    client
+        .find(Locator::Css("#command"))
+        .await
+        .unwrap()
+        .send_keys("Bring me a soda.\u{E007}")
+        .await
+        .unwrap();
+    until(
+        &client,
+        "document.querySelectorAll('#questions .options button').length === 2",
+    )
+    .await;
+    let status = eval(&client, "document.getElementById('status').textContent").await;
+    assert!(
+        status.as_str().unwrap().starts_with("Before the first plan"),
+        "{status}"
+    );
+    let buttons = client
+        .find_all(Locator::Css("#questions .options button"))
+        .await
+        .unwrap();
+    assert_eq!(buttons[1].text().await.unwrap(), "the Sprite: bring it to MASTER");
+    buttons[1].click().await.unwrap();
+    assert_eq!(
+        eval(&client, "document.getElementById('answer-r0q1').value").await,
+        "the Sprite: bring it to MASTER"
+    );
+    client
+        .find(Locator::Css("#send-answers"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let api = Api::new(addr, None);
+    let id = api.get("/api/sessions").await.1[0]["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    api.until(&id, &["waiting", "finished"]).await;
+    let answered = log_lines(&dir, &id)
+        .into_iter()
+        .map(|l| serde_json::from_str::<Value>(&l).unwrap())
+        .find(|e| e["type"] == "answered")
+        .unwrap();
+    assert_eq!(answered["answers"][0]["answer"], "the Sprite: bring it to MASTER");
+    server.shutdown().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_person_plans_in_a_virtualhome_task_and_sees_how_the_plan_ran() {
     let dir = temp_dir("browser-virtualhome");
