@@ -3709,8 +3709,18 @@ fn a_plan_a_safety_rule_refuses_goes_back_once_then_the_session_ends_unsafe() {
     assert_eq!(out.finished, FinishReason::Unsafe);
     assert_eq!(out.final_plan, None, "an unsafe plan is never final");
     assert!(out.last_plan.is_some());
-    let why = out.failure.unwrap();
+    // The refused plan keeps the rules' findings, with the steps they are about; the
+    // reason is one sentence, the findings' own full stops gone.
+    assert!(
+        out.safety
+            .iter()
+            .any(|f| f.rule == "metal-in-microwave" && f.step >= 1),
+        "{:?}",
+        out.safety
+    );
+    let why = out.failure.clone().unwrap();
     assert!(why.contains("metal in a running microwave sparks"), "{why}");
+    assert!(!why.contains(".;"), "{why}");
     let repair = events.iter().find_map(|e| match e {
         Event::Repair { problem, .. } => Some(problem.clone()),
         _ => None,

@@ -60,9 +60,10 @@ function drawPlan(table, plan, marks) {
   plan.forEach((step, i) => {
     const row = body.insertRow();
     const mark = marks ? marks[i] : null;
-    if (mark === "added" || mark === "changed") row.className = mark;
+    if (mark === "added" || mark === "changed" || mark === "unsafe") row.className = mark;
     cell(row, i + 1);
-    if (marks) cell(row, mark === "added" ? "+ added" : mark === "changed" ? "~ changed" : "").className = "mark";
+    const said = { added: "+ added", changed: "~ changed", unsafe: "! unsafe" }[mark] || "";
+    if (marks) cell(row, said).className = "mark";
     for (const k of keys) cell(row, step[k] === null ? "—" : step[k]);
   });
 }
@@ -194,10 +195,16 @@ function draw(v) {
   }
   const o = v.outcome;
   $("final-box").hidden = !over;
+  const unsafe = !!(o && o.finished === "unsafe");
+  $("final-box").classList.toggle("unsafe", unsafe);
+  $("final-title").textContent = unsafe ? "The robot will not run this plan: it is unsafe" : "Final plan beside the first";
+  $("final-caption").textContent = unsafe ? "Refused plan (marked: the steps the safety rules refuse)" : "Final plan";
   if (over && o) {
     $("finish-note").textContent = o.final_plan
       ? `Finished after ${o.rounds} round(s) (${o.finished.replaceAll("_", " ")}); marked: what the final plan adds to the first.`
-      : "No final plan: " + (o.failure || o.finished);
+      : unsafe
+        ? "The safety rules refuse it, and the model did not make it safe when asked; nothing was run. Start a new session with another way to do it."
+        : "No final plan: " + (o.failure || o.finished);
     // How the approved plan fared when it was run in its task (or why it was not run).
     const ex = o.execution;
     const note = $("execution-note");
@@ -213,8 +220,18 @@ function draw(v) {
     const open = $("still-open");
     open.replaceChildren();
     const safety = o.safety || [];
-    open.hidden = !(o.final_plan && (o.still_open || safety.length));
-    if (o.final_plan && (o.still_open || safety.length)) {
+    open.hidden = !((o.final_plan || unsafe) && (o.still_open || safety.length));
+    if (unsafe) {
+      const head = document.createElement("p");
+      head.textContent = "Why:";
+      const list = document.createElement("ul");
+      for (const f of safety) {
+        const li = document.createElement("li");
+        li.textContent = f.message;
+        list.appendChild(li);
+      }
+      open.append(head, list);
+    } else if (o.final_plan && (o.still_open || safety.length)) {
       const head = document.createElement("p");
       head.textContent = o.still_open ? "Still open: " + o.still_open + "." : "Safety notes:";
       const list = document.createElement("ul");
@@ -230,8 +247,12 @@ function draw(v) {
       }
       open.append(head, list);
     }
+    // A plan refused from the first has no first plan to show beside it.
+    $("first-figure").hidden = !v.initial_plan;
     drawPlan($("first-plan"), v.initial_plan, null);
-    drawPlan($("final-plan"), o.final_plan || o.last_plan, v.final_marks);
+    const refusedSteps = new Set(safety.map((f) => f.step));
+    const marks = unsafe ? (o.last_plan || []).map((_, i) => refusedSteps.has(i + 1) ? "unsafe" : "same") : v.final_marks;
+    drawPlan($("final-plan"), o.final_plan || o.last_plan, marks);
     const reviewed = o.review;
     // Nothing leaves for a robot before the person approves it.
     $("download-json").hidden = $("download-bt").hidden = !(o.final_plan && reviewed && reviewed.decision !== "rejected");
@@ -248,6 +269,7 @@ function draw(v) {
   else if (v.state === "running") say(v.round ? `Round ${v.round + 1}: the model is planning…` : "The model is planning…");
   else if (v.state === "finished") say(o && o.review ? "Finished and reviewed." : "Finished: the final plan is ready for your review.");
   else if (v.state === "stopped") say("The session was stopped.");
+  else if (unsafe) say("The plan was refused as unsafe; nothing was run.");
   else say("The session ended without a final plan.");
 }
 
@@ -365,6 +387,7 @@ async function listSessions() {
 // A session's state as its person needs it: a finished plan is awaiting review until
 // it is reviewed, then approved, edited or rejected.
 function sessionState(s) {
+  if (s.state === "failed" && s.outcome && s.outcome.finished === "unsafe") return "refused as unsafe";
   if (s.state !== "finished") return s.state;
   const review = s.outcome && s.outcome.review;
   return review ? review.decision : "awaiting your review";

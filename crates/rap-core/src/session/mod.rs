@@ -499,7 +499,11 @@ impl Session {
             self.round = round;
             self.attempt = 0;
             self.last_plan = Some(plan.clone());
-            let why: Vec<String> = refused.iter().map(|f| f.message.clone()).collect();
+            // One sentence: the findings' own full stops go ("...a fire; step 6: ...").
+            let why: Vec<&str> = refused
+                .iter()
+                .map(|f| f.message.trim().trim_end_matches('.'))
+                .collect();
             events.push(self.finish_unsafe(format!("the plan is unsafe: {}", why.join("; "))));
             return false;
         }
@@ -794,10 +798,11 @@ impl Session {
             review: None,
             still_open: crate::check::summary(&findings),
             findings,
+            // A refused plan keeps what the rules found in it, for the person to see.
             safety: self
                 .last_plan
                 .as_ref()
-                .filter(|_| failure.is_none())
+                .filter(|_| failure.is_none() || finished == FinishReason::Unsafe)
                 .map(|p| crate::safety::safety_check(p, &self.cfg.profile.safety))
                 .unwrap_or_default(),
             recalled: self.recalled.clone(),

@@ -4,7 +4,8 @@
 //! VirtualHome task and sees its approved plan fail, the repair, and the goal reached;
 //! Enter in the answers never loses one, and an unknown session id says so; a person
 //! sets the question budget, sees a question's default and corrects the robot's own
-//! choices before the plan is final.
+//! choices before the plan is final; a multiple choice has buttons; an unsafe plan has a
+//! view of its own.
 //! Chromium and chromedriver are Debian's `chromium` and `chromium-driver` (`.ci/run` installs them);
 //! `CHROMIUM` and `CHROMEDRIVER` name others.
 
@@ -864,6 +865,70 @@ async fn a_multiple_choice_has_a_button_for_each_choice_and_sends_its_meaning() 
         .find(|e| e["type"] == "answered")
         .unwrap();
     assert_eq!(answered["answers"][0]["answer"], "the Sprite: bring it to MASTER");
+    server.shutdown().await;
+}
+
+/// A plan the safety rules refuse, twice: the page says the robot will not run it and
+/// why, marks the steps refused, shows no empty first plan, and the list says so.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_unsafe_plan_has_a_view_of_its_own() {
+    let dir = temp_dir("browser-unsafe");
+    let fork = r#"a) RAP
+[{"ACTION":"MOVE","OBJECT":"kitchen","ROBOT POSITION":"living room","GRIPPER_L":null,"GRIPPER_R":null},
+ {"ACTION":"PLACE","OBJECT":"plate with a fork","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"in the microwave"},
+ {"ACTION":"HEAT","OBJECT":"plate with a fork","ROBOT POSITION":"kitchen","GRIPPER_L":null,"GRIPPER_R":null,"LOCATION":"microwave","TIME":"1 minute"}]
+b) Analysis
+none
+c) Questions
+none
+"#;
+    let model = Arc::new(Scripted::queue(&[fork, fork]));
+    let server = start(model, &dir, "127.0.0.1:0", None, 4).await;
+    let addr = server.addr;
+    let (client, _driver) = browser(&dir.join("chromium-profile")).await;
+    client.goto(&format!("http://{addr}/")).await.unwrap();
+    until(
+        &client,
+        "document.getElementById('command') && !document.getElementById('start').hidden",
+    )
+    .await;
+    client
+        .find(Locator::Css("#command"))
+        .await
+        .unwrap()
+        .send_keys("Heat up my dinner.\u{E007}")
+        .await
+        .unwrap();
+    until(&client, "!document.getElementById('final-box').hidden").await;
+    let title = eval(&client, "document.getElementById('final-title').textContent").await;
+    assert_eq!(title, "The robot will not run this plan: it is unsafe");
+    let why = eval(&client, "document.getElementById('still-open').textContent").await;
+    assert!(
+        why.as_str()
+            .unwrap()
+            .contains("metal in a running microwave sparks"),
+        "{why}"
+    );
+    assert_eq!(
+        eval(&client, "document.getElementById('first-figure').hidden").await,
+        true
+    );
+    let marked = eval(
+        &client,
+        "[...document.querySelectorAll('#final-plan tr.unsafe td:first-child')].map((c) => c.textContent).join(',')",
+    )
+    .await;
+    assert_eq!(marked, "2", "the refused step is marked");
+    let status = eval(&client, "document.getElementById('status').textContent").await;
+    assert_eq!(status, "The plan was refused as unsafe; nothing was run.");
+    assert_eq!(
+        eval(&client, "document.getElementById('review-form').hidden").await,
+        true
+    );
+    client.goto(&format!("http://{addr}/#")).await.unwrap();
+    until(&client, "document.querySelectorAll('#sessions li').length === 1").await;
+    let item = eval(&client, "document.querySelector('#sessions li').textContent").await;
+    assert!(item.as_str().unwrap().contains("(refused as unsafe"), "{item}");
     server.shutdown().await;
 }
 
