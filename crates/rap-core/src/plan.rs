@@ -243,6 +243,31 @@ pub fn align_plans(before: &Plan, after: &Plan) -> Vec<(Option<usize>, Option<us
     rows
 }
 
+/// For each step of `after`, the keys whose values differ from the step it is aligned
+/// with in `before` (none for a step that is the same or added): what a reader should
+/// see changed in a changed step.
+pub fn changed_keys(before: &Plan, after: &Plan) -> Vec<Vec<String>> {
+    let fields = |s: &Step| match serde_json::to_value(s) {
+        Ok(Value::Object(m)) => m,
+        _ => Map::new(),
+    };
+    let mut out = vec![Vec::new(); after.steps.len()];
+    for (b, a, mark) in align_plans(before, after) {
+        let (Some(b), Some(a), Mark::Changed) = (b, a, mark) else {
+            continue;
+        };
+        let (old, new) = (fields(&before.steps[b]), fields(&after.steps[a]));
+        let mut keys: Vec<String> = new
+            .iter()
+            .filter(|(k, v)| old.get(*k) != Some(v))
+            .map(|(k, _)| k.clone())
+            .collect();
+        keys.extend(old.keys().filter(|k| !new.contains_key(*k)).cloned());
+        out[a] = keys;
+    }
+    out
+}
+
 /// A step in one line: `ACTION object @ position [L: x] [R: y] KEY=value ...`.
 pub fn step_line(step: &Step) -> String {
     let mut s = step.action.clone();

@@ -584,6 +584,10 @@ fn diff_marks_added_changed_and_removed_steps() {
     let d = diff_plans(&first, &changed);
     assert_eq!(d.after[4], Mark::Changed);
     assert_eq!(d.after[..4], [Mark::Same; 4]);
+    // Which values of a changed step changed: the page marks those cells.
+    let keys = rap_core::plan::changed_keys(&first, &changed);
+    assert_eq!(keys[4], ["TIME"]);
+    assert!(keys[..4].iter().all(Vec::is_empty));
 }
 
 #[test]

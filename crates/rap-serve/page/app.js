@@ -47,7 +47,7 @@ function cell(row, text, tag = "td") {
   return c;
 }
 
-function drawPlan(table, plan, marks) {
+function drawPlan(table, plan, marks, cells) {
   table.replaceChildren();
   if (!plan) return;
   const keys = [...CORE];
@@ -64,7 +64,12 @@ function drawPlan(table, plan, marks) {
     cell(row, i + 1);
     const said = { added: "+ added", changed: "~ changed", unsafe: "! unsafe" }[mark] || "";
     if (marks) cell(row, said).className = "mark";
-    for (const k of keys) cell(row, step[k] === null ? "—" : step[k]);
+    const changed = (cells && cells[i]) || [];
+    for (const k of keys) {
+      const td = cell(row, step[k] === null ? "—" : step[k]);
+      // The value that changed, not only its row.
+      if (mark === "changed" && changed.includes(k)) td.classList.add("changed-cell");
+    }
   });
 }
 
@@ -172,7 +177,7 @@ function draw(v) {
   $("session-title").textContent = v.command;
   const over = v.state === "finished" || v.state === "failed" || v.state === "stopped";
   $("plan-box").hidden = !v.plan || over;
-  drawPlan($("plan"), v.plan, v.plan_marks);
+  drawPlan($("plan"), v.plan, v.plan_marks, v.plan_cells);
   $("plan-title").textContent = v.round > 1 ? `Current plan (round ${v.round}; marked: what the answers changed)` : "Current plan";
   $("analysis").textContent = v.analysis || "";
   $("questions-box").hidden = v.state !== "waiting";
@@ -197,7 +202,7 @@ function draw(v) {
   $("final-box").hidden = !over;
   const unsafe = !!(o && o.finished === "unsafe");
   $("final-box").classList.toggle("unsafe", unsafe);
-  $("final-title").textContent = unsafe ? "The robot will not run this plan: it is unsafe" : "Final plan beside the first";
+  $("final-title").textContent = unsafe ? "The robot will not run this plan: it is unsafe" : "Final plan, and the first one below it";
   $("final-caption").textContent = unsafe ? "Refused plan (marked: the steps the safety rules refuse)" : "Final plan";
   if (over && o) {
     $("finish-note").textContent = o.final_plan
@@ -252,7 +257,7 @@ function draw(v) {
     drawPlan($("first-plan"), v.initial_plan, null);
     const refusedSteps = new Set(safety.map((f) => f.step));
     const marks = unsafe ? (o.last_plan || []).map((_, i) => refusedSteps.has(i + 1) ? "unsafe" : "same") : v.final_marks;
-    drawPlan($("final-plan"), o.final_plan || o.last_plan, marks);
+    drawPlan($("final-plan"), o.final_plan || o.last_plan, marks, unsafe ? null : v.final_cells);
     const reviewed = o.review;
     // Nothing leaves for a robot before the person approves it.
     $("download-json").hidden = $("download-bt").hidden = !(o.final_plan && reviewed && reviewed.decision !== "rejected");

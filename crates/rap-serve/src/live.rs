@@ -201,6 +201,13 @@ impl Live {
                 _ => Value::Null,
             }
         };
+        // Which values of each changed step changed, so that the cell is marked too.
+        let cells = |before: Option<&Plan>, after: Option<&Plan>| -> Value {
+            match (before, after) {
+                (Some(b), Some(a)) => json!(rap_core::plan::changed_keys(b, a)),
+                _ => Value::Null,
+            }
+        };
         let n = v.plans.len();
         json!({
             "id": self.id,
@@ -211,10 +218,13 @@ impl Live {
             "plan": plan,
             // Against the previous round's plan: what the last answers changed.
             "plan_marks": marks(n.checked_sub(2).and_then(|i| v.plans.get(i)), plan),
+            "plan_cells": cells(n.checked_sub(2).and_then(|i| v.plans.get(i)), plan),
             "initial_plan": v.plans.first(),
             // The final plan against the first, as the paper's figures show them.
             "final_marks": v.outcome.as_ref().and_then(|o| o.final_plan.as_ref())
                 .map(|f| marks(v.plans.first(), Some(f))).unwrap_or(Value::Null),
+            "final_cells": v.outcome.as_ref().and_then(|o| o.final_plan.as_ref())
+                .map(|f| cells(v.plans.first(), Some(f))).unwrap_or(Value::Null),
             "analysis": v.analysis,
             "questions": v.waiting.iter().zip(v.given.iter().chain(std::iter::repeat(&None))).map(|(q, given)| {
                 let mut item = json!({

@@ -799,6 +799,14 @@ async fn a_person_sets_the_budget_sees_the_defaults_and_corrects_the_robots_choi
         v["outcome"]["final_plan"].to_string().contains("3 minutes"),
         "{v}"
     );
+    // The review shows which values changed, not only which step: the time and what the
+    // robot assumed.
+    let changed = eval(
+        &client,
+        "[...document.querySelectorAll('#final-plan td.changed-cell')].map((c) => c.textContent).join(',')",
+    )
+    .await;
+    assert_eq!(changed, "3 minutes,3 minutes");
     server.shutdown().await;
 }
 
