@@ -101,13 +101,14 @@ function drawQuestions(questions) {
     } else {
       li.appendChild(label);
     }
-    if (q.importance || q.reason) {
+    const glance = !!(q.chosen && q.chosen.length);
+    if (!glance && (q.importance || q.reason)) {
       const meta = document.createElement("div");
       meta.className = "meta";
       meta.textContent = [q.importance, q.reason].filter(Boolean).join(": ");
       li.appendChild(meta);
     }
-    if (q.otherwise) {
+    if (q.otherwise && !glance) {
       const otherwise = document.createElement("div");
       otherwise.className = "otherwise";
       otherwise.textContent = "If you leave it: " + q.otherwise;

@@ -117,6 +117,19 @@ async fn until(client: &Client, condition: &str) {
     panic!("the page never showed {condition} (status: {status})");
 }
 
+/// With `RAP_SCREENSHOTS` set to a folder, the page as it is now, 1280 px wide, saved
+/// there as `name.png` (`RAP_SCREENSHOTS=docs/screenshots cargo test -p rap-serve --test
+/// serve browser` makes the ones under `docs/screenshots`); nothing otherwise.
+async fn screenshot(client: &Client, name: &str) {
+    let Some(dir) = std::env::var_os("RAP_SCREENSHOTS") else {
+        return;
+    };
+    client.set_window_size(1280, 1000).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let png = client.screenshot().await.unwrap();
+    std::fs::write(PathBuf::from(dir).join(format!("{name}.png")), png).unwrap();
+}
+
 async fn eval(client: &Client, expr: &str) -> Value {
     client.execute(&format!("return {expr};"), vec![]).await.unwrap()
 }
@@ -770,6 +783,7 @@ async fn a_person_sets_the_budget_sees_the_defaults_and_corrects_the_robots_choi
     )
     .await;
     assert_eq!(choice, "step 2 (COOK egg): 5 minutes");
+    screenshot(&client, "glance").await;
     client
         .find(Locator::Css("#questions li.chosen input"))
         .await
@@ -807,6 +821,7 @@ async fn a_person_sets_the_budget_sees_the_defaults_and_corrects_the_robots_choi
     )
     .await;
     assert_eq!(changed, "3 minutes,3 minutes");
+    screenshot(&client, "review-changed-cells").await;
     server.shutdown().await;
 }
 
@@ -849,6 +864,7 @@ async fn a_multiple_choice_has_a_button_for_each_choice_and_sends_its_meaning() 
         .await
         .unwrap();
     assert_eq!(buttons[1].text().await.unwrap(), "the Sprite: bring it to MASTER");
+    screenshot(&client, "multiple-choice").await;
     buttons[1].click().await.unwrap();
     assert_eq!(
         eval(&client, "document.getElementById('answer-r0q1').value").await,
@@ -933,6 +949,7 @@ none
         eval(&client, "document.getElementById('review-form').hidden").await,
         true
     );
+    screenshot(&client, "unsafe-view").await;
     client.goto(&format!("http://{addr}/#")).await.unwrap();
     until(&client, "document.querySelectorAll('#sessions li').length === 1").await;
     let item = eval(&client, "document.querySelector('#sessions li').textContent").await;
