@@ -73,6 +73,19 @@ function drawPlan(table, plan, marks, cells) {
   });
 }
 
+// Drafts of unsent answers, per session and question, in this browser's storage (shared
+// by its tabs; storage may be off, and then drafts live only in the page).
+function draftKey(id) { return `rap-draft:${current}:${id}`; }
+function loadDraft(id) {
+  try { return localStorage.getItem(draftKey(id)) || ""; } catch { return ""; }
+}
+function saveDraft(id, text) {
+  try {
+    if (text) localStorage.setItem(draftKey(id), text); else localStorage.removeItem(draftKey(id));
+  } catch { /* storage off: the draft stays in the field */ }
+}
+function clearDrafts(ids) { for (const id of ids) saveDraft(id, ""); }
+
 function drawQuestions(questions) {
   const list = $("questions");
   const shown = [...list.querySelectorAll("li")].map((li) => li.dataset.id).join(",");
@@ -165,9 +178,12 @@ function drawQuestions(questions) {
     });
     li.appendChild(leave);
     list.appendChild(li);
-    // Answers sent before (the rest still open) show as they were given.
+    // Answers sent before (the rest still open) show as they were given; one typed and
+    // not sent yet is kept in this browser, so a reload or a second tab does not lose it.
     if (q.answered && q.answer == null) leave.click();
     else if (q.answered) input.value = q.answer;
+    else input.value = loadDraft(q.id);
+    input.addEventListener("input", () => saveDraft(q.id, input.value));
   }
   const first = list.querySelector("input");
   if (first) first.focus();
@@ -550,6 +566,14 @@ document.addEventListener("DOMContentLoaded", () => {
     } catch (err) { say(err.message); }
     $("plan-button").disabled = false;
   });
+  // A draft typed in another tab of this browser shows here too, unless this field has
+  // its own words.
+  window.addEventListener("storage", (e) => {
+    const prefix = `rap-draft:${current}:`;
+    if (!e.key || !e.key.startsWith(prefix)) return;
+    const input = $("answer-" + e.key.slice(prefix.length));
+    if (input && !input.disabled && (!input.value || input.value === e.oldValue)) input.value = e.newValue || "";
+  });
   $("answers-form").addEventListener("submit", async (e) => {
     e.preventDefault();
     // Only what is filled in, and what was left to the robot on purpose: a blank field
@@ -568,7 +592,9 @@ document.addEventListener("DOMContentLoaded", () => {
     }
     $("send-answers").disabled = true;
     try {
-      draw(await (await api(`/sessions/${encodeURIComponent(current)}/answers`, { method: "POST", body: JSON.stringify({ answers }) })).json());
+      const sent = await (await api(`/sessions/${encodeURIComponent(current)}/answers`, { method: "POST", body: JSON.stringify({ answers }) })).json();
+      clearDrafts(answers.map((a) => a.question_id));
+      draw(sent);
       if (open) say(`Kept ${answers.length} answer(s); ${open} question(s) still wait for yours (or “Leave it to the robot”).`);
     } catch (err) { say(err.message); }
     $("send-answers").disabled = false;

@@ -5,7 +5,7 @@
 //! Enter in the answers never loses one, and an unknown session id says so; a person
 //! sets the question budget, sees a question's default and corrects the robot's own
 //! choices before the plan is final; a multiple choice has buttons; an unsafe plan has a
-//! view of its own.
+//! view of its own; an unsent answer survives a reload.
 //! Chromium and chromedriver are Debian's `chromium` and `chromium-driver` (`.ci/run` installs them);
 //! `CHROMIUM` and `CHROMEDRIVER` name others.
 
@@ -822,6 +822,67 @@ async fn a_person_sets_the_budget_sees_the_defaults_and_corrects_the_robots_choi
     .await;
     assert_eq!(changed, "3 minutes,3 minutes");
     screenshot(&client, "review-changed-cells").await;
+    server.shutdown().await;
+}
+
+/// An answer typed and not sent survives a reload, and shows in a second tab of the same
+/// browser; once sent, the draft is gone.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_unsent_answer_survives_a_reload_and_shows_in_a_second_tab() {
+    let dir = temp_dir("browser-draft");
+    let replies = egg_replies();
+    let model = scripted(vec![replies[0].clone(), replies[2].clone()]);
+    let server = start(model, &dir, "127.0.0.1:0", None, 4).await;
+    let addr = server.addr;
+    let (client, _driver) = browser(&dir.join("chromium-profile")).await;
+    client.goto(&format!("http://{addr}/")).await.unwrap();
+    until(
+        &client,
+        "document.getElementById('command') && !document.getElementById('start').hidden",
+    )
+    .await;
+    client
+        .find(Locator::Css("#command"))
+        .await
+        .unwrap()
+        .send_keys("Make scrambled egg.\u{E007}")
+        .await
+        .unwrap();
+    until(&client, "document.getElementById('answer-r1q1') !== null").await;
+    client
+        .find(Locator::Css("#answer-r1q1"))
+        .await
+        .unwrap()
+        .send_keys("Two eggs.")
+        .await
+        .unwrap();
+    client.refresh().await.unwrap();
+    until(&client, "document.getElementById('answer-r1q1') && document.getElementById('answer-r1q1').value === 'Two eggs.'").await;
+    // A second tab of the same browser: the draft is there too.
+    let first = client.window().await.unwrap();
+    let second = client.new_window(true).await.unwrap();
+    client.switch_to_window(second.handle).await.unwrap();
+    let id = Api::new(addr, None).get("/api/sessions").await.1[0]["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    client.goto(&format!("http://{addr}/#{id}")).await.unwrap();
+    until(&client, "document.getElementById('answer-r1q1') && document.getElementById('answer-r1q1').value === 'Two eggs.'").await;
+    client.close_window().await.unwrap();
+    client.switch_to_window(first).await.unwrap();
+    // Sent: the draft is gone from the browser's storage.
+    client
+        .find(Locator::Css("#send-answers"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(
+        &client,
+        &format!("localStorage.getItem('rap-draft:{id}:r1q1') === null"),
+    )
+    .await;
     server.shutdown().await;
 }
 
