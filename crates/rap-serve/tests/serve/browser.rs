@@ -943,12 +943,19 @@ async fn a_multiple_choice_has_a_button_for_each_choice_and_sends_its_meaning() 
         .as_str()
         .unwrap()
         .to_string();
-    api.until(&id, &["waiting", "finished"]).await;
-    let answered = log_lines(&dir, &id)
-        .into_iter()
-        .map(|l| serde_json::from_str::<Value>(&l).unwrap())
-        .find(|e| e["type"] == "answered")
-        .unwrap();
+    // The session waited before the answer too: wait for the answer in its log.
+    let mut answered = None;
+    for _ in 0..200 {
+        answered = log_lines(&dir, &id)
+            .into_iter()
+            .map(|l| serde_json::from_str::<Value>(&l).unwrap())
+            .find(|e| e["type"] == "answered");
+        if answered.is_some() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    let answered = answered.expect("the answer is logged");
     assert_eq!(answered["answers"][0]["answer"], "the Sprite: bring it to MASTER");
     server.shutdown().await;
 }
