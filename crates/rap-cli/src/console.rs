@@ -65,6 +65,34 @@ fn bounded(line: String) -> (String, bool) {
     }
 }
 
+impl ConsolePerson {
+    /// The next line typed or piped, within [`MAX_ANSWER_CHARS`] (saying so when it was
+    /// cut); `None` once input has ended. Piped, it is echoed, or `blank` when empty.
+    async fn next_answer(&mut self, blank: &str) -> Option<String> {
+        let mut err = std::io::stderr();
+        let _ = err.flush();
+        let line = if self.eof { None } else { read_line().await };
+        if line.is_none() {
+            self.eof = true;
+        }
+        let line = line.map(|l| {
+            let (l, cut) = bounded(l);
+            if cut {
+                let _ = writeln!(
+                    err,
+                    "(the answer was cut to its first {MAX_ANSWER_CHARS} characters)"
+                );
+            }
+            l
+        });
+        if !self.interactive {
+            let shown = line.as_deref().filter(|l| !l.trim().is_empty()).unwrap_or(blank);
+            let _ = writeln!(err, "{shown}");
+        }
+        line
+    }
+}
+
 impl Person for ConsolePerson {
     fn answer<'a>(&'a mut self, ask: &'a Ask) -> BoxFuture<'a, Vec<Option<String>>> {
         Box::pin(async move {
@@ -95,22 +123,7 @@ impl Person for ConsolePerson {
                     err,
                     "Say what to change (by number), or press Enter to keep them.\n> "
                 );
-                let _ = err.flush();
-                let line = if self.eof { None } else { read_line().await };
-                if line.is_none() {
-                    self.eof = true;
-                }
-                let line = line.map(|l| bounded(l).0);
-                if !self.interactive {
-                    let _ = writeln!(
-                        err,
-                        "{}",
-                        line.as_deref()
-                            .filter(|l| !l.trim().is_empty())
-                            .unwrap_or("(kept)")
-                    );
-                }
-                return vec![line];
+                return vec![self.next_answer("(kept)").await];
             }
             if let Ok(mut t) = self.typed.lock() {
                 t.clear();
@@ -133,30 +146,7 @@ impl Person for ConsolePerson {
                     }
                     let _ = write!(err, "Type a letter, or say it in your own words.\n> ");
                 }
-                let _ = err.flush();
-                let line = if self.eof { None } else { read_line().await };
-                if line.is_none() {
-                    self.eof = true;
-                }
-                let line = line.map(|l| {
-                    let (l, cut) = bounded(l);
-                    if cut {
-                        let _ = writeln!(
-                            err,
-                            "(the answer was cut to its first {MAX_ANSWER_CHARS} characters)"
-                        );
-                    }
-                    l
-                });
-                if !self.interactive {
-                    let _ = writeln!(
-                        err,
-                        "{}",
-                        line.as_deref()
-                            .filter(|l| !l.trim().is_empty())
-                            .unwrap_or("(declined)")
-                    );
-                }
+                let line = self.next_answer("(declined)").await;
                 if let Ok(mut t) = self.typed.lock() {
                     t.push(QA {
                         question: q.text.clone(),

@@ -238,10 +238,7 @@ fn chosen_text(items: &[Chosen]) -> String {
 /// "looks good", "yes" alone.
 fn keeps_them(answer: &str) -> bool {
     let a = answer.to_lowercase();
-    let words: Vec<&str> = a
-        .split(|c: char| !(c.is_alphanumeric() || c == '\''))
-        .filter(|w| !w.is_empty())
-        .collect();
+    let words = super::answer_words(&a);
     const KEEP: [&str; 15] = [
         "ok", "okay", "fine", "yes", "good", "keep", "sure", "great", "perfect", "right", "correct",
         "agreed", "no", "none", "nothing",

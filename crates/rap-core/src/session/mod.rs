@@ -932,15 +932,20 @@ fn without_step(message: &str) -> &str {
     message.split_once(": ").map_or(message, |(_, m)| m)
 }
 
+/// The words of an answer (letters, digits and apostrophes), for reading short replies.
+fn answer_words(lower: &str) -> Vec<&str> {
+    lower
+        .split(|c: char| !(c.is_alphanumeric() || c == '\''))
+        .filter(|w| !w.is_empty())
+        .collect()
+}
+
 /// Whether an answer to a safety question is MASTER's go-ahead in words that say so
 /// ("Yes, do it as planned.", "OK", "Go ahead."): a short assent, or "as planned" / "go
 /// ahead", with nothing against it ("no", "but", "instead", "first" ...).
 pub(crate) fn goes_ahead(answer: &str) -> bool {
     let a = answer.to_lowercase();
-    let words: Vec<&str> = a
-        .split(|c: char| !(c.is_alphanumeric() || c == '\''))
-        .filter(|w| !w.is_empty())
-        .collect();
+    let words = answer_words(&a);
     const AGAINST: [&str; 12] = [
         "no", "not", "don't", "dont", "never", "but", "instead", "first", "rather", "without", "except",
         "stop",

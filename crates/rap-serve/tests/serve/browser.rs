@@ -130,6 +130,23 @@ async fn screenshot(client: &Client, name: &str) {
     std::fs::write(PathBuf::from(dir).join(format!("{name}.png")), png).unwrap();
 }
 
+/// Opens the page and asks for a plan for this command, as a person types it.
+async fn plan_in_page(client: &Client, addr: SocketAddr, command: &str) {
+    client.goto(&format!("http://{addr}/")).await.unwrap();
+    until(
+        client,
+        "document.getElementById('command') && !document.getElementById('start').hidden",
+    )
+    .await;
+    client
+        .find(Locator::Css("#command"))
+        .await
+        .unwrap()
+        .send_keys(&format!("{command}\u{E007}"))
+        .await
+        .unwrap();
+}
+
 async fn eval(client: &Client, expr: &str) -> Value {
     client.execute(&format!("return {expr};"), vec![]).await.unwrap()
 }
@@ -835,19 +852,7 @@ async fn an_unsent_answer_survives_a_reload_and_shows_in_a_second_tab() {
     let server = start(model, &dir, "127.0.0.1:0", None, 4).await;
     let addr = server.addr;
     let (client, _driver) = browser(&dir.join("chromium-profile")).await;
-    client.goto(&format!("http://{addr}/")).await.unwrap();
-    until(
-        &client,
-        "document.getElementById('command') && !document.getElementById('start').hidden",
-    )
-    .await;
-    client
-        .find(Locator::Css("#command"))
-        .await
-        .unwrap()
-        .send_keys("Make scrambled egg.\u{E007}")
-        .await
-        .unwrap();
+    plan_in_page(&client, addr, "Make scrambled egg.").await;
     until(&client, "document.getElementById('answer-r1q1') !== null").await;
     client
         .find(Locator::Css("#answer-r1q1"))
@@ -897,19 +902,7 @@ async fn a_multiple_choice_has_a_button_for_each_choice_and_sends_its_meaning() 
     let server = start_calibrated(&dir, template).await;
     let addr = server.addr;
     let (client, _driver) = browser(&dir.join("chromium-profile")).await;
-    client.goto(&format!("http://{addr}/")).await.unwrap();
-    until(
-        &client,
-        "document.getElementById('command') && !document.getElementById('start').hidden",
-    )
-    .await;
-    client
-        .find(Locator::Css("#command"))
-        .await
-        .unwrap()
-        .send_keys("Bring me a soda.\u{E007}")
-        .await
-        .unwrap();
+    plan_in_page(&client, addr, "Bring me a soda.").await;
     until(
         &client,
         "document.querySelectorAll('#questions .options button').length === 2",
@@ -978,19 +971,7 @@ none
     let server = start(model, &dir, "127.0.0.1:0", None, 4).await;
     let addr = server.addr;
     let (client, _driver) = browser(&dir.join("chromium-profile")).await;
-    client.goto(&format!("http://{addr}/")).await.unwrap();
-    until(
-        &client,
-        "document.getElementById('command') && !document.getElementById('start').hidden",
-    )
-    .await;
-    client
-        .find(Locator::Css("#command"))
-        .await
-        .unwrap()
-        .send_keys("Heat up my dinner.\u{E007}")
-        .await
-        .unwrap();
+    plan_in_page(&client, addr, "Heat up my dinner.").await;
     until(&client, "!document.getElementById('final-box').hidden").await;
     let title = eval(&client, "document.getElementById('final-title').textContent").await;
     assert_eq!(title, "The robot will not run this plan: it is unsafe");
