@@ -448,7 +448,8 @@ async function listMemory() {
     input.setAttribute("aria-label", "Answer to: " + f.question);
     input.className = "memory-answer";
     td.appendChild(input);
-    cell(tr, f.said);
+    // When it was said, in the reader's time (the server keeps milliseconds).
+    cell(tr, f.said_ms ? new Date(f.said_ms).toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short" }) : f.said).className = "memory-said";
     const actions = cell(tr, "");
     const save = document.createElement("button");
     save.type = "button";
@@ -466,6 +467,8 @@ async function listMemory() {
     forget.textContent = "Forget";
     forget.className = "memory-forget";
     forget.addEventListener("click", async () => {
+      // Forgetting cannot be undone: asked first.
+      if (!confirm(`Forget what this household said: “${f.question} ${f.answer}”?`)) return;
       try {
         await api(path + "/" + f.id, { method: "DELETE" });
         say("Forgotten.");
@@ -608,6 +611,7 @@ document.addEventListener("DOMContentLoaded", () => {
   $("download-json").addEventListener("click", () => download("json").catch((e) => say(e.message)));
   $("download-bt").addEventListener("click", () => download("bt").catch((e) => say(e.message)));
   $("stop").addEventListener("click", async () => {
+    if (!confirm("Stop this session? It ends without a plan; answers you typed stay here.")) return;
     try { draw(await (await api(`/sessions/${encodeURIComponent(current)}`, { method: "DELETE" })).json()); } catch (e) { say(e.message); }
   });
   $("back").addEventListener("click", (e) => { e.preventDefault(); location.hash = ""; route(); });

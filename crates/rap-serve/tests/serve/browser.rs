@@ -498,6 +498,16 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
         eval(&client, "document.getElementById('household').textContent").await,
         "home"
     );
+    // When a fact was said reads as a time in the reader's zone, not an HTTP date.
+    let said = eval(
+        &client,
+        "document.querySelector('#memory td.memory-said').textContent",
+    )
+    .await;
+    assert!(
+        !said.as_str().unwrap().contains("GMT") && !said.as_str().unwrap().is_empty(),
+        "{said}"
+    );
     let answer = client
         .find(Locator::Css("#memory tr[data-fact] input.memory-answer"))
         .await
@@ -520,12 +530,27 @@ async fn a_person_plans_in_the_browser_across_a_server_restart() {
     {
         let input = row.find(Locator::Css("input.memory-answer")).await.unwrap();
         if input.prop("value").await.unwrap().as_deref() == Some("Two.") {
-            row.find(Locator::Css("button.memory-forget"))
-                .await
-                .unwrap()
-                .click()
-                .await
-                .unwrap();
+            // Forget asks first: said no, nothing is forgotten; said yes, it is.
+            let forget = row.find(Locator::Css("button.memory-forget")).await.unwrap();
+            forget.click().await.unwrap();
+            assert!(
+                client
+                    .get_alert_text()
+                    .await
+                    .unwrap()
+                    .starts_with("Forget what this household said")
+            );
+            client.dismiss_alert().await.unwrap();
+            assert_eq!(
+                eval(
+                    &client,
+                    "document.querySelectorAll('#memory tr[data-fact]').length"
+                )
+                .await,
+                2
+            );
+            forget.click().await.unwrap();
+            client.accept_alert().await.unwrap();
             break;
         }
     }
@@ -875,6 +900,24 @@ async fn an_unsent_answer_survives_a_reload_and_shows_in_a_second_tab() {
     until(&client, "document.getElementById('answer-r1q1') && document.getElementById('answer-r1q1').value === 'Two eggs.'").await;
     client.close_window().await.unwrap();
     client.switch_to_window(first).await.unwrap();
+    // Stop asks first: said no, the session goes on waiting.
+    client
+        .find(Locator::Css("#stop"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    assert!(
+        client
+            .get_alert_text()
+            .await
+            .unwrap()
+            .starts_with("Stop this session?")
+    );
+    client.dismiss_alert().await.unwrap();
+    let (_, v) = Api::new(addr, None).get(&format!("/api/sessions/{id}")).await;
+    assert_eq!(v["state"], "waiting", "{v}");
     // Sent: the draft is gone from the browser's storage.
     client
         .find(Locator::Css("#send-answers"))
