@@ -223,7 +223,8 @@ function draw(v) {
   $("final-caption").textContent = unsafe ? "Refused plan (marked: the steps the safety rules refuse)" : "Final plan";
   if (over && o) {
     $("finish-note").textContent = o.final_plan
-      ? `Finished after ${o.rounds} round(s) (${o.finished.replaceAll("_", " ")}); marked: what the final plan adds to the first.`
+      ? `Finished after ${o.rounds} round(s) (${o.finished.replaceAll("_", " ")}); marked: ` +
+        (v.compared_with === "rejected" ? "what changed from the plan you rejected." : "what the final plan adds to the first.")
       : unsafe
         ? "The safety rules refuse it, and the model did not make it safe when asked; nothing was run. Start a new session with another way to do it."
         : "No final plan: " + (o.failure || o.finished);
@@ -270,8 +271,11 @@ function draw(v) {
       open.append(head, list);
     }
     // A plan refused from the first has no first plan to show beside it.
-    $("first-figure").hidden = !v.initial_plan;
-    drawPlan($("first-plan"), v.initial_plan, null);
+    // Beside the final plan: the one the person rejected, when there was one, else the first.
+    const below = v.compared_with === "rejected" && v.rejected_plan ? v.rejected_plan : v.initial_plan;
+    $("first-figure").hidden = !below;
+    $("first-caption").textContent = below === v.initial_plan ? "First plan" : "The plan you rejected";
+    drawPlan($("first-plan"), below, null);
     const refusedSteps = new Set(safety.map((f) => f.step));
     const marks = unsafe ? (o.last_plan || []).map((_, i) => refusedSteps.has(i + 1) ? "unsafe" : "same") : v.final_marks;
     drawPlan($("final-plan"), o.final_plan || o.last_plan, marks, unsafe ? null : v.final_cells);

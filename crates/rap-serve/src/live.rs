@@ -220,11 +220,14 @@ impl Live {
             "plan_marks": marks(n.checked_sub(2).and_then(|i| v.plans.get(i)), plan),
             "plan_cells": cells(n.checked_sub(2).and_then(|i| v.plans.get(i)), plan),
             "initial_plan": v.plans.first(),
-            // The final plan against the first, as the paper's figures show them.
+            // The final plan against the first, or against the plan the person rejected
+            // when there was one: what the rejection changed.
             "final_marks": v.outcome.as_ref().and_then(|o| o.final_plan.as_ref())
-                .map(|f| marks(v.plans.first(), Some(f))).unwrap_or(Value::Null),
+                .map(|f| marks(v.rejected.as_ref().or(v.plans.first()), Some(f))).unwrap_or(Value::Null),
             "final_cells": v.outcome.as_ref().and_then(|o| o.final_plan.as_ref())
-                .map(|f| cells(v.plans.first(), Some(f))).unwrap_or(Value::Null),
+                .map(|f| cells(v.rejected.as_ref().or(v.plans.first()), Some(f))).unwrap_or(Value::Null),
+            "compared_with": if v.rejected.is_some() { "rejected" } else { "first" },
+            "rejected_plan": v.rejected,
             "analysis": v.analysis,
             "questions": v.waiting.iter().zip(v.given.iter().chain(std::iter::repeat(&None))).map(|(q, given)| {
                 let mut item = json!({

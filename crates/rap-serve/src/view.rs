@@ -43,6 +43,8 @@ pub(crate) struct View {
     /// Whether it waited so long that its task was ended (`--idle-timeout`); answering
     /// it resumes it from its log.
     pub(crate) parked: bool,
+    /// The plan the person last rejected, which the next final plan is compared with.
+    pub(crate) rejected: Option<Plan>,
 }
 
 impl View {
@@ -58,6 +60,7 @@ impl View {
             answered: Vec::new(),
             outcome: None,
             log_error: None,
+            rejected: None,
             waiting_since: None,
             parked: false,
         }
@@ -100,6 +103,7 @@ impl View {
             }
             Event::Reviewed { decision, reason, .. } => {
                 if *decision == rap_core::ReviewDecision::Rejected {
+                    self.rejected = self.outcome.as_ref().and_then(|o| o.final_plan.clone());
                     // The rejection is part of the conversation: why the plan changes.
                     self.answered.push(json!({
                         "round": self.plans.len(), "review": "rejected",

@@ -723,6 +723,19 @@ async fn the_page_never_drops_what_a_person_typed_and_says_what_it_cannot_do() {
         "!document.getElementById('final-box').hidden && !document.getElementById('review-form').hidden",
     )
     .await;
+    // The new final plan is shown against the one rejected, not against the first.
+    until(
+        &client,
+        "document.getElementById('first-caption').textContent === 'The plan you rejected'",
+    )
+    .await;
+    let note = eval(&client, "document.getElementById('finish-note').textContent").await;
+    assert!(
+        note.as_str()
+            .unwrap()
+            .ends_with("what changed from the plan you rejected."),
+        "{note}"
+    );
 
     // The list says a finished plan awaits its review, and when the session began.
     client.goto(&format!("http://{addr}/#")).await.unwrap();
