@@ -707,8 +707,14 @@ async fn a_rejected_plan_goes_back_to_the_model_and_an_edit_replaces_it() {
     );
     // Its changes are shown against the plan rejected, which is there to compare.
     assert_eq!(v["compared_with"], "rejected", "{v}");
-    assert_eq!(v["rejected_plan"], v["outcome"]["final_plan"], "the same reply made both");
-    assert!(v["final_marks"].as_array().unwrap().iter().all(|m| m == "same"), "{v}");
+    assert_eq!(
+        v["rejected_plan"], v["outcome"]["final_plan"],
+        "the same reply made both"
+    );
+    assert!(
+        v["final_marks"].as_array().unwrap().iter().all(|m| m == "same"),
+        "{v}"
+    );
     let lines = log_lines(&dir, &id);
     let request: Value = lines
         .iter()

@@ -631,6 +631,18 @@ fn document(dbs: &[Db]) -> Document {
             table(&head, rows),
         ],
     });
+    let tasks = task_rows(dbs);
+    if !tasks.is_empty() {
+        sections.push(Section {
+            title: "Tasks".into(),
+            blocks: vec![
+                Block::Para(
+                    "What each task asked the robot, per experiment (2 is the elaborated command).".into(),
+                ),
+                table(&["scenario".into(), "exp".into(), "command".into()], tasks),
+            ],
+        });
+    }
     let (qhead, qrows) = question_table(dbs);
     if !qrows.is_empty() {
         sections.push(Section {
@@ -698,6 +710,18 @@ fn document(dbs: &[Db]) -> Document {
         opening: dbs.iter().map(|db| stored_line(db, dbs.len() > 1)).collect(),
         sections,
     }
+}
+
+/// Each task's command, once per scenario and experiment, in the order runs were stored.
+fn task_rows(dbs: &[Db]) -> Vec<Vec<String>> {
+    let mut rows: Vec<Vec<String>> = Vec::new();
+    for r in dbs.iter().flat_map(|d| &d.records) {
+        let key = [r.scenario.clone(), r.experiment.to_string()];
+        if !r.command.is_empty() && !rows.iter().any(|row| row[..2] == key) {
+            rows.push(vec![key[0].clone(), key[1].clone(), r.command.clone()]);
+        }
+    }
+    rows
 }
 
 /// A run's world-check findings that are defects (inconsistencies and missing facts), not
