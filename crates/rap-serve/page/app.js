@@ -212,6 +212,12 @@ function draw(v) {
       q.textContent = "Robot: the plan of round " + qa.round + ".";
       a.textContent = "You rejected it: " + qa.answer;
     }
+    if (qa.skipped) {
+      // Asked by the model, not put to the person: said, with what the robot does.
+      q.textContent = "Not asked: " + qa.question;
+      a.textContent = "(" + qa.skipped + (qa.otherwise ? "; otherwise: " + qa.otherwise : "") + ")";
+      li.className = "skipped";
+    }
     li.append(q, a);
     convo.appendChild(li);
   }

@@ -135,6 +135,23 @@ impl View {
                 }
                 self.outcome = Some((**outcome).clone());
             }
+            // A question of the model's the person was not asked, and why: part of the
+            // conversation (one a later round asks, or one asked before, is not).
+            Event::Skipped {
+                round,
+                question,
+                reason,
+                otherwise,
+            } if !matches!(
+                reason,
+                rap_core::session::SkipReason::AlreadyAsked | rap_core::session::SkipReason::OverRoundLimit
+            ) =>
+            {
+                self.answered.push(json!({
+                    "round": round, "question": question, "skipped": reason.told_person(),
+                    "otherwise": otherwise,
+                }));
+            }
             Event::Reply { .. }
             | Event::Repair { .. }
             | Event::Skipped { .. }

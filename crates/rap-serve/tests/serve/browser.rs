@@ -794,7 +794,8 @@ async fn a_person_sets_the_budget_sees_the_defaults_and_corrects_the_robots_choi
     let model = scripted(vec![
         reply(
             "5 minutes",
-            r#"{"question": "Where are the eggs?", "importance": "critical", "reason": "to find them", "default": "I will look in the refrigerator."}"#,
+            r#"{"question": "Where are the eggs?", "importance": "critical", "reason": "to find them", "default": "I will look in the refrigerator."},
+               {"question": "Which pan should I use?", "importance": "useful", "reason": "tool", "default": "I will use the frying pan."}"#,
         ),
         reply("5 minutes", ""),
         reply("3 minutes", ""),
@@ -837,6 +838,15 @@ async fn a_person_sets_the_budget_sees_the_defaults_and_corrects_the_robots_choi
         "document.querySelector('#questions ol.choices li').textContent",
     )
     .await;
+    // The question the robot's default settled is in the conversation, said so.
+    let convo = eval(&client, "document.getElementById('conversation').textContent").await;
+    assert!(
+        convo
+            .as_str()
+            .unwrap()
+            .contains("Not asked: Which pan should I use?(the model's default stands"),
+        "{convo}"
+    );
     assert_eq!(choice, "step 2 (COOK egg): 5 minutes");
     screenshot(&client, "glance").await;
     client
