@@ -48,6 +48,17 @@ async fn a_constrained_reply_always_parses() {
         .plan
         .unwrap_or_else(|| panic!("no plan in {:?}: {:?}", reply.text, parsed.diagnostics));
     assert!(!plan.steps.is_empty() && plan.steps.len() <= 6, "{}", reply.text);
+    // A robot whose actions are not listed still gets only actions the world check
+    // knows from the embedded model: no "MUSCLE" or "SALAD" steps.
+    let known = rap_core::check::Vocabulary::default().action_names();
+    for step in &plan.steps {
+        assert!(
+            known.contains(&step.action),
+            "{} is no known action: {}",
+            step.action,
+            reply.text
+        );
+    }
     assert!(
         serde_json::from_str::<serde_json::Value>(&reply.text).is_ok(),
         "the reply is exact JSON ({:?}): {}",
