@@ -48,17 +48,6 @@ async fn a_constrained_reply_always_parses() {
         .plan
         .unwrap_or_else(|| panic!("no plan in {:?}: {:?}", reply.text, parsed.diagnostics));
     assert!(!plan.steps.is_empty() && plan.steps.len() <= 6, "{}", reply.text);
-    // A robot whose actions are not listed still gets only actions the world check
-    // knows from the embedded model: no "MUSCLE" or "SALAD" steps.
-    let known = rap_core::check::Vocabulary::default().action_names();
-    for step in &plan.steps {
-        assert!(
-            known.contains(&step.action),
-            "{} is no known action: {}",
-            step.action,
-            reply.text
-        );
-    }
     assert!(
         serde_json::from_str::<serde_json::Value>(&reply.text).is_ok(),
         "the reply is exact JSON ({:?}): {}",
@@ -91,6 +80,37 @@ async fn a_constrained_reply_always_parses() {
     assert_eq!(a.text, b.text, "greedy decoding is deterministic");
     let p = parse_reply(&a.text);
     assert!(p.plan.is_some_and(|p| p.steps.len() <= 3), "{}", a.text);
+}
+
+/// The README's first command: the compact strategy with the paper's robot, whose
+/// actions are not listed. The embedded model still writes only actions the world
+/// check knows (before, SmolLM2 wrote plans of "MUSCLE" and "SALAD" steps).
+#[tokio::test]
+async fn a_robot_without_a_list_of_actions_gets_known_ones_from_the_model() {
+    let _one = GENERATING.lock().await;
+    let m = model();
+    let cfg = SessionConfig {
+        strategy: rap_core::Strategy::Compact,
+        json_schema: true,
+        ..SessionConfig::new("Make scrambled egg.")
+    };
+    let (session, _) = Session::new(cfg);
+    let rap_core::Action::CallModel(req) = session.next_action() else {
+        panic!()
+    };
+    let reply = m.chat(&req).await.expect("a reply");
+    let plan = parse_reply(&reply.text)
+        .plan
+        .unwrap_or_else(|| panic!("{}", reply.text));
+    let known = rap_core::check::Vocabulary::default().action_names();
+    for step in &plan.steps {
+        assert!(
+            known.contains(&step.action),
+            "{} is no known action: {}",
+            step.action,
+            reply.text
+        );
+    }
 }
 
 #[tokio::test]
