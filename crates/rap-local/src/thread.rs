@@ -284,20 +284,16 @@ pub(crate) fn generate_in<'m>(
         return Ok(scored(top, stats));
     }
 
-    // A small model invents actions ("MUSCLE", "SALAD"): its plans hold to the actions
-    // the session names, else to those the world check knows.
-    let known_actions = || rap_core::check::Vocabulary::default().action_names();
     let schema = match &request.format {
         // The reply schema with this model's bounds, sized so that a reply fits in
         // `max_tokens`: a reply cut off at the limit is never taken as final.
+        // The actions the session holds plans to, when it holds them to some.
         ReplyFormat::JsonSchema { name, schema } if name == REPLY_SCHEMA_NAME => {
-            let named = rap_core::reply::schema_actions(schema);
-            let actions = if named.is_empty() { known_actions() } else { named };
-            rap_core::reply::with_actions(reply_schema(cfg.bounds), &actions)
+            rap_core::reply::with_actions(reply_schema(cfg.bounds), &rap_core::reply::schema_actions(schema))
         }
         ReplyFormat::JsonSchema { schema, .. } => schema.clone(),
         // Free text from a tiny model rarely parses: always hold it to the reply shape.
-        _ => rap_core::reply::with_actions(reply_schema(cfg.bounds), &known_actions()),
+        _ => reply_schema(cfg.bounds),
     };
     let mut sampler = constrained_sampler(&loaded.tok_env, schema, request.temperature)?;
 

@@ -82,37 +82,6 @@ async fn a_constrained_reply_always_parses() {
     assert!(p.plan.is_some_and(|p| p.steps.len() <= 3), "{}", a.text);
 }
 
-/// The README's first command: the compact strategy with the paper's robot, whose
-/// actions are not listed. The embedded model still writes only actions the world
-/// check knows (before, SmolLM2 wrote plans of "MUSCLE" and "SALAD" steps).
-#[tokio::test]
-async fn a_robot_without_a_list_of_actions_gets_known_ones_from_the_model() {
-    let _one = GENERATING.lock().await;
-    let m = model();
-    let cfg = SessionConfig {
-        strategy: rap_core::Strategy::Compact,
-        json_schema: true,
-        ..SessionConfig::new("Make scrambled egg.")
-    };
-    let (session, _) = Session::new(cfg);
-    let rap_core::Action::CallModel(req) = session.next_action() else {
-        panic!()
-    };
-    let reply = m.chat(&req).await.expect("a reply");
-    let plan = parse_reply(&reply.text)
-        .plan
-        .unwrap_or_else(|| panic!("{}", reply.text));
-    let known = rap_core::check::Vocabulary::default().action_names();
-    for step in &plan.steps {
-        assert!(
-            known.contains(&step.action),
-            "{} is no known action: {}",
-            step.action,
-            reply.text
-        );
-    }
-}
-
 #[tokio::test]
 async fn a_robot_with_its_own_actions_gets_only_those_from_the_model() {
     let _one = GENERATING.lock().await;
