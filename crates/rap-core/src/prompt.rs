@@ -261,11 +261,10 @@ pub fn paper_system_prompt(
     max_questions: Option<u32>,
 ) -> String {
     // A budget replaces the paper's "several questions at once are fine".
-    let process = match max_questions {
+    let mut process = match max_questions {
         Some(n) => PROCESS.replace(SEVERAL, &budget_rule(n)),
         None => PROCESS.to_string(),
     };
-    let mut process = process;
     let marked = importance || max_questions.is_some_and(|n| n > 0);
     let (drink, milk) = if marked {
         process.push('\n');

@@ -77,9 +77,8 @@ pub fn score(scenario: &Scenario, outcome: &Outcome) -> Score {
 #[derive(Debug, Clone)]
 pub struct Scorer {
     scenario: Scenario,
+    /// The scenario's person, who also holds each fact's compiled evidence.
     person: SimulatedPerson,
-    /// Each fact's evidence patterns, in the order of the scenario's facts.
-    evidence: Vec<Vec<Option<Regex>>>,
     out_of_scope: Vec<Option<Regex>>,
 }
 
@@ -89,7 +88,6 @@ impl Scorer {
         let compile = |ps: &[String]| ps.iter().map(|p| pattern(p).ok()).collect::<Vec<_>>();
         Scorer {
             person: scenario.person(),
-            evidence: scenario.facts.iter().map(|f| compile(&f.evidence)).collect(),
             out_of_scope: compile(&scenario.out_of_scope),
             scenario: scenario.clone(),
         }
@@ -155,7 +153,7 @@ fn score_with(scorer: &Scorer, outcome: &Outcome) -> Score {
     let reflected: Vec<String> = scenario
         .facts
         .iter()
-        .zip(&scorer.evidence)
+        .zip(scorer.person.evidence())
         .filter(|(_, evidence)| reflected(evidence, &text))
         .map(|(f, _)| f.id.clone())
         .collect();

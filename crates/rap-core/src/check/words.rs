@@ -286,9 +286,12 @@ pub(super) const DETACHED: &[&str] = &[
 
 /// Whether a name is a part taken off its thing (a lid, a cap, a peel).
 pub(super) fn is_detached_part(name: &str) -> bool {
-    names(name)
-        .first()
-        .is_some_and(|h| DETACHED.contains(&h.as_str()))
+    detached_head(&names(name))
+}
+
+/// Whether a name's main word ([`names`]' first) is a part taken off its thing.
+fn detached_head(names: &[String]) -> bool {
+    names.first().is_some_and(|h| DETACHED.contains(&h.as_str()))
 }
 
 /// Whether a held thing is one of these tools by what it is: "wooden tablespoon" is a
@@ -340,9 +343,8 @@ pub(super) fn distinct(a: &str, b: &str) -> bool {
     // A part taken off against the whole it came from; a portion ("orange half") may
     // become what is left of it ("squeezed orange peel").
     let (na, nb) = (names(a), names(b));
-    let detached = |n: &[String]| n.first().is_some_and(|h| DETACHED.contains(&h.as_str()));
     let whole = |n: &[String]| n.first().is_some_and(|h| !PARTS.contains(&h.as_str()));
-    (detached(&na) && whole(&nb)) || (detached(&nb) && whole(&na))
+    (detached_head(&na) && whole(&nb)) || (detached_head(&nb) && whole(&na))
 }
 
 /// Words that name what holds a thing: "egg carton" holds eggs, "salt shaker" salt.

@@ -260,7 +260,6 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                             .unwrap_or_default(),
                     );
                     Question {
-                        id: String::new(),
                         text,
                         importance: find_key(q, &["importance", "priority"]).and_then(|v| {
                             serde_json::from_value(Value::String(text_of(v).to_lowercase())).ok()
@@ -268,29 +267,20 @@ fn parse_structured(found: &FoundJson) -> ParsedReply {
                         reason: find_key(q, &["reason", "why"])
                             .map(text_of)
                             .filter(|s| !s.is_empty()),
-                        from_check: false,
-                        confirms: None,
                         otherwise: find_key(q, &["default", "otherwise"])
                             .map(text_of)
                             .map(|s| s.trim().to_string())
                             .filter(|s| !s.is_empty() && !is_none(s))
                             .or(said),
-                        chosen: Vec::new(),
-                        options: Vec::new(),
+                        ..Default::default()
                     }
                 }
                 other => {
                     let (text, otherwise) = otherwise_of(&text_of(other));
                     Question {
-                        id: String::new(),
                         text,
-                        importance: None,
-                        reason: None,
-                        from_check: false,
-                        confirms: None,
                         otherwise,
-                        chosen: Vec::new(),
-                        options: Vec::new(),
+                        ..Default::default()
                     }
                 }
             };
@@ -643,15 +633,10 @@ fn split_questions(text: &str) -> Vec<Question> {
             let (importance, text) = importance_tag(&text);
             let (text, otherwise) = otherwise_of(&text);
             Question {
-                id: String::new(),
                 text,
                 importance,
-                reason: None,
-                from_check: false,
-                confirms: None,
                 otherwise,
-                chosen: Vec::new(),
-                options: Vec::new(),
+                ..Default::default()
             }
         })
         .filter(|q| !q.text.is_empty())

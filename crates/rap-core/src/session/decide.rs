@@ -397,14 +397,10 @@ impl Session {
 /// The check's missing fact as a critical question (with `check_asks`).
 fn check_question(f: &Finding) -> Option<Question> {
     Some(Question {
-        id: String::new(),
         text: f.question.clone()?,
         importance: Some(Importance::Critical),
         reason: Some(f.message.clone()),
         from_check: true,
-        confirms: None,
-        otherwise: None,
-        chosen: Vec::new(),
-        options: Vec::new(),
+        ..Default::default()
     })
 }

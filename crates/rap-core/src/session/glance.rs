@@ -61,13 +61,10 @@ impl Session {
         let question = Question {
             id: format!("r{round}d1"),
             text: chosen_text(&items),
-            importance: None,
             reason: Some("the model's own choices, before the plan is final".into()),
-            from_check: false,
-            confirms: None,
             otherwise: Some("The plan stands as it is.".into()),
             chosen: items,
-            options: Vec::new(),
+            ..Default::default()
         };
         events.push(Event::Asked {
             round,
@@ -86,14 +83,7 @@ impl Session {
     fn chosen(&self, plan: &Plan) -> Vec<Chosen> {
         let mut items: Vec<Chosen> = Vec::new();
         for (i, step) in plan.steps.iter().enumerate() {
-            let assumed = step
-                .extra
-                .iter()
-                .find(|(k, _)| k.eq_ignore_ascii_case("ASSUMED"))
-                .and_then(|(_, v)| crate::plan::value_text(v))
-                .map(|v| v.trim().to_string())
-                .filter(|v| !v.is_empty() && !crate::reply::is_none(v));
-            if let Some(v) = assumed {
+            if let Some(v) = stated(step, "ASSUMED") {
                 let what = [Some(step.action.as_str()), step.object.as_deref()]
                     .into_iter()
                     .flatten()
@@ -187,14 +177,6 @@ pub(super) fn plan_default(
     if fact.aspects != [crate::check::Aspect::Place] || fact.things.is_empty() {
         return None;
     }
-    let key = |s: &crate::plan::Step, name: &str| {
-        s.extra
-            .iter()
-            .find(|(k, _)| k.eq_ignore_ascii_case(name))
-            .and_then(|(_, v)| crate::plan::value_text(v))
-            .map(|v| v.trim().to_string())
-            .filter(|v| !v.is_empty() && !crate::reply::is_none(v))
-    };
     let mut parts = Vec::new();
     for thing in &fact.things {
         // Only steps that find or take the thing say where it is: a PLACE step's
@@ -211,14 +193,24 @@ pub(super) fn plan_default(
             })
         };
         // Where a step says it is, else how the plan's search for it goes.
-        let place = steps().find_map(|s| key(s, "LOCATION")).or_else(|| {
+        let place = steps().find_map(|s| stated(s, "LOCATION")).or_else(|| {
             steps()
                 .filter(|s| vocabulary.kind(&s.action) == Some(ActionKind::Find))
-                .find_map(|s| key(s, "ASSUMED").or_else(|| key(s, "NOTE")))
+                .find_map(|s| stated(s, "ASSUMED").or_else(|| stated(s, "NOTE")))
         })?;
         parts.push(format!("the {thing} ({place})"));
     }
     Some(format!("I will look for {}.", parts.join(", ")))
+}
+
+/// What a step says under one of its own keys (any case), when it says something.
+fn stated(step: &crate::plan::Step, key: &str) -> Option<String> {
+    step.extra
+        .iter()
+        .find(|(k, _)| k.eq_ignore_ascii_case(key))
+        .and_then(|(_, v)| crate::plan::value_text(v))
+        .map(|v| v.trim().to_string())
+        .filter(|v| !v.is_empty() && !crate::reply::is_none(v))
 }
 
 /// The glance as one question: the choices numbered, and what the person may do.
@@ -270,8 +262,8 @@ fn corrections(answer: &str, items: usize) -> u32 {
                 i += 1;
             }
             let n: usize = chars[start..i].iter().collect::<String>().parse().unwrap_or(0);
-            // A number that names a choice is followed by a mark (":", ")", ".") or
-            // stands after "number"/"#"; "3 minutes" is a value.
+            // A number that names a choice is followed by a mark (":", ")", ".", "-");
+            // "3 minutes" is a value.
             let marked = chars.get(i).is_some_and(|c| [':', ')', '.', '-'].contains(c));
             if marked && (1..=items).contains(&n) && !named.contains(&n) {
                 named.push(n);

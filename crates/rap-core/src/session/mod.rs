@@ -127,10 +127,6 @@ impl Session {
                     text,
                     importance: Some(Importance::Critical),
                     reason: Some("the calibrated options leave more than one meaning".into()),
-                    from_check: false,
-                    confirms: None,
-                    otherwise: None,
-                    chosen: Vec::new(),
                     // The open question ("What exactly do you mean ...?") offers none.
                     options: cfg
                         .clarify
@@ -138,6 +134,7 @@ impl Session {
                         .filter(|c| !c.options.is_empty())
                         .map(crate::clarify::Clarified::choices)
                         .unwrap_or_default(),
+                    ..Default::default()
                 }],
             });
         let started = Event::Started {
@@ -519,15 +516,10 @@ impl Session {
             self.safety_asks.push((
                 k,
                 Question {
-                    id: String::new(),
                     text,
                     importance: Some(Importance::Critical),
                     reason: Some(format!("safety rule {}", f.rule)),
-                    from_check: false,
-                    confirms: None,
-                    otherwise: None,
-                    chosen: Vec::new(),
-                    options: Vec::new(),
+                    ..Default::default()
                 },
             ));
         }

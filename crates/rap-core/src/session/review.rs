@@ -108,11 +108,7 @@ impl Session {
                         "the plan failed when it was run: {}",
                         executed.run.summary()
                     )),
-                    from_check: false,
-                    confirms: None,
-                    otherwise: None,
-                    chosen: Vec::new(),
-                    options: Vec::new(),
+                    ..Default::default()
                 };
                 let ask = Ask {
                     round: self.round,

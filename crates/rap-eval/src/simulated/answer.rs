@@ -451,15 +451,9 @@ impl Knowledge {
                 // goes is what the one answer that brings or puts "it" says.
                 // "Where do they go?" after "Put the books away.": where the command's
                 // things go is the one answer that opens with a place.
-                let item_heads: Vec<Vec<String>> = clause
-                    .items
+                let ours = asked
+                    .things
                     .iter()
-                    .filter_map(|item| tokenize(item).pop().map(|t| t.stems))
-                    .collect();
-                let ours = clause
-                    .heads
-                    .iter()
-                    .chain(item_heads.iter())
                     .any(|h| self.command_words.iter().any(|c| same_word(c, h)));
                 let bringing: Vec<usize> = (0..self.facts.len())
                     .filter(|&i| {

@@ -42,6 +42,7 @@ impl SimulatedPerson {
     fn concerned(&self, text: &str) -> Vec<usize> {
         let lower = text.to_lowercase();
         let tokens = tokenize(&lower);
+        let words: Vec<&str> = tokens.iter().map(|t| t.word.as_str()).collect();
         self.known
             .facts
             .iter()
@@ -52,7 +53,6 @@ impl SimulatedPerson {
                     && f.cues.iter().any(|m| !m.find(&lower, &tokens).is_empty())
             })
             .filter(|(_, f)| {
-                let words: Vec<&str> = tokens.iter().map(|t| t.word.as_str()).collect();
                 if f.duration {
                     has_duration(&words)
                 } else if f.only_amount {
@@ -68,7 +68,7 @@ impl SimulatedPerson {
     /// Whether a choice says what the fact says: all its evidence matches (a fact
     /// without evidence cannot be checked, and is not contradicted).
     fn agrees(&self, fact: usize, text: &str) -> bool {
-        let evidence = &self.evidence[fact];
+        let evidence = &self.evidence()[fact];
         evidence.is_empty()
             || evidence
                 .iter()

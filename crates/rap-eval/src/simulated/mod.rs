@@ -84,7 +84,15 @@ struct Declined {
 impl SimulatedPerson {
     /// The person who knows these facts; `command` tells what a first pronoun refers to.
     pub fn new(command: &str, facts: &[Fact]) -> Self {
-        let facts_in = facts;
+        let evidence = facts
+            .iter()
+            .map(|f| {
+                f.evidence
+                    .iter()
+                    .map(|p| crate::scenario::pattern(p).ok())
+                    .collect()
+            })
+            .collect();
         let compile = |ps: &[String]| ps.iter().filter_map(|p| Matcher::new(p)).collect::<Vec<_>>();
         let plain = |c: &str| c.chars().all(|c| c.is_alphanumeric() || c == ' ');
         let words_of = |s: &str| {
@@ -179,15 +187,6 @@ impl SimulatedPerson {
         for f in &facts {
             task_words.extend(f.words.iter().cloned());
         }
-        let evidence = facts_in
-            .iter()
-            .map(|f| {
-                f.evidence
-                    .iter()
-                    .map(|p| crate::scenario::pattern(p).ok())
-                    .collect()
-            })
-            .collect();
         SimulatedPerson {
             evidence,
             known: Knowledge {
@@ -276,6 +275,12 @@ impl SimulatedPerson {
             );
         }
         out
+    }
+
+    /// Each fact's evidence patterns, compiled, in the facts' order (`None`: one that
+    /// does not compile): what a plan or a choice must say to use the fact.
+    pub(crate) fn evidence(&self) -> &[Vec<Option<regex::Regex>>] {
+        &self.evidence
     }
 
     /// The ids of the facts a question asks about, in the order it asks.
